@@ -1,0 +1,7 @@
+"""General Control of the Kamanbare robot.
+
+ROS-free modules: ``matsuoka`` (the oscillator equations), ``network`` (the paper's 8-neuron CPG,
+presets and gaits), ``analysis`` (period, amplitude, phase lags, transient), ``theory`` (Matsuoka's
+closed-form approximations), ``legs`` (CPG state to joint references), ``robot_names`` (the joint
+naming used everywhere). ``general_control_node`` is the ROS 2 node; ``cli`` is kamanbare-cpg.
+"""
