@@ -1,0 +1,330 @@
+"""The General Control node: hosts the CPG and turns it into joint references.
+
+Integrates the paper's Matsuoka network on ROS time (``use_sim_time`` aware: with sim time the
+CPG advances exactly as far as /clock does) at ``control_rate`` and publishes, under the node's
+namespace:
+
+* ``cpg/output`` (sensor_msgs/JointState): names LEG1..LEG4, position = H_k, velocity = dH_k/dt;
+* ``cpg/state`` (std_msgs/Float64MultiArray): u1..u8 then v1..v8, labelled in the layout;
+* ``joint_references`` (sensor_msgs/JointState): the 16 channels j11..claw4 (see ``legs``);
+* ``/diagnostics``: the CPG's status once a second (REP 107).
+
+Services (std_srvs/Trigger): ``cpg/start``, ``cpg/stop`` (hold the current outputs),
+``cpg/reset`` (back to the chosen gait's phase pattern). Every CPG and mapping parameter is a
+declared parameter with a range; ``ros2 param set`` applies it live, keeping the network state so
+the outputs stay continuous; an invalid value is refused with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
+
+from . import theory
+from .analysis import upward_crossings
+from .legs import LegMappingParams, joint_references
+from .matsuoka import METHODS
+from .network import GAITS, LEGS, PRESETS, CpgConfig, QuadrupedCpg
+
+DEFAULT = PRESETS['paper-tuned']
+
+# name: (default, description, (min, max) or None)
+FLOAT_PARAMS = {
+    'tr': (DEFAULT.tr, 'rise time constant Tr [s]', (1e-3, 10.0)),
+    'ta': (DEFAULT.ta, 'adaptation time constant Ta [s]', (1e-3, 10.0)),
+    'b': (DEFAULT.b, 'adaptation constant b', (0.0, 20.0)),
+    'u0': (DEFAULT.u0, 'tonic drive u0 (sets the amplitude)', (0.0, 10.0)),
+    'w_intra': (-DEFAULT.a, 'weight between flexor and extensor of one oscillator (-a), <= 0', (-10.0, 0.0)),
+    'w_inter': (-DEFAULT.c, 'weight between same-type neurons of different oscillators (-c), <= 0',
+                (-10.0, 0.0)),
+    'integration_step': (0.001, 'largest CPG integration step [s]; each control tick is split into '
+                         'steps no longer than this', (1e-4, 0.02)),
+    'hip_gain': (1.0, 'hip reference J*1 = hip_gain * H [rad per unit H]', (-5.0, 5.0)),
+    'duty_factor': (0.75, 'fraction of a cycle each foot is on the surface', (0.5, 0.95)),
+    'j2_stance': (0.0, 'joint 2 reference in stance [rad]', (-1.5, 1.5)),
+    'j2_lift': (0.35, 'joint 2 lift added at mid-swing [rad]', (-1.5, 1.5)),
+    'j3_stance': (0.0, 'joint 3 reference in stance [rad]', (-1.5, 1.5)),
+    'j3_lift': (0.25, 'joint 3 flexion added at mid-swing [rad]', (-1.5, 1.5)),
+    'claw_open': (0.8, 'claw opening during swing [rad] (0 = closed)', (0.0, 1.6)),
+}
+MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
+
+
+def _range(lo, hi):
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+class GeneralControl(Node):
+    def __init__(self, **kwargs):
+        super().__init__('general_control', **kwargs)
+        for name, (default, desc, rng) in FLOAT_PARAMS.items():
+            self.declare_parameter(name, float(default), ParameterDescriptor(
+                description=desc, type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(*rng)))
+        self.declare_parameter('feed', [0.0] * 8, ParameterDescriptor(
+            description='constant feed_i input per neuron (8 values, open-loop CPG: zeros)',
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY))
+        self.declare_parameter('gait', 'walk', ParameterDescriptor(
+            description='phase pattern: ' + ', '.join(f'{g} {GAITS[g]}' for g in GAITS),
+            type=ParameterType.PARAMETER_STRING, additional_constraints='one of ' + ', '.join(GAITS)))
+        self.declare_parameter('control_rate', 200.0, ParameterDescriptor(
+            description='CPG update and publish rate [Hz] (ROS time)', type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=_range(1.0, 2000.0), read_only=True))
+        self.declare_parameter('integration_method', 'rk4', ParameterDescriptor(
+            description='rk4 (default) or euler', type=ParameterType.PARAMETER_STRING, read_only=True,
+            additional_constraints='one of rk4, euler'))
+        self.declare_parameter('autostart', True, ParameterDescriptor(
+            description='start the CPG when the node starts', type=ParameterType.PARAMETER_BOOL, read_only=True))
+        self.declare_parameter('max_catchup', 0.1, ParameterDescriptor(
+            description='longest ROS-time gap integrated in one tick [s]; a longer gap (a paused clock) '
+                        'is skipped and reported', type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=_range(0.005, 10.0)))
+        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
+            description='period of the /diagnostics status [s]', type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=_range(0.1, 60.0), read_only=True))
+
+        method = self.get_parameter('integration_method').value
+        if method not in METHODS:
+            raise ValueError(f'integration_method must be one of {METHODS}, got {method!r}')
+        gait = self.get_parameter('gait').value
+        if gait not in GAITS:
+            raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
+        config = self._config_from({})
+        config.validate()
+        self.mapping = self._mapping_from({})
+        feed = self._feed_from({})
+        self.cpg = QuadrupedCpg(config, gait, method=method, init='paper')
+        self.cpg.set_feed(feed)
+        self._reset_to_pattern()
+        self.running = bool(self.get_parameter('autostart').value)
+        self._omega = 2.0 * math.pi / self._period_guess()
+        self._last_time = None
+        self._last_h1 = None
+        self._h1_crossings = []
+        self._skipped_gaps = 0
+        self._resets = 0
+
+        self.pub_output = self.create_publisher(JointState, 'cpg/output', 10)
+        self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 10)
+        self.pub_refs = self.create_publisher(JointState, 'joint_references', 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, 'cpg/start', self._on_start)
+        self.create_service(Trigger, 'cpg/stop', self._on_stop)
+        self.create_service(Trigger, 'cpg/reset', self._on_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        rate = self.get_parameter('control_rate').value
+        self.create_timer(1.0 / rate, self._tick)
+        self.create_timer(self.get_parameter('diagnostics_period').value, self._publish_diagnostics)
+        self.get_logger().info(
+            f'CPG {config} gait {gait}, {method} at {rate:g} Hz on '
+            f'{"sim" if self.get_parameter("use_sim_time").value else "system"} time; '
+            f'{"running" if self.running else "stopped (call cpg/start)"}')
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _value(self, changes, name):
+        return changes[name] if name in changes else self.get_parameter(name).value
+
+    def _config_from(self, changes) -> CpgConfig:
+        v = lambda n: float(self._value(changes, n))  # noqa: E731
+        return CpgConfig(tr=v('tr'), ta=v('ta'), b=v('b'), u0=v('u0'), a=-v('w_intra'), c=-v('w_inter'))
+
+    def _mapping_from(self, changes) -> LegMappingParams:
+        p = LegMappingParams(**{k: float(self._value(changes, k)) for k in MAPPING_KEYS})
+        p.validate()
+        return p
+
+    def _feed_from(self, changes) -> np.ndarray:
+        feed = np.array(list(self._value(changes, 'feed')), dtype=float)
+        if feed.shape != (8,) or not np.all(np.isfinite(feed)):
+            raise ValueError(f'feed must be 8 finite numbers, got {list(feed)}')
+        return feed
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        try:
+            config = self._config_from(changes)
+            config.validate()
+            mapping = self._mapping_from(changes)
+            feed = self._feed_from(changes)
+            gait = self._value(changes, 'gait')
+            if gait not in GAITS:
+                raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
+            step = float(self._value(changes, 'integration_step'))
+            if step > 0.5 * min(config.tr, config.ta):
+                raise ValueError(f'integration_step {step:g} s is too long for Tr {config.tr:g} s / Ta '
+                                 f'{config.ta:g} s: keep it below half the smaller time constant')
+        except ValueError as exc:
+            self.get_logger().warn(f'refused parameter change {changes}: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        ok, why = theory.oscillation_condition(config.tr, config.ta, config.b, config.a)
+        if not ok:
+            self.get_logger().warn(f'accepted, but a lone oscillator cannot oscillate: {why}')
+        if gait != self.cpg.gait:
+            self.cpg.set_gait(gait)
+        self.cpg.set_config(config)
+        self.cpg.set_feed(feed)
+        self.mapping = mapping
+        if any(k in changes for k in ('tr', 'ta', 'b', 'w_intra')):
+            self._omega = 2.0 * math.pi / self._period_guess()
+            self._h1_crossings.clear()
+        return SetParametersResult(successful=True)
+
+    def _period_guess(self) -> float:
+        c = self.cpg.config
+        p = theory.period(c.tr, c.ta, c.b, c.a)
+        return p if p > 0 else 4.0 * (c.tr + c.ta)
+
+    # -- services -----------------------------------------------------------------------------
+    def _on_start(self, request, response):
+        response.success = True
+        response.message = 'already running' if self.running else 'started'
+        self.running = True
+        self._last_time = None
+        return response
+
+    def _on_stop(self, request, response):
+        response.success = True
+        response.message = 'stopped: outputs held' if self.running else 'already stopped'
+        self.running = False
+        return response
+
+    def _on_reset(self, request, response):
+        try:
+            self._reset_to_pattern()
+        except RuntimeError as exc:
+            response.success = False
+            response.message = f'cannot reset: {exc}'
+            return response
+        self._resets += 1
+        response.success = True
+        response.message = f'reset to the {self.cpg.gait} phase pattern'
+        return response
+
+    def _reset_to_pattern(self):
+        try:
+            self.cpg.reset('phase')
+        except RuntimeError as exc:
+            self.get_logger().warn(f'{exc}: starting from the paper-like state instead')
+            self.cpg.reset('paper')
+        self._h1_crossings = []
+        self._last_h1 = None
+
+    # -- control loop ---------------------------------------------------------------------------
+    def _tick(self):
+        now = self.get_clock().now()
+        if self._last_time is not None and self.running:
+            dt = (now - self._last_time).nanoseconds * 1e-9
+            if dt < 0.0:
+                self.get_logger().warn(f'ROS time jumped back by {-dt:.3f} s: resetting the CPG')
+                self._reset_to_pattern()
+            elif dt > self.get_parameter('max_catchup').value:
+                self._skipped_gaps += 1
+                self.get_logger().warn(f'ROS time jumped ahead by {dt:.3f} s: not integrated (gap skipped)')
+            elif dt > 0.0:
+                step = self.get_parameter('integration_step').value
+                n = max(1, math.ceil(dt / step - 1e-9))
+                for _ in range(n):
+                    self.cpg.step(dt / n)
+                if not np.all(np.isfinite(self.cpg.u)):
+                    self.get_logger().error('CPG state diverged: resetting to the phase pattern')
+                    self._reset_to_pattern()
+            else:
+                return
+        self._last_time = now
+        self._publish(now)
+
+    def _rates(self):
+        du, _ = self.cpg.net.derivatives(self.cpg.u, self.cpg.v)
+        active = (self.cpg.u > 0.0).astype(float)
+        dy = active * du
+        return dy[0::2] - dy[1::2]
+
+    def _track_period(self, t: float, h1: float):
+        if self._last_h1 is not None and self._last_h1[1] < 0.0 <= h1:
+            tc = upward_crossings(np.array([self._last_h1[0], t]), np.array([self._last_h1[1], h1]))
+            self._h1_crossings.append(float(tc[0]))
+            self._h1_crossings = self._h1_crossings[-4:]
+            if len(self._h1_crossings) >= 3:
+                period = float(np.mean(np.diff(self._h1_crossings)))
+                if period > 0:
+                    self._omega = 2.0 * math.pi / period
+        self._last_h1 = (t, h1)
+
+    def _publish(self, now: Time):
+        h = self.cpg.h
+        hdot = self._rates()
+        t = now.nanoseconds * 1e-9
+        self._track_period(t, float(h[0]))
+        stamp = now.to_msg()
+        out = JointState()
+        out.header.stamp = stamp
+        out.header.frame_id = 'base_link'
+        out.name = list(LEGS)
+        out.position = [float(x) for x in h]
+        out.velocity = [float(x) for x in hdot]
+        self.pub_output.publish(out)
+
+        st = Float64MultiArray()
+        st.layout.dim = [MultiArrayDimension(label='u1..u8,v1..v8', size=16, stride=16)]
+        st.data = [float(x) for x in np.concatenate([self.cpg.u, self.cpg.v])]
+        self.pub_state.publish(st)
+
+        names, pos, _ = joint_references(h, hdot, self._omega, self.mapping)
+        refs = JointState()
+        refs.header.stamp = stamp
+        refs.name = list(names)
+        refs.position = [float(x) for x in pos]
+        self.pub_refs.publish(refs)
+
+    def _publish_diagnostics(self):
+        c = self.cpg.config
+        h = self.cpg.h
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: cpg'
+        status.hardware_id = 'kamanbare'
+        if not self.running:
+            status.level, status.message = DiagnosticStatus.WARN, 'CPG stopped (outputs held)'
+        else:
+            status.level, status.message = DiagnosticStatus.OK, f'CPG running, {self.cpg.gait}'
+        period = 2.0 * math.pi / self._omega
+        values = {'gait': self.cpg.gait, 'running': str(self.running), 'period_s': f'{period:.4f}',
+                  'tr': f'{c.tr:g}', 'ta': f'{c.ta:g}', 'b': f'{c.b:g}', 'u0': f'{c.u0:g}', 'a': f'{c.a:g}',
+                  'c': f'{c.c:g}', 'H': ' '.join(f'{x:+.4f}' for x in h),
+                  'skipped_time_gaps': str(self._skipped_gaps), 'resets': str(self._resets)}
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [status]
+        self.pub_diag.publish(msg)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = GeneralControl()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'general_control: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
