@@ -1,0 +1,1 @@
+"""Mission Control, Communication and Environmental Inspection of the Kamanbare robot."""

@@ -1,0 +1,242 @@
+"""The base-station protocol: newline-delimited JSON, parsed and validated without ROS.
+
+Every request is one line ``{"id": ..., "command": "...", "args": {...}}``; every reply echoes the
+id with ``"result"`` or ``"error": {"code", "message"}``. The full description is PROTOCOL.md in
+this package; this module is its single implementation, used by the Communication node (for the
+TCP clients) and by Mission Control (for its ``mission/command`` topic), so nothing reaches the
+state machine without passing :func:`parse_request`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import json
+import math
+from typing import Any
+
+MAX_LINE_BYTES = 64 * 1024          # a request line longer than this (without the newline) is refused
+MAX_ID_CHARS = 128
+MAX_ID_INT = 2 ** 53                # ids must survive a round trip through any JSON implementation
+MAX_HEIGHT_M = 100.0                # absolute sanity bound; Mission Control has its own max_height_m
+MAX_SPEED_MPS = 0.5
+GAITS = ('walk',)                   # the paper implements only the walk (section 3)
+STREAMS = ('telemetry', 'inspection')
+
+# error codes (PROTOCOL.md lists what each means and whether the connection stays open)
+PARSE_ERROR = 'parse_error'
+INVALID_REQUEST = 'invalid_request'
+UNKNOWN_COMMAND = 'unknown_command'
+INVALID_ARGS = 'invalid_args'
+UNAUTHENTICATED = 'unauthenticated'
+UNAUTHORIZED = 'unauthorized'
+LINE_TOO_LONG = 'line_too_long'
+TOO_MANY_CLIENTS = 'too_many_clients'
+IDLE_TIMEOUT = 'idle_timeout'
+REFUSED = 'refused'
+UNAVAILABLE = 'unavailable'
+TIMEOUT = 'timeout'
+INTERNAL = 'internal'
+
+
+class ProtocolError(Exception):
+    """A request that cannot be served; ``id`` is the request's id when it could be read."""
+
+    def __init__(self, code: str, message: str, id: Any = None):
+        super().__init__(message)
+        self.code, self.message, self.id = code, message, id
+
+
+@dataclass(frozen=True)
+class Arg:
+    kind: str                      # 'number', 'int', 'str', 'enum', 'enum_list'
+    required: bool = False
+    default: Any = None
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False
+    choices: tuple = ()
+    max_len: int = 1024
+
+
+@dataclass(frozen=True)
+class Command:
+    target: str                    # 'local' (Communication answers) or 'mission' (Mission Control)
+    args: dict
+    help: str
+
+
+COMMANDS: dict[str, Command] = {
+    'auth': Command('local', {'token': Arg('str', required=True, max_len=1024)},
+                    'authenticate the connection; must be the first request'),
+    'ping': Command('local', {}, 'liveness check'),
+    'status': Command('local', {}, "Mission Control's latest status"),
+    'inspections': Command('local', {'last': Arg('int', default=20, min=1, max=1000)},
+                           'the most recent inspection samples'),
+    'subscribe': Command('local', {'streams': Arg('enum_list', required=True, choices=STREAMS)},
+                         'push the named streams as JSON lines'),
+    'unsubscribe': Command('local', {'streams': Arg('enum_list', default=STREAMS, choices=STREAMS)},
+                           'stop pushing the named streams (default: all)'),
+    'climb_to': Command('mission', {'height': Arg('number', required=True, min=0.0, max=MAX_HEIGHT_M,
+                                                  min_exclusive=True)},
+                        'climb until the estimated height reaches height [m]'),
+    'descend': Command('mission', {'height': Arg('number', default=0.0, min=0.0, max=MAX_HEIGHT_M)},
+                       'descend to height [m] (default 0: the ground)'),
+    'hold': Command('mission', {}, 'stop the mission where it is, claws closed'),
+    'inspect': Command('mission', {}, 'take an environmental sample now (robot standing)'),
+    'stop': Command('mission', {}, 'stand still, all claws closed; allowed in every state'),
+    'reset': Command('mission', {}, 'leave the fault state once its cause is gone'),
+    'set_gait': Command('mission', {'gait': Arg('enum', required=True, choices=GAITS),
+                                    'speed': Arg('number', min=0.0, max=MAX_SPEED_MPS, min_exclusive=True)},
+                        'choose the gait and the climbing speed [m/s]'),
+}
+MISSION_COMMANDS = tuple(n for n, c in COMMANDS.items() if c.target == 'mission')
+
+
+@dataclass(frozen=True)
+class Request:
+    id: Any
+    command: str
+    args: dict
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_arg(name: str, spec: Arg, value):
+    if spec.kind in ('number', 'int'):
+        if spec.kind == 'int' and not (isinstance(value, int) and not isinstance(value, bool)):
+            raise ValueError(f"argument '{name}' must be an integer")
+        if not _is_number(value):
+            raise ValueError(f"argument '{name}' must be a number")
+        value = float(value) if spec.kind == 'number' else value
+        if spec.kind == 'number' and not math.isfinite(value):
+            raise ValueError(f"argument '{name}' must be finite")
+        if spec.min is not None and (value < spec.min or (spec.min_exclusive and value == spec.min)):
+            op = '>' if spec.min_exclusive else '>='
+            raise ValueError(f"argument '{name}' must be {op} {spec.min:g}, got {value:g}")
+        if spec.max is not None and value > spec.max:
+            raise ValueError(f"argument '{name}' must be <= {spec.max:g}, got {value:g}")
+        return value
+    if spec.kind == 'str':
+        if not isinstance(value, str):
+            raise ValueError(f"argument '{name}' must be a string")
+        if len(value) > spec.max_len:
+            raise ValueError(f"argument '{name}' is longer than {spec.max_len} characters")
+        return value
+    if spec.kind == 'enum':
+        if not isinstance(value, str) or value not in spec.choices:
+            raise ValueError(f"argument '{name}' must be one of {list(spec.choices)}")
+        return value
+    if spec.kind == 'enum_list':
+        if not isinstance(value, list) or not value:
+            raise ValueError(f"argument '{name}' must be a non-empty list of {list(spec.choices)}")
+        for v in value:
+            if not isinstance(v, str) or v not in spec.choices:
+                raise ValueError(f"argument '{name}' items must be among {list(spec.choices)}")
+        return tuple(dict.fromkeys(value))
+    raise AssertionError(spec.kind)
+
+
+def validate_args(command: str, args) -> dict:
+    """Check ``args`` against the command's schema; return them normalised with defaults filled in.
+
+    Raises ValueError with a message meant for the client.
+    """
+    spec = COMMANDS[command].args
+    if not isinstance(args, dict):
+        raise ValueError("'args' must be an object")
+    unknown = sorted(set(args) - set(spec))
+    if unknown:
+        raise ValueError(f"unknown argument(s) for '{command}': {', '.join(map(repr, unknown[:5]))}")
+    out = {}
+    for name, arg in spec.items():
+        if name in args:
+            out[name] = _check_arg(name, arg, args[name])
+        elif arg.required:
+            raise ValueError(f"'{command}' needs argument '{name}'")
+        elif arg.default is not None:
+            out[name] = arg.default
+    return out
+
+
+def _reject_constant(name):
+    raise ValueError(f'{name} is not valid JSON')
+
+
+def _valid_id(v) -> bool:
+    if isinstance(v, bool):
+        return False
+    if isinstance(v, int):
+        return abs(v) <= MAX_ID_INT
+    return isinstance(v, str) and 0 < len(v) <= MAX_ID_CHARS
+
+
+def parse_request(line: bytes | str, allowed: tuple | None = None) -> Request:
+    """Parse and validate one request line (without its newline).
+
+    ``allowed`` limits the command names (Mission Control accepts only MISSION_COMMANDS).
+    Raises ProtocolError; never anything else, whatever the input.
+    """
+    if isinstance(line, str):
+        line = line.encode('utf-8', 'surrogatepass')
+    if len(line) > MAX_LINE_BYTES:
+        raise ProtocolError(LINE_TOO_LONG, f'request longer than {MAX_LINE_BYTES} bytes')
+    try:
+        text = line.decode('utf-8')
+    except UnicodeDecodeError:
+        raise ProtocolError(PARSE_ERROR, 'request is not valid UTF-8') from None
+    try:
+        obj = json.loads(text, parse_constant=_reject_constant)
+    except (ValueError, RecursionError) as e:
+        raise ProtocolError(PARSE_ERROR, f'invalid JSON: {str(e)[:200]}') from None
+    if not isinstance(obj, dict):
+        raise ProtocolError(INVALID_REQUEST, 'a request must be a JSON object')
+    rid = obj.get('id')
+    if not _valid_id(rid):
+        raise ProtocolError(INVALID_REQUEST, f"'id' must be a non-empty string of at most {MAX_ID_CHARS} "
+                            f'characters or an integer of magnitude <= 2^53')
+    extra = sorted(set(obj) - {'id', 'command', 'args'}, key=str)
+    if extra:
+        raise ProtocolError(INVALID_REQUEST, f"unknown request field(s): {', '.join(map(repr, extra[:5]))}", rid)
+    command = obj.get('command')
+    if not isinstance(command, str):
+        raise ProtocolError(INVALID_REQUEST, "'command' must be a string", rid)
+    if command not in COMMANDS or (allowed is not None and command not in allowed):
+        raise ProtocolError(UNKNOWN_COMMAND, f'unknown command {command[:64]!r}', rid)
+    try:
+        args = validate_args(command, obj.get('args', {}))
+    except ValueError as e:
+        raise ProtocolError(INVALID_ARGS, str(e), rid) from None
+    return Request(rid, command, args)
+
+
+def sanitize(value):
+    """Make a value JSON-safe: non-finite floats become null, tuples lists, keys strings."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): sanitize(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [sanitize(v) for v in value]
+    return value
+
+
+def _line(obj) -> bytes:
+    return json.dumps(sanitize(obj), separators=(',', ':'), allow_nan=False).encode() + b'\n'
+
+
+def encode_result(rid, result) -> bytes:
+    return _line({'id': rid, 'result': result})
+
+
+def encode_error(rid, code: str, message: str) -> bytes:
+    return _line({'id': rid, 'error': {'code': code, 'message': message}})
+
+
+def encode_push(stream: str, data) -> bytes:
+    return _line({'stream': stream, 'data': data})
+
+
+def encode_request(rid, command: str, args: dict | None = None) -> bytes:
+    return _line({'id': rid, 'command': command, 'args': args or {}})

@@ -1,0 +1,309 @@
+"""Mission Control's state machine, without ROS: commands, safety rules, targets.
+
+States: idle, climbing, holding, inspecting, descending, fault. Times are seconds on any
+monotonic clock the caller chooses (the node uses its ROS clock, so sim time under use_sim_time).
+
+Rules (README.md of this package has the table):
+
+* ``climb_to(h)`` from idle/holding/climbing/descending when h is above the estimated height,
+  h <= max_height_m and the battery is not low -> climbing; the target reached -> holding.
+* ``descend(h=0)`` from idle/holding/climbing/descending when h is below the height -> descending;
+  reached -> idle on the ground (h <= tolerance) or holding above it.
+* ``hold`` from climbing/descending -> holding. ``inspect`` from idle/holding -> inspecting, back to
+  the state it came from when the sample (or its failure) arrives.
+* ``stop`` is accepted in every state: velocity zero (General Control stands with every claw
+  closed); -> idle, or stays in fault.
+* ``reset`` leaves fault for idle once no fault cause persists.
+* Safety: battery critical -> fault. Battery low -> ``low_battery_action``: 'descend' (default:
+  get down to the ground while there is energy to do it) or 'hold'; climb_to refused while low.
+  General Control ERROR report -> fault; WARN report (support point not found, obstacle) while
+  moving -> holding. Silence of a monitored source beyond silence_timeout_s -> fault.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+IDLE, CLIMBING, HOLDING, INSPECTING, DESCENDING, FAULT = (
+    'idle', 'climbing', 'holding', 'inspecting', 'descending', 'fault')
+STATES = (IDLE, CLIMBING, HOLDING, INSPECTING, DESCENDING, FAULT)
+MOVING = (CLIMBING, DESCENDING)
+LOW_BATTERY_ACTIONS = ('descend', 'hold')
+
+
+@dataclass
+class MissionConfig:
+    max_height_m: float = 30.0
+    height_tolerance_m: float = 0.02
+    speed_mps: float = 0.02
+    max_speed_mps: float = 0.2
+    gaits: tuple = ('walk',)
+    silence_timeout_s: float = 1.0
+    startup_grace_s: float = 10.0
+    monitored: tuple = ('general_control', 'actuators_control')
+    battery_low_voltage: float = 10.8
+    battery_critical_voltage: float = 10.2
+    battery_low_fraction: float = 0.2
+    battery_critical_fraction: float = 0.1
+    battery_hysteresis_v: float = 0.3
+    low_battery_action: str = 'descend'
+    inspection_timeout_s: float = 5.0
+
+
+@dataclass
+class Outcome:
+    ok: bool
+    state: str
+    message: str
+
+    def as_dict(self):
+        return {'accepted': self.ok, 'state': self.state, 'message': self.message}
+
+
+@dataclass
+class MissionStateMachine:
+    config: MissionConfig
+    now: float = 0.0
+    state: str = IDLE
+    reason: str = 'started'
+    target_height: float | None = None
+    height: float = 0.0
+    gait: str = 'walk'
+    speed: float = field(default=None)
+    battery_voltage: float = math.nan
+    battery_fraction: float = math.nan
+    battery: str = 'unknown'            # unknown, ok, low, critical
+    faults: dict = field(default_factory=dict)     # cause -> message, while in fault
+    last_report: dict | None = None
+    history: list = field(default_factory=list)
+    _started: float | None = None
+    _heard: dict = field(default_factory=dict)
+    _silent: set = field(default_factory=set)
+    _inspect_return: str = IDLE
+    _inspect_deadline: float = 0.0
+    inspection_requested: bool = False   # the node reads and clears this to start the sample
+
+    def __post_init__(self):
+        if self.speed is None:
+            self.speed = self.config.speed_mps
+        if self.config.low_battery_action not in LOW_BATTERY_ACTIONS:
+            raise ValueError(f'low_battery_action must be one of {LOW_BATTERY_ACTIONS}')
+
+    # ---- helpers ---------------------------------------------------------------------------
+    def _go(self, state: str, reason: str):
+        if state != self.state or reason != self.reason:
+            self.history.append({'t': round(self.now, 3), 'from': self.state, 'to': state, 'reason': reason})
+            del self.history[:-20]
+        self.state, self.reason = state, reason
+        if state not in MOVING:
+            self.target_height = None if state != INSPECTING else self.target_height
+
+    def _fault(self, cause: str, message: str):
+        self.faults[cause] = message
+        self.inspection_requested = False
+        self._go(FAULT, message)
+
+    def velocity(self) -> float:
+        """Forward speed reference for General Control [m/s]: + climbs, - descends, 0 stands."""
+        if self.state == CLIMBING:
+            return self.speed
+        if self.state == DESCENDING:
+            return -self.speed
+        return 0.0
+
+    def _refuse(self, message: str) -> Outcome:
+        return Outcome(False, self.state, message)
+
+    def _accept(self, message: str) -> Outcome:
+        return Outcome(True, self.state, message)
+
+    # ---- commands --------------------------------------------------------------------------
+    def command(self, name: str, args: dict, now: float) -> Outcome:
+        self.now = now
+        handler = getattr(self, f'_cmd_{name}', None)
+        if handler is None:
+            return self._refuse(f'unknown command {name!r}')
+        return handler(**args)
+
+    def _cmd_climb_to(self, height: float) -> Outcome:
+        tol = self.config.height_tolerance_m
+        if self.state == FAULT:
+            return self._refuse(f'in fault ({self.reason}): reset first')
+        if self.state == INSPECTING:
+            return self._refuse('inspection in progress: wait for it or stop')
+        if self.battery in ('low', 'critical'):
+            return self._refuse(f'battery {self.battery} ({self.battery_voltage:.2f} V): climbing refused')
+        if height > self.config.max_height_m:
+            return self._refuse(f'target {height:g} m above max_height_m {self.config.max_height_m:g} m')
+        if height <= self.height + tol:
+            return self._refuse(f'target {height:g} m is not above the estimated height {self.height:.3f} m: '
+                                'use descend')
+        self.target_height = height
+        self._go(CLIMBING, f'climb_to {height:g} m')
+        return self._accept(f'climbing to {height:g} m from {self.height:.3f} m')
+
+    def _cmd_descend(self, height: float = 0.0) -> Outcome:
+        tol = self.config.height_tolerance_m
+        if self.state == FAULT:
+            return self._refuse(f'in fault ({self.reason}): reset first')
+        if self.state == INSPECTING:
+            return self._refuse('inspection in progress: wait for it or stop')
+        if height >= self.height - tol:
+            return self._refuse(f'target {height:g} m is not below the estimated height {self.height:.3f} m')
+        self.target_height = height
+        self._go(DESCENDING, f'descend to {height:g} m')
+        return self._accept(f'descending to {height:g} m from {self.height:.3f} m')
+
+    def _cmd_hold(self) -> Outcome:
+        if self.state in MOVING:
+            self._go(HOLDING, 'hold command')
+            return self._accept(f'holding at {self.height:.3f} m')
+        if self.state == HOLDING:
+            return self._refuse('already holding')
+        if self.state == IDLE:
+            return self._refuse('no mission to hold: idle')
+        return self._refuse(f'cannot hold while {self.state}' + (f' ({self.reason})' if self.state == FAULT else ''))
+
+    def _cmd_inspect(self) -> Outcome:
+        if self.state in (IDLE, HOLDING):
+            self._inspect_return = self.state
+            self._inspect_deadline = self.now + self.config.inspection_timeout_s
+            self.inspection_requested = True
+            self._go(INSPECTING, 'inspect command')
+            return self._accept('sampling')
+        if self.state in MOVING:
+            return self._refuse(f'{self.state}: hold first, the robot samples standing still')
+        if self.state == INSPECTING:
+            return self._refuse('inspection already in progress')
+        return self._refuse(f'in fault ({self.reason}): reset first')
+
+    def _cmd_stop(self) -> Outcome:
+        self.inspection_requested = False
+        if self.state == FAULT:
+            return self._accept(f'standing still; still in fault ({self.reason})')
+        self._go(IDLE, 'stop command')
+        return self._accept('standing still, all claws closed')
+
+    def _cmd_reset(self) -> Outcome:
+        if self.state != FAULT:
+            return self._refuse(f'not in fault ({self.state})')
+        persisting = [f'{c} silent' for c in sorted(self._silent)]
+        if self.battery == 'critical':
+            persisting.append('battery critical')
+        if persisting:
+            return self._refuse('fault cause persists: ' + ', '.join(persisting))
+        self.faults.clear()
+        self._go(IDLE, 'reset command')
+        return self._accept('fault cleared')
+
+    def _cmd_set_gait(self, gait: str, speed: float | None = None) -> Outcome:
+        if gait not in self.config.gaits:
+            return self._refuse(f'gait {gait!r} not available (have {list(self.config.gaits)})')
+        if speed is not None:
+            if not (0.0 < speed <= self.config.max_speed_mps):
+                return self._refuse(f'speed {speed:g} m/s outside (0, {self.config.max_speed_mps:g}]')
+            self.speed = float(speed)
+        self.gait = gait
+        return self._accept(f'gait {gait} at {self.speed:g} m/s')
+
+    # ---- inputs ----------------------------------------------------------------------------
+    def heard(self, source: str, now: float):
+        self._heard[source] = now
+        if source in self._silent:
+            self._silent.discard(source)
+
+    def on_report(self, level: int, message: str, now: float):
+        """A General Control report from /diagnostics: 1 WARN, 2 ERROR (0 OK is ignored)."""
+        self.now = now
+        if level not in (1, 2):
+            return
+        self.last_report = {'t': round(now, 3), 'level': 'ERROR' if level == 2 else 'WARN', 'message': message}
+        if level == 2:
+            if self.state != FAULT or 'general_control' not in self.faults:
+                self._fault('general_control', f'general_control: {message}')
+        elif self.state in MOVING:
+            self._go(HOLDING, f'general_control: {message}')
+
+    def on_battery(self, voltage: float, fraction: float, now: float):
+        self.now = now
+        c = self.config
+        self.battery_voltage, self.battery_fraction = voltage, fraction
+        v_ok = math.isfinite(voltage)
+        f_ok = math.isfinite(fraction)
+        critical = ((v_ok and c.battery_critical_voltage > 0 and voltage < c.battery_critical_voltage)
+                    or (f_ok and c.battery_critical_fraction > 0 and fraction < c.battery_critical_fraction))
+        low = ((v_ok and c.battery_low_voltage > 0 and voltage < c.battery_low_voltage)
+               or (f_ok and c.battery_low_fraction > 0 and fraction < c.battery_low_fraction))
+        # hysteresis: once low, stays low until the voltage is clearly back up
+        if self.battery in ('low', 'critical') and not low and v_ok and c.battery_low_voltage > 0:
+            low = voltage < c.battery_low_voltage + c.battery_hysteresis_v
+        before = self.battery
+        self.battery = 'critical' if critical else 'low' if low else 'ok' if (v_ok or f_ok) else 'unknown'
+        if self.battery == 'critical' and before != 'critical':
+            self._fault('battery', f'battery critical: {voltage:.2f} V')
+        elif self.battery == 'low' and before not in ('low', 'critical'):
+            self._act_low_battery(voltage)
+
+    def _act_low_battery(self, voltage: float):
+        reason = f'battery low ({voltage:.2f} V)'
+        if self.state == FAULT:
+            return
+        if self.config.low_battery_action == 'hold':
+            if self.state in MOVING:
+                self._go(HOLDING, reason + ': holding')
+            return
+        if self.height > self.config.height_tolerance_m:
+            if self.state == INSPECTING:
+                self.inspection_requested = False
+            self.target_height = 0.0
+            self._go(DESCENDING, reason + ': descending to the ground')
+        elif self.state in MOVING:
+            self._go(IDLE, reason + ': on the ground')
+
+    def inspection_done(self, ok: bool, message: str, now: float):
+        self.now = now
+        if self.state == INSPECTING:
+            self._go(self._inspect_return, ('inspection done' if ok else 'inspection failed') + f': {message}'[:200])
+
+    def tick(self, now: float, height: float | None = None):
+        """Advance time: silence checks, inspection timeout, targets reached."""
+        self.now = now
+        if self._started is None:
+            self._started = now
+        if height is not None:
+            self.height = height
+        c = self.config
+        for source in c.monitored:
+            last = self._heard.get(source)
+            if last is None:
+                silent_for = now - self._started
+                limit = max(c.startup_grace_s, c.silence_timeout_s)
+            else:
+                silent_for = now - last
+                limit = c.silence_timeout_s
+            if silent_for > limit and source not in self._silent:
+                self._silent.add(source)
+                what = 'never heard' if last is None else 'silent'
+                self._fault(f'{source} silent', f'{source} {what} for {silent_for:.1f} s (timeout {limit:g} s)')
+        if self.state == INSPECTING and now > self._inspect_deadline:
+            self.inspection_done(False, 'no sample within inspection_timeout_s', now)
+        tol = c.height_tolerance_m
+        if self.state == CLIMBING and self.target_height is not None and self.height >= self.target_height - tol:
+            self._go(HOLDING, f'reached {self.target_height:g} m')
+        elif self.state == DESCENDING and self.target_height is not None and self.height <= self.target_height + tol:
+            if self.target_height <= tol:
+                self._go(IDLE, 'on the ground')
+            else:
+                self._go(HOLDING, f'reached {self.target_height:g} m')
+
+    def snapshot(self) -> dict:
+        return {
+            'state': self.state, 'reason': self.reason, 'target_height_m': self.target_height,
+            'height_m': self.height, 'velocity_mps': self.velocity(), 'gait': self.gait, 'speed_mps': self.speed,
+            'battery': {'status': self.battery, 'voltage': self.battery_voltage, 'fraction': self.battery_fraction},
+            'faults': dict(self.faults), 'silent': sorted(self._silent), 'last_report': self.last_report,
+            'heard_age_s': {s: (None if s not in self._heard else round(self.now - self._heard[s], 3))
+                            for s in self.config.monitored},
+            'history': list(self.history[-5:]),
+        }

@@ -1,0 +1,26 @@
+from setuptools import find_packages, setup
+
+package_name = 'kamanbare_mission'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml', 'PROTOCOL.md', 'README.md']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Kamanbare developers',
+    maintainer_email='kamanbare@example.org',
+    description='Mission Control, Communication and Environmental Inspection of the Kamanbare robot',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'mission_control = kamanbare_mission.mission_control_node:main',
+            'communication = kamanbare_mission.communication_node:main',
+            'environmental_inspection = kamanbare_mission.inspection_node:main',
+        ],
+    },
+)

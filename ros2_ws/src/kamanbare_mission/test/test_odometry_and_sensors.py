@@ -1,0 +1,106 @@
+"""Gait odometry and the sensor checks, without ROS."""
+
+import math
+
+from kamanbare_mission.odometry import CLAWS, HIPS, GaitOdometry
+from kamanbare_mission.sensor_check import ERROR, OK, WARN, SamplingSchedule, SensorChecker
+import pytest
+
+NAMES = list(HIPS) + list(CLAWS)
+
+
+def fake_gait(steps, dtheta=0.01, amp=0.3, stance_legs=4):
+    """Legs sweep from +amp to -amp gripping, then swing back with the claw open (staggered)."""
+    thetas = [amp - k * amp / 2 for k in range(4)]
+    for _ in range(steps):
+        claws = []
+        for k in range(4):
+            thetas[k] -= dtheta
+            if abs(thetas[k]) > amp:
+                thetas[k] = amp if dtheta > 0 else -amp
+                claws.append(0.8)          # this message: claw open at the start of the new stride
+            else:
+                claws.append(0.0 if k < stance_legs else 0.8)
+        yield list(thetas) + claws
+
+
+def test_odometry_integrates_stance_hip_motion():
+    odo = GaitOdometry(leg_reach_m=0.2)
+    for pos in fake_gait(1000):
+        h = odo.update(NAMES, pos)
+    # 1000 steps of 0.01 rad near theta~0: about 0.2 * 10 rad * cos(~0.15) of advance
+    assert 1.6 < h < 2.0
+    assert sum(odo.strides) > 10
+
+
+def test_odometry_backwards_and_pitch():
+    odo = GaitOdometry(leg_reach_m=0.2, surface_pitch_rad=math.pi / 6)
+    for pos in fake_gait(500, dtheta=-0.01):
+        odo.update(NAMES, pos)
+    assert odo.distance_m < -0.5
+    assert odo.height_m == pytest.approx(0.5 * odo.distance_m)
+
+
+def test_odometry_needs_support_and_ignores_bad_messages():
+    odo = GaitOdometry()
+    for pos in fake_gait(200, stance_legs=1):
+        odo.update(NAMES, pos)
+    assert odo.height_m == 0.0
+    odo.update(['j11'], [0.1])
+    odo.update(NAMES, [math.nan] * 8)
+    assert odo.ignored == 2
+
+
+def check(**kw):
+    c = SensorChecker('temperature', 'degC', -40.0, 85.0, silence_timeout_s=2.0, stuck_timeout_s=3.0,
+                      stuck_min_readings=5, **kw)
+    c.start(0.0)
+    return c
+
+
+def test_sensor_good_out_of_range_nan():
+    c = check()
+    assert c.feed(21.5, 0.1).level == OK and c.good_value(0.2) == 21.5
+    v = c.feed(120.0, 0.3)
+    assert v.level == ERROR and 'out of range' in v.reason and c.good_value(0.3) is None
+    assert c.feed(float('nan'), 0.4).level == ERROR and c.good_value(0.4) is None
+    assert c.feed(22.0, 0.5).ok
+
+
+def test_sensor_stuck_detected_and_recovers():
+    c = check()
+    t = 0.0
+    for _ in range(40):
+        t += 0.1
+        v = c.feed(20.0, t)
+    assert v.level == WARN and 'stuck' in v.reason and c.good_value(t) is None
+    assert c.feed(20.3, t + 0.1).ok
+
+
+def test_sensor_noise_is_not_stuck():
+    c = check()
+    for i in range(100):
+        assert c.feed(20.0 + 0.01 * (i % 3), 0.1 * i).ok
+
+
+def test_sensor_silence():
+    c = check()
+    assert c.check(1.0).ok
+    v = c.check(2.5)
+    assert v.level == ERROR and 'no reading yet' in v.reason
+    c.feed(20.0, 3.0)
+    assert c.check(4.0).ok
+    assert c.check(5.5).level == ERROR and c.good_value(5.5) is None
+
+
+def test_sampling_schedule():
+    s = SamplingSchedule(every_m=0.1, every_s=10.0)
+    assert s.due(0.0, 0.0) is None
+    assert s.due(1.0, 0.05) is None
+    assert s.due(2.0, 0.1) == 'height'
+    s.taken(2.0, 0.1)
+    assert s.due(11.9, 0.15) is None
+    assert s.due(12.1, 0.15) == 'period'
+    off = SamplingSchedule(every_m=0.0, every_s=0.0)
+    off.due(0.0, 0.0)
+    assert off.due(1e6, 1e3) is None
