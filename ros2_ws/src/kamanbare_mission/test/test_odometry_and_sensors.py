@@ -2,9 +2,10 @@
 
 import math
 
+import pytest
+
 from kamanbare_mission.odometry import CLAWS, HIPS, GaitOdometry
 from kamanbare_mission.sensor_check import ERROR, OK, WARN, SamplingSchedule, SensorChecker
-import pytest
 
 NAMES = list(HIPS) + list(CLAWS)
 

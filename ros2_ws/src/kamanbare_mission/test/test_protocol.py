@@ -2,9 +2,11 @@
 
 import json
 
-from hypothesis import given, settings, strategies as st
-from kamanbare_mission import protocol as p
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
+
+from kamanbare_mission import protocol as p
 
 
 def req(**kw):

@@ -2,9 +2,18 @@
 
 import math
 
-from kamanbare_mission.state_machine import (
-    CLIMBING, DESCENDING, FAULT, HOLDING, IDLE, INSPECTING, MissionConfig, MissionStateMachine)
 import pytest
+
+from kamanbare_mission.state_machine import (
+    CLIMBING,
+    DESCENDING,
+    FAULT,
+    HOLDING,
+    IDLE,
+    INSPECTING,
+    MissionConfig,
+    MissionStateMachine,
+)
 
 
 def machine(**kw):
