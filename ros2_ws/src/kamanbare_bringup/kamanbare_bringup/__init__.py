@@ -1,0 +1,1 @@
+"""Bring-up tools of the Kamanbare robot: the kamanbare-bag recorder and player."""

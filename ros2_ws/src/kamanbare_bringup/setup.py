@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'kamanbare_bringup'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Kamanbare developers',
+    maintainer_email='kamanbare@example.org',
+    description='kamanbare-bag: rosbag2-compatible MCAP recording and replay without rosbag2',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'bag = kamanbare_bringup.cli:main',
+            'kamanbare-bag = kamanbare_bringup.cli:main',
+        ],
+    },
+)
