@@ -1,0 +1,126 @@
+"""The general_control node as a real process: outputs, live parameters, services."""
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from conftest import executable
+from kamanbare_general_control.analysis import analyse
+from kamanbare_general_control.network import GAITS
+
+NS = '/kamanbare'
+
+
+def double(name, value):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+
+
+class Recorder:
+    def __init__(self):
+        self.t, self.h = [], []
+        self.refs = None
+
+    def on_output(self, msg):
+        self.t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        self.h.append(list(msg.position))
+
+    def window(self, since):
+        t = np.array(self.t)
+        m = t >= since
+        return t[m], np.array(self.h)[m]
+
+
+@pytest.fixture
+def node(launch, ros):
+    # time constants a quarter of the tuned set's: the same walk, four times faster (period ~0.52 s)
+    proc = launch(executable('kamanbare_general_control', 'general_control') + [
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'tr:=0.1', '-p', 'ta:=0.125', '-p', 'integration_step:=0.0005'],
+        name='general_control')
+    rec = Recorder()
+    ros.node.create_subscription(JointState, f'{NS}/cpg/output', rec.on_output, 50)
+    ros.node.create_subscription(JointState, f'{NS}/joint_references', lambda m: setattr(rec, 'refs', m), 10)
+    ros.spin_until(lambda: len(rec.t) > 5, 30, 'the first cpg/output messages')
+    return proc, rec
+
+
+def set_params(ros, *params):
+    client = ros.node.create_client(SetParameters, f'{NS}/general_control/set_parameters')
+    return ros.call(client, SetParameters.Request(parameters=list(params))).results
+
+
+def test_walk_lags_amplitude_and_live_period_change(node, ros):
+    proc, rec = node
+    ros.spin_for(3.5)
+    t, h = rec.window(rec.t[0])
+    first = analyse(t, h)
+    assert first.oscillating, first.notes
+    for got, want in zip(first.phase_lags, GAITS['walk']):
+        assert abs((got - want + 0.5) % 1.0 - 0.5) < 0.03, first.phase_lags
+    assert np.mean(first.amplitude) == pytest.approx(0.311, rel=0.05)
+    assert first.period == pytest.approx(2.064 / 4, rel=0.05)
+
+    assert rec.refs is not None and len(rec.refs.name) == 16
+    np.testing.assert_allclose(rec.refs.position[0], rec.h[-1][0], atol=0.05)  # hip = hip_gain * H
+
+    # double both time constants live: the period doubles, the outputs do not jump
+    n_before = len(rec.t)
+    results = set_params(ros, double('tr', 0.2), double('ta', 0.25))
+    assert all(r.successful for r in results)
+    ros.spin_for(6.0)
+    t_change = rec.t[n_before]
+    t2, h2 = rec.window(t_change + 2.0)
+    second = analyse(t2, h2)
+    assert second.period == pytest.approx(2 * first.period, rel=0.05)
+    steps = np.abs(np.diff(np.array(rec.h[n_before - 20:n_before + 20]), axis=0)).max()
+    typical = np.abs(np.diff(np.array(rec.h[:n_before]), axis=0)).max()
+    assert steps <= 1.5 * typical  # continuous across the change
+    assert proc.proc.poll() is None
+
+
+@pytest.mark.parametrize('param, reason', [
+    (double('tr', -1.0), 'tr'),
+    (double('w_inter', 0.5), 'w_inter'),
+    (Parameter(name='gait', value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value='gallop')),
+     'gait'),
+    (Parameter(name='feed', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                                 double_array_value=[0.0, 1.0])), 'feed'),
+])
+def test_invalid_values_are_refused_with_a_reason(node, ros, param, reason):
+    proc, rec = node
+    (result,) = set_params(ros, param)
+    assert not result.successful
+    assert reason in result.reason
+    n = len(rec.t)
+    ros.spin_until(lambda: len(rec.t) > n + 20, 10, 'outputs after the refused change')
+    assert np.all(np.isfinite(rec.h[-1]))
+    assert proc.proc.poll() is None
+
+
+def test_stop_start_and_reset_services(node, ros):
+    proc, rec = node
+    call = lambda name: ros.call(ros.node.create_client(Trigger, f'{NS}/cpg/{name}'), Trigger.Request())  # noqa
+    assert call('stop').success
+    ros.spin_for(0.5)
+    n = len(rec.t)
+    ros.spin_for(0.5)
+    held = np.array(rec.h[n:])
+    assert len(held) > 10 and np.ptp(held, axis=0).max() == 0.0
+    assert call('start').success
+    n = len(rec.t)
+    ros.spin_for(0.5)
+    assert np.ptp(np.array(rec.h[n:]), axis=0).max() > 0.05
+    reply = call('reset')
+    assert reply.success and 'walk' in reply.message
+    # reset puts LEG1 back at the start of its cycle: H1 = 0, rising
+    ros.spin_for(0.05)
+    assert proc.proc.poll() is None
+
+
+def test_sigterm_ends_the_node_cleanly(node):
+    proc, _ = node
+    proc.proc.terminate()
+    assert proc.proc.wait(10) == 0
+    assert 'Traceback' not in proc.output()
