@@ -1,0 +1,168 @@
+"""Environmental Inspection node: checked sensor samples tagged with the estimated height.
+
+Thin glue over :mod:`kamanbare_mission.sensor_check` and :mod:`kamanbare_mission.odometry`;
+topics and parameters are listed in this package's README.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Illuminance, JointState, RelativeHumidity, Temperature
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from .odometry import GaitOdometry
+from .protocol import sanitize
+from .ros_util import array, declare, seconds, status
+from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
+
+# name, message type, field, unit, physical range defaults (typical digital sensor ranges)
+SENSORS = (
+    ('temperature', Temperature, 'temperature', 'degC', -40.0, 85.0),
+    ('humidity', RelativeHumidity, 'relative_humidity', 'fraction', 0.0, 1.0),
+    ('illuminance', Illuminance, 'illuminance', 'lux', 0.0, 200000.0),
+)
+JSON_KEYS = {'temperature': 'temperature_c', 'humidity': 'relative_humidity', 'illuminance': 'illuminance_lux'}
+
+
+class EnvironmentalInspection(Node):
+    def __init__(self):
+        super().__init__('environmental_inspection')
+        p = lambda *a, **k: declare(self, *a, **k)
+        self.every_m = p('sample_every_m', 0.1, 'take a sample every this much height change [m] (0 = off)', 0.0, 100.0)
+        self.every_s = p('sample_period_s', 10.0, 'take a sample every this many seconds (0 = off)', 0.0, 86400.0)
+        silence = p('silence_timeout_s', 5.0, 'a sensor without a reading this long is silent (ERROR) [s]',
+                    0.1, 3600.0)
+        stuck_s = p('stuck_timeout_s', 30.0, 'a value unchanged this long is stuck (WARN) [s]', 0.1, 86400.0)
+        stuck_n = p('stuck_min_readings', 5, 'and over at least this many readings', 2, 100000)
+        self.checkers = {}
+        for name, _, _, unit, lo, hi in SENSORS:
+            lo = p(f'{name}_min', lo, f'lowest physically valid {name} [{unit}]', -1e9, 1e9)
+            hi = p(f'{name}_max', hi, f'highest physically valid {name} [{unit}]', -1e9, 1e9)
+            tol = p(f'{name}_stuck_tolerance', 0.0, f'{name} changes up to this count as unchanged [{unit}]',
+                    0.0, 1e6)
+            self.checkers[name] = SensorChecker(name, unit, lo, hi, silence, stuck_s, stuck_n, tol)
+        self.odometry = GaitOdometry(
+            leg_reach_m=p('leg_reach_m', 0.15, 'assumed hip-axis-to-foot reach for gait odometry [m]', 0.01, 2.0),
+            claw_closed_max_rad=p('claw_closed_max_rad', 0.1, 'claw position at or below this grips [rad]',
+                                  0.0, 3.2),
+            surface_pitch_rad=p('surface_pitch_rad', math.pi / 2, 'climbed surface inclination (pi/2 vertical)',
+                                -math.pi / 2, math.pi / 2),
+            initial_height_m=p('initial_height_m', 0.0, 'height at start [m]', -10.0, 100.0))
+        self.schedule = SamplingSchedule(self.every_m, self.every_s)
+        self.raw = {}
+        self.count = 0
+        self.last_sample = None
+        self.pubs = {name: self.create_publisher(mtype, f'inspection/{name}', 10) for name, mtype, *_ in SENSORS}
+        self.pub_height = self.create_publisher(PointStamped, 'inspection/height', 10)
+        self.pub_sample = self.create_publisher(String, 'inspection/sample', 50)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        for name, mtype, *_ in SENSORS:
+            self.create_subscription(mtype, f'env/{name}', lambda m, n=name: self._on_sensor(n, m),
+                                     qos_profile_sensor_data)
+        self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
+        self.create_service(Trigger, 'inspection/sample_now', self._on_sample_now)
+        now = seconds(self)
+        for c in self.checkers.values():
+            c.start(now)
+        self._levels = {}
+        self.create_timer(0.1, self._on_tick)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(f'environmental inspection: every {self.every_m:g} m / {self.every_s:g} s')
+
+    def _on_sensor(self, name, msg):
+        field = next(s[2] for s in SENSORS if s[0] == name)
+        verdict = self.checkers[name].feed(getattr(msg, field), seconds(self))
+        self.raw[name] = msg
+        if self._levels.get(name, OK) != verdict.level:
+            self._levels[name] = verdict.level
+            if not verdict.ok:
+                self.get_logger().warning(verdict.reason)
+            self._publish_diagnostics()
+
+    def _on_joints(self, msg):
+        self.odometry.update(msg.name, msg.position)
+
+    def _on_tick(self):
+        now = seconds(self)
+        for name, c in self.checkers.items():     # silence becomes visible here
+            level = c.check(now).level
+            if self._levels.get(name, OK) != level:
+                self._levels[name] = level
+                self._publish_diagnostics()
+        trigger = self.schedule.due(now, self.odometry.height_m)
+        if trigger:
+            self.take_sample(trigger)
+
+    def take_sample(self, trigger: str) -> dict:
+        now = seconds(self)
+        height = self.odometry.height_m
+        self.schedule.taken(now, height)
+        self.count += 1
+        stamp = self.get_clock().now().to_msg()
+        record = {'seq': self.count, 'stamp': now, 'trigger': trigger, 'height_m': height,
+                  'height_method': 'gait odometry', 'height_valid': self.odometry.samples > 0, 'faults': {}}
+        for name, mtype, field, *_ in SENSORS:
+            c = self.checkers[name]
+            verdict = c.check(now)
+            value = c.good_value(now)
+            record[JSON_KEYS[name]] = value
+            if value is None:
+                record['faults'][name] = verdict.reason
+                continue
+            out = mtype()
+            out.header.stamp = stamp
+            raw = self.raw.get(name)
+            out.header.frame_id = raw.header.frame_id if raw is not None and raw.header.frame_id else 'base_link'
+            setattr(out, field, float(value))
+            out.variance = float(raw.variance) if raw is not None else 0.0
+            self.pubs[name].publish(out)
+        hp = PointStamped()
+        hp.header.stamp = stamp
+        hp.header.frame_id = 'tree'
+        hp.point.z = float(height)
+        self.pub_height.publish(hp)
+        record['valid'] = not record['faults']
+        self.last_sample = record
+        self.pub_sample.publish(String(data=json.dumps(sanitize(record), allow_nan=False)))
+        return record
+
+    def _on_sample_now(self, request, response):
+        record = self.take_sample('request')
+        response.success = any(record[k] is not None for k in JSON_KEYS.values())
+        response.message = json.dumps(sanitize(record), allow_nan=False)
+        return response
+
+    def _publish_diagnostics(self):
+        now = seconds(self)
+        statuses = []
+        for name, c in self.checkers.items():
+            v = c.check(now)
+            statuses.append(status(f'environmental_inspection: {name}', v.level, v.reason,
+                                   {'value': c.value, 'unit': c.unit, 'readings': c.readings,
+                                    'rejected': c.rejected, 'range': f'[{c.min_valid:g}, {c.max_valid:g}]'}))
+        odo = self.odometry
+        statuses.append(status('environmental_inspection: height', OK if odo.samples else WARN,
+                               f'{odo.height_m:.3f} m (gait odometry)' if odo.samples else 'no joint_states yet',
+                               {'height_m': f'{odo.height_m:.4f}', 'strides': odo.strides, 'samples': self.count}))
+        self.pub_diag.publish(array(self, statuses))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = EnvironmentalInspection()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,247 @@
+"""Mission Control node: the state machine of :mod:`kamanbare_mission.state_machine` wired to ROS.
+
+Commands arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
+validated again here by :func:`kamanbare_mission.protocol.parse_request`) and are answered on
+``mission/reply``; the no-argument commands are also std_srvs/Trigger services. The status is
+kept on the latched ``mission/status`` topic, on /diagnostics and behind ``mission/get_status``.
+README.md of this package lists every topic and parameter.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from sensor_msgs.msg import BatteryState, JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from . import protocol
+from .odometry import GaitOdometry
+from .ros_util import LATCHED, array, declare, level_of, seconds, status
+from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine
+
+LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
+MONITORED = ('general_control', 'actuators_control')
+
+
+class MissionControl(Node):
+    def __init__(self):
+        super().__init__('mission_control')
+        p = lambda *a, **k: declare(self, *a, **k)
+        self.rate_hz = p('rate_hz', 20.0, 'cmd_vel publication and state machine rate [Hz]', 1.0, 200.0)
+        status_hz = p('status_rate_hz', 2.0, 'mission/status publication rate (also on every change) [Hz]',
+                      0.1, 50.0)
+        action = p('low_battery_action', 'descend', f'what a low battery does: one of {list(LOW_BATTERY_ACTIONS)}')
+        if action not in LOW_BATTERY_ACTIONS:
+            raise SystemExit(f'low_battery_action must be one of {LOW_BATTERY_ACTIONS}, got {action!r}')
+        cfg = MissionConfig(
+            max_height_m=p('max_height_m', 30.0, 'highest climb_to target accepted [m]', 0.1, protocol.MAX_HEIGHT_M),
+            height_tolerance_m=p('height_tolerance_m', 0.02, 'a target is reached within this [m]', 0.001, 1.0),
+            speed_mps=p('speed_mps', 0.02, 'climbing/descending speed sent on cmd_vel [m/s]', 0.001,
+                        protocol.MAX_SPEED_MPS),
+            max_speed_mps=p('max_speed_mps', 0.2, 'highest speed set_gait accepts [m/s]', 0.001,
+                            protocol.MAX_SPEED_MPS),
+            silence_timeout_s=p('silence_timeout_s', 1.0, 'general/actuators control silent this long -> fault [s]',
+                                0.05, 600.0),
+            startup_grace_s=p('startup_grace_s', 10.0, 'time allowed for them to appear at start [s]', 0.0, 600.0),
+            battery_low_voltage=p('battery_low_voltage', 10.8, 'below this the battery is low [V] (0 = off)',
+                                  0.0, 1000.0),
+            battery_critical_voltage=p('battery_critical_voltage', 10.2,
+                                       'below this the battery is critical -> fault [V] (0 = off)', 0.0, 1000.0),
+            battery_low_fraction=p('battery_low_fraction', 0.2, 'BatteryState.percentage below this is low (0 = off)',
+                                   0.0, 1.0),
+            battery_critical_fraction=p('battery_critical_fraction', 0.1,
+                                        'percentage below this is critical (0 = off)', 0.0, 1.0),
+            battery_hysteresis_v=p('battery_hysteresis_v', 0.3, 'low clears only this far above the threshold [V]',
+                                   0.0, 100.0),
+            low_battery_action=action,
+            inspection_timeout_s=p('inspection_timeout_s', 5.0, 'an inspection without a sample fails after [s]',
+                                   0.1, 600.0),
+            monitored=MONITORED)
+        self.sm = MissionStateMachine(cfg)
+        self.odometry = GaitOdometry(
+            leg_reach_m=p('leg_reach_m', 0.15, 'assumed hip-axis-to-foot reach for gait odometry [m]', 0.01, 2.0),
+            claw_closed_max_rad=p('claw_closed_max_rad', 0.1, 'claw position at or below this grips [rad]',
+                                  0.0, 3.2),
+            surface_pitch_rad=p('surface_pitch_rad', math.pi / 2, 'climbed surface inclination (pi/2 vertical)',
+                                -math.pi / 2, math.pi / 2),
+            initial_height_m=p('initial_height_m', 0.0, 'height at start [m]', -10.0, 100.0))
+        self.joints: dict = {}
+        self.last_inspection = None
+        self.inspections = 0
+        self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
+        self.pub_status = self.create_publisher(String, 'mission/status', LATCHED)
+        self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
+        self.pub_inspection = self.create_publisher(String, 'mission/inspection', 50)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
+        self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
+        self.create_subscription(JointState, 'cpg/output', self._on_general, qos_profile_sensor_data)
+        self.create_subscription(JointState, 'joint_references', self._on_general, qos_profile_sensor_data)
+        self.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
+        self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
+        self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
+        self.create_service(Trigger, 'mission/get_status', self._srv_status)
+        for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
+            self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
+        self._published = None
+        self.sm.tick(seconds(self), self.odometry.height_m)
+        self.create_timer(1.0 / self.rate_hz, self._on_tick)
+        self.create_timer(1.0 / status_hz, self._publish_status)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._publish_status()
+        self.get_logger().info(f'mission control ready (low battery -> {action})')
+
+    # ---- inputs ----------------------------------------------------------------------------
+    def _on_joints(self, msg):
+        now = seconds(self)
+        self.sm.heard('actuators_control', now)
+        self.joints = {n: float(x) for n, x in zip(msg.name, msg.position)}
+        self.odometry.update(msg.name, msg.position)
+
+    def _on_general(self, msg):
+        self.sm.heard('general_control', seconds(self))
+
+    def _on_battery(self, msg):
+        self._after(lambda now: self.sm.on_battery(float(msg.voltage), float(msg.percentage), now))
+
+    def _on_diagnostics(self, msg):
+        now = seconds(self)
+        for s in msg.status:
+            for source in MONITORED:
+                if s.name == source or s.name.startswith(source + ':'):
+                    self.sm.heard(source, now)
+            if s.name == 'general_control' or s.name.startswith('general_control:'):
+                level = level_of(s)
+                if level in (1, 2):
+                    self._after(lambda t, lv=level, m=f'{s.name}: {s.message}': self.sm.on_report(lv, m, t))
+
+    def _on_sample(self, msg):
+        try:
+            record = json.loads(msg.data)
+        except ValueError:
+            self.get_logger().warning('inspection/sample: not JSON, ignored')
+            return
+        if not isinstance(record, dict):
+            return
+        self.last_inspection = record
+        self.inspections += 1
+        forwarded = dict(record, mission_state=self.sm.state)
+        self.pub_inspection.publish(String(data=json.dumps(forwarded)))
+
+    def _on_command(self, msg):
+        try:
+            req = protocol.parse_request(msg.data, allowed=protocol.MISSION_COMMANDS)
+        except protocol.ProtocolError as e:
+            self.pub_reply.publish(String(data=protocol.encode_error(e.id, e.code, e.message).decode().strip()))
+            return
+        outcome = self._run(req.command, req.args)
+        if outcome.ok:
+            line = protocol.encode_result(req.id, outcome.as_dict())
+        else:
+            line = protocol.encode_error(req.id, protocol.REFUSED, outcome.message)
+        self.pub_reply.publish(String(data=line.decode().strip()))
+
+    def _srv_command(self, name, response):
+        outcome = self._run(name, protocol.validate_args(name, {}))
+        response.success, response.message = outcome.ok, f'{outcome.state}: {outcome.message}'
+        return response
+
+    def _srv_status(self, request, response):
+        response.success = True
+        response.message = json.dumps(protocol.sanitize(self.status_dict()), allow_nan=False)
+        return response
+
+    def _run(self, name, args):
+        before = self.sm.state
+        outcome = self.sm.command(name, args, seconds(self))
+        log = self.get_logger().info if outcome.ok else self.get_logger().warning
+        log(f'{name} {args}: {"accepted" if outcome.ok else "refused"}: {outcome.message}')
+        self._changed(before)
+        return outcome
+
+    def _after(self, fn):
+        before = self.sm.state
+        fn(seconds(self))
+        self._changed(before)
+
+    def _changed(self, before):
+        if self.sm.state != before:
+            self.get_logger().info(f'state {before} -> {self.sm.state}: {self.sm.reason}')
+            self._send_velocity()
+            self._publish_status()
+            if self.sm.state == FAULT:
+                self._publish_diagnostics()
+
+    # ---- periodic --------------------------------------------------------------------------
+    def _on_tick(self):
+        self._after(lambda now: self.sm.tick(now, self.odometry.height_m))
+        if self.sm.inspection_requested:
+            self.sm.inspection_requested = False
+            self._start_inspection()
+        self._send_velocity()
+
+    def _send_velocity(self):
+        t = Twist()
+        t.linear.x = float(self.sm.velocity())
+        self.pub_cmd.publish(t)
+
+    def _start_inspection(self):
+        if not self.sample_client.service_is_ready():
+            self._after(lambda now: self.sm.inspection_done(False, 'environmental_inspection not available', now))
+            return
+        future = self.sample_client.call_async(Trigger.Request())
+
+        def done(f):
+            try:
+                res = f.result()
+                ok, message = bool(res.success), res.message
+            except Exception as e:  # noqa: BLE001 - any failure of the call ends the inspection
+                ok, message = False, str(e)
+            self._after(lambda now: self.sm.inspection_done(ok, 'sample taken' if ok else message, now))
+        future.add_done_callback(done)
+
+    def status_dict(self) -> dict:
+        s = self.sm.snapshot()
+        legs = {}
+        for leg, k in LEGS.items():
+            claw = self.joints.get(f'claw{k}')
+            legs[leg] = {'hip': self.joints.get(f'j{k}1'), 'elevation': self.joints.get(f'j{k}2'),
+                         'knee': self.joints.get(f'j{k}3'), 'claw': claw,
+                         'gripping': None if claw is None else claw <= self.odometry.claw_closed_max_rad}
+        s.update(stamp=seconds(self), joints=self.joints, legs=legs, odometry=self.odometry.snapshot(),
+                 last_inspection=self.last_inspection, inspections=self.inspections)
+        return s
+
+    def _publish_status(self):
+        self.pub_status.publish(String(data=json.dumps(protocol.sanitize(self.status_dict()), allow_nan=False)))
+
+    def _publish_diagnostics(self):
+        sm = self.sm
+        level = 2 if sm.state == FAULT else 1 if (sm.battery == 'low' or (
+            sm.state == HOLDING and sm.reason.startswith('general_control'))) else 0
+        values = {'state': sm.state, 'height_m': f'{sm.height:.4f}', 'target_height_m': sm.target_height,
+                  'battery_voltage': sm.battery_voltage, 'battery': sm.battery, 'velocity_mps': sm.velocity(),
+                  'faults': '; '.join(sm.faults.values()) or 'none'}
+        self.pub_diag.publish(array(self, [status('mission_control: mission', level, f'{sm.state}: {sm.reason}',
+                                                  values)]))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = MissionControl()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

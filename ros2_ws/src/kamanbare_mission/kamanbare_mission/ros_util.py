@@ -1,0 +1,52 @@
+"""Small rclpy helpers shared by the three nodes: ranged parameters and REP 107 diagnostics."""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+LEVELS = {0: b'\x00', 1: b'\x01', 2: b'\x02', 3: b'\x03'}
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def declare(node, name: str, default, description: str, lo=None, hi=None, step=0):
+    """Declare a read-only parameter whose type is the default's; numbers get an enforced [lo, hi] range.
+
+    Read-only because the nodes read their parameters once at start: a later change would be
+    silently ignored, so rclpy refuses it instead.
+    """
+    d = ParameterDescriptor(description=description, read_only=True)
+    if isinstance(default, float) and lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))]
+    elif isinstance(default, int) and not isinstance(default, bool) and lo is not None:
+        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=int(step))]
+    return node.declare_parameter(name, default, d).value
+
+
+def status(name: str, level: int, message: str, values: dict, hardware_id: str = 'kamanbare') -> DiagnosticStatus:
+    s = DiagnosticStatus()
+    s.level = LEVELS[level]
+    s.name = name
+    s.message = message[:500]
+    s.hardware_id = hardware_id
+    s.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+    return s
+
+
+def array(node, statuses) -> DiagnosticArray:
+    a = DiagnosticArray()
+    a.header.stamp = node.get_clock().now().to_msg()
+    a.status = list(statuses)
+    return a
+
+
+def level_of(s: DiagnosticStatus) -> int:
+    lv = s.level
+    if isinstance(lv, (bytes, bytearray)):
+        return lv[0] if lv else 0
+    return int(lv)
+
+
+def seconds(node) -> float:
+    return node.get_clock().now().nanoseconds * 1e-9

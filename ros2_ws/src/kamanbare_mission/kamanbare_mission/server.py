@@ -1,0 +1,325 @@
+"""The Communication server: asyncio TCP, newline-delimited JSON, without ROS.
+
+:class:`CommServer` owns the sockets, the authentication, the limits and the streams; the node
+(:mod:`kamanbare_mission.communication_node`) gives it two callables — ``send_to_mission(line)``
+and ``mission_available()`` — and feeds it Mission Control's replies, status and inspection records
+(``on_reply``, ``on_status``, ``on_inspection``, to be called in the server's event loop).
+PROTOCOL.md is the contract; this module is its server side.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+from dataclasses import dataclass
+import hmac
+import itertools
+import json
+import logging
+import os
+import socket
+
+from . import protocol as p
+
+PROTOCOL_VERSION = 1
+
+
+@dataclass
+class ServerConfig:
+    host: str = '127.0.0.1'
+    port: int = 7800
+    max_clients: int = 8
+    max_auth_failures: int = 3
+    auth_timeout_s: float = 10.0
+    idle_timeout_s: float = 60.0
+    mission_timeout_s: float = 2.0
+    write_timeout_s: float = 5.0
+    max_buffer_bytes: int = 1 << 20
+    max_inflight: int = 64
+    inspections_kept: int = 1000
+
+
+class _Close(Exception):
+    """End this connection (after its last reply was written)."""
+
+
+class Client:
+    def __init__(self, server: CommServer, reader, writer):
+        self.server, self.reader, self.writer = server, reader, writer
+        peer = writer.get_extra_info('peername')
+        self.peer = f'{peer[0]}:{peer[1]}' if isinstance(peer, tuple) else str(peer)
+        self.authed = False
+        self.failures = 0
+        self.streams: set = set()
+        self.inflight = asyncio.Semaphore(server.config.max_inflight)
+        self.tasks: set = set()
+        self.dropped = 0
+        self.closed = False
+
+    async def send(self, line: bytes):
+        """Write a reply; wait for the socket only when the client is not reading (buffer above the limit)."""
+        if self.closed:
+            return
+        self.writer.write(line)
+        if self.writer.transport.get_write_buffer_size() > self.server.config.max_buffer_bytes:
+            try:
+                await asyncio.wait_for(self.writer.drain(), self.server.config.write_timeout_s)
+            except (asyncio.TimeoutError, ConnectionError):
+                self.server.log.warning(f'{self.peer}: not reading its replies, closed')
+                self.close()
+
+    def push(self, line: bytes):
+        """Write a stream line; dropped (and counted) while the client is not keeping up."""
+        if self.closed:
+            return
+        size = self.writer.transport.get_write_buffer_size()
+        if size > self.server.config.max_buffer_bytes:
+            self.dropped += 1
+            if size > 4 * self.server.config.max_buffer_bytes:
+                self.server.log.warning(f'{self.peer}: stream backlog over {size} bytes, closed')
+                self.close()
+            return
+        self.writer.write(line)
+
+    def close(self):
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+
+
+class CommServer:
+    def __init__(self, config: ServerConfig, token: str, send_to_mission, mission_available, log=None):
+        if not token or len(token) < 8:
+            raise ValueError('the shared token must have at least 8 characters')
+        self.config = config
+        self._token = token.encode()
+        self.send_to_mission = send_to_mission
+        self.mission_available = mission_available
+        self.log = log or logging.getLogger('communication')
+        self.clients: set[Client] = set()
+        self.pending: dict[str, asyncio.Future] = {}
+        self.status: dict | None = None
+        self.inspections = collections.deque(maxlen=config.inspections_kept)
+        self._prefix = f'comm-{os.getpid()}-{id(self) & 0xffff:x}-'
+        self._ids = itertools.count(1)
+        self.server = None
+        self.port = None
+        self.stats = collections.Counter()
+
+    async def start(self):
+        self.server = await asyncio.start_server(self._handle, self.config.host, self.config.port,
+                                                 limit=p.MAX_LINE_BYTES + 1, reuse_address=True)
+        self.port = self.server.sockets[0].getsockname()[1]
+        return self.port
+
+    async def close(self):
+        if self.server is not None:
+            self.server.close()
+        for c in list(self.clients):
+            c.close()
+        if self.server is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.server.wait_closed(), 2.0)
+
+    # ---- data from Mission Control (call in the loop) ----------------------------------------
+    def on_reply(self, text: str):
+        try:
+            obj = json.loads(text)
+            fut = self.pending.get(obj.get('id')) if isinstance(obj, dict) else None
+        except (ValueError, TypeError, RecursionError):
+            return
+        if fut is not None and not fut.done():
+            fut.set_result(obj)
+
+    def on_status(self, text: str):
+        obj = self._parse_record(text)
+        if obj is not None:
+            self.status = obj
+            self._push('telemetry', obj)
+
+    def on_inspection(self, text: str):
+        obj = self._parse_record(text)
+        if obj is not None:
+            self.inspections.append(obj)
+            self._push('inspection', obj)
+
+    @staticmethod
+    def _parse_record(text):
+        try:
+            obj = json.loads(text)
+        except (ValueError, RecursionError):
+            return None
+        return obj if isinstance(obj, dict) else None
+
+    def _push(self, stream, obj):
+        targets = [c for c in self.clients if stream in c.streams]
+        if targets:
+            line = p.encode_push(stream, obj)
+            for c in targets:
+                c.push(line)
+
+    # ---- connections ---------------------------------------------------------------------------
+    async def _handle(self, reader, writer):
+        sock = writer.get_extra_info('socket')
+        if sock is not None:
+            with contextlib.suppress(OSError, AttributeError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_KEEPIDLE, 10)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_KEEPINTVL, 5)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_KEEPCNT, 3)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        c = Client(self, reader, writer)
+        if len(self.clients) >= self.config.max_clients:
+            self.stats['refused_full'] += 1
+            self.log.warning(f'{c.peer}: refused, already {len(self.clients)} clients')
+            writer.write(p.encode_error(None, p.TOO_MANY_CLIENTS, f'at most {self.config.max_clients} clients'))
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(writer.drain(), 1.0)
+            c.close()
+            return
+        self.clients.add(c)
+        self.stats['connections'] += 1
+        self.log.info(f'{c.peer}: connected ({len(self.clients)} clients)')
+        try:
+            await self._serve(c)
+        except _Close:
+            pass
+        except (ConnectionError, OSError, asyncio.IncompleteReadError):
+            pass
+        except Exception as e:  # noqa: BLE001 - one connection's bug must never end the server
+            self.log.error(f'{c.peer}: internal error {type(e).__name__}: {e}')
+            with contextlib.suppress(Exception):
+                writer.write(p.encode_error(None, p.INTERNAL, 'internal error; connection closed'))
+        finally:
+            self.clients.discard(c)
+            for t in list(c.tasks):
+                t.cancel()
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(writer.drain(), 0.5)
+            c.close()
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(writer.wait_closed(), 1.0)
+            self.log.info(f'{c.peer}: disconnected')
+
+    async def _serve(self, c: Client):
+        cfg = self.config
+        while not c.closed:
+            timeout = cfg.idle_timeout_s if c.authed else cfg.auth_timeout_s
+            try:
+                line = await asyncio.wait_for(c.reader.readuntil(b'\n'), timeout)
+            except asyncio.TimeoutError:
+                if c.authed:
+                    await c.send(p.encode_error(None, p.IDLE_TIMEOUT,
+                                                f'no request for {timeout:g} s (send ping); closing'))
+                else:
+                    await c.send(p.encode_error(None, p.UNAUTHENTICATED,
+                                                f'no auth request within {timeout:g} s; closing'))
+                return
+            except asyncio.LimitOverrunError:
+                self.stats['too_long'] += 1
+                await c.send(p.encode_error(None, p.LINE_TOO_LONG,
+                                            f'request line longer than {p.MAX_LINE_BYTES} bytes; closing'))
+                return
+            except asyncio.IncompleteReadError:
+                return                              # end of stream (a partial last line is ignored)
+            line = line[:-1]
+            if line.endswith(b'\r'):
+                line = line[:-1]
+            if not line.strip():
+                continue
+            self.stats['requests'] += 1
+            await self._dispatch(c, line)
+
+    async def _auth_failed(self, c: Client, rid, code: str, message: str):
+        c.failures += 1
+        self.stats['auth_failures'] += 1
+        left = self.config.max_auth_failures - c.failures
+        self.log.warning(f'{c.peer}: authentication failure {c.failures} ({code})')
+        suffix = f'; {left} attempt(s) left' if left > 0 else '; closing'
+        await c.send(p.encode_error(rid, code, message + suffix))
+        if left <= 0:
+            raise _Close()
+
+    async def _dispatch(self, c: Client, line: bytes):
+        try:
+            req = p.parse_request(line)
+        except p.ProtocolError as e:
+            self.stats['bad_requests'] += 1
+            if not c.authed:
+                await self._auth_failed(c, e.id, e.code, e.message)
+            else:
+                await c.send(p.encode_error(e.id, e.code, e.message))
+            return
+        if not c.authed:
+            if req.command != 'auth':
+                await self._auth_failed(c, req.id, p.UNAUTHENTICATED,
+                                        'authenticate first: {"id": ..., "command": "auth", "args": {"token": ...}}')
+            elif not hmac.compare_digest(self._token, req.args['token'].encode('utf-8', 'surrogatepass')):
+                await self._auth_failed(c, req.id, p.UNAUTHORIZED, 'wrong token')
+            else:
+                c.authed = True
+                self.log.info(f'{c.peer}: authenticated')
+                await c.send(p.encode_result(req.id, {'authenticated': True, 'protocol': PROTOCOL_VERSION,
+                                                      'commands': sorted(p.COMMANDS)}))
+            return
+        if p.COMMANDS[req.command].target == 'mission':
+            await c.inflight.acquire()             # back-pressure: stop reading while too many are pending
+            task = asyncio.ensure_future(self._mission(c, req))
+            c.tasks.add(task)
+            task.add_done_callback(c.tasks.discard)
+            return
+        await c.send(self._local(c, req))
+
+    def _local(self, c: Client, req: p.Request) -> bytes:
+        cmd, args = req.command, req.args
+        if cmd == 'auth':
+            return p.encode_result(req.id, {'authenticated': True, 'protocol': PROTOCOL_VERSION})
+        if cmd == 'ping':
+            return p.encode_result(req.id, {'pong': True, 'mission_control': bool(self.mission_available())})
+        if cmd == 'status':
+            if self.status is None:
+                return p.encode_error(req.id, p.UNAVAILABLE, 'no status from Mission Control yet')
+            return p.encode_result(req.id, self.status)
+        if cmd == 'inspections':
+            return p.encode_result(req.id, {'samples': list(self.inspections)[-args['last']:]})
+        if cmd == 'subscribe':
+            c.streams.update(args['streams'])
+            line = p.encode_result(req.id, {'streams': sorted(c.streams)})
+            if 'telemetry' in args['streams'] and self.status is not None:
+                c.writer.write(line)
+                line = p.encode_push('telemetry', self.status)
+            return line
+        if cmd == 'unsubscribe':
+            c.streams.difference_update(args['streams'])
+            return p.encode_result(req.id, {'streams': sorted(c.streams)})
+        raise AssertionError(cmd)
+
+    async def _mission(self, c: Client, req: p.Request):
+        iid = None
+        try:
+            if not self.mission_available():
+                await c.send(p.encode_error(req.id, p.UNAVAILABLE, 'Mission Control is not connected'))
+                return
+            iid = f'{self._prefix}{next(self._ids)}'
+            fut = asyncio.get_running_loop().create_future()
+            self.pending[iid] = fut
+            self.send_to_mission(p.encode_request(iid, req.command, req.args))
+            try:
+                reply = await asyncio.wait_for(fut, self.config.mission_timeout_s)
+            except asyncio.TimeoutError:
+                self.stats['mission_timeouts'] += 1
+                limit = self.config.mission_timeout_s
+                await c.send(p.encode_error(req.id, p.TIMEOUT, f'no reply from Mission Control within {limit:g} s'))
+                return
+            if isinstance(reply.get('result'), dict):
+                await c.send(p.encode_result(req.id, reply['result']))
+            else:
+                err = reply.get('error') if isinstance(reply.get('error'), dict) else {}
+                code = err.get('code') if isinstance(err.get('code'), str) else p.INTERNAL
+                message = err.get('message') if isinstance(err.get('message'), str) else 'malformed reply'
+                await c.send(p.encode_error(req.id, code, message[:1000]))
+        finally:
+            if iid is not None:
+                self.pending.pop(iid, None)
+            c.inflight.release()
