@@ -748,7 +748,8 @@ def _rewrite(fs: FileScan, path: str):
     comp = {'': CompressionType.NONE, 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}.get(
         fs.compression, CompressionType.ZSTD)
     tmp = path + '.reindex.tmp'
-    with open(tmp, 'wb') as out:
+    out = open(tmp, 'wb')
+    if True:
         w = Writer(out, compression=comp)
         w.start(profile=fs.profile or PROFILE, library='kamanbare-bag reindex')
         sids = {}

@@ -1,0 +1,347 @@
+"""ROS-free tests of the bag encoding, checked with readers the project did not write (rosbags, mcap,
+mcap_ros2), plus the command line on bad input."""
+
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+import yaml
+
+from kamanbare_bringup import bagformat as bf
+
+HERE = pathlib.Path(__file__).resolve().parent
+TS = get_typestore(Stores.ROS2_JAZZY)
+JS = 'sensor_msgs/msg/JointState'
+STRING = 'std_msgs/msg/String'
+DEFS = bf.MsgDefinitions()
+
+
+def js_bytes(i, positions=None):
+    c = TS.types
+    m = c[JS](header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=i, nanosec=i),
+                                             frame_id='base_link'),
+              name=['a', 'b'], position=np.array(positions if positions is not None else [float(i), 2.0]),
+              velocity=np.array([], dtype=float), effort=np.array([], dtype=float))
+    return bytes(TS.serialize_cdr(m, JS))
+
+
+def str_bytes(s):
+    return bytes(TS.serialize_cdr(TS.types[STRING](data=s), STRING))
+
+
+def make_bag(path, n=100, compression='none', **kw):
+    w = bf.BagWriter(str(path), compression=compression, **kw)
+    a = w.add_topic('/js', JS, DEFS.full_text(JS), [bf.qos_profile(depth=5)], 'RIHS01_' + 'a' * 64)
+    b = w.add_topic('/status', STRING, DEFS.full_text(STRING),
+                    [bf.qos_profile(depth=1, durability='transient_local')], 'RIHS01_' + 'b' * 64)
+    for i in range(n):
+        w.write(a, js_bytes(i), 1_000_000_000 + i * 10_000_000, 999_000_000 + i * 10_000_000)
+        if i % 10 == 0:
+            w.write(b, str_bytes(f's{i}'), 1_000_000_000 + i * 10_000_000 + 1)
+    w.close()
+    return w
+
+
+def read_rosbags(path):
+    out = []
+    with Reader(str(path)) as r:
+        for conn, t, raw in r.messages():
+            out.append((conn.topic, t, TS.deserialize_cdr(raw, conn.msgtype)))
+    return out
+
+
+def read_mcap_ros2(path):
+    out = []
+    for f in bf.mcap_files(str(path)):
+        with open(f, 'rb') as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
+                out.append((channel.topic, message.log_time, message.publish_time, decoded, channel, schema))
+    return out
+
+
+# --- schema text ---------------------------------------------------------------------------------
+
+def test_schema_text_is_rosbag2_concatenation():
+    text = DEFS.full_text(JS)
+    share = pathlib.Path(DEFS.search_dirs[-1])
+    parts = text.split('\n' + '=' * 80 + '\n')
+    assert parts[0] == DEFS.text(JS)
+    assert [p.split('\n', 1)[0] for p in parts[1:]] == ['MSG: std_msgs/Header', 'MSG: builtin_interfaces/Time']
+    for p in parts[1:]:
+        head, body = p.split('\n', 1)
+        pkg, name = head[5:].split('/')
+        files = [pathlib.Path(d) / pkg / 'msg' / f'{name}.msg' for d in DEFS.search_dirs]
+        assert body == next(f for f in files if f.exists()).read_text()
+    assert share.is_dir()
+
+
+def test_schema_text_nested_types_sorted_and_once():
+    text = DEFS.full_text('nav_msgs/msg/Odometry')
+    heads = [line for line in text.split('\n') if line.startswith('MSG: ')]
+    assert len(heads) == len(set(heads))
+    # depth first with sorted dependencies, each written once
+    assert heads[:3] == ['MSG: geometry_msgs/PoseWithCovariance', 'MSG: geometry_msgs/Pose',
+                         'MSG: geometry_msgs/Point']
+    assert 'MSG: std_msgs/Header' in heads and 'MSG: geometry_msgs/Vector3' in heads
+    # an independent parser understands every part
+    types = get_types_from_msg(text, 'nav_msgs/msg/Odometry')
+    assert 'geometry_msgs/msg/TwistWithCovariance' in types and 'builtin_interfaces/msg/Time' in types
+
+
+def test_unknown_definition_is_a_clear_error():
+    with pytest.raises(bf.BagError, match='no .msg definition of nosuch_msgs/msg/Thing'):
+        DEFS.full_text('nosuch_msgs/msg/Thing')
+    with pytest.raises(bf.BagError, match='not of the form'):
+        DEFS.full_text('bad name')
+
+
+# --- QoS ------------------------------------------------------------------------------------------
+
+def test_qos_yaml_roundtrip_and_infinite_durations():
+    q = [bf.qos_profile(depth=7, reliability='best_effort', deadline_ns=1_500_000_000), bf.qos_profile()]
+    text = bf.qos_to_yaml(q)
+    back = bf.qos_from_yaml(text)
+    assert back == q
+    assert back[0]['deadline'] == {'sec': 1, 'nsec': 500_000_000}
+    assert back[1]['lifespan'] == {'sec': 9223372036, 'nsec': 854775807}
+    assert list(back[0]) == ['history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan', 'liveliness',
+                             'liveliness_lease_duration', 'avoid_ros_namespace_conventions']
+
+
+def test_qos_choice_like_ros2_topic_echo():
+    rel, be = bf.qos_profile(), bf.qos_profile(reliability='best_effort')
+    latched = bf.qos_profile(durability='transient_local')
+    assert bf.adapt_request_to_offers([rel, rel], 50)['reliability'] == 'reliable'
+    assert bf.adapt_request_to_offers([rel, be], 50)['reliability'] == 'best_effort'
+    assert bf.adapt_request_to_offers([latched], 50)['durability'] == 'transient_local'
+    assert bf.adapt_request_to_offers([latched, rel], 50)['durability'] == 'volatile'
+    assert bf.adapt_request_to_offers([], 50)['reliability'] == 'best_effort'
+    assert bf.adapt_offer_to_recorded([latched], 10)['durability'] == 'transient_local'
+    assert bf.adapt_offer_to_recorded([be], 10)['reliability'] == 'best_effort'
+    assert bf.adapt_offer_to_recorded([bf.qos_profile(depth=300)], 10)['depth'] == 300
+
+
+# --- writing and reading with other readers -----------------------------------------------------
+
+def test_bag_is_read_by_rosbags_and_mcap_ros2(tmp_path):
+    bag = tmp_path / 'run1'
+    make_bag(bag, n=200, compression='zstd')
+    assert sorted(os.listdir(bag)) == ['metadata.yaml', 'run1_0.mcap']
+    got = read_rosbags(bag)
+    js = [m for topic, _, m in got if topic == '/js']
+    assert [m.position[0] for m in js] == list(range(200))
+    assert [m.header.stamp.sec for m in js] == list(range(200))
+    assert [m.data for topic, _, m in got if topic == '/status'] == [f's{i}' for i in range(0, 200, 10)]
+    dec = read_mcap_ros2(bag)
+    assert len(dec) == 220
+    js2 = [d for d in dec if d[0] == '/js']
+    assert [d[3].position[0] for d in js2] == list(range(200))
+    assert all(d[2] == d[1] - 1_000_000 for d in js2)  # publish time = source timestamp as given
+    channel, schema = js2[0][4], js2[0][5]
+    assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg' and schema.name == JS
+    assert bf.qos_from_yaml(channel.metadata['offered_qos_profiles'])[0]['depth'] == 5
+    assert channel.metadata['topic_type_hash'] == 'RIHS01_' + 'a' * 64
+    with open(bag / 'run1_0.mcap', 'rb') as fh:
+        reader = make_reader(fh)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 220
+        assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        rb = yaml.safe_load(meta['rosbag2']['serialized_metadata'])['rosbag2_bagfile_information']
+        assert rb['message_count'] == 220 and rb['version'] == 9
+
+
+def test_metadata_yaml_has_every_v9_field(tmp_path):
+    make_bag(tmp_path / 'b', n=30)
+    info = yaml.safe_load((tmp_path / 'b' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    for key in ('version', 'storage_identifier', 'duration', 'starting_time', 'message_count',
+                'topics_with_message_count', 'compression_format', 'compression_mode', 'relative_file_paths',
+                'files', 'custom_data', 'ros_distro'):
+        assert key in info, key
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap' and info['message_count'] == 33
+    assert info['starting_time']['nanoseconds_since_epoch'] == 1_000_000_000
+    assert info['duration']['nanoseconds'] == 29 * 10_000_000
+    tm = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert tm['/js']['message_count'] == 30 and tm['/status']['message_count'] == 3
+    md = tm['/status']['topic_metadata']
+    assert md['serialization_format'] == 'cdr' and md['offered_qos_profiles'][0]['durability'] == 'transient_local'
+    assert md['type_description_hash'] == 'RIHS01_' + 'b' * 64
+    assert info['files'][0]['message_count'] == 33 and info['files'][0]['path'] == 'b_0.mcap'
+
+
+def test_split_by_size_and_duration(tmp_path):
+    make_bag(tmp_path / 'size', n=400, max_bag_size=8000, chunk_size=2000)
+    names = [os.path.basename(f) for f in bf.mcap_files(str(tmp_path / 'size'))]
+    assert len(names) >= 3 and names == [f'size_{i}.mcap' for i in range(len(names))]
+    assert [m.position[0] for t, _, m in read_rosbags(tmp_path / 'size') if t == '/js'] == list(range(400))
+    make_bag(tmp_path / 'dur', n=100, max_bag_duration_ns=250_000_000)  # 1 s of messages -> 4 files
+    info = bf.read_metadata(str(tmp_path / 'dur'))
+    assert info['relative_file_paths'] == [f'dur_{i}.mcap' for i in range(4)]
+    assert [f['message_count'] for f in info['files']] == [28, 27, 28, 27]
+    assert len(read_mcap_ros2(tmp_path / 'dur')) == 110
+
+
+@settings(max_examples=12, deadline=None, database=None)
+@given(st.lists(st.tuples(st.sampled_from(['/a', '/b', '/c']), st.integers(0, 10**6),
+                          st.lists(st.floats(allow_nan=False, width=64), max_size=20)), min_size=1, max_size=60),
+       st.sampled_from(['none', 'zstd']), st.integers(300, 5000))
+def test_roundtrip_any_messages(tmp_path_factory, msgs, compression, chunk_size):
+    bag = tmp_path_factory.mktemp('h') / 'bag'
+    w = bf.BagWriter(str(bag), compression=compression, chunk_size=chunk_size)
+    tids = {}
+    for k, (topic, t, pos) in enumerate(msgs):
+        if topic not in tids:
+            tids[topic] = w.add_topic(topic, JS, DEFS.full_text(JS), [bf.qos_profile()])
+        w.write(tids[topic], js_bytes(k, pos), t, t)
+        if k % 7 == 3:
+            w.flush()
+    w.close()
+    expect = sorted(((t, k, topic, pos) for k, (topic, t, pos) in enumerate(msgs)))
+    ours = list(bf.BagReader(str(bag)).messages())
+    assert [(m[2], m[0]) for m in ours] == [(t, topic) for t, _, topic, _ in expect]
+    assert [list(TS.deserialize_cdr(m[1], JS).position) for m in ours] == [pos for *_, pos in expect]
+    theirs = read_rosbags(bag)
+    assert sorted((t, m.header.stamp.sec) for _, t, m in theirs) == sorted((t, k) for t, k, _, _ in expect)
+
+
+def test_reader_orders_by_log_time_across_chunks_and_files(tmp_path):
+    w = bf.BagWriter(str(tmp_path / 'o'), chunk_size=200)
+    a = w.add_topic('/a', STRING, DEFS.full_text(STRING), [])
+    times = [50, 10, 40, 20, 30, 70, 60, 15]
+    for t in times:
+        w.write(a, str_bytes(str(t)), t)
+    w.close()
+    got = [(t, TS.deserialize_cdr(d, STRING).data) for _, d, t, _ in bf.BagReader(str(tmp_path / 'o')).messages()]
+    assert got == [(t, str(t)) for t in sorted(times)]
+    got = [t for _, _, t, _ in bf.BagReader(str(tmp_path / 'o')).messages(start_ns=35)]
+    assert got == [40, 50, 60, 70]
+
+
+# --- crash safety, reindex, bad input -------------------------------------------------------------
+
+def test_flush_survives_a_crash_and_reindex_rebuilds(tmp_path):
+    bag = tmp_path / 'crash'
+    w = bf.BagWriter(str(bag), compression='zstd')
+    a = w.add_topic('/js', JS, DEFS.full_text(JS), [bf.qos_profile()])
+    for i in range(150):
+        w.write(a, js_bytes(i), 1000 + i)
+    w.flush()
+    for i in range(150, 160):  # not flushed: lost in a crash
+        w.write(a, js_bytes(i), 1000 + i)
+    # a kill -9 now: the OS has exactly what was written so far
+    crashed = tmp_path / 'copy'
+    shutil.copytree(bag, crashed)
+    w.close()
+    with pytest.raises(bf.BagError, match='truncated') as e:
+        bf.BagReader(str(crashed))
+    assert str(crashed / 'crash_0.mcap') in str(e.value) and 'byte offset' in str(e.value) and 'reindex' in str(e.value)
+    os.remove(crashed / 'metadata.yaml')
+    meta = bf.reindex(str(crashed), log=lambda m: None)['rosbag2_bagfile_information']
+    assert meta['message_count'] == 150 and meta['relative_file_paths'] == ['crash_0.mcap']
+    assert [m.position[0] for _, _, m in read_rosbags(crashed)] == list(range(150))
+    assert len(read_mcap_ros2(crashed)) == 150
+    with open(crashed / 'crash_0.mcap', 'rb') as fh:
+        assert make_reader(fh).get_summary().statistics.message_count == 150
+    # reindexing an intact bag changes nothing in its files
+    before = (bag / 'crash_0.mcap').read_bytes()
+    assert bf.reindex(str(bag), log=lambda m: None)['rosbag2_bagfile_information']['message_count'] == 160
+    assert (bag / 'crash_0.mcap').read_bytes() == before
+
+
+def _chunk_offset(path):
+    with open(path, 'rb') as fh:
+        return make_reader(fh).get_summary().chunk_indexes[0].chunk_start_offset
+
+
+def test_corrupt_chunk_names_file_and_offset(tmp_path):
+    bag = tmp_path / 'bad'
+    make_bag(bag, n=50)
+    f = bag / 'bad_0.mcap'
+    off = _chunk_offset(f)
+    data = bytearray(f.read_bytes())
+    data[off + 200] ^= 0xFF
+    f.write_bytes(bytes(data))
+    with pytest.raises(bf.BagError) as e:
+        bf.BagReader(str(bag))
+    assert str(f) in str(e.value) and f'byte offset {off}' in str(e.value) and 'CRC' in str(e.value)
+    with pytest.raises(bf.BagError, match='corrupt'):
+        bf.reindex(str(bag), log=lambda m: None)
+
+
+def test_not_mcap_and_missing_files(tmp_path):
+    with pytest.raises(bf.BagError, match='no such bag directory'):
+        bf.BagReader(str(tmp_path / 'nothere'))
+    bag = tmp_path / 'b'
+    make_bag(bag, n=5)
+    (bag / 'b_0.mcap').write_bytes(b'hello, this is not an mcap file')
+    with pytest.raises(bf.BagError, match=r'b_0.mcap at byte offset 0: corrupt: not an MCAP file'):
+        bf.BagReader(str(bag))
+    (bag / 'b_0.mcap').unlink()
+    with pytest.raises(bf.BagError, match='b_0.mcap: file listed in metadata.yaml is missing'):
+        bf.BagReader(str(bag))
+    (bag / 'metadata.yaml').unlink()
+    with pytest.raises(bf.BagError, match='metadata.yaml is missing'):
+        bf.BagReader(str(bag))
+    with pytest.raises(bf.BagError, match='already exists'):
+        bf.BagWriter(str(bag))
+
+
+def test_info_like_ros2_bag_info(tmp_path):
+    make_bag(tmp_path / 'i', n=20)
+    text = bf.format_info(str(tmp_path / 'i'))
+    assert 'Files:             i_0.mcap' in text
+    assert 'Messages:          22' in text
+    assert 'Duration:          0.190000000s' in text
+    assert 'Topic: /js | Type: sensor_msgs/msg/JointState | Count: 20 | Serialization Format: cdr' in text
+
+
+# --- command line on bad input: one error line, exit 2, no traceback -------------------------------
+
+def _cli(*args):
+    if str(HERE.parents[3]) not in sys.path:
+        sys.path.insert(0, str(HERE.parents[3]))
+    from conftest import child_env, executable
+    return subprocess.run(executable('kamanbare_bringup', 'bag') + list(args), capture_output=True, text=True,
+                          env=child_env(), timeout=60)
+
+
+def test_cli_errors_name_the_file(tmp_path):
+    r = _cli('play', str(tmp_path / 'missing'))
+    assert r.returncode == 2 and 'no such bag directory' in r.stderr and str(tmp_path / 'missing') in r.stderr
+    assert 'Traceback' not in r.stderr + r.stdout
+    bag = tmp_path / 'trunc'
+    make_bag(bag, n=300)
+    f = bag / 'trunc_0.mcap'
+    f.write_bytes(f.read_bytes()[:9000])
+    r = _cli('play', str(bag))
+    assert r.returncode == 2 and str(f) in r.stderr and 'truncated' in r.stderr and 'byte offset' in r.stderr
+    assert 'Traceback' not in r.stderr + r.stdout and 'Playing' not in r.stdout
+    r = _cli('reindex', str(bag))
+    assert r.returncode == 0, r.stderr
+    r = _cli('info', str(bag))
+    assert r.returncode == 0 and 'Messages:' in r.stdout
+
+
+def test_cli_unknown_message_type(tmp_path):
+    bag = tmp_path / 'u'
+    w = bf.BagWriter(str(bag))
+    t = w.add_topic('/weird', 'nosuch_msgs/msg/Thing', None, [bf.qos_profile()])
+    w.write(t, b'\x00\x01\x00\x00', 1)
+    w.close()
+    r = _cli('play', str(bag))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert 'u_0.mcap' in r.stderr and '/weird' in r.stderr and 'nosuch_msgs/msg/Thing' in r.stderr
+    assert 'Traceback' not in r.stderr + r.stdout and 'Playing' not in r.stdout
+
