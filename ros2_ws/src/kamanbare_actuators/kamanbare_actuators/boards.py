@@ -1,0 +1,234 @@
+"""The four per-leg motor boards (MSP430 + L298 on the real robot), ROS-free.
+
+Each of the 16 channels (``robot_names.CHANNELS``: j11, j12, j13, claw1, j21, ...) runs a position
+loop from its joint reference and its potentiometer reading to a PWM duty in [-1, 1]:
+
+    e = ref - pos
+    duty = kp * e + ki * integral(e) - kd * vel        (derivative on the measurement, no kick)
+
+* velocity ``vel`` is estimated from the potentiometer: the finite difference over the control
+  period, low-pass filtered with time constant ``vel_filter`` (the readings are noisy and quantised);
+* anti-windup: the integral only grows while the output is not saturated in the same direction,
+  and is clamped to ``|ki * integral| <= i_limit``;
+* micro switches: a channel whose switch at one end is closed is never driven further that way
+  (duty forced to 0 and the integral reset), and references are limited to the joint's course;
+* references: a reference outside the joint limits is clamped (reported); NaN/inf or an unknown
+  channel name is rejected (reported) and the channel keeps its previous reference.
+
+Safety: ``enabled = False`` gives zero PWM on every joint, while claws keep being driven to their
+state (a climbing robot must not let go). The watchdog: when references stop arriving for longer
+than ``watchdog_timeout``, every joint holds the posture it had when they stopped (its measured
+position at that moment) and claws that were closed stay closed; it clears when references return.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from kamanbare_general_control.robot_names import CHANNELS, LEGS
+
+N = len(CHANNELS)
+IS_CLAW = np.array([c.startswith('claw') for c in CHANNELS])
+KIND = tuple('claw' if c.startswith('claw') else ('hip', 'elevation', 'knee')[int(c[2]) - 1] for c in CHANNELS)
+KINDS = ('hip', 'elevation', 'knee', 'claw')
+INDEX = {c: i for i, c in enumerate(CHANNELS)}
+CLAW_CLOSED_BELOW = 0.1  # rad: a claw reference below this counts as "closed"
+
+
+@dataclass
+class Gains:
+    kp: float
+    ki: float
+    kd: float
+    i_limit: float = 0.3  # largest integral contribution to the duty
+
+    def validate(self, kind: str):
+        for k, v in self.__dict__.items():
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'{kind}.{k} must be a finite number >= 0, got {v}')
+
+
+def default_gains():
+    return {'hip': Gains(15.0, 8.0, 0.3), 'elevation': Gains(15.0, 8.0, 0.3), 'knee': Gains(15.0, 8.0, 0.3),
+            'claw': Gains(4.0, 0.0, 0.02, 0.0)}
+
+
+@dataclass
+class BoardParams:
+    gains: dict = field(default_factory=default_gains)
+    vel_filter: float = 0.01        # s, velocity low-pass time constant
+    watchdog_timeout: float = 0.25  # s of controller time without references
+    tracking_warn: float = 0.15     # rad, |error| above which a channel counts as not tracking
+    saturation_warn: float = 0.5    # fraction of recent ticks saturated above which a board warns
+
+
+class MotorBoards:
+    def __init__(self, lower, upper, params: BoardParams | None = None):
+        self.p = params or BoardParams()
+        for kind in KINDS:
+            self.p.gains[kind].validate(kind)
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        if self.lower.shape != (N,) or self.upper.shape != (N,) or np.any(self.lower >= self.upper):
+            raise ValueError('joint limits must be 16 pairs with lower < upper')
+        self._set_gain_arrays()
+        self.enabled = True
+        self.ref = np.full(N, np.nan)  # no reference yet: hold the first measured posture
+        self.integral = np.zeros(N)
+        self.vel = np.zeros(N)
+        self.pos = None
+        self.duty = np.zeros(N)
+        self.t = None
+        self.last_ref_time = None
+        self.watchdog = False
+        self.watchdog_trips = 0
+        self.hold = None
+        self.switch_hits = np.zeros(N, dtype=int)
+        self.rejected = 0
+        self.clamped = 0
+        self.last_problem = ''
+        self._sat = np.zeros(N)
+
+    def _set_gain_arrays(self):
+        g = self.p.gains
+        self.kp = np.array([g[k].kp for k in KIND])
+        self.ki = np.array([g[k].ki for k in KIND])
+        self.kd = np.array([g[k].kd for k in KIND])
+        self.i_limit = np.array([g[k].i_limit for k in KIND])
+
+    def set_gains(self, kind: str, gains: Gains):
+        if kind not in KINDS:
+            raise ValueError(f'unknown channel kind {kind!r}; one of {KINDS}')
+        gains.validate(kind)
+        self.p.gains[kind] = gains
+        self._set_gain_arrays()
+
+    # -- references -----------------------------------------------------------------------------
+    def set_references(self, names, positions, t: float):
+        """Take a reference frame (any subset of the channels). Returns a list of problems found."""
+        problems = []
+        names, positions = list(names), list(positions)
+        if len(names) != len(positions):
+            self.rejected += 1
+            self.last_problem = f'reference has {len(names)} names but {len(positions)} positions: ignored'
+            return [self.last_problem]
+        for name, value in zip(names, positions):
+            i = INDEX.get(name)
+            if i is None:
+                problems.append(f'unknown channel {name!r} rejected')
+                self.rejected += 1
+                continue
+            value = float(value)
+            if not math.isfinite(value):
+                problems.append(f'{name}: reference {value} rejected')
+                self.rejected += 1
+                continue
+            lo, hi = self.lower[i], self.upper[i]
+            if value < lo or value > hi:
+                problems.append(f'{name}: reference {value:.3f} outside [{lo:.3f}, {hi:.3f}] clamped')
+                self.clamped += 1
+                value = min(max(value, lo), hi)
+            self.ref[i] = value
+        if len(problems) < len(names):  # at least one channel accepted: the stream is alive
+            self.last_ref_time = t
+            if self.watchdog:
+                self.watchdog = False
+                self.hold = None
+        if problems:
+            self.last_problem = '; '.join(problems[:3])
+        return problems
+
+    # -- control --------------------------------------------------------------------------------
+    def update(self, t: float, pos, switches=None) -> np.ndarray:
+        """One control tick at controller time t [s] with potentiometer angles and switch states
+        (-1 lower end closed, +1 upper end closed, 0 open). Returns the 16 duties."""
+        pos = np.asarray(pos, float)
+        if pos.shape != (N,) or not np.all(np.isfinite(pos)):
+            raise ValueError('potentiometer frame must be 16 finite angles')
+        sw = np.zeros(N) if switches is None else np.asarray(switches, float)
+        dt = 0.0 if self.t is None else t - self.t
+        if self.pos is not None and dt > 0.0:
+            raw = (pos - self.pos) / dt
+            alpha = dt / (self.p.vel_filter + dt)
+            self.vel += alpha * (raw - self.vel)
+        self.pos = pos.copy()
+        self.t = t
+
+        ref = self.ref.copy()
+        missing = np.isnan(ref)
+        ref[missing] = pos[missing]  # until a reference arrives, hold where it is
+        if self.last_ref_time is None:
+            self.last_ref_time = t
+        if t - self.last_ref_time > self.p.watchdog_timeout:
+            if not self.watchdog:
+                self.watchdog = True
+                self.watchdog_trips += 1
+                hold = pos.copy()
+                closed = IS_CLAW & (self.ref < CLAW_CLOSED_BELOW)
+                hold[closed] = self.lower[closed]
+                self.hold = hold
+            ref = self.hold.copy()
+
+        err = ref - pos
+        if dt > 0.0:
+            out_unsat = self.kp * err + self.ki * self.integral - self.kd * self.vel
+            saturating = (np.abs(out_unsat) >= 1.0) & (np.sign(out_unsat) == np.sign(err))
+            self.integral += np.where(saturating, 0.0, err * dt)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                lim = np.where(self.ki > 0, self.i_limit / self.ki, 0.0)
+            self.integral = np.clip(self.integral, -lim, lim)
+        duty = self.kp * err + self.ki * self.integral - self.kd * self.vel
+        duty = np.clip(duty, -1.0, 1.0)
+
+        # never drive further into a closed end switch
+        into = ((sw > 0.5) & (duty > 0.0)) | ((sw < -0.5) & (duty < 0.0))
+        if np.any(into):
+            self.switch_hits += into & (self.duty != 0.0)
+            duty[into] = 0.0
+            self.integral[into] = 0.0
+        if not self.enabled:
+            duty[~IS_CLAW] = 0.0
+            self.integral[~IS_CLAW] = 0.0
+        self._sat = 0.98 * self._sat + 0.02 * (np.abs(duty) >= 0.999)
+        self.duty = duty
+        self.err = err
+        return duty
+
+    # -- status ---------------------------------------------------------------------------------
+    def board_status(self):
+        """Per board (leg): (level 0 OK / 1 WARN / 2 ERROR, message, values dict)."""
+        out = []
+        err = getattr(self, 'err', np.zeros(N))
+        for b in range(len(LEGS)):
+            sl = slice(4 * b, 4 * b + 4)
+            names = CHANNELS[sl]
+            e = np.abs(err[sl])
+            level, msgs = 0, []
+            if not self.enabled:
+                level, msgs = 1, ['disabled: zero PWM on the joints, claws hold']
+            if self.watchdog:
+                level = 2
+                msgs.append('watchdog: no joint references, holding posture')
+            bad = [n for n, x in zip(names, e) if x > self.p.tracking_warn]
+            if bad:
+                level = max(level, 1)
+                msgs.append('tracking error on ' + ', '.join(bad))
+            sat = [n for n, s in zip(names, self._sat[sl]) if s > self.p.saturation_warn]
+            if sat:
+                level = max(level, 1)
+                msgs.append('saturated: ' + ', '.join(sat))
+            values = {'enabled': str(self.enabled), 'watchdog': str(self.watchdog),
+                      'watchdog_trips': str(self.watchdog_trips),
+                      'rejected_references': str(self.rejected), 'clamped_references': str(self.clamped)}
+            for n, x, d, h, s in zip(names, err[sl], self.duty[sl], self.switch_hits[sl], self._sat[sl]):
+                values[f'{n}.tracking_error_rad'] = f'{x:+.4f}'
+                values[f'{n}.duty'] = f'{d:+.3f}'
+                values[f'{n}.switch_hits'] = str(int(h))
+                values[f'{n}.saturation'] = f'{s:.2f}'
+            if self.last_problem:
+                values['last_reference_problem'] = self.last_problem
+            out.append((level, '; '.join(msgs) or 'OK', values))
+        return out
