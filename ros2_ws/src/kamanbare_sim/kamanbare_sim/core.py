@@ -1,0 +1,325 @@
+"""The simulated robot hardware (ROS-free): PyBullet + motor, battery, sensor, claw and world models.
+
+``SimCore.step(duties)`` advances one control period (``control_dt``, several ``physics_dt``
+PyBullet steps) with one PWM duty per channel (``CHANNELS`` order), and ``SimCore`` then exposes
+what the motor boards and the other sensors see. The node (``sim_node.py``) is glue over this.
+
+How the DC motor reaches PyBullet: per control period each channel's torque-speed line
+``tau = tau0 - b*w`` (``motor.line``) is realised by PyBullet's implicit velocity motor, target
+velocity ``tau0 / b`` (the no-load speed), velocity gain ``kd = b * physics_dt / m_eff`` (capped at
+1) where ``m_eff = 1 / (M^-1)_ii`` is the joint's effective inertia from the mass matrix, and a
+force limit above any torque the motor can make. The solver then applies
+``m_eff * kd / dt * (w_target - w) = tau0 - b*w``, implicitly, so the stiff back-EMF braking of a
+light claw stays stable at 1 ms. Nothing runs in Python between the physics steps of a period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import pathlib
+
+import numpy as np
+import pybullet as pb
+
+from . import model, motor, worlds
+from .battery import Battery, BatteryParams
+from .claw import ClawGrip, ClawParams, GripState
+from .environment import EnvField, EnvParams
+from .sensors import MicroSwitches, Potentiometers
+
+try:
+    from kamanbare_general_control.robot_names import CHANNELS
+except ImportError:  # the naming is defined there; keep the ROS-free modules usable on their own
+    CHANNELS = tuple(n for leg in (1, 2, 3, 4) for n in (f'j{leg}1', f'j{leg}2', f'j{leg}3', f'claw{leg}'))
+
+GRAVITY = 9.81
+
+
+@dataclass
+class SimParams:
+    physics_dt: float = 0.001
+    control_dt: float = 0.005
+    solver_iterations: int = 20      # PyBullet's default is 50: see README (cost vs accuracy)
+    gui: bool = False
+    seed: int = 0
+    world: worlds.WorldParams = field(default_factory=worlds.WorldParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    battery_charge: float = 1.0
+    claw: ClawParams = field(default_factory=ClawParams)
+    env: EnvParams = field(default_factory=EnvParams)
+    pot_noise: float = 0.002
+    adc_bits: int = 12
+    switch_tolerance: float = 0.01
+    start_gripped: bool = True       # wall/tree: start with the claws closed on the bark
+    imu_gyro_noise: float = 0.002    # rad/s
+    imu_accel_noise: float = 0.02    # m/s^2
+
+
+def parse_command(names, efforts, channels=CHANNELS):
+    """Validate a PWM command. Returns (duty array in ``channels`` order, None) or (None, reason).
+
+    Every channel must appear exactly once, with one finite duty in [-1, 1] each; otherwise the
+    whole command is rejected (never partly applied).
+    """
+    names, efforts = list(names), list(efforts)
+    if len(names) != len(efforts):
+        return None, f'length mismatch: {len(names)} names, {len(efforts)} efforts'
+    index = {n: i for i, n in enumerate(channels)}
+    unknown = [n for n in names if n not in index]
+    if unknown:
+        return None, f'unknown channel name(s): {", ".join(map(str, unknown[:4]))}'
+    if len(set(names)) != len(names):
+        return None, 'duplicate channel names'
+    if len(names) != len(channels):
+        missing = [n for n in channels if n not in set(names)]
+        return None, f'missing channel(s): {", ".join(missing[:4])}'
+    duty = np.empty(len(channels))
+    for n, e in zip(names, efforts):
+        v = float(e)
+        if not math.isfinite(v):
+            return None, f'{n}: duty is {v}'
+        if abs(v) > 1.0:
+            return None, f'{n}: duty {v:.4g} outside [-1, 1]'
+        duty[index[n]] = v
+    return duty, None
+
+
+class SimCore:
+    def __init__(self, urdf_path, params: SimParams | None = None):
+        params = params if params is not None else SimParams()
+        self.p = params
+        ratio = params.control_dt / params.physics_dt
+        if params.physics_dt <= 0 or abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(f'control period {params.control_dt} s must be a whole multiple of the physics step '
+                             f'{params.physics_dt} s')
+        self.substeps = int(round(ratio))
+        path = pathlib.Path(urdf_path)
+        if not path.is_file():
+            raise FileNotFoundError(f'URDF not found: {path}')
+        worlds.validate(params.world)
+        self.client = pb.connect(pb.GUI if params.gui else pb.DIRECT)
+        c = self.client
+        pb.setGravity(0, 0, -GRAVITY, physicsClientId=c)
+        pb.setTimeStep(params.physics_dt, physicsClientId=c)
+        pb.setPhysicsEngineParameter(numSolverIterations=int(params.solver_iterations), physicsClientId=c)
+        self.world = worlds.build(c, params.world, model.standing_height())
+        self.robot = pb.loadURDF(str(path), self.world.base_pos, self.world.base_orn,
+                                 flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        n = pb.getNumJoints(self.robot, physicsClientId=c)
+        info = [pb.getJointInfo(self.robot, i, physicsClientId=c) for i in range(n)]
+        by_name = {i[1].decode(): i for i in info}
+        missing = [ch for ch in CHANNELS if ch not in by_name]
+        if missing:
+            raise ValueError(f'URDF {path} lacks joints {missing}')
+        self.joint_ids = [by_name[ch][0] for ch in CHANNELS]
+        self.lower = np.array([by_name[ch][8] for ch in CHANNELS])
+        self.upper = np.array([by_name[ch][9] for ch in CHANNELS])
+        self.is_claw = np.array([ch.startswith('claw') for ch in CHANNELS])
+        self.claw_idx = [i for i, ch in enumerate(CHANNELS) if ch.startswith('claw')]
+        # the canela link of each claw's leg carries the foot sphere: the claw's parent link
+        self.foot_link = [by_name[CHANNELS[i]][16] for i in self.claw_idx]
+        self.revolute = [i[0] for i in info if i[2] != pb.JOINT_FIXED]
+        self.dof_of = {j: k for k, j in enumerate(self.revolute)}
+        mp = [motor.CLAW_MOTOR if cl else motor.JOINT_MOTOR for cl in self.is_claw]
+        self.mparams = mp
+        self.b = np.array([motor.damping(m) for m in mp])
+        self.kt_n = np.array([m.kt * m.gear_ratio for m in mp])
+        self.res = np.array([m.resistance for m in mp])
+        self.tau_c = np.array([m.coulomb_friction for m in mp])
+        self.drive_k = np.array([m.gear_ratio * m.efficiency * m.kt / m.resistance for m in mp])
+        self.drop = np.array([m.hbridge_drop for m in mp])
+        self.force_limit = np.array([3.0 * motor.drive_torque(14.0, m) for m in mp])
+        for link in range(-1, n):
+            pb.changeDynamics(self.robot, link, lateralFriction=max(params.world.ground_friction,
+                                                                    params.world.bark_friction),
+                              physicsClientId=c)
+        rng = np.random.default_rng(params.seed)
+        self.rng = rng
+        self.pots = Potentiometers(len(CHANNELS), params.pot_noise, params.adc_bits, rng=rng)
+        self.switches = MicroSwitches(self.lower, self.upper, params.switch_tolerance)
+        self.battery = Battery(params.battery, params.battery_charge)
+        self.env = EnvField(params.env, rng=rng)
+        self.claws = [ClawGrip(params.claw) for _ in self.claw_idx]
+        self.grip_cid = [None] * len(self.claw_idx)
+        self.anchor = [None] * len(self.claw_idx)
+        self.t = 0.0
+        self.ticks = 0
+        self.duty = np.zeros(len(CHANNELS))
+        self.applied_duty = np.zeros(len(CHANNELS))
+        self.motor_current = np.zeros(len(CHANNELS))
+        self.grip_events: list = []
+        if self.world.surface != self.world.ground:
+            self._settle_legs()
+        self._read_state()
+        self._prev_lin_vel = np.array(self.lin_vel)
+        self.lin_acc_world = np.zeros(3)
+        self._update_mass_matrix()
+        if params.start_gripped and self.world.grippable:
+            for k in range(len(self.claws)):
+                self._try_grip(k, force=True)
+
+    # --- set-up -------------------------------------------------------------------------------
+    def _foot_distance(self, k: int, body: int, reach: float):
+        pts = pb.getClosestPoints(self.robot, body, reach, linkIndexA=self.foot_link[k], physicsClientId=self.client)
+        return min(pt[8] for pt in pts) if pts else None
+
+    def _settle_legs(self):
+        """Tree/wall/slope start: per leg, the elevation (jk2) that puts the foot on the surface."""
+        body = self.world.surface
+        for k, ci in enumerate(self.claw_idx):
+            j2 = self.joint_ids[ci - 2]
+            best, best_d = 0.0, None
+            for q in np.linspace(self.lower[ci - 2], self.upper[ci - 2], 91):
+                pb.resetJointState(self.robot, j2, q, physicsClientId=self.client)
+                d = self._foot_distance(k, body, 0.5)
+                if d is not None and d >= 0.0005 and (best_d is None or d < best_d):
+                    best, best_d = q, d
+            pb.resetJointState(self.robot, j2, best, physicsClientId=self.client)
+
+    def _update_mass_matrix(self):
+        q = [pb.getJointState(self.robot, j, physicsClientId=self.client)[0] for j in self.revolute]
+        m = np.array(pb.calculateMassMatrix(self.robot, q, physicsClientId=self.client))
+        minv = np.linalg.inv(m)
+        off = m.shape[0] - len(self.revolute)  # 6 base dofs first for a floating base
+        self.minv_diag = np.array([minv[off + self.dof_of[j], off + self.dof_of[j]] for j in self.joint_ids])
+
+    # --- claws --------------------------------------------------------------------------------
+    def _foot_tip(self, k: int) -> np.ndarray:
+        st = pb.getLinkState(self.robot, self.foot_link[k], computeForwardKinematics=True, physicsClientId=self.client)
+        pos, orn = st[4], st[5]
+        tip, _ = pb.multiplyTransforms(pos, orn, (0, 0, -model.CANELA_LEN), (0, 0, 0, 1))
+        return np.array(tip)
+
+    def _nearest_bark(self, k: int):
+        best = None
+        for body in self.world.grippable:
+            d = self._foot_distance(k, body, self.p.claw.reach + 0.001)
+            if d is not None and (best is None or d < best):
+                best = d
+        return best
+
+    def _try_grip(self, k: int, force: bool = False):
+        d = self._nearest_bark(k)
+        ci = self.claw_idx[k]
+        if force:
+            if d is None or d > self.p.claw.reach:
+                return
+            self.claws[k].state = GripState.GRIPPING
+            pb.resetJointState(self.robot, self.joint_ids[ci], self.p.claw.grip_angle * 0.9,
+                               physicsClientId=self.client)
+        elif self.claws[k].update(self.q[ci], self.duty[ci], d) != 'grip':
+            return
+        self._attach(k)
+
+    def _attach(self, k: int):
+        tip = self._foot_tip(k)
+        # PyBullet puts a constraint's parent frame at the link's centre of mass, not its URDF frame
+        com = pb.getDynamicsInfo(self.robot, self.foot_link[k], physicsClientId=self.client)[3]
+        local = (-com[0], -com[1], -model.CANELA_LEN - com[2])
+        cid = pb.createConstraint(self.robot, self.foot_link[k], -1, -1, pb.JOINT_POINT2POINT, (0, 0, 0),
+                                  local, tuple(tip), physicsClientId=self.client)
+        pb.changeConstraint(cid, maxForce=self.p.claw.hold_force, physicsClientId=self.client)
+        self.grip_cid[k], self.anchor[k] = cid, tip
+        self.grip_events.append((self.t, CHANNELS[self.claw_idx[k]], 'grip'))
+
+    def _detach(self, k: int, why: str):
+        if self.grip_cid[k] is not None:
+            pb.removeConstraint(self.grip_cid[k], physicsClientId=self.client)
+        self.grip_cid[k], self.anchor[k] = None, None
+        self.grip_events.append((self.t, CHANNELS[self.claw_idx[k]], why))
+
+    def _update_claws(self):
+        for k, ci in enumerate(self.claw_idx):
+            cl = self.claws[k]
+            if cl.state == GripState.GRIPPING:
+                sep = float(np.linalg.norm(self._foot_tip(k) - self.anchor[k]))
+                ev = cl.update(self.q[ci], self.duty[ci], None, sep)
+                if ev:
+                    self._detach(k, ev)
+            elif cl.state == GripState.SLIPPED:
+                cl.update(self.q[ci], self.duty[ci])
+            elif cl.wants_surface(self.q[ci], self.duty[ci]) and self.world.grippable:
+                self._try_grip(k)
+
+    def gripping(self) -> list:
+        return [c.state == GripState.GRIPPING for c in self.claws]
+
+    # --- stepping -----------------------------------------------------------------------------
+    def _read_state(self):
+        c = self.client
+        js = pb.getJointStates(self.robot, self.joint_ids, physicsClientId=c)
+        self.q = np.array([s[0] for s in js])
+        self.w = np.array([s[1] for s in js])
+        pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=c)
+        lin, ang = pb.getBaseVelocity(self.robot, physicsClientId=c)
+        self.base_pos, self.base_orn, self.lin_vel, self.ang_vel = pos, orn, lin, ang
+
+    def step(self, duty=None):
+        """Advance one control period with these PWM duties (CHANNELS order; None = keep the last)."""
+        if duty is not None:
+            d = np.asarray(duty, float)
+            if d.shape != (len(CHANNELS),) or not np.all(np.isfinite(d)):
+                raise ValueError('duty must be a finite array with one value per channel')
+            self.duty = np.clip(d, -1.0, 1.0)
+        sw = self.switches.state(self.q)
+        d = MicroSwitches.gate(self.duty, sw)
+        vb = self.battery.voltage
+        volt = d * np.maximum(vb - self.drop, 0.0)
+        t = self.drive_k * volt
+        tau0 = np.sign(t) * np.maximum(np.abs(t) - self.tau_c, 0.0)
+        target = tau0 / self.b
+        kd = np.minimum(1.0, self.b * self.p.physics_dt * self.minv_diag)
+        force = self.force_limit.copy()
+        for k, ci in enumerate(self.claw_idx):
+            if self.claws[k].state == GripState.GRIPPING:  # the bark in the claw stops it
+                target[ci], kd[ci] = 0.0, 1.0
+        pb.setJointMotorControlArray(self.robot, self.joint_ids, pb.VELOCITY_CONTROL, targetVelocities=target.tolist(),
+                                     forces=force.tolist(), velocityGains=kd.tolist(), physicsClientId=self.client)
+        for _ in range(self.substeps):
+            pb.stepSimulation(physicsClientId=self.client)
+        self.applied_duty = d
+        self._read_state()
+        dt = self.p.control_dt
+        lv = np.array(self.lin_vel)
+        self.lin_acc_world = (lv - self._prev_lin_vel) / dt
+        self._prev_lin_vel = lv
+        w = self.w.copy()
+        for k, ci in enumerate(self.claw_idx):
+            if self.claws[k].state == GripState.GRIPPING:
+                w[ci] = 0.0
+        self.motor_current = (volt - self.kt_n * w) / self.res
+        self.battery.step(float(np.sum(d * self.motor_current)), dt)
+        self._update_claws()
+        self.t += dt
+        self.ticks += 1
+        if self.ticks % 4 == 0:
+            self._update_mass_matrix()
+
+    # --- what the sensors see -----------------------------------------------------------------
+    def potentiometers(self) -> np.ndarray:
+        return self.pots.read(self.q)
+
+    def switch_states(self) -> np.ndarray:
+        return self.switches.state(self.q)
+
+    def imu(self):
+        """(orientation xyzw, angular velocity in the body frame, specific force in the body frame)."""
+        r = np.array(pb.getMatrixFromQuaternion(self.base_orn)).reshape(3, 3)
+        gyro = r.T @ np.array(self.ang_vel) + self.rng.normal(0, self.p.imu_gyro_noise, 3)
+        acc = r.T @ (self.lin_acc_world + np.array([0, 0, GRAVITY])) + self.rng.normal(0, self.p.imu_accel_noise, 3)
+        return self.base_orn, gyro, acc
+
+    def rot_matrix(self):
+        return pb.getMatrixFromQuaternion(self.base_orn)
+
+    def height(self) -> float:
+        return float(self.base_pos[2])
+
+    def environment(self):
+        return self.env.sample(self.height(), self.t)
+
+    def close(self):
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None

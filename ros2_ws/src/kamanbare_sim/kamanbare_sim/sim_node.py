@@ -1,0 +1,407 @@
+"""The ``sim`` node: ROS 2 glue over ``SimCore`` (PyBullet standing in for the robot's hardware).
+
+Topics (relative names resolve under the robot namespace; see docs/interfaces.md):
+
+* in  ``motor_commands`` (sensor_msgs/JointState): ``effort`` = PWM duty in [-1, 1] per channel
+  by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
+* out ``/clock``, ``hardware/potentiometers``, ``hardware/switches``, ``imu``, ``ground_truth/odom``
+  every control period; ``battery`` and ``ground_truth/claws`` at ``battery_rate``; ``env/*`` at
+  ``env_rate``; ``/diagnostics`` every ``diagnostics_period`` (wall clock) and at once after a
+  lockstep timeout or a rejected command; ``robot_description`` once, transient local.
+
+Lockstep: tick k has sim time t_k. The sim publishes the sensors stamped t_k, then advances to
+t_k+1 only when a valid command with ``header.stamp >= t_k`` has arrived. If none arrives within
+``lockstep_timeout`` seconds (wall clock) it advances anyway with every duty at 0 (a motor board
+whose host went quiet stops its motors), counts the timeout and reports it (log + /diagnostics
+WARN). With ``lockstep: false`` it applies the latest valid command at every tick.
+``real_time_factor`` 0 runs as fast as possible, 1.0 paces sim time to the wall clock.
+
+Bad commands (length mismatch, unknown, duplicate or missing names, NaN/inf, |duty| > 1) are
+rejected whole: never applied, not an answer to the tick, counted and reported with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import sys
+import time
+
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
+from std_msgs.msg import String
+
+from . import worlds
+from .battery import BatteryParams
+from .claw import ClawParams
+from .core import CHANNELS, SimCore, SimParams, parse_command
+from .environment import EnvParams
+
+OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
+
+
+def find_urdf(explicit: str = '') -> pathlib.Path:
+    """The URDF to load: the parameter, else $KAMANBARE_URDF, else urdf/kamanbare.urdf above this file."""
+    if explicit:
+        return pathlib.Path(explicit)
+    if os.environ.get('KAMANBARE_URDF'):
+        return pathlib.Path(os.environ['KAMANBARE_URDF'])
+    for parent in pathlib.Path(__file__).resolve().parents:
+        cand = parent / 'urdf' / 'kamanbare.urdf'
+        if cand.is_file():
+            return cand
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        cand = pathlib.Path(get_package_share_directory('kamanbare_sim')) / 'urdf' / 'kamanbare.urdf'
+        if cand.is_file():
+            return cand
+    except Exception:  # noqa: BLE001 - no ament index: fall through to the error below
+        pass
+    return pathlib.Path('urdf/kamanbare.urdf')
+
+
+def _stamp(t: float) -> TimeMsg:
+    ns = int(round(t * 1e9))
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__('sim')
+        P = self._param
+        gui = P('gui', False, 'PyBullet GUI window instead of DIRECT')
+        physics_dt = P('physics_dt', 0.001, 'physics step [s]', (1e-4, 0.01))
+        control = P('control_period', 0.005, 'control period = /clock and sensor period [s]', (0.001, 0.1))
+        iters = P('solver_iterations', 20, 'PyBullet constraint solver iterations', (1, 500))
+        world = P('world', 'flat', 'world: ' + ' | '.join(worlds.WORLDS))
+        slope = P('slope_angle', 0.0, 'slope world: angle [deg], uphill towards +x', (-90.0, 90.0))
+        radius = P('tree_radius', 0.25, 'tree world: trunk radius [m]', (0.03, 5.0))
+        height = P('start_height', 0.5, 'wall/tree worlds: start height of the body [m]', (0.2, 15.0))
+        gf = P('ground_friction', 0.8, 'lateral friction of ground and slope', (0.0, 3.0))
+        bf = P('bark_friction', 1.0, 'lateral friction of bark (wall, trunk)', (0.0, 3.0))
+        self.lockstep = P('lockstep', True, 'advance a tick only when its motor command has arrived')
+        self.timeout = P('lockstep_timeout', 1.0, 'wall seconds to wait for a tick command', (0.001, 3600.0),
+                         dynamic=True)
+        self.rtf = P('real_time_factor', 1.0, '0 = as fast as possible, 1 = wall clock pace', (0.0, 1000.0),
+                     dynamic=True)
+        urdf = P('urdf_path', '', 'URDF file (empty: urdf/kamanbare.urdf of the repository)')
+        seed = P('seed', 0, 'seed of every noise source', (0, 2 ** 31 - 1))
+        pot_noise = P('pot_noise', 0.002, 'potentiometer noise standard deviation [rad]', (0.0, 0.2))
+        adc_bits = P('adc_bits', 12, 'potentiometer ADC resolution [bits]', (4, 16))
+        charge = P('battery_charge', 1.0, 'initial state of charge 0..1', (0.0, 1.0))
+        capacity = P('battery_capacity', 2.2, 'battery capacity [Ah]', (0.001, 100.0))
+        hold = P('claw_hold_force', 15.0, 'most force a claw grip holds [N]', (0.0, 1000.0))
+        reach = P('claw_reach', 0.015, 'foot-to-bark distance within which a claw grips [m]', (0.0, 0.1))
+        gripped = P('start_gripped', True, 'wall/tree worlds: start with the claws gripping the bark')
+        hour = P('start_hour', 10.0, 'time of day at sim time 0 [h]', (0.0, 24.0))
+        self.battery_every = self._every(P('battery_rate', 10.0, 'battery and claw state rate [Hz]', (0.1, 1000.0)),
+                                         control)
+        self.env_every = self._every(P('env_rate', 2.0, 'environment sensors rate [Hz]', (0.1, 1000.0)), control)
+        self.diag_period = P('diagnostics_period', 1.0, '/diagnostics period [wall s]', (0.05, 60.0))
+        self.add_on_set_parameters_callback(self._on_params)
+
+        path = find_urdf(urdf)
+        params = SimParams(physics_dt=physics_dt, control_dt=control, solver_iterations=iters, gui=gui, seed=seed,
+                           world=worlds.WorldParams(name=world, slope_angle=slope, tree_radius=radius,
+                                                    start_height=height, ground_friction=gf, bark_friction=bf),
+                           battery=BatteryParams(capacity_ah=capacity), battery_charge=charge,
+                           claw=ClawParams(hold_force=hold, reach=reach), env=EnvParams(start_hour=hour),
+                           pot_noise=pot_noise, adc_bits=adc_bits, start_gripped=gripped)
+        self.core = SimCore(path, params)   # raises with a clear message on a bad URDF/world
+        self.control_dt = control
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_clock = self.create_publisher(Clock, '/clock', reliable)
+        self.pub_pots = self.create_publisher(JointState, 'hardware/potentiometers', reliable)
+        self.pub_sw = self.create_publisher(JointState, 'hardware/switches', reliable)
+        self.pub_imu = self.create_publisher(Imu, 'imu', reliable)
+        self.pub_odom = self.create_publisher(Odometry, 'ground_truth/odom', reliable)
+        self.pub_claws = self.create_publisher(JointState, 'ground_truth/claws', reliable)
+        self.pub_batt = self.create_publisher(BatteryState, 'battery', reliable)
+        self.pub_temp = self.create_publisher(Temperature, 'env/temperature', reliable)
+        self.pub_hum = self.create_publisher(RelativeHumidity, 'env/humidity', reliable)
+        self.pub_lux = self.create_publisher(Illuminance, 'env/illuminance', reliable)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self.pub_desc = self.create_publisher(String, 'robot_description', latched)
+        self.pub_desc.publish(String(data=path.read_text()))
+        self.create_subscription(JointState, 'motor_commands', self._on_command, reliable)
+
+        self.pending = None          # duties answering the current tick
+        self.latest = np.zeros(len(CHANNELS))
+        self.accepted = self.rejected = self.stale = self.timeouts = 0
+        self.last_reject = ''
+        self.events_since_diag = False
+        self.wall_start = time.monotonic()
+        self.tick_wall = self.wall_start
+        self.next_due = self.wall_start
+        self.last_diag = 0.0
+        self.diag_ticks, self.diag_wall = 0, self.wall_start
+        self.measured_rtf = 0.0
+        self._publish_tick()
+        self._publish_slow(force=True)
+        self.create_timer(self.diag_period, self._diag_timer)
+        self.get_logger().info(
+            f'sim ready: world {world}, URDF {path}, physics {physics_dt * 1e3:g} ms, control {control * 1e3:g} ms, '
+            f'lockstep {self.lockstep} (timeout {self.timeout:g} s), real_time_factor {self.rtf:g}')
+
+    # --- parameters ---------------------------------------------------------------------------
+    def _param(self, name, default, description, rng=None, dynamic=False):
+        d = ParameterDescriptor(name=name, description=description, read_only=not dynamic)
+        if rng is not None and isinstance(default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)]
+        elif rng is not None and isinstance(default, int) and not isinstance(default, bool):
+            d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
+        return self.declare_parameter(name, default, d).value
+
+    @staticmethod
+    def _every(rate: float, control: float) -> int:
+        return max(1, int(round(1.0 / (rate * control))))
+
+    def _on_params(self, params):
+        for p in params:
+            if p.name == 'real_time_factor':
+                self.rtf = float(p.value)
+                self.next_due = time.monotonic()
+            elif p.name == 'lockstep_timeout':
+                self.timeout = float(p.value)
+        return SetParametersResult(successful=True)
+
+    # --- commands -----------------------------------------------------------------------------
+    def _on_command(self, msg: JointState):
+        duty, reason = parse_command(msg.name, msg.effort)
+        if duty is None:
+            self.rejected += 1
+            self.last_reject = reason
+            self.events_since_diag = True
+            self.get_logger().warn(f'motor_commands rejected ({self.rejected} so far): {reason}',
+                                   throttle_duration_sec=1.0)
+            self._publish_diagnostics(urgent=True)
+            return
+        self.accepted += 1
+        self.latest = duty
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp_ns >= self._now_ns():
+            self.pending = duty
+        else:
+            self.stale += 1
+
+    def _now_ns(self) -> int:
+        return int(round(self.core.t * 1e9))
+
+    # --- the loop -----------------------------------------------------------------------------
+    def wait_time(self) -> float:
+        """How long the executor may block before ``poll`` has something to decide."""
+        now = time.monotonic()
+        waits = [self.diag_period]
+        if self.lockstep and self.pending is None:
+            waits.append(self.tick_wall + self.timeout - now)
+        elif self.rtf > 0:
+            waits.append(self.next_due - now)
+        else:
+            return 0.0
+        return min(max(min(waits), 0.0), 0.1)
+
+    def poll(self):
+        now = time.monotonic()
+        if self.lockstep:
+            if self.pending is not None:
+                duty = self.pending
+            elif now - self.tick_wall >= self.timeout:
+                self.timeouts += 1
+                self.events_since_diag = True
+                self.get_logger().warn(
+                    f'lockstep timeout at t={self.core.t:.3f} s: no motor_commands for this tick within '
+                    f'{self.timeout:g} s; advancing with all duties 0 ({self.timeouts} timeouts so far)',
+                    throttle_duration_sec=1.0)
+                duty = np.zeros(len(CHANNELS))
+                self._publish_diagnostics(urgent=True)
+            else:
+                return False
+        else:
+            duty = self.latest
+        if self.rtf > 0:
+            if now < self.next_due:
+                return False
+            self.next_due = max(self.next_due + self.control_dt / self.rtf, now - 0.05)
+        self.core.step(duty)
+        self.pending = None
+        self.tick_wall = time.monotonic()
+        self._publish_tick()
+        self._publish_slow()
+        return True
+
+    # --- publishing ---------------------------------------------------------------------------
+    def _publish_tick(self):
+        c = self.core
+        st = _stamp(c.t)
+        self.pub_clock.publish(Clock(clock=st))
+        js = JointState()
+        js.header.stamp = st
+        js.name = list(CHANNELS)
+        js.position = c.potentiometers().tolist()
+        self.pub_pots.publish(js)
+        sw = JointState()
+        sw.header.stamp = st
+        sw.name = list(CHANNELS)
+        sw.position = c.switch_states().tolist()
+        self.pub_sw.publish(sw)
+        orn, gyro, acc = c.imu()
+        imu = Imu()
+        imu.header.stamp = st
+        imu.header.frame_id = 'imu_link'
+        q = imu.orientation
+        q.x, q.y, q.z, q.w = (float(v) for v in orn)
+        imu.orientation_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = (float(v) for v in gyro)
+        g2, a2 = c.p.imu_gyro_noise ** 2, c.p.imu_accel_noise ** 2
+        imu.angular_velocity_covariance = [g2, 0.0, 0.0, 0.0, g2, 0.0, 0.0, 0.0, g2]
+        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (float(v) for v in acc)
+        imu.linear_acceleration_covariance = [a2, 0.0, 0.0, 0.0, a2, 0.0, 0.0, 0.0, a2]
+        self.pub_imu.publish(imu)
+        od = Odometry()
+        od.header.stamp = st
+        od.header.frame_id = 'odom'
+        od.child_frame_id = 'base_link'
+        pp = od.pose.pose
+        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in c.base_pos)
+        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(v) for v in c.base_orn)
+        r = np.array(c.rot_matrix()).reshape(3, 3)
+        lin, ang = r.T @ np.array(c.lin_vel), r.T @ np.array(c.ang_vel)   # twist in base_link
+        tw = od.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in lin)
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in ang)
+        self.pub_odom.publish(od)
+
+    def _publish_slow(self, force=False):
+        c = self.core
+        st = _stamp(c.t)
+        if force or c.ticks % self.battery_every == 0 or c.grip_events:
+            b = c.battery
+            m = BatteryState()
+            m.header.stamp = st
+            m.header.frame_id = 'base_link'
+            m.voltage = float(b.voltage)
+            m.current = -float(b.current)           # negative: discharging (BatteryState convention)
+            m.charge = float(b.soc * b.p.capacity_ah)
+            m.capacity = m.design_capacity = float(b.p.capacity_ah)
+            m.percentage = float(b.soc)
+            m.temperature = math.nan
+            m.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+            m.power_supply_health = (BatteryState.POWER_SUPPLY_HEALTH_DEAD if b.empty
+                                     else BatteryState.POWER_SUPPLY_HEALTH_GOOD)
+            m.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
+            m.present = True
+            m.cell_voltage = [float(b.voltage / b.p.cells)] * b.p.cells
+            m.cell_temperature = [math.nan] * b.p.cells
+            m.location = 'body'
+            self.pub_batt.publish(m)
+            cl = JointState()
+            cl.header.stamp = st
+            cl.name = [CHANNELS[i] for i in c.claw_idx]
+            cl.position = [float(g.state) for g in c.claws]   # 0 free, 1 gripping, 2 slipped
+            cl.effort = [float(c.q[i]) for i in c.claw_idx]    # true claw angle [rad]
+            self.pub_claws.publish(cl)
+            c.grip_events.clear()
+        if force or c.ticks % self.env_every == 0:
+            temp, rh, lux = c.environment()
+            ep = c.p.env
+            t = Temperature(temperature=float(temp), variance=ep.temperature_noise ** 2)
+            t.header.stamp, t.header.frame_id = st, 'base_link'
+            h = RelativeHumidity(relative_humidity=float(rh), variance=ep.humidity_noise ** 2)
+            h.header.stamp, h.header.frame_id = st, 'base_link'
+            lx = Illuminance(illuminance=float(lux), variance=float((ep.illuminance_noise * lux) ** 2))
+            lx.header.stamp, lx.header.frame_id = st, 'base_link'
+            self.pub_temp.publish(t)
+            self.pub_hum.publish(h)
+            self.pub_lux.publish(lx)
+
+    def _diag_timer(self):
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self, urgent=False):
+        now = time.monotonic()
+        if urgent and now - self.last_diag < 0.1:
+            return
+        if now - self.diag_wall > 0:
+            self.measured_rtf = (self.core.ticks - self.diag_ticks) * self.control_dt / (now - self.diag_wall)
+        self.diag_ticks, self.diag_wall = self.core.ticks, now
+        self.last_diag = now
+        name = self.get_fully_qualified_name()
+        hw = self.get_namespace()
+        events = self.events_since_diag
+        self.events_since_diag = False
+
+        def kv(**items):
+            return [KeyValue(key=k, value=str(v)) for k, v in items.items()]
+
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        timed_out = events and self.timeouts > getattr(self, '_reported_timeouts', 0)
+        self._reported_timeouts = self.timeouts
+        lock = DiagnosticStatus(name=f'{name}: lockstep', hardware_id=hw,
+                                level=WARN if timed_out else OK,
+                                message=(f'lockstep timeout: no motor_commands within {self.timeout:g} s '
+                                         f'({self.timeouts} timeouts)') if timed_out else 'running',
+                                values=kv(sim_time=f'{self.core.t:.3f}', ticks=self.core.ticks, timeouts=self.timeouts,
+                                          lockstep=self.lockstep, real_time_factor=f'{self.measured_rtf:.2f}'))
+        rej = self.rejected > getattr(self, '_reported_rejected', 0)
+        self._reported_rejected = self.rejected
+        cmd = DiagnosticStatus(name=f'{name}: motor_commands', hardware_id=hw, level=WARN if rej else OK,
+                               message=f'rejected: {self.last_reject}' if rej else 'ok',
+                               values=kv(accepted=self.accepted, rejected=self.rejected, stale=self.stale,
+                                         last_reject=self.last_reject))
+        b = self.core.battery
+        batt = DiagnosticStatus(name=f'{name}: battery', hardware_id=hw,
+                                level=ERROR if b.empty else WARN if b.low else OK,
+                                message='empty' if b.empty else 'low' if b.low else 'ok',
+                                values=kv(voltage=f'{b.voltage:.3f}', current=f'{b.current:.3f}',
+                                          charge=f'{b.soc:.4f}'))
+        claws = DiagnosticStatus(name=f'{name}: claws', hardware_id=hw, level=OK, message='ok',
+                                 values=[KeyValue(key=CHANNELS[i], value=g.state.name)
+                                         for i, g in zip(self.core.claw_idx, self.core.claws)]
+                                 + kv(slips=sum(g.slips for g in self.core.claws)))
+        arr.status = [lock, cmd, batt, claws]
+        self.pub_diag.publish(arr)
+
+    def destroy_node(self):
+        self.core.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = SimNode()
+        except (FileNotFoundError, ValueError) as exc:
+            print(f'[sim] cannot start: {exc}', file=sys.stderr, flush=True)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=node.wait_time())
+            node.poll()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""Worlds (PyBullet): flat ground, a slope of any angle, a vertical bark wall, a tree trunk.
+
+Every world has a ground plane at z = 0 (the robot falls onto it when it loses its grip).
+
+* ``flat``:  the robot stands on the ground.
+* ``slope``: a plane through the origin tilted by ``slope_angle`` degrees about y, uphill towards
+  +x (0 = flat, 90 = vertical, negative = downhill); the robot stands on it facing uphill.
+* ``wall``:  a vertical bark wall, face at x = 0, normal +x; the robot's belly on the wall, head
+  up (+z), base at ``start_height``.
+* ``tree``:  a vertical trunk (cylinder, radius ``tree_radius``, 20 m tall) on the z axis; the
+  robot on its +x side, head up, base at ``start_height``.
+
+Bark (wall, trunk) is grippable by the claws; the ground and the slope are not. ``ground_friction``
+and ``bark_friction`` are the lateral friction coefficients (the feet use the same).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+import pybullet as pb
+
+WORLDS = ('flat', 'slope', 'wall', 'tree')
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    name: str = 'flat'
+    slope_angle: float = 0.0       # deg
+    tree_radius: float = 0.25      # m
+    start_height: float = 0.5      # m (wall, tree)
+    ground_friction: float = 0.8
+    bark_friction: float = 1.0
+
+
+@dataclass
+class World:
+    params: WorldParams
+    ground: int
+    surface: int                  # the body the robot starts on
+    grippable: list = field(default_factory=list)
+    base_pos: tuple = (0.0, 0.0, 0.0)
+    base_orn: tuple = (0.0, 0.0, 0.0, 1.0)
+    normal: tuple = (0.0, 0.0, 1.0)   # surface normal at the start, world frame
+
+
+def _quat_from_matrix(r) -> tuple:
+    r = np.asarray(r, float)
+    w = math.sqrt(max(0.0, 1 + r[0, 0] + r[1, 1] + r[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1 + r[0, 0] - r[1, 1] - r[2, 2])) / 2, r[2, 1] - r[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1 - r[0, 0] + r[1, 1] - r[2, 2])) / 2, r[0, 2] - r[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1 - r[0, 0] - r[1, 1] + r[2, 2])) / 2, r[1, 0] - r[0, 1])
+    return (x, y, z, w)
+
+
+def validate(params: WorldParams) -> None:
+    if params.name not in WORLDS:
+        raise ValueError(f"unknown world '{params.name}': choose one of {', '.join(WORLDS)}")
+    if not -90.0 <= params.slope_angle <= 90.0:
+        raise ValueError(f'slope_angle {params.slope_angle} deg outside -90..90')
+    if not 0.03 <= params.tree_radius <= 5.0:
+        raise ValueError(f'tree_radius {params.tree_radius} m outside 0.03..5')
+    if params.ground_friction < 0 or params.bark_friction < 0:
+        raise ValueError('friction coefficients must be >= 0')
+
+
+def build(client: int, params: WorldParams, standing_height: float) -> World:
+    """Create the world's bodies in the PyBullet ``client``; returns where to put the robot."""
+    validate(params)
+    plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
+    ground = pb.createMultiBody(0, plane, physicsClientId=client)
+    pb.changeDynamics(ground, -1, lateralFriction=params.ground_friction, physicsClientId=client)
+    h0 = standing_height + 0.002
+    head_up = np.array([[0, 0, 1], [0, -1, 0], [1, 0, 0]], float)  # base x = world z, base z = world x
+    if params.name == 'flat':
+        return World(params, ground, ground, [], (0, 0, h0), (0, 0, 0, 1), (0, 0, 1))
+    if params.name == 'slope':
+        a = math.radians(params.slope_angle)
+        orn = pb.getQuaternionFromEuler((0, -a, 0))
+        slope = pb.createMultiBody(0, plane, basePosition=(0, 0, 0), baseOrientation=orn, physicsClientId=client)
+        pb.changeDynamics(slope, -1, lateralFriction=params.ground_friction, physicsClientId=client)
+        normal = (-math.sin(a), 0.0, math.cos(a))
+        # 0.4 m up the slope (down it when the angle is negative), clear of the ground plane
+        s_up = 0.4 if a >= 0 else -0.4
+        pos = tuple(s_up * u + h0 * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
+        return World(params, ground, slope, [], pos, orn, normal)
+    if params.name == 'wall':
+        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(0.05, 3.0, 10.0), physicsClientId=client)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=(0.05, 3.0, 10.0), rgbaColor=(0.45, 0.3, 0.2, 1),
+                                   physicsClientId=client)
+        wall = pb.createMultiBody(0, shape, vis, basePosition=(-0.05, 0, 10.0), physicsClientId=client)
+        pb.changeDynamics(wall, -1, lateralFriction=params.bark_friction, physicsClientId=client)
+        return World(params, ground, wall, [wall], (h0, 0, params.start_height), _quat_from_matrix(head_up),
+                     (1, 0, 0))
+    r = params.tree_radius
+    shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=20.0, physicsClientId=client)
+    vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=20.0, rgbaColor=(0.45, 0.3, 0.2, 1),
+                               physicsClientId=client)
+    trunk = pb.createMultiBody(0, shape, vis, basePosition=(0, 0, 10.0), physicsClientId=client)
+    pb.changeDynamics(trunk, -1, lateralFriction=params.bark_friction, physicsClientId=client)
+    return World(params, ground, trunk, [trunk], (r + h0, 0, params.start_height), _quat_from_matrix(head_up),
+                 (1, 0, 0))

@@ -1,0 +1,27 @@
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'kamanbare_sim'
+urdf = os.path.join('..', '..', '..', 'urdf', 'kamanbare.urdf')
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml', 'README.md']),
+    ] + ([('share/' + package_name + '/urdf', [urdf])] if os.path.isfile(urdf) else []),
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Kamanbare developers',
+    maintainer_email='kamanbare@example.org',
+    description='PyBullet stand-in for the Kamanbare robot hardware and the sim node',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sim = kamanbare_sim.sim_node:main',
+        ],
+    },
+)

@@ -1,0 +1,116 @@
+"""Battery, potentiometer, micro switches, claw logic and environment field (all ROS-free)."""
+
+import numpy as np
+import pytest
+
+from kamanbare_sim.battery import Battery, BatteryParams
+from kamanbare_sim.claw import ClawGrip, ClawParams, GripState
+from kamanbare_sim.environment import EnvField, EnvParams
+from kamanbare_sim.sensors import MicroSwitches, Potentiometers
+
+# --- battery ------------------------------------------------------------------------------------
+
+
+def test_battery_ocv_falls_with_charge_and_load_drops_voltage():
+    full, half, empty = Battery(charge=1.0), Battery(charge=0.5), Battery(charge=0.0)
+    assert full.ocv() == pytest.approx(12.6)
+    assert empty.ocv() == pytest.approx(9.0)
+    assert full.ocv() > half.ocv() > empty.ocv()
+    b = Battery(BatteryParams(internal_resistance=0.1, idle_current=0.0), charge=1.0)
+    assert b.step(5.0, 0.001) == pytest.approx(12.6 - 0.5, abs=1e-3)
+
+
+def test_battery_discharges_by_coulomb_counting_and_reports_low():
+    b = Battery(BatteryParams(capacity_ah=1.0, idle_current=0.0), charge=0.5)
+    for _ in range(360):
+        b.step(1.0, 1.0)                     # 1 A for 360 s = 0.1 Ah
+    assert b.soc == pytest.approx(0.4)
+    low = Battery(charge=0.02)
+    low.step(2.0, 0.01)
+    assert low.low and low.empty
+    assert not Battery(charge=0.9).low
+    with pytest.raises(ValueError):
+        Battery(charge=1.5)
+
+
+# --- potentiometers -------------------------------------------------------------------------------
+
+
+def test_pot_quantises_to_the_adc_lsb():
+    pot = Potentiometers(3, noise_std=0.0, adc_bits=8, span=2.0)
+    lsb = 2.0 / 255
+    r = pot.read([0.0, 0.1234, 5.0])
+    assert np.allclose(np.round((r + 1.0) / lsb), (r + 1.0) / lsb)        # on the ADC grid
+    assert abs(r[1] - 0.1234) <= lsb / 2 + 1e-12
+    assert r[2] == pytest.approx(1.0)                                       # clipped at the span end
+
+
+def test_pot_noise_has_the_configured_spread():
+    pot = Potentiometers(1, noise_std=0.01, adc_bits=16, rng=np.random.default_rng(1))
+    r = np.array([pot.read([0.3])[0] for _ in range(4000)])
+    assert r.mean() == pytest.approx(0.3, abs=0.001)
+    assert r.std() == pytest.approx(0.01, rel=0.1)
+
+
+# --- micro switches ------------------------------------------------------------------------------
+
+
+def test_switches_close_at_both_ends_and_block_only_further_drive():
+    sw = MicroSwitches([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], tolerance=0.01)
+    s = sw.state([-1.0, 0.2, 0.995])
+    assert list(s) == [-1.0, 0.0, 1.0]
+    assert list(sw.gate([-0.5, -0.5, 0.5], s)) == [0.0, -0.5, 0.0]      # into a closed switch: cut
+    assert list(sw.gate([0.5, 0.5, -0.5], s)) == [0.5, 0.5, -0.5]       # away from it: allowed
+
+
+# --- claw logic ----------------------------------------------------------------------------------
+
+
+def test_claw_grips_bark_within_reach_when_closing():
+    c = ClawGrip(ClawParams(grip_angle=0.3, reach=0.01))
+    assert c.update(0.8, -1.0, 0.0) is None              # not closed far enough yet
+    assert c.update(0.25, +1.0, 0.0) is None             # opening: no grip
+    assert c.update(0.25, -1.0, 0.05) is None            # bark out of reach: closes on nothing
+    assert c.update(0.25, -1.0, None) is None            # no bark at all
+    assert c.state == GripState.FREE
+    assert c.update(0.25, -1.0, 0.005) == 'grip'
+    assert c.state == GripState.GRIPPING
+
+
+def test_claw_opening_releases_and_pulling_slips():
+    c = ClawGrip(ClawParams(slip_distance=0.01, rearm_angle=0.5))
+    c.update(0.2, -1.0, 0.0)
+    assert c.update(0.2, 0.0, anchor_separation=0.005) is None    # held
+    assert c.update(0.2, 1.0) == 'release'
+    c.update(0.2, -1.0, 0.0)
+    assert c.update(0.2, -1.0, anchor_separation=0.02) == 'slip'
+    assert c.state == GripState.SLIPPED and c.slips == 1
+    assert c.update(0.2, -1.0, 0.0) is None                      # no re-grip until reopened
+    c.update(0.6, 1.0)
+    assert c.state == GripState.FREE
+    with pytest.raises(ValueError):
+        ClawGrip(ClawParams(grip_angle=0.6, rearm_angle=0.5))
+
+
+# --- environment -----------------------------------------------------------------------------------
+
+
+def test_environment_varies_with_height_and_time():
+    f = EnvField(EnvParams(start_hour=12.0))
+    assert f.illuminance(15.0, 0) > 10 * f.illuminance(0.0, 0)        # canopy shades the ground
+    assert f.temperature(10.0, 0) > f.temperature(0.0, 0)              # sunlit crown warmer
+    assert f.humidity(10.0, 0) < f.humidity(0.0, 0)
+    night = 12 * 3600.0                                                # midnight
+    assert f.illuminance(15.0, night) == pytest.approx(EnvParams().e_night)
+    assert f.temperature(0.0, 3 * 3600) > f.temperature(0.0, night)   # 15 h warmer than 0 h
+    for h in (0.0, 5.0, 30.0):
+        for t in (0.0, 3e4, 9e4):
+            assert 0.0 <= f.humidity(h, t) <= 1.0
+
+
+def test_environment_noise_is_seeded_and_bounded():
+    a = EnvField(rng=np.random.default_rng(3)).sample(2.0, 10.0)
+    b = EnvField(rng=np.random.default_rng(3)).sample(2.0, 10.0)
+    assert a == b
+    t, rh, lux = a
+    assert abs(t - EnvField().temperature(2.0, 10.0)) < 1.0 and 0 <= rh <= 1 and lux > 0
