@@ -14,6 +14,8 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -25,7 +27,7 @@ from std_srvs.srv import Trigger
 from . import protocol
 from .odometry import GaitOdometry
 from .ros_util import LATCHED, array, declare, level_of, seconds, status
-from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine
+from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
 LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
 MONITORED = ('general_control', 'actuators_control')
@@ -89,6 +91,7 @@ class MissionControl(Node):
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
         self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
+        self.gait_client = self.create_client(SetParameters, 'general_control/set_parameters')
         self.create_service(Trigger, 'mission/get_status', self._srv_status)
         for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
             self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
@@ -143,12 +146,41 @@ class MissionControl(Node):
         except protocol.ProtocolError as e:
             self.pub_reply.publish(String(data=protocol.encode_error(e.id, e.code, e.message).decode().strip()))
             return
-        outcome = self._run(req.command, req.args)
+        if req.command == 'set_gait' and req.args['gait'] != self.sm.gait:
+            self._set_gait(req)
+            return
+        self._reply(req, self._run(req.command, req.args))
+
+    def _reply(self, req, outcome):
         if outcome.ok:
             line = protocol.encode_result(req.id, outcome.as_dict())
         else:
             line = protocol.encode_error(req.id, protocol.REFUSED, outcome.message)
         self.pub_reply.publish(String(data=line.decode().strip()))
+
+    def _set_gait(self, req):
+        """A gait change is General Control's 'gait' parameter: set it, then answer."""
+        refusal = self.sm.precheck_set_gait(**req.args)
+        if refusal is None and not self.gait_client.service_is_ready():
+            refusal = 'general_control is not available to change the gait'
+        if refusal is not None:
+            self._reply(req, Outcome(False, self.sm.state, refusal))
+            return
+        param = Parameter(name='gait', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                            string_value=req.args['gait']))
+        future = self.gait_client.call_async(SetParameters.Request(parameters=[param]))
+
+        def done(f):
+            try:
+                result = f.result().results[0]
+                ok, why = bool(result.successful), result.reason
+            except Exception as e:  # noqa: BLE001 - any failure refuses the command
+                ok, why = False, str(e)
+            if ok:
+                self._reply(req, self._run('set_gait', req.args))
+            else:
+                self._reply(req, Outcome(False, self.sm.state, f'general_control refused the gait: {why}'))
+        future.add_done_callback(done)
 
     def _srv_command(self, name, response):
         outcome = self._run(name, protocol.validate_args(name, {}))
@@ -163,8 +195,11 @@ class MissionControl(Node):
     def _run(self, name, args):
         before = self.sm.state
         outcome = self.sm.command(name, args, seconds(self))
-        log = self.get_logger().info if outcome.ok else self.get_logger().warning
-        log(f'{name} {args}: {"accepted" if outcome.ok else "refused"}: {outcome.message}')
+        # (rclpy forbids one call site logging at two severities: two calls)
+        if outcome.ok:
+            self.get_logger().info(f'{name} {args}: accepted: {outcome.message}')
+        else:
+            self.get_logger().warning(f'{name} {args}: refused: {outcome.message}')
         self._changed(before)
         return outcome
 

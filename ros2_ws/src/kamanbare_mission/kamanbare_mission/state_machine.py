@@ -38,7 +38,7 @@ class MissionConfig:
     height_tolerance_m: float = 0.02
     speed_mps: float = 0.02
     max_speed_mps: float = 0.2
-    gaits: tuple = ('walk',)
+    gaits: tuple = ('walk', 'trot', 'pace', 'bound')
     silence_timeout_s: float = 1.0
     startup_grace_s: float = 10.0
     monitored: tuple = ('general_control', 'actuators_control')
@@ -197,12 +197,21 @@ class MissionStateMachine:
         self._go(IDLE, 'reset command')
         return self._accept('fault cleared')
 
-    def _cmd_set_gait(self, gait: str, speed: float | None = None) -> Outcome:
+    def precheck_set_gait(self, gait: str, speed: float | None = None) -> str | None:
+        """Why set_gait would be refused now, or None. A gait change needs the robot standing."""
         if gait not in self.config.gaits:
-            return self._refuse(f'gait {gait!r} not available (have {list(self.config.gaits)})')
+            return f'gait {gait!r} not available (have {list(self.config.gaits)})'
+        if speed is not None and not (0.0 < speed <= self.config.max_speed_mps):
+            return f'speed {speed:g} m/s outside (0, {self.config.max_speed_mps:g}]'
+        if gait != self.gait and self.state not in (IDLE, HOLDING):
+            return f'changing the gait needs the robot standing (idle or holding), not {self.state}'
+        return None
+
+    def _cmd_set_gait(self, gait: str, speed: float | None = None) -> Outcome:
+        refusal = self.precheck_set_gait(gait, speed)
+        if refusal:
+            return self._refuse(refusal)
         if speed is not None:
-            if not (0.0 < speed <= self.config.max_speed_mps):
-                return self._refuse(f'speed {speed:g} m/s outside (0, {self.config.max_speed_mps:g}]')
             self.speed = float(speed)
         self.gait = gait
         return self._accept(f'gait {gait} at {self.speed:g} m/s')

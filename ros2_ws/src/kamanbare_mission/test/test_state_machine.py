@@ -155,10 +155,15 @@ def test_inspection_timeout_returns():
 def test_set_gait():
     m = machine()
     assert m.command('set_gait', {'gait': 'walk', 'speed': 0.05}, 0.0).ok and m.speed == 0.05
-    assert not m.command('set_gait', {'gait': 'trot'}, 0.0).ok
+    assert not m.command('set_gait', {'gait': 'gallop'}, 0.0).ok
     assert not m.command('set_gait', {'gait': 'walk', 'speed': 5.0}, 0.0).ok
     m.command('climb_to', {'height': 1.0}, 0.0)
     assert m.velocity() == 0.05
+    out = m.command('set_gait', {'gait': 'trot'}, 0.1)
+    assert not out.ok and 'standing' in out.message and m.gait == 'walk'
+    assert m.command('set_gait', {'gait': 'walk', 'speed': 0.03}, 0.1).ok and m.velocity() == 0.03
+    m.command('hold', {}, 0.2)
+    assert m.command('set_gait', {'gait': 'trot'}, 0.3).ok and m.gait == 'trot'
 
 
 def test_snapshot_has_the_status_fields():

@@ -1,0 +1,119 @@
+"""mission_control as a real process; the test process plays the rest of the robot."""
+
+import importlib.util
+import json
+import pathlib
+
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from conftest import executable
+
+_spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
+stub = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(stub)
+
+PARAMS = ['--ros-args', '-p', 'speed_mps:=0.1', '-p', 'startup_grace_s:=5.0', '-p', 'silence_timeout_s:=0.6',
+          '-p', 'status_rate_hz:=5.0']
+
+
+def start(launch, ros, extra=()):
+    proc = launch(executable('kamanbare_mission', 'mission_control') + PARAMS + list(extra))
+    robot = stub.FakeRobot(ros.node)
+    status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    replies = stub.JsonTopic(ros.node, 'mission/reply', 1000)
+    pub = ros.node.create_publisher(String, 'mission/command', 1000)
+    ros.spin_until(lambda: status.last is not None and pub.get_subscription_count() > 0, 20, 'mission_control')
+    counter = iter(range(1, 10 ** 6))
+
+    def command(name, **args):
+        rid = f't{next(counter)}'
+        pub.publish(String(data=json.dumps({'id': rid, 'command': name, 'args': args})))
+        return ros.spin_until(lambda: next((r for r in replies.items if r.get('id') == rid), None), 10,
+                              f'reply to {name}')
+
+    def wait_state(state, timeout=15.0, fragment=''):
+        return ros.spin_until(lambda: status.last['state'] == state and fragment in status.last['reason']
+                              and status.last, timeout, f'state {state} {fragment!r} (last {status.last})')
+    return proc, robot, status, command, wait_state, pub, replies
+
+
+def test_climb_to_height_from_gait_odometry_then_descend(launch, ros):
+    proc, robot, status, command, wait_state, pub, replies = start(launch, ros)
+    assert status.last['state'] == 'idle'
+    rep = command('climb_to', height=0.3)
+    assert rep['result']['accepted'] is True and rep['result']['state'] == 'climbing'
+    ros.spin_until(lambda: robot.v > 0.09, 5, 'a positive cmd_vel')
+    s = wait_state('holding', 20, 'reached 0.3')
+    assert abs(s['height_m'] - 0.3) < 0.05
+    assert s['odometry']['strides'] and sum(s['odometry']['strides']) > 4
+    ros.spin_for(0.3)
+    assert robot.v == 0.0                                  # holding: stand still
+    # refused and invalid commands: a reason, nothing changes
+    rep = command('hold')
+    assert rep['error']['code'] == 'refused' and 'already holding' in rep['error']['message']
+    rep = command('climb_to', height=-1)
+    assert rep['error']['code'] == 'invalid_args'
+    rep = command('subscribe', streams=['telemetry'])      # a Communication-only command
+    assert rep['error']['code'] == 'unknown_command'
+    # the status service and a late subscriber of the latched topic
+    client = ros.node.create_client(Trigger, 'mission/get_status')
+    res = ros.call(client, Trigger.Request())
+    full = json.loads(res.message)
+    assert res.success and full['state'] == 'holding' and full['battery']['voltage'] > 12
+    assert full['legs']['LEG1']['gripping'] in (True, False) and 'j11' in full['joints']
+    late = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    ros.spin_until(lambda: late.items, 5, 'latched status for a late subscriber')
+    # descend to the ground
+    assert command('descend')['result']['state'] == 'descending'
+    ros.spin_until(lambda: robot.v < -0.09, 5, 'a negative cmd_vel')
+    s = wait_state('idle', 20, 'on the ground')
+    assert abs(s['height_m']) < 0.05
+    assert proc.stop() == 0
+
+
+def test_reports_battery_silence_and_services(launch, ros):
+    proc, robot, status, command, wait_state, pub, replies = start(launch, ros)
+    command('climb_to', height=5.0)
+    wait_state('climbing')
+    robot.report(1, 'leg 2: support point not found, searching')
+    s = wait_state('holding', 5, 'support point')
+    diag = s['last_report']
+    assert diag['level'] == 'WARN'
+    command('climb_to', height=5.0)
+    wait_state('climbing')
+    robot.report(2, 'obstacle: leg 1 blocked after 3 tries')
+    wait_state('fault', 5, 'obstacle')
+    ros.spin_for(0.3)
+    assert robot.v == 0.0
+    stop = ros.node.create_client(Trigger, 'mission/stop')
+    res = ros.call(stop, Trigger.Request())
+    assert res.success and 'still in fault' in res.message
+    reset = ros.node.create_client(Trigger, 'mission/reset')
+    assert ros.call(reset, Trigger.Request()).success
+    wait_state('idle')
+    # low battery while climbing: descend (the default low_battery_action)
+    command('climb_to', height=5.0)
+    ros.spin_until(lambda: status.last['height_m'] > 0.1, 10, 'some height')
+    robot.voltage = 10.6
+    wait_state('descending', 5, 'battery low')
+    ros.spin_until(lambda: robot.v < 0, 5, 'descending cmd_vel')
+    rep = command('climb_to', height=5.0)
+    assert rep['error']['code'] == 'refused' and 'battery' in rep['error']['message']
+    wait_state('idle', 20, 'on the ground')
+    # silence of the actuators (joint_states) and general control (cpg/output): fault, reported
+    robot.alive = False
+    s = wait_state('fault', 5, 'silent')
+    assert s['silent']
+    res = ros.call(reset, Trigger.Request())
+    assert not res.success and 'persists' in res.message
+    assert proc.stop() == 0
+
+
+def test_never_heard_is_a_fault_after_the_grace(launch, ros):
+    proc = launch(executable('kamanbare_mission', 'mission_control') +
+                  ['--ros-args', '-p', 'startup_grace_s:=1.0', '-p', 'silence_timeout_s:=0.5'])
+    status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    ros.spin_until(lambda: status.last and status.last['state'] == 'fault', 15, 'fault from silence')
+    assert 'never heard' in status.last['reason']
+    assert proc.stop() == 0
