@@ -1,0 +1,95 @@
+"""environmental_inspection as a real process; the test publishes the raw sensors and joint_states."""
+
+import importlib.util
+import json
+import pathlib
+import random
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
+from std_srvs.srv import Trigger
+
+from conftest import executable
+
+_spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
+stub = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(stub)
+
+
+class Sensors:
+    def __init__(self, node):
+        self.rnd = random.Random(3)
+        self.pubs = {'t': node.create_publisher(Temperature, 'env/temperature', 10),
+                     'h': node.create_publisher(RelativeHumidity, 'env/humidity', 10),
+                     'l': node.create_publisher(Illuminance, 'env/illuminance', 10)}
+        self.temperature = 21.0
+        self.humidity_stuck = False
+        self.illuminance_on = True
+        node.create_timer(0.05, self._tick)
+
+    def _tick(self):
+        n = self.rnd.gauss
+        self.pubs['t'].publish(Temperature(temperature=self.temperature + n(0, 0.05), variance=0.0025))
+        self.pubs['h'].publish(RelativeHumidity(relative_humidity=0.6 if self.humidity_stuck else 0.6 + n(0, 0.01)))
+        if self.illuminance_on:
+            self.pubs['l'].publish(Illuminance(illuminance=12000.0 + n(0, 50)))
+
+
+def test_samples_tagged_with_height_and_faults_reported(launch, ros):
+    proc = launch(executable('kamanbare_mission', 'environmental_inspection') + [
+        '--ros-args', '-p', 'sample_period_s:=1.0', '-p', 'sample_every_m:=0.05', '-p', 'silence_timeout_s:=1.0',
+        '-p', 'stuck_timeout_s:=1.0'])
+    sensors = Sensors(ros.node)
+    robot = stub.FakeRobot(ros.node)
+    cmd = ros.node.create_publisher(Twist, 'cmd_vel', 10)     # drives the stand-in's gait directly
+    samples = stub.JsonTopic(ros.node, 'inspection/sample')
+    temps, diags = [], {}
+    ros.node.create_subscription(Temperature, 'inspection/temperature', temps.append, 10)
+
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name.startswith('environmental_inspection'):
+                diags[s.name] = (s.level[0], s.message)
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    ros.spin_until(lambda: samples.items and temps, 15, 'a periodic sample')
+    first = samples.last
+    assert first['valid'] and abs(first['temperature_c'] - 21.0) < 0.5 and 0.5 < first['relative_humidity'] < 0.7
+    assert first['illuminance_lux'] > 10000 and first['trigger'] == 'period'
+    # the robot climbs: samples every 5 cm of estimated height, tagged with it
+    move = Twist()
+    move.linear.x = 0.1
+    ros.node.create_timer(0.1, lambda: cmd.publish(move))
+    ros.spin_until(lambda: samples.last['height_m'] > 0.2, 15, 'height samples')
+    heights = [s['height_m'] for s in samples.items if s['trigger'] == 'height']
+    assert len(heights) >= 3 and all(b - a >= 0.045 for a, b in zip(heights, heights[1:]))
+    assert robot.v == 0.1
+    # sample now (the service)
+    client = ros.node.create_client(Trigger, 'inspection/sample_now')
+    res = ros.call(client, Trigger.Request())
+    rec = json.loads(res.message)
+    assert res.success and rec['trigger'] == 'request' and rec['height_m'] > 0.2
+    # faults: out of range temperature, stuck humidity, silent illuminance
+    n_temps = len(temps)
+    sensors.temperature = 150.0
+    sensors.humidity_stuck = True
+    sensors.illuminance_on = False
+    ros.spin_until(lambda: diags.get('environmental_inspection: temperature', (0,))[0] == 2
+                   and diags.get('environmental_inspection: humidity', (0,))[0] == 1
+                   and diags.get('environmental_inspection: illuminance', (0,))[0] == 2, 10, 'fault diagnostics')
+    assert 'out of range' in diags['environmental_inspection: temperature'][1]
+    assert 'stuck' in diags['environmental_inspection: humidity'][1]
+    assert 'no reading' in diags['environmental_inspection: illuminance'][1]
+    res = ros.call(client, Trigger.Request())
+    rec = json.loads(res.message)
+    assert not res.success and not rec['valid']
+    assert rec['temperature_c'] is None and rec['relative_humidity'] is None and rec['illuminance_lux'] is None
+    assert set(rec['faults']) == {'temperature', 'humidity', 'illuminance'}
+    ros.spin_for(0.5)
+    assert all(abs(t.temperature - 21.0) < 1.0 for t in temps) and len(temps) >= n_temps  # no bad value forwarded
+    # recovery
+    sensors.temperature = 22.0
+    res = ros.call(client, Trigger.Request())
+    rec = json.loads(res.message)
+    assert res.success and abs(rec['temperature_c'] - 22.0) < 0.5 and 'temperature' not in rec['faults']
+    assert proc.stop() == 0
