@@ -193,6 +193,8 @@ class MissionControl(Node):
         return response
 
     def _run(self, name, args):
+        if name == 'inspect' and not self.sample_client.service_is_ready():
+            return Outcome(False, self.sm.state, 'environmental_inspection is not available (inspection/sample_now)')
         before = self.sm.state
         outcome = self.sm.command(name, args, seconds(self))
         # (rclpy forbids one call site logging at two severities: two calls)

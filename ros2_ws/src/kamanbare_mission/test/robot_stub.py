@@ -6,12 +6,13 @@ Not a test module (no ``test_`` prefix); the node tests load it by path.
 from __future__ import annotations
 
 import json
+import random
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import BatteryState, JointState
+from sensor_msgs.msg import BatteryState, Illuminance, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
 CHANNELS = tuple(n for k in (1, 2, 3, 4) for n in (f'j{k}1', f'j{k}2', f'j{k}3', f'claw{k}'))
@@ -94,6 +95,27 @@ class FakeRobot:
 
     def speeds_since(self, t_ns):
         return [v for t, v in self.cmd if t >= t_ns]
+
+
+class Sensors:
+    """Raw environment sensors at 20 Hz with noise; switches to make them faulty."""
+
+    def __init__(self, node):
+        self.rnd = random.Random(3)
+        self.pubs = {'t': node.create_publisher(Temperature, 'env/temperature', 10),
+                     'h': node.create_publisher(RelativeHumidity, 'env/humidity', 10),
+                     'l': node.create_publisher(Illuminance, 'env/illuminance', 10)}
+        self.temperature = 21.0
+        self.humidity_stuck = False
+        self.illuminance_on = True
+        node.create_timer(0.05, self._tick)
+
+    def _tick(self):
+        n = self.rnd.gauss
+        self.pubs['t'].publish(Temperature(temperature=self.temperature + n(0, 0.05), variance=0.0025))
+        self.pubs['h'].publish(RelativeHumidity(relative_humidity=0.6 if self.humidity_stuck else 0.6 + n(0, 0.01)))
+        if self.illuminance_on:
+            self.pubs['l'].publish(Illuminance(illuminance=12000.0 + n(0, 50)))
 
 
 class JsonTopic:

@@ -3,11 +3,10 @@
 import importlib.util
 import json
 import pathlib
-import random
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
-from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
+from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
 
 from conftest import executable
@@ -17,30 +16,11 @@ stub = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(stub)
 
 
-class Sensors:
-    def __init__(self, node):
-        self.rnd = random.Random(3)
-        self.pubs = {'t': node.create_publisher(Temperature, 'env/temperature', 10),
-                     'h': node.create_publisher(RelativeHumidity, 'env/humidity', 10),
-                     'l': node.create_publisher(Illuminance, 'env/illuminance', 10)}
-        self.temperature = 21.0
-        self.humidity_stuck = False
-        self.illuminance_on = True
-        node.create_timer(0.05, self._tick)
-
-    def _tick(self):
-        n = self.rnd.gauss
-        self.pubs['t'].publish(Temperature(temperature=self.temperature + n(0, 0.05), variance=0.0025))
-        self.pubs['h'].publish(RelativeHumidity(relative_humidity=0.6 if self.humidity_stuck else 0.6 + n(0, 0.01)))
-        if self.illuminance_on:
-            self.pubs['l'].publish(Illuminance(illuminance=12000.0 + n(0, 50)))
-
-
 def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     proc = launch(executable('kamanbare_mission', 'environmental_inspection') + [
         '--ros-args', '-p', 'sample_period_s:=1.0', '-p', 'sample_every_m:=0.05', '-p', 'silence_timeout_s:=1.0',
         '-p', 'stuck_timeout_s:=1.0'])
-    sensors = Sensors(ros.node)
+    sensors = stub.Sensors(ros.node)
     robot = stub.FakeRobot(ros.node)
     cmd = ros.node.create_publisher(Twist, 'cmd_vel', 10)     # drives the stand-in's gait directly
     samples = stub.JsonTopic(ros.node, 'inspection/sample')
