@@ -3,10 +3,10 @@
 A claw is FREE, GRIPPING or SLIPPED:
 
 * FREE -> GRIPPING when the claw is being closed (duty < 0), has closed to ``grip_angle`` or less
-  and the foot is within ``reach`` of a grippable surface (bark: the wall, the trunk). The sim
-  then pins the foot to the surface with a point constraint whose force is limited to
-  ``hold_force``, and the bark in the claw stops it at that angle: the claw's micro switch stays
-  open.
+  (but is not yet shut, above ``closed_angle``) and the foot is within ``reach`` of a grippable
+  surface (bark: the wall, the trunk). The sim then pins the foot to the surface with a point
+  constraint whose force is limited to ``hold_force``, and the bark in the claw stops it at that
+  angle: the claw's micro switch stays open.
 * GRIPPING -> FREE when the claw is driven open (duty > 0): opening releases.
 * GRIPPING -> SLIPPED when the foot has been pulled more than ``slip_distance`` away from its
   anchor (a pull above the constraint's force limit): it lets go. The claw then closes on
@@ -36,12 +36,13 @@ class ClawParams:
     hold_force: float = 15.0      # N: the most the grip holds (the robot weighs 25.7 N)
     slip_distance: float = 0.008  # m: pulled this far from its anchor, the grip is lost
     rearm_angle: float = 0.50     # rad: after a slip, the claw must open this far to grip again
+    closed_angle: float = 0.02    # rad: at or below it the claw is shut, with nothing left to grip
 
 
 class ClawGrip:
     def __init__(self, params: ClawParams = ClawParams()):
-        if not 0 < params.grip_angle < params.rearm_angle:
-            raise ValueError('claw: need 0 < grip_angle < rearm_angle')
+        if not 0 <= params.closed_angle < params.grip_angle < params.rearm_angle:
+            raise ValueError('claw: need 0 <= closed_angle < grip_angle < rearm_angle')
         self.p = params
         self.state = GripState.FREE
         self.slips = 0
@@ -70,4 +71,4 @@ class ClawGrip:
 
     def wants_surface(self, angle: float, duty: float) -> bool:
         """True when a surface distance would decide a grip (saves the caller a distance query)."""
-        return self.state == GripState.FREE and duty < 0 and angle <= self.p.grip_angle
+        return self.state == GripState.FREE and duty < 0 and self.p.closed_angle < angle <= self.p.grip_angle

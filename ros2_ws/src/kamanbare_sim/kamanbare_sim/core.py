@@ -158,6 +158,7 @@ class SimCore:
         if params.start_gripped and self.world.grippable:
             for k in range(len(self.claws)):
                 self._try_grip(k, force=True)
+            self._read_state()
 
     # --- set-up -------------------------------------------------------------------------------
     def _foot_distance(self, k: int, body: int, reach: float):
@@ -221,11 +222,20 @@ class SimCore:
                                   local, tuple(tip), physicsClientId=self.client)
         pb.changeConstraint(cid, maxForce=self.p.claw.hold_force, physicsClientId=self.client)
         self.grip_cid[k], self.anchor[k] = cid, tip
+        # the bark in the claw stops it where it is: lock the joint there by its limits (a position-level
+        # constraint; a velocity motor alone drifts when the solver shares it with the foot's anchor)
+        ci = self.claw_idx[k]
+        q = float(pb.getJointState(self.robot, self.joint_ids[ci], physicsClientId=self.client)[0])
+        pb.changeDynamics(self.robot, self.joint_ids[ci], jointLowerLimit=q, jointUpperLimit=q + 1e-4,
+                          physicsClientId=self.client)
         self.grip_events.append((self.t, CHANNELS[self.claw_idx[k]], 'grip'))
 
     def _detach(self, k: int, why: str):
         if self.grip_cid[k] is not None:
             pb.removeConstraint(self.grip_cid[k], physicsClientId=self.client)
+        ci = self.claw_idx[k]
+        pb.changeDynamics(self.robot, self.joint_ids[ci], jointLowerLimit=float(self.lower[ci]),
+                          jointUpperLimit=float(self.upper[ci]), physicsClientId=self.client)
         self.grip_cid[k], self.anchor[k] = None, None
         self.grip_events.append((self.t, CHANNELS[self.claw_idx[k]], why))
 
