@@ -1,0 +1,179 @@
+"""The sim node as a real process: lockstep /clock, PWM drive, timeouts, bad PWM, claw switch, topics."""
+
+import math
+import pathlib
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
+from std_msgs.msg import String
+
+from kamanbare_general_control.robot_names import CHANNELS
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[4]))
+from conftest import child_env, executable  # noqa: E402
+
+NS = '/kamanbare'
+WARN = b'\x01'
+
+
+def sim_cmd(*params):
+    cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}', '-p', 'real_time_factor:=0.0']
+    for p in params:
+        cmd += ['-p', p]
+    return cmd
+
+
+class Probe:
+    """Subscribes to the sim's outputs and, while ``duty`` is set, answers every tick."""
+
+    def __init__(self, ros):
+        self.ros = ros
+        n = ros.node
+        self.pub = n.create_publisher(JointState, f'{NS}/motor_commands', 10)
+        self.pots = self.switches = None
+        self.clock = None
+        self.clocks = 0
+        self.answered = 0
+        self.diags = []
+        self.duty = None
+        self.override = None          # a raw JointState to send instead of the duty (bad input)
+        n.create_subscription(JointState, f'{NS}/hardware/potentiometers', self._on_pots, 10)
+        n.create_subscription(JointState, f'{NS}/hardware/switches', lambda m: setattr(self, 'switches', m), 10)
+        n.create_subscription(Clock, '/clock', self._on_clock, 10)
+        n.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diags.extend(m.status), 10)
+
+    def _on_clock(self, m):
+        self.clock = m.clock.sec + m.clock.nanosec * 1e-9
+        self.clocks += 1
+
+    def _on_pots(self, m):
+        self.pots = m
+        if self.override is not None:
+            msg = self.override
+            msg.header.stamp = m.header.stamp
+            self.pub.publish(msg)
+            self.override = None
+        elif self.duty is not None:
+            c = JointState()
+            c.header.stamp = m.header.stamp
+            c.name = list(CHANNELS)
+            c.effort = [float(self.duty.get(n, 0.0)) for n in CHANNELS]
+            self.pub.publish(c)
+            self.answered += 1
+
+    def pot(self, name):
+        return self.pots.position[list(self.pots.name).index(name)]
+
+    def switch(self, name):
+        return self.switches.position[list(self.switches.name).index(name)]
+
+    def drive(self, ticks, timeout=30.0, **duty):
+        self.duty = duty
+        start = self.answered
+        self.ros.spin_until(lambda: self.answered - start >= ticks, timeout, f'{ticks} answered ticks')
+        self.duty = None
+
+    def diag(self, part, level=None, text=None):
+        for s in self.diags:
+            if s.name.endswith(part) and (level is None or s.level == level) and (text is None or text in s.message):
+                return s
+        return None
+
+
+def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
+    sim = launch(sim_cmd('lockstep_timeout:=2.0', 'diagnostics_period:=0.5'), name='sim')
+    p = Probe(ros)
+    ros.spin_until(lambda: p.pots is not None, 30.0, 'first potentiometer reading')
+    p.drive(5)                                               # lockstep engaged
+    q0, t0, c0 = p.pot('j21'), p.clock, p.clocks
+    wall = time.monotonic()
+    p.drive(120, j21=0.5)
+    ros.spin_until(lambda: p.pot('j21') > q0 + 0.2, 5.0, 'j21 moving forward')
+    # every tick answered at once: 120 ticks in far less than one timeout per tick
+    assert time.monotonic() - wall < 20.0
+    assert p.clock - t0 >= 119 * 0.005 - 1e-9
+    assert p.clocks - c0 >= 119
+    q1 = p.pot('j21')
+    p.drive(120, j21=-0.5)
+    ros.spin_until(lambda: p.pot('j21') < q1 - 0.2, 5.0, 'j21 moving back')
+    # no command: the clock stays put until the timeout ...
+    ros.spin_for(0.3)
+    frozen, n = p.clock, p.clocks
+    ros.spin_for(1.2)
+    assert p.clock == frozen and p.clocks == n, 'lockstep: no command, no tick'
+    # ... then the sim advances and says so
+    ros.spin_until(lambda: p.clock > frozen, 5.0, 'the tick after the timeout')
+    ros.spin_until(lambda: p.diag('lockstep', WARN, 'timeout'), 5.0, 'lockstep timeout on /diagnostics')
+    assert 'lockstep timeout' in sim.output()
+    assert sim.proc.poll() is None
+
+
+def test_bad_pwm_is_rejected_and_reported_and_claw_trips_its_switch(launch, ros):
+    sim = launch(sim_cmd('lockstep_timeout:=0.3', 'diagnostics_period:=0.5'), name='sim')
+    p = Probe(ros)
+    ros.spin_until(lambda: p.pots is not None and p.switches is not None, 30.0, 'first sensor readings')
+    p.drive(3)
+    good = list(CHANNELS)
+    bad = {
+        'outside [-1, 1]': (good, [1.5] + [0.0] * 15),
+        'nan': (good, [math.nan] + [0.0] * 15),
+        'unknown channel': (good[:-1] + ['j99'], [0.0] * 16),
+        'length mismatch': (good, [0.0] * 15),
+    }
+    q0 = p.pot('j11')
+    for reason, (names, efforts) in bad.items():
+        m = JointState()
+        m.name = names
+        m.effort = efforts
+        p.override = m
+        ros.spin_until(lambda: p.override is None, 10.0, 'sending the bad command')
+        ros.spin_until(lambda r=reason: p.diag('motor_commands', WARN, r), 10.0, f'diagnostics for "{reason}"')
+    assert abs(p.pot('j11') - q0) < 0.02, 'a rejected command is never applied'
+    assert sim.proc.poll() is None, 'the sim survives bad input'
+    # the claw: open, then close on nothing -> fully closed, lower micro switch closed
+    p.drive(20, claw1=1.0)
+    ros.spin_until(lambda: p.switch('claw1') == 0.0 and p.pot('claw1') > 0.3, 5.0, 'claw1 open')
+    p.drive(60, claw1=-1.0)
+    ros.spin_until(lambda: p.switch('claw1') == -1.0, 5.0, 'claw1 switch tripped')
+    assert abs(p.pot('claw1')) < 0.02
+
+
+def test_all_topics_and_clean_exit(launch, ros):
+    sim = launch(sim_cmd('lockstep:=false', 'env_rate:=20.0', 'battery_rate:=20.0', 'world:=tree',
+                         'tree_radius:=0.3'), name='sim')
+    n = ros.node
+    got = {}
+    types = {'battery': BatteryState, 'imu': Imu, 'ground_truth/odom': Odometry, 'env/temperature': Temperature,
+             'env/humidity': RelativeHumidity, 'env/illuminance': Illuminance, 'ground_truth/claws': JointState}
+    for topic, t in types.items():
+        n.create_subscription(t, f'{NS}/{topic}', lambda m, k=topic: got.setdefault(k, m), 10)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    n.create_subscription(String, f'{NS}/robot_description', lambda m: got.setdefault('desc', m), latched)
+    ros.spin_until(lambda: len(got) == len(types) + 1, 30.0, f'every topic (have {sorted(got)})')
+    assert '<robot name="kamanbare">' in got['desc'].data
+    b = got['battery']
+    assert 11.0 < b.voltage < 12.7 and 0.9 < b.percentage <= 1.0 and b.current < 0
+    assert got['imu'].header.frame_id == 'imu_link'
+    assert abs(got['imu'].linear_acceleration.x) > 5.0, 'head up on the trunk: gravity along the body x axis'
+    assert got['ground_truth/odom'].pose.pose.position.z > 0.3
+    assert 15.0 < got['env/temperature'].temperature < 35.0
+    assert 0.0 <= got['env/humidity'].relative_humidity <= 1.0
+    assert got['env/illuminance'].illuminance > 0.0
+    assert list(got['ground_truth/claws'].position) == [1.0] * 4, 'the claws start gripping the trunk'
+    assert sim.stop() == 0, 'SIGINT ends the sim cleanly'
+
+
+def test_bad_start_parameters_stop_with_a_clear_message(tmp_path):
+    for params, text in ((['world:=moon'], 'unknown world'), ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found')):
+        cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}']
+        for x in params:
+            cmd += ['-p', x]
+        r = subprocess.run(cmd, capture_output=True, text=True, env=child_env(), timeout=60)
+        assert r.returncode != 0
+        assert text in r.stdout + r.stderr
