@@ -21,6 +21,7 @@ import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
 import rclpy
@@ -34,9 +35,10 @@ from std_srvs.srv import Trigger
 
 from . import theory
 from .analysis import upward_crossings
-from .legs import LegMappingParams, joint_references
+from .legs import LegMappingParams, joint_references, stance_references
+from .locomotion import LocomotionParams, command_to_gait
 from .matsuoka import METHODS
-from .network import GAITS, LEGS, PRESETS, CpgConfig, QuadrupedCpg
+from .network import GAITS, LEGS, PRESETS, CpgConfig, QuadrupedCpg, cycle_period
 
 DEFAULT = PRESETS['paper-tuned']
 
@@ -58,6 +60,13 @@ FLOAT_PARAMS = {
     'j3_stance': (0.0, 'joint 3 reference in stance [rad]', (-1.5, 1.5)),
     'j3_lift': (0.25, 'joint 3 flexion added at mid-swing [rad]', (-1.5, 1.5)),
     'claw_open': (0.8, 'claw opening during swing [rad] (0 = closed)', (0.0, 1.6)),
+    'nominal_speed': (0.05, 'body speed at the configured CPG period and hip_gain [m/s] (cmd_vel scaling)',
+                      (0.001, 2.0)),
+    'track': (0.30, 'lateral distance between left and right feet [m] (cmd_vel turning)', (0.01, 2.0)),
+    'max_speed_ratio': (4.0, 'largest cmd_vel speed / nominal_speed', (1.0, 10.0)),
+    'cmd_vel_timeout': (0.0, 'stand still when cmd_vel stops for this long [s]; 0 = hold the last command',
+                        (0.0, 60.0)),
+    'stand_transition': (0.5, 'time to blend into the standing posture [s]', (0.0, 5.0)),
 }
 MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
 
@@ -84,6 +93,9 @@ class GeneralControl(Node):
         self.declare_parameter('integration_method', 'rk4', ParameterDescriptor(
             description='rk4 (default) or euler', type=ParameterType.PARAMETER_STRING, read_only=True,
             additional_constraints='one of rk4, euler'))
+        self.declare_parameter('stand_until_cmd_vel', False, ParameterDescriptor(
+            description='stand (claws closed) until the first cmd_vel; false: walk at the nominal speed',
+            type=ParameterType.PARAMETER_BOOL, read_only=True))
         self.declare_parameter('autostart', True, ParameterDescriptor(
             description='start the CPG when the node starts', type=ParameterType.PARAMETER_BOOL, read_only=True))
         self.declare_parameter('max_catchup', 0.1, ParameterDescriptor(
@@ -104,11 +116,24 @@ class GeneralControl(Node):
         config.validate()
         self.mapping = self._mapping_from({})
         feed = self._feed_from({})
+        self.base_config = config
+        self.loco = self._loco_from({})
+        self.time_scale = 1.0
+        self.hip_target = np.full(4, self.mapping.hip_gain)
+        self.hip_now = self.hip_target.copy()
+        self.standing = bool(self.get_parameter('stand_until_cmd_vel').value)
+        self._stand_level = 1.0 if self.standing else 0.0
+        self._last_cmd = None
+        self._cmd = (0.0, 0.0)
+        self._cmd_timed_out = False
         self.cpg = QuadrupedCpg(config, gait, method=method, init='paper')
         self.cpg.set_feed(feed)
         self._reset_to_pattern()
         self.running = bool(self.get_parameter('autostart').value)
-        self._omega = 2.0 * math.pi / self._period_guess()
+        try:
+            self._omega = 2.0 * math.pi / cycle_period(config, gait, method=method)
+        except RuntimeError:
+            self._omega = 2.0 * math.pi / self._period_guess()
         self._last_time = None
         self._last_h1 = None
         self._h1_crossings = []
@@ -119,6 +144,7 @@ class GeneralControl(Node):
         self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 10)
         self.pub_refs = self.create_publisher(JointState, 'joint_references', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
@@ -143,6 +169,10 @@ class GeneralControl(Node):
         p = LegMappingParams(**{k: float(self._value(changes, k)) for k in MAPPING_KEYS})
         p.validate()
         return p
+
+    def _loco_from(self, changes) -> LocomotionParams:
+        v = lambda n: float(self._value(changes, n))  # noqa: E731
+        return LocomotionParams(nominal_speed=v('nominal_speed'), track=v('track'), max_ratio=v('max_speed_ratio'))
 
     def _feed_from(self, changes) -> np.ndarray:
         feed = np.array(list(self._value(changes, 'feed')), dtype=float)
@@ -172,13 +202,46 @@ class GeneralControl(Node):
             self.get_logger().warn(f'accepted, but a lone oscillator cannot oscillate: {why}')
         if gait != self.cpg.gait:
             self.cpg.set_gait(gait)
-        self.cpg.set_config(config)
-        self.cpg.set_feed(feed)
-        self.mapping = mapping
-        if any(k in changes for k in ('tr', 'ta', 'b', 'w_intra')):
-            self._omega = 2.0 * math.pi / self._period_guess()
+        old = self.base_config
+        self.base_config = config
+        self._apply_time_scale(self.time_scale)
+        if old.tr + old.ta != config.tr + config.ta:
+            # the period scales with Tr and Ta together; the crossing tracker refines the rest
+            self._omega *= (old.tr + old.ta) / (config.tr + config.ta)
             self._h1_crossings.clear()
+        self.cpg.set_feed(feed)
+        if 'hip_gain' in changes and not self._last_cmd:
+            self.hip_target = np.full(4, mapping.hip_gain)
+        self.mapping = mapping
+        self.loco = self._loco_from(changes)
         return SetParametersResult(successful=True)
+
+    def _apply_time_scale(self, scale: float):
+        c = self.base_config
+        self.cpg.set_config(c.with_(tr=c.tr * scale, ta=c.ta * scale))
+        self._omega *= self.time_scale / scale
+        self.time_scale = scale
+
+    # -- trajectory reference ---------------------------------------------------------------------
+    def _on_cmd_vel(self, msg: Twist):
+        v, w = msg.linear.x, msg.angular.z
+        try:
+            gait = command_to_gait(v, w, self.mapping.hip_gain, self.loco)
+        except ValueError as exc:
+            self.get_logger().warn(f'cmd_vel ignored: {exc}', throttle_duration_sec=1.0)
+            return
+        self._last_cmd = self.get_clock().now()
+        self._cmd = (v, w)
+        self._cmd_timed_out = False
+        if gait.standing:
+            self.standing = True
+            return
+        if self.standing:
+            self.standing = False
+            self._reset_to_pattern()  # hidden by the blend out of the standing posture
+        if gait.time_scale != self.time_scale:
+            self._apply_time_scale(gait.time_scale)
+        self.hip_target = gait.hip_gain
 
     def _period_guess(self) -> float:
         c = self.cpg.config
@@ -223,7 +286,17 @@ class GeneralControl(Node):
     # -- control loop ---------------------------------------------------------------------------
     def _tick(self):
         now = self.get_clock().now()
-        if self._last_time is not None and self.running:
+        timeout = self.get_parameter('cmd_vel_timeout').value
+        if (timeout > 0.0 and self._last_cmd is not None and not self.standing
+                and (now - self._last_cmd).nanoseconds * 1e-9 > timeout):
+            self.get_logger().warn(f'no cmd_vel for {timeout:g} s: standing still')
+            self.standing = True
+            self._cmd_timed_out = True
+        if self._last_time is not None:
+            dt = (now - self._last_time).nanoseconds * 1e-9
+            if 0.0 < dt <= self.get_parameter('max_catchup').value:
+                self._blend(dt)
+        if self._last_time is not None and self.running and not self.standing:
             dt = (now - self._last_time).nanoseconds * 1e-9
             if dt < 0.0:
                 self.get_logger().warn(f'ROS time jumped back by {-dt:.3f} s: resetting the CPG')
@@ -243,6 +316,13 @@ class GeneralControl(Node):
                 return
         self._last_time = now
         self._publish(now)
+
+    def _blend(self, dt: float):
+        tau = self.get_parameter('stand_transition').value
+        target = 1.0 if self.standing else 0.0
+        step = 1.0 if tau <= 0.0 else dt / tau
+        self._stand_level += float(np.clip(target - self._stand_level, -step, step))
+        self.hip_now += (self.hip_target - self.hip_now) * min(1.0, dt / 0.3)
 
     def _rates(self):
         du, _ = self.cpg.net.derivatives(self.cpg.u, self.cpg.v)
@@ -280,7 +360,11 @@ class GeneralControl(Node):
         st.data = [float(x) for x in np.concatenate([self.cpg.u, self.cpg.v])]
         self.pub_state.publish(st)
 
-        names, pos, _ = joint_references(h, hdot, self._omega, self.mapping)
+        names, pos, _ = joint_references(h, hdot, self._omega, self.mapping, self.hip_now)
+        if self._stand_level > 0.0:
+            _, stance = stance_references(self.mapping)
+            pos = (1.0 - self._stand_level) * pos + self._stand_level * stance
+            pos[3::4] = 0.0  # claws closed while standing or settling into it
         refs = JointState()
         refs.header.stamp = stamp
         refs.name = list(names)
@@ -295,13 +379,19 @@ class GeneralControl(Node):
         status.hardware_id = 'kamanbare'
         if not self.running:
             status.level, status.message = DiagnosticStatus.WARN, 'CPG stopped (outputs held)'
+        elif self._cmd_timed_out:
+            status.level, status.message = DiagnosticStatus.WARN, 'cmd_vel timed out: standing still'
+        elif self.standing:
+            status.level, status.message = DiagnosticStatus.OK, 'standing, claws closed'
         else:
             status.level, status.message = DiagnosticStatus.OK, f'CPG running, {self.cpg.gait}'
         period = 2.0 * math.pi / self._omega
         values = {'gait': self.cpg.gait, 'running': str(self.running), 'period_s': f'{period:.4f}',
                   'tr': f'{c.tr:g}', 'ta': f'{c.ta:g}', 'b': f'{c.b:g}', 'u0': f'{c.u0:g}', 'a': f'{c.a:g}',
                   'c': f'{c.c:g}', 'H': ' '.join(f'{x:+.4f}' for x in h),
-                  'skipped_time_gaps': str(self._skipped_gaps), 'resets': str(self._resets)}
+                  'skipped_time_gaps': str(self._skipped_gaps), 'resets': str(self._resets),
+                  'standing': str(self.standing), 'cmd_vel': f'{self._cmd[0]:+.3f} m/s {self._cmd[1]:+.3f} rad/s',
+                  'time_scale': f'{self.time_scale:.3f}', 'hip_gains': ' '.join(f'{g:+.3f}' for g in self.hip_now)}
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -58,13 +58,24 @@ def lift_profile(theta: np.ndarray, duty_factor: float) -> np.ndarray:
     return np.where((x > 0.0) & (x < 1.0), np.sin(np.pi * np.clip(x, 0.0, 1.0)), 0.0)
 
 
-def joint_references(h, hdot, omega: float, p: LegMappingParams):
-    """Return (names, positions) for the 16 channels in ``robot_names.CHANNELS`` order."""
+def joint_references(h, hdot, omega: float, p: LegMappingParams, hip_gain=None):
+    """Return (names, positions, lift) for the 16 channels in ``robot_names.CHANNELS`` order.
+
+    ``hip_gain`` (one per leg) overrides ``p.hip_gain``, for steering and walking backwards.
+    """
     h = np.asarray(h, dtype=float)
     s = lift_profile(oscillator_phase(h, hdot, omega), p.duty_factor)
     pos = np.empty(16)
-    pos[0::4] = p.hip_gain * h
+    pos[0::4] = (p.hip_gain if hip_gain is None else np.asarray(hip_gain, float)) * h
     pos[1::4] = p.j2_stance + p.j2_lift * s
     pos[2::4] = p.j3_stance + p.j3_lift * s
     pos[3::4] = np.where(s > 0.0, p.claw_open, 0.0)
     return CHANNELS, pos, s
+
+
+def stance_references(p: LegMappingParams):
+    """Standing still: hips centred, every leg in its stance posture, every claw closed."""
+    pos = np.zeros(16)
+    pos[1::4] = p.j2_stance
+    pos[2::4] = p.j3_stance
+    return CHANNELS, pos

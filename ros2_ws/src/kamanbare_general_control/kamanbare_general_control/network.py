@@ -161,6 +161,12 @@ def start_state(config: CpgConfig, gait: str = 'walk', dt: float = 1e-3, method:
     return np.array(u), np.array(v)
 
 
+def cycle_period(config: CpgConfig, gait: str = 'walk', dt: float = 1e-3, method: str = 'rk4') -> float:
+    """The network's measured limit-cycle period [s] for ``gait`` (RuntimeError if it cannot oscillate)."""
+    config.validate()
+    return _start_state_cached(config, gait, float(dt), method)[2]
+
+
 class QuadrupedCpg:
     """The paper's network with a gait, ready to step: ``cpg.step(dt); cpg.h``."""
 

@@ -1,9 +1,12 @@
 """The general_control node as a real process: outputs, live parameters, services."""
 
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -33,12 +36,27 @@ class Recorder:
         return t[m], np.array(self.h)[m]
 
 
+class SimClock:
+    """The test plays the sim's part: /clock advancing 5 ms per tick of a wall timer."""
+
+    def __init__(self, node):
+        self.t_ns = 1_000_000_000
+        self.pub = node.create_publisher(Clock, '/clock', 10)
+        node.create_timer(0.005, self.tick)
+
+    def tick(self):
+        self.t_ns += 5_000_000
+        self.pub.publish(Clock(clock=Time(sec=self.t_ns // 10**9, nanosec=self.t_ns % 10**9)))
+
+
 @pytest.fixture
 def node(launch, ros):
-    # time constants a quarter of the tuned set's: the same walk, four times faster (period ~0.52 s)
+    # time constants a quarter of the tuned set's: the same walk, four times faster (period ~0.52 s);
+    # on sim time driven by the test, so machine load cannot stretch the measured cycles
+    SimClock(ros.node)
     proc = launch(executable('kamanbare_general_control', 'general_control') + [
-        '--ros-args', '-r', f'__ns:={NS}', '-p', 'tr:=0.1', '-p', 'ta:=0.125', '-p', 'integration_step:=0.0005'],
-        name='general_control')
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'tr:=0.1', '-p', 'ta:=0.125', '-p', 'integration_step:=0.0005',
+        '-p', 'use_sim_time:=true'], name='general_control')
     rec = Recorder()
     ros.node.create_subscription(JointState, f'{NS}/cpg/output', rec.on_output, 50)
     ros.node.create_subscription(JointState, f'{NS}/joint_references', lambda m: setattr(rec, 'refs', m), 10)
@@ -124,3 +142,44 @@ def test_sigterm_ends_the_node_cleanly(node):
     proc.proc.terminate()
     assert proc.proc.wait(10) == 0
     assert 'Traceback' not in proc.output()
+
+
+def test_cmd_vel_stand_walk_faster_and_backwards(node, ros):
+    proc, rec = node
+    pub = ros.node.create_publisher(Twist, f'{NS}/cmd_vel', 10)
+    ros.spin_until(lambda: pub.get_subscription_count() > 0, 10, 'cmd_vel subscriber')
+
+    def send(v, w=0.0, settle=1.5):
+        msg = Twist()
+        msg.linear.x, msg.angular.z = v, w
+        pub.publish(msg)
+        ros.spin_for(settle)
+
+    send(0.0)  # stand: hips centred, claws closed, CPG held
+    refs = np.array(rec.refs.position)
+    np.testing.assert_allclose(refs[0::4], 0.0, atol=1e-9)
+    np.testing.assert_allclose(refs[3::4], 0.0, atol=1e-9)
+    n = len(rec.t)
+    ros.spin_for(0.3)
+    assert np.ptp(np.array(rec.h[n:]), axis=0).max() == 0.0
+
+    send(0.2, settle=3.0)  # 4x the nominal 0.05 m/s: half the period, twice the hip amplitude
+    t, h = rec.window(rec.t[-1] - 1.2)
+    r = analyse(t, h)
+    assert r.period == pytest.approx(0.5 * 2.064 / 4, rel=0.06)
+    hips = []
+    ros.node.create_subscription(JointState, f'{NS}/joint_references', lambda m: hips.append(m.position[0]), 50)
+    ros.spin_for(0.6)
+    assert max(hips) == pytest.approx(2.0 * max(rec.h[-100:], key=lambda x: x[0])[0], rel=0.1)
+
+    send(-0.05, settle=1.5)  # backwards: hip references are -H
+    hips.clear()
+    ros.spin_for(0.3)
+    assert rec.refs.position[0] == pytest.approx(-rec.h[-1][0], abs=0.03)
+
+    pub.publish(Twist())  # bad values are ignored, not applied
+    bad = Twist()
+    bad.linear.x = float('nan')
+    pub.publish(bad)
+    ros.spin_for(0.3)
+    assert proc.proc.poll() is None
