@@ -303,7 +303,7 @@ class SimCore:
         self._update_claws()
         self.t += dt
         self.ticks += 1
-        if self.ticks % 4 == 0:
+        if self.ticks % 10 == 0:     # the effective inertias change slowly with the posture
             self._update_mass_matrix()
 
     # --- what the sensors see -----------------------------------------------------------------

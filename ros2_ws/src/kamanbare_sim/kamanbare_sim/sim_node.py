@@ -34,6 +34,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -123,18 +124,25 @@ class SimNode(Node):
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pub_clock = self.create_publisher(Clock, '/clock', reliable)
-        self.pub_pots = self.create_publisher(JointState, 'hardware/potentiometers', reliable)
-        self.pub_sw = self.create_publisher(JointState, 'hardware/switches', reliable)
-        self.pub_imu = self.create_publisher(Imu, 'imu', reliable)
-        self.pub_odom = self.create_publisher(Odometry, 'ground_truth/odom', reliable)
-        self.pub_claws = self.create_publisher(JointState, 'ground_truth/claws', reliable)
-        self.pub_batt = self.create_publisher(BatteryState, 'battery', reliable)
-        self.pub_temp = self.create_publisher(Temperature, 'env/temperature', reliable)
-        self.pub_hum = self.create_publisher(RelativeHumidity, 'env/humidity', reliable)
-        self.pub_lux = self.create_publisher(Illuminance, 'env/illuminance', reliable)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
-        self.pub_desc = self.create_publisher(String, 'robot_description', latched)
+        # no QoS-event handlers on the publishers: each would be one more waitable in every
+        # executor wait (they cost more than the publishing itself); subscribers report mismatches
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+
+        def pub(t, topic, qos=reliable):
+            return self.create_publisher(t, topic, qos, event_callbacks=quiet)
+
+        self.pub_clock = pub(Clock, '/clock')
+        self.pub_pots = pub(JointState, 'hardware/potentiometers')
+        self.pub_sw = pub(JointState, 'hardware/switches')
+        self.pub_imu = pub(Imu, 'imu')
+        self.pub_odom = pub(Odometry, 'ground_truth/odom')
+        self.pub_claws = pub(JointState, 'ground_truth/claws')
+        self.pub_batt = pub(BatteryState, 'battery')
+        self.pub_temp = pub(Temperature, 'env/temperature')
+        self.pub_hum = pub(RelativeHumidity, 'env/humidity')
+        self.pub_lux = pub(Illuminance, 'env/illuminance')
+        self.pub_diag = pub(DiagnosticArray, '/diagnostics')
+        self.pub_desc = pub(String, 'robot_description', latched)
         self.pub_desc.publish(String(data=path.read_text()))
         self.create_subscription(JointState, 'motor_commands', self._on_command, reliable)
 
@@ -149,6 +157,8 @@ class SimNode(Node):
         self.last_diag = 0.0
         self.diag_ticks, self.diag_wall = 0, self.wall_start
         self.measured_rtf = 0.0
+        self.last_spin = 0.0
+        self._make_messages()
         self._publish_tick()
         self._publish_slow(force=True)
         self.create_timer(self.diag_period, self._diag_timer)
@@ -213,6 +223,16 @@ class SimNode(Node):
             return 0.0
         return min(max(min(waits), 0.0), 0.1)
 
+    def needs_spin(self) -> bool:
+        """Free running, the executor (commands, timers) runs every 20 ms of wall time, not every tick."""
+        if self.lockstep or self.rtf > 0:
+            return True
+        now = time.monotonic()
+        if now - self.last_spin >= 0.02:
+            self.last_spin = now
+            return True
+        return False
+
     def poll(self):
         now = time.monotonic()
         if self.lockstep:
@@ -243,37 +263,45 @@ class SimNode(Node):
         return True
 
     # --- publishing ---------------------------------------------------------------------------
+    def _make_messages(self):
+        """Message objects reused at every tick (only their fields change)."""
+        self.m_clock = Clock()
+        self.m_pots = JointState(name=list(CHANNELS))
+        self.m_sw = JointState(name=list(CHANNELS))
+        self.m_imu = Imu()
+        self.m_imu.header.frame_id = 'imu_link'
+        g2, a2 = self.core.p.imu_gyro_noise ** 2, self.core.p.imu_accel_noise ** 2
+        self.m_imu.orientation_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
+        self.m_imu.angular_velocity_covariance = [g2, 0.0, 0.0, 0.0, g2, 0.0, 0.0, 0.0, g2]
+        self.m_imu.linear_acceleration_covariance = [a2, 0.0, 0.0, 0.0, a2, 0.0, 0.0, 0.0, a2]
+        self.m_odom = Odometry()
+        self.m_odom.header.frame_id = 'odom'
+        self.m_odom.child_frame_id = 'base_link'
+
     def _publish_tick(self):
         c = self.core
         st = _stamp(c.t)
-        self.pub_clock.publish(Clock(clock=st))
-        js = JointState()
+        self.m_clock.clock = st
+        self.pub_clock.publish(self.m_clock)
+        js = self.m_pots
         js.header.stamp = st
-        js.name = list(CHANNELS)
         js.position = c.potentiometers().tolist()
         self.pub_pots.publish(js)
-        sw = JointState()
+        sw = self.m_sw
         sw.header.stamp = st
-        sw.name = list(CHANNELS)
         sw.position = c.switch_states().tolist()
         self.pub_sw.publish(sw)
         orn, gyro, acc = c.imu()
-        imu = Imu()
+        imu = self.m_imu
         imu.header.stamp = st
-        imu.header.frame_id = 'imu_link'
         q = imu.orientation
         q.x, q.y, q.z, q.w = (float(v) for v in orn)
-        imu.orientation_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
-        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = (float(v) for v in gyro)
-        g2, a2 = c.p.imu_gyro_noise ** 2, c.p.imu_accel_noise ** 2
-        imu.angular_velocity_covariance = [g2, 0.0, 0.0, 0.0, g2, 0.0, 0.0, 0.0, g2]
-        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (float(v) for v in acc)
-        imu.linear_acceleration_covariance = [a2, 0.0, 0.0, 0.0, a2, 0.0, 0.0, 0.0, a2]
+        av, la = imu.angular_velocity, imu.linear_acceleration
+        av.x, av.y, av.z = (float(v) for v in gyro)
+        la.x, la.y, la.z = (float(v) for v in acc)
         self.pub_imu.publish(imu)
-        od = Odometry()
+        od = self.m_odom
         od.header.stamp = st
-        od.header.frame_id = 'odom'
-        od.child_frame_id = 'base_link'
         pp = od.pose.pose
         pp.position.x, pp.position.y, pp.position.z = (float(v) for v in c.base_pos)
         pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(v) for v in c.base_orn)
@@ -392,7 +420,8 @@ def main(args=None):
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
-            executor.spin_once(timeout_sec=node.wait_time())
+            if node.needs_spin():
+                executor.spin_once(timeout_sec=node.wait_time())
             node.poll()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

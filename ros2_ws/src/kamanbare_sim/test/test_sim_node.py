@@ -22,8 +22,8 @@ NS = '/kamanbare'
 WARN = b'\x01'
 
 
-def sim_cmd(*params):
-    cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}', '-p', 'real_time_factor:=0.0']
+def sim_cmd(*params, rtf=0.0):
+    cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}', '-p', f'real_time_factor:={rtf}']
     for p in params:
         cmd += ['-p', p]
     return cmd
@@ -144,11 +144,14 @@ def test_bad_pwm_is_rejected_and_reported_and_claw_trips_its_switch(launch, ros)
     assert abs(p.pot('claw1')) < 0.02
 
 
-def test_all_topics_and_clean_exit(launch, ros):
+def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     sim = launch(sim_cmd('lockstep:=false', 'env_rate:=20.0', 'battery_rate:=20.0', 'world:=tree',
-                         'tree_radius:=0.3'), name='sim')
+                         'tree_radius:=0.3', rtf=1.0), name='sim')
     n = ros.node
     got = {}
+    clock = []
+    n.create_subscription(Clock, '/clock',
+                          lambda m: clock.append((time.monotonic(), m.clock.sec + m.clock.nanosec * 1e-9)), 10)
     types = {'battery': BatteryState, 'imu': Imu, 'ground_truth/odom': Odometry, 'env/temperature': Temperature,
              'env/humidity': RelativeHumidity, 'env/illuminance': Illuminance, 'ground_truth/claws': JointState}
     for topic, t in types.items():
@@ -166,6 +169,10 @@ def test_all_topics_and_clean_exit(launch, ros):
     assert 0.0 <= got['env/humidity'].relative_humidity <= 1.0
     assert got['env/illuminance'].illuminance > 0.0
     assert list(got['ground_truth/claws'].position) == [1.0] * 4, 'the claws start gripping the trunk'
+    # real_time_factor 1: sim time follows the wall clock
+    ros.spin_until(lambda: clock and clock[-1][0] - clock[0][0] > 2.0, 10.0, '2 s of /clock')
+    (w0, t0), (w1, t1) = clock[0], clock[-1]
+    assert 0.75 < (t1 - t0) / (w1 - w0) < 1.1
     assert sim.stop() == 0, 'SIGINT ends the sim cleanly'
 
 
