@@ -76,6 +76,9 @@ class Recorder:
         self.subs: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.count = 0
+        self.last_batch = 0
+        self.batches = 0
+        self.drain_cpu = 0.0
 
     def discover(self):
         for name, types in self.node.get_topic_names_and_types():
@@ -104,31 +107,40 @@ class Recorder:
             request = bf.adapt_request_to_offers(offers, self.depth)
             sub = None
 
-            def callback(data, info, tid=tid, name=name):
-                self._on_message(tid, data, info, self.subs[name])
+            def callback(data, info, tid=tid):
+                self._on_message(tid, data, info)
 
             sub = self.node.create_subscription(msg_type, name, callback, rclpy_qos(request), raw=True)
-            self.subs[name] = sub
+            self.subs[name] = (tid, sub)
             self.log(f"Subscribed to topic '{name}' ({type_name}, {request['reliability']}, "
                      f"{request['durability']})")
 
-    def _on_message(self, tid, data, info, sub):
+    def _on_message(self, tid, data, info):
+        self.writer.write(tid, data, info['received_timestamp'] or time.time_ns(), info['source_timestamp'] or 0)
+        self.count += 1 + self.drain()
+
+    def drain(self) -> int:
+        """Take what is queued on every subscription without a trip through the executor per message:
+        one executor wake-up then records a whole batch (the executor costs ~100 us per callback)."""
+        n = 0
         write = self.writer.write
         now = time.time_ns
-        write(tid, data, info['received_timestamp'] or now(), info['source_timestamp'] or 0)
-        n = 1
-        # drain what else is queued on this subscription without a trip through the executor
-        take = sub.handle.take_message
-        msg_type = sub.msg_type
-        with sub.handle:
-            while n < self.batch:
-                got = take(msg_type, True)
-                if got is None:
-                    break
-                data, info = got
-                write(tid, data, info['received_timestamp'] or now(), info['source_timestamp'] or 0)
-                n += 1
-        self.count += n
+        t0 = time.thread_time()
+        for tid, sub in self.subs.values():
+            take = sub.handle.take_message
+            msg_type = sub.msg_type
+            with sub.handle:
+                for _ in range(self.batch):
+                    got = take(msg_type, True)
+                    if got is None:
+                        break
+                    data, info = got
+                    write(tid, data, info['received_timestamp'] or now(), info['source_timestamp'] or 0)
+                    n += 1
+        self.last_batch = n
+        self.batches += 1
+        self.drain_cpu += time.thread_time() - t0
+        return n
 
 
 def main(args) -> int:
@@ -143,6 +155,8 @@ def main(args) -> int:
     writer = bf.BagWriter(out, compression=args.compression, chunk_size=args.chunk_size,
                           max_bag_size=args.max_bag_size, max_bag_duration_ns=int(args.max_bag_duration * 1e9))
     stop = []
+    rec = None
+    t_start = time.thread_time()
 
     def on_signal(signum, _frame):
         stop.append(signum)
@@ -164,11 +178,18 @@ def main(args) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok():
+            rec.last_batch = 0
             executor.spin_once(timeout_sec=0.1)
+            if 0 < rec.last_batch < 200:  # light traffic: let a batch queue up in DDS, fewer wake-ups
+                time.sleep(args.batch_sleep)
     finally:
         writer.close()
         print(f'Recorded {writer.message_count} messages on {sum(1 for t in writer.topics if t["count"])} topics '
               f'into {out}', flush=True)
+        if rec is not None and rec.count:
+            print(f'Main thread CPU {time.thread_time() - t_start:.2f} s, of which taking+writing '
+                  f'{rec.drain_cpu:.2f} s ({1e6 * rec.drain_cpu / rec.count:.1f} us/message) in {rec.batches} batches',
+                  flush=True)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -193,6 +214,9 @@ def add_arguments(p):
                         'ROS parameter flush_interval)')
     p.add_argument('-b', '--max-bag-size', type=int, default=0, help='split into a new file after this many bytes')
     p.add_argument('-d', '--max-bag-duration', type=float, default=0.0, help='split into a new file after this many s')
-    p.add_argument('--qos-depth', type=int, default=1000, help='subscription queue depth (keep last)')
+    p.add_argument('--qos-depth', type=int, default=10000, help='subscription queue depth (keep last)')
+    p.add_argument('--batch-sleep', type=float, default=0.002,
+                   help='under load, pause this many s between batches (fewer wake-ups; queue depth must hold '
+                        'rate x pause messages)')
     p.add_argument('--discovery-interval', type=float, default=0.5, help='how often to look for new topics, s')
     p.add_argument('--node-name', default='kamanbare_bag_recorder')
