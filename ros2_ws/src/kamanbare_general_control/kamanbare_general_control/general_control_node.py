@@ -17,7 +17,6 @@ the outputs stay continuous; an invalid value is refused with the reason.
 
 from __future__ import annotations
 
-import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -28,17 +27,16 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from . import theory
-from .analysis import upward_crossings
-from .legs import LegMappingParams, joint_references, stance_references
-from .locomotion import LocomotionParams, command_to_gait
+from .controller import ControllerParams, GeneralController
+from .legs import LegMappingParams
+from .locomotion import LocomotionParams
 from .matsuoka import METHODS
-from .network import GAITS, LEGS, PRESETS, CpgConfig, QuadrupedCpg, cycle_period
+from .network import GAITS, LEGS, PRESETS, CpgConfig
 
 DEFAULT = PRESETS['paper-tuned']
 
@@ -114,31 +112,11 @@ class GeneralControl(Node):
             raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
         config = self._config_from({})
         config.validate()
-        self.mapping = self._mapping_from({})
-        feed = self._feed_from({})
-        self.base_config = config
-        self.loco = self._loco_from({})
-        self.time_scale = 1.0
-        self.hip_target = np.full(4, self.mapping.hip_gain)
-        self.hip_now = self.hip_target.copy()
-        self.standing = bool(self.get_parameter('stand_until_cmd_vel').value)
-        self._stand_level = 1.0 if self.standing else 0.0
-        self._last_cmd = None
-        self._cmd = (0.0, 0.0)
-        self._cmd_timed_out = False
-        self.cpg = QuadrupedCpg(config, gait, method=method, init='paper')
-        self.cpg.set_feed(feed)
-        self._reset_to_pattern()
-        self.running = bool(self.get_parameter('autostart').value)
-        try:
-            self._omega = 2.0 * math.pi / cycle_period(config, gait, method=method)
-        except RuntimeError:
-            self._omega = 2.0 * math.pi / self._period_guess()
-        self._last_time = None
-        self._last_h1 = None
-        self._h1_crossings = []
-        self._skipped_gaps = 0
-        self._resets = 0
+        self.ctl = GeneralController(
+            config, gait, self._mapping_from({}), self._loco_from({}), self._controller_params({}), method=method,
+            stand=bool(self.get_parameter('stand_until_cmd_vel').value),
+            running=bool(self.get_parameter('autostart').value), feed=self._feed_from({}))
+        self._log_events()
 
         self.pub_output = self.create_publisher(JointState, 'cpg/output', 10)
         self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 10)
@@ -155,7 +133,7 @@ class GeneralControl(Node):
         self.get_logger().info(
             f'CPG {config} gait {gait}, {method} at {rate:g} Hz on '
             f'{"sim" if self.get_parameter("use_sim_time").value else "system"} time; '
-            f'{"running" if self.running else "stopped (call cpg/start)"}')
+            f'{"running" if self.ctl.running else "stopped (call cpg/start)"}')
 
     # -- parameters ---------------------------------------------------------------------------
     def _value(self, changes, name):
@@ -200,199 +178,94 @@ class GeneralControl(Node):
         ok, why = theory.oscillation_condition(config.tr, config.ta, config.b, config.a)
         if not ok:
             self.get_logger().warn(f'accepted, but a lone oscillator cannot oscillate: {why}')
-        if gait != self.cpg.gait:
-            self.cpg.set_gait(gait)
-        old = self.base_config
-        self.base_config = config
-        self._apply_time_scale(self.time_scale)
-        if old.tr + old.ta != config.tr + config.ta:
-            # the period scales with Tr and Ta together; the crossing tracker refines the rest
-            self._omega *= (old.tr + old.ta) / (config.tr + config.ta)
-            self._h1_crossings.clear()
-        self.cpg.set_feed(feed)
-        if 'hip_gain' in changes and not self._last_cmd:
-            self.hip_target = np.full(4, mapping.hip_gain)
-        self.mapping = mapping
-        self.loco = self._loco_from(changes)
+        if gait != self.ctl.cpg.gait:
+            self.ctl.set_gait(gait)
+        self.ctl.set_config(config)
+        self.ctl.cpg.set_feed(feed)
+        self.ctl.set_mapping(mapping)
+        self.ctl.loco = self._loco_from(changes)
+        self.ctl.p = self._controller_params(changes)
         return SetParametersResult(successful=True)
 
-    def _apply_time_scale(self, scale: float):
-        c = self.base_config
-        self.cpg.set_config(c.with_(tr=c.tr * scale, ta=c.ta * scale))
-        self._omega *= self.time_scale / scale
-        self.time_scale = scale
+    def _controller_params(self, changes) -> ControllerParams:
+        v = lambda n: float(self._value(changes, n))  # noqa: E731
+        return ControllerParams(integration_step=v('integration_step'), max_catchup=v('max_catchup'),
+                                cmd_vel_timeout=v('cmd_vel_timeout'), stand_transition=v('stand_transition'))
+
+    def _log_events(self):
+        for ev in self.ctl.take_events():
+            getattr(self.get_logger(), ev.level)(ev.text)
 
     # -- trajectory reference ---------------------------------------------------------------------
     def _on_cmd_vel(self, msg: Twist):
-        v, w = msg.linear.x, msg.angular.z
         try:
-            gait = command_to_gait(v, w, self.mapping.hip_gain, self.loco)
+            self.ctl.set_cmd_vel(msg.linear.x, msg.angular.z, self._now_s())
         except ValueError as exc:
             self.get_logger().warn(f'cmd_vel ignored: {exc}', throttle_duration_sec=1.0)
-            return
-        self._last_cmd = self.get_clock().now()
-        self._cmd = (v, w)
-        self._cmd_timed_out = False
-        if gait.standing:
-            self.standing = True
-            return
-        if self.standing:
-            self.standing = False
-            self._reset_to_pattern()  # hidden by the blend out of the standing posture
-        if gait.time_scale != self.time_scale:
-            self._apply_time_scale(gait.time_scale)
-        self.hip_target = gait.hip_gain
 
-    def _period_guess(self) -> float:
-        c = self.cpg.config
-        p = theory.period(c.tr, c.ta, c.b, c.a)
-        return p if p > 0 else 4.0 * (c.tr + c.ta)
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
     # -- services -----------------------------------------------------------------------------
     def _on_start(self, request, response):
         response.success = True
-        response.message = 'already running' if self.running else 'started'
-        self.running = True
-        self._last_time = None
+        response.message = 'already running' if self.ctl.running else 'started'
+        self.ctl.running = True
         return response
 
     def _on_stop(self, request, response):
         response.success = True
-        response.message = 'stopped: outputs held' if self.running else 'already stopped'
-        self.running = False
+        response.message = 'stopped: outputs held' if self.ctl.running else 'already stopped'
+        self.ctl.running = False
         return response
 
     def _on_reset(self, request, response):
-        try:
-            self._reset_to_pattern()
-        except RuntimeError as exc:
-            response.success = False
-            response.message = f'cannot reset: {exc}'
-            return response
-        self._resets += 1
+        self.ctl.reset()
+        self.ctl.resets += 1
+        self._log_events()
         response.success = True
-        response.message = f'reset to the {self.cpg.gait} phase pattern'
+        response.message = f'reset to the {self.ctl.cpg.gait} phase pattern'
         return response
-
-    def _reset_to_pattern(self):
-        try:
-            self.cpg.reset('phase')
-        except RuntimeError as exc:
-            self.get_logger().warn(f'{exc}: starting from the paper-like state instead')
-            self.cpg.reset('paper')
-        self._h1_crossings = []
-        self._last_h1 = None
 
     # -- control loop ---------------------------------------------------------------------------
     def _tick(self):
         now = self.get_clock().now()
-        timeout = self.get_parameter('cmd_vel_timeout').value
-        if (timeout > 0.0 and self._last_cmd is not None and not self.standing
-                and (now - self._last_cmd).nanoseconds * 1e-9 > timeout):
-            self.get_logger().warn(f'no cmd_vel for {timeout:g} s: standing still')
-            self.standing = True
-            self._cmd_timed_out = True
-        if self._last_time is not None:
-            dt = (now - self._last_time).nanoseconds * 1e-9
-            if 0.0 < dt <= self.get_parameter('max_catchup').value:
-                self._blend(dt)
-        if self._last_time is not None and self.running and not self.standing:
-            dt = (now - self._last_time).nanoseconds * 1e-9
-            if dt < 0.0:
-                self.get_logger().warn(f'ROS time jumped back by {-dt:.3f} s: resetting the CPG')
-                self._reset_to_pattern()
-            elif dt > self.get_parameter('max_catchup').value:
-                self._skipped_gaps += 1
-                self.get_logger().warn(f'ROS time jumped ahead by {dt:.3f} s: not integrated (gap skipped)')
-            elif dt > 0.0:
-                step = self.get_parameter('integration_step').value
-                n = max(1, math.ceil(dt / step - 1e-9))
-                for _ in range(n):
-                    self.cpg.step(dt / n)
-                if not np.all(np.isfinite(self.cpg.u)):
-                    self.get_logger().error('CPG state diverged: resetting to the phase pattern')
-                    self._reset_to_pattern()
-            else:
-                return
-        self._last_time = now
-        self._publish(now)
-
-    def _blend(self, dt: float):
-        tau = self.get_parameter('stand_transition').value
-        target = 1.0 if self.standing else 0.0
-        step = 1.0 if tau <= 0.0 else dt / tau
-        self._stand_level += float(np.clip(target - self._stand_level, -step, step))
-        self.hip_now += (self.hip_target - self.hip_now) * min(1.0, dt / 0.3)
-
-    def _rates(self):
-        du, _ = self.cpg.net.derivatives(self.cpg.u, self.cpg.v)
-        active = (self.cpg.u > 0.0).astype(float)
-        dy = active * du
-        return dy[0::2] - dy[1::2]
-
-    def _track_period(self, t: float, h1: float):
-        if self._last_h1 is not None and self._last_h1[1] < 0.0 <= h1:
-            tc = upward_crossings(np.array([self._last_h1[0], t]), np.array([self._last_h1[1], h1]))
-            self._h1_crossings.append(float(tc[0]))
-            self._h1_crossings = self._h1_crossings[-4:]
-            if len(self._h1_crossings) >= 3:
-                period = float(np.mean(np.diff(self._h1_crossings)))
-                if period > 0:
-                    self._omega = 2.0 * math.pi / period
-        self._last_h1 = (t, h1)
-
-    def _publish(self, now: Time):
-        h = self.cpg.h
-        hdot = self._rates()
-        t = now.nanoseconds * 1e-9
-        self._track_period(t, float(h[0]))
+        out = self.ctl.update(now.nanoseconds * 1e-9)
+        self._log_events()
         stamp = now.to_msg()
-        out = JointState()
-        out.header.stamp = stamp
-        out.header.frame_id = 'base_link'
-        out.name = list(LEGS)
-        out.position = [float(x) for x in h]
-        out.velocity = [float(x) for x in hdot]
-        self.pub_output.publish(out)
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.header.frame_id = 'base_link'
+        msg.name = list(LEGS)
+        msg.position = out.h.tolist()
+        msg.velocity = out.hdot.tolist()
+        self.pub_output.publish(msg)
 
         st = Float64MultiArray()
         st.layout.dim = [MultiArrayDimension(label='u1..u8,v1..v8', size=16, stride=16)]
-        st.data = [float(x) for x in np.concatenate([self.cpg.u, self.cpg.v])]
+        st.data = np.concatenate([self.ctl.cpg.u, self.ctl.cpg.v]).tolist()
         self.pub_state.publish(st)
 
-        names, pos, _ = joint_references(h, hdot, self._omega, self.mapping, self.hip_now)
-        if self._stand_level > 0.0:
-            _, stance = stance_references(self.mapping)
-            pos = (1.0 - self._stand_level) * pos + self._stand_level * stance
-            pos[3::4] = 0.0  # claws closed while standing or settling into it
         refs = JointState()
         refs.header.stamp = stamp
-        refs.name = list(names)
-        refs.position = [float(x) for x in pos]
+        refs.name = list(out.names)
+        refs.position = out.positions.tolist()
         self.pub_refs.publish(refs)
 
     def _publish_diagnostics(self):
-        c = self.cpg.config
-        h = self.cpg.h
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: cpg'
         status.hardware_id = 'kamanbare'
-        if not self.running:
+        ctl = self.ctl
+        if not ctl.running:
             status.level, status.message = DiagnosticStatus.WARN, 'CPG stopped (outputs held)'
-        elif self._cmd_timed_out:
+        elif ctl.cmd_timed_out:
             status.level, status.message = DiagnosticStatus.WARN, 'cmd_vel timed out: standing still'
-        elif self.standing:
+        elif ctl.standing:
             status.level, status.message = DiagnosticStatus.OK, 'standing, claws closed'
         else:
-            status.level, status.message = DiagnosticStatus.OK, f'CPG running, {self.cpg.gait}'
-        period = 2.0 * math.pi / self._omega
-        values = {'gait': self.cpg.gait, 'running': str(self.running), 'period_s': f'{period:.4f}',
-                  'tr': f'{c.tr:g}', 'ta': f'{c.ta:g}', 'b': f'{c.b:g}', 'u0': f'{c.u0:g}', 'a': f'{c.a:g}',
-                  'c': f'{c.c:g}', 'H': ' '.join(f'{x:+.4f}' for x in h),
-                  'skipped_time_gaps': str(self._skipped_gaps), 'resets': str(self._resets),
-                  'standing': str(self.standing), 'cmd_vel': f'{self._cmd[0]:+.3f} m/s {self._cmd[1]:+.3f} rad/s',
-                  'time_scale': f'{self.time_scale:.3f}', 'hip_gains': ' '.join(f'{g:+.3f}' for g in self.hip_now)}
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+            status.level, status.message = DiagnosticStatus.OK, f'CPG running, {ctl.cpg.gait}'
+        status.values = [KeyValue(key=k, value=v) for k, v in ctl.status().items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status]
