@@ -101,8 +101,10 @@ class Communication(Node):
             except RuntimeError:       # the loop closed meanwhile (shutdown)
                 pass
 
-    def send_to_mission(self, line: bytes):
-        self.pub_command.publish(String(data=line.decode().rstrip('\n')))
+    def send_to_mission(self, lines: list):
+        """One request as an object, several as a JSON array (Mission Control accepts both)."""
+        data = lines[0] if len(lines) == 1 else b'[' + b','.join(lines) + b']'
+        self.pub_command.publish(String(data=data.decode()))
 
     def mission_available(self) -> bool:
         return self.pub_command.get_subscription_count() > 0
@@ -140,6 +142,10 @@ class _LoggerAdapter:
 
 
 def main(args=None):
+    # Two busy threads share the GIL: with the default 5 ms switch interval, every hand-over from the
+    # event loop to the rclpy thread can wait 5 ms (a convoy), which capped the round trips to
+    # Mission Control at a few hundred per second. 0.5 ms keeps both threads responsive.
+    sys.setswitchinterval(0.0005)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Communication()

@@ -141,22 +141,30 @@ class MissionControl(Node):
         self.pub_inspection.publish(String(data=json.dumps(forwarded)))
 
     def _on_command(self, msg):
-        try:
-            req = protocol.parse_request(msg.data, allowed=protocol.MISSION_COMMANDS)
-        except protocol.ProtocolError as e:
-            self.pub_reply.publish(String(data=protocol.encode_error(e.id, e.code, e.message).decode().strip()))
-            return
-        if req.command == 'set_gait' and req.args['gait'] != self.sm.gait:
-            self._set_gait(req)
-            return
-        self._reply(req, self._run(req.command, req.args))
+        """One request object or a JSON array of them; one reply message (object or array) per message."""
+        replies = []
+        for req in protocol.parse_batch(msg.data, allowed=protocol.MISSION_COMMANDS):
+            if isinstance(req, protocol.ProtocolError):
+                replies.append(protocol.reply_object(req.id, error=(req.code, req.message)))
+            elif req.command == 'set_gait' and req.args['gait'] != self.sm.gait:
+                self._set_gait(req)                 # answered when General Control has answered
+            else:
+                replies.append(self._reply_object(req, self._run(req.command, req.args)))
+        if replies:
+            self._publish_replies(replies, batch=msg.data.lstrip().startswith('['))
+
+    def _publish_replies(self, replies, batch):
+        data = protocol.sanitize(replies if batch else replies[0])
+        self.pub_reply.publish(String(data=json.dumps(data, separators=(',', ':'), allow_nan=False)))
+
+    @staticmethod
+    def _reply_object(req, outcome):
+        if outcome.ok:
+            return protocol.reply_object(req.id, outcome.as_dict())
+        return protocol.reply_object(req.id, error=(protocol.REFUSED, outcome.message))
 
     def _reply(self, req, outcome):
-        if outcome.ok:
-            line = protocol.encode_result(req.id, outcome.as_dict())
-        else:
-            line = protocol.encode_error(req.id, protocol.REFUSED, outcome.message)
-        self.pub_reply.publish(String(data=line.decode().strip()))
+        self._publish_replies([self._reply_object(req, outcome)], batch=False)
 
     def _set_gait(self, req):
         """A gait change is General Control's 'gait' parameter: set it, then answer."""
@@ -197,11 +205,11 @@ class MissionControl(Node):
             return Outcome(False, self.sm.state, 'environmental_inspection is not available (inspection/sample_now)')
         before = self.sm.state
         outcome = self.sm.command(name, args, seconds(self))
-        # (rclpy forbids one call site logging at two severities: two calls)
-        if outcome.ok:
-            self.get_logger().info(f'{name} {args}: accepted: {outcome.message}')
-        else:
+        # (rclpy forbids one call site logging at two severities: separate calls)
+        if not outcome.ok:
             self.get_logger().warning(f'{name} {args}: refused: {outcome.message}')
+        elif self.sm.state != before:
+            self.get_logger().info(f'{name} {args}: accepted: {outcome.message}')
         self._changed(before)
         return outcome
 

@@ -190,6 +190,33 @@ def parse_request(line: bytes | str, allowed: tuple | None = None) -> Request:
         obj = json.loads(text, parse_constant=_reject_constant)
     except (ValueError, RecursionError) as e:
         raise ProtocolError(PARSE_ERROR, f'invalid JSON: {str(e)[:200]}') from None
+    return parse_object(obj, allowed)
+
+
+def parse_batch(text: str, allowed: tuple | None = None, max_items: int = 1024) -> list:
+    """Mission Control's ``mission/command`` input: one request object or a JSON array of them.
+
+    Returns a list with, per request, a Request or the ProtocolError it raised; a batch that is not
+    even JSON gives a single ProtocolError.
+    """
+    try:
+        obj = json.loads(text, parse_constant=_reject_constant)
+    except (ValueError, RecursionError) as e:
+        return [ProtocolError(PARSE_ERROR, f'invalid JSON: {str(e)[:200]}')]
+    items = obj if isinstance(obj, list) else [obj]
+    if len(items) > max_items:
+        return [ProtocolError(INVALID_REQUEST, f'batch of more than {max_items} requests')]
+    out = []
+    for item in items:
+        try:
+            out.append(parse_object(item, allowed))
+        except ProtocolError as e:
+            out.append(e)
+    return out
+
+
+def parse_object(obj, allowed: tuple | None = None) -> Request:
+    """Validate an already decoded request (see parse_request)."""
     if not isinstance(obj, dict):
         raise ProtocolError(INVALID_REQUEST, 'a request must be a JSON object')
     rid = obj.get('id')
@@ -240,3 +267,9 @@ def encode_push(stream: str, data) -> bytes:
 
 def encode_request(rid, command: str, args: dict | None = None) -> bytes:
     return _line({'id': rid, 'command': command, 'args': args or {}})
+
+
+def reply_object(rid, result=None, error: tuple | None = None) -> dict:
+    if error is not None:
+        return {'id': rid, 'error': {'code': error[0], 'message': error[1]}}
+    return {'id': rid, 'result': result}

@@ -1,9 +1,10 @@
 """The Communication server: asyncio TCP, newline-delimited JSON, without ROS.
 
 :class:`CommServer` owns the sockets, the authentication, the limits and the streams; the node
-(:mod:`kamanbare_mission.communication_node`) gives it two callables — ``send_to_mission(line)``
-and ``mission_available()`` — and feeds it Mission Control's replies, status and inspection records
-(``on_reply``, ``on_status``, ``on_inspection``, to be called in the server's event loop).
+(:mod:`kamanbare_mission.communication_node`) gives it two callables — ``send_to_mission(lines)``
+(a list of request lines, without newlines, to send as one message) and ``mission_available()`` —
+and feeds it Mission Control's replies, status and inspection records (``on_reply``,
+``on_status``, ``on_inspection``, to be called in the server's event loop).
 PROTOCOL.md is the contract; this module is its server side.
 """
 
@@ -19,6 +20,7 @@ import json
 import logging
 import os
 import socket
+import time
 
 from . import protocol as p
 
@@ -56,6 +58,7 @@ class Client:
         self.tasks: set = set()
         self.dropped = 0
         self.closed = False
+        self.connected = self.last_activity = time.monotonic()
 
     async def send(self, line: bytes):
         """Write a reply; wait for the socket only when the client is not reading (buffer above the limit)."""
@@ -106,14 +109,18 @@ class CommServer:
         self.server = None
         self.port = None
         self.stats = collections.Counter()
+        self._outbox: list = []
 
     async def start(self):
         self.server = await asyncio.start_server(self._handle, self.config.host, self.config.port,
                                                  limit=p.MAX_LINE_BYTES + 1, reuse_address=True)
         self.port = self.server.sockets[0].getsockname()[1]
+        self._watchdog_task = asyncio.ensure_future(self._watchdog())
         return self.port
 
     async def close(self):
+        if getattr(self, '_watchdog_task', None) is not None:
+            self._watchdog_task.cancel()
         if self.server is not None:
             self.server.close()
         for c in list(self.clients):
@@ -124,13 +131,31 @@ class CommServer:
 
     # ---- data from Mission Control (call in the loop) ----------------------------------------
     def on_reply(self, text: str):
+        """Mission Control's reply message: one reply object or an array of them."""
         try:
             obj = json.loads(text)
-            fut = self.pending.get(obj.get('id')) if isinstance(obj, dict) else None
-        except (ValueError, TypeError, RecursionError):
+        except (ValueError, RecursionError):
             return
-        if fut is not None and not fut.done():
-            fut.set_result(obj)
+        for item in obj if isinstance(obj, list) else [obj]:
+            if not isinstance(item, dict):
+                continue
+            try:
+                fut = self.pending.get(item.get('id'))
+            except TypeError:                       # an unhashable id: not one of ours
+                continue
+            if fut is not None and not fut.done():
+                fut.set_result(item)
+
+    def _queue_for_mission(self, request: bytes):
+        """Requests made in one event-loop pass go to Mission Control as one message (a JSON array)."""
+        self._outbox.append(request.rstrip(b'\n'))
+        if len(self._outbox) == 1:
+            asyncio.get_running_loop().call_soon(self._flush)
+
+    def _flush(self):
+        batch, self._outbox = self._outbox, []
+        for i in range(0, len(batch), 256):
+            self.send_to_mission(batch[i:i + 256])
 
     def on_status(self, text: str):
         obj = self._parse_record(text)
@@ -203,19 +228,11 @@ class CommServer:
             self.log.info(f'{c.peer}: disconnected')
 
     async def _serve(self, c: Client):
-        cfg = self.config
+        # No per-line timeout task (asyncio.wait_for costs a task per line): the watchdog closes
+        # connections that stay silent, and this read then ends.
         while not c.closed:
-            timeout = cfg.idle_timeout_s if c.authed else cfg.auth_timeout_s
             try:
-                line = await asyncio.wait_for(c.reader.readuntil(b'\n'), timeout)
-            except asyncio.TimeoutError:
-                if c.authed:
-                    await c.send(p.encode_error(None, p.IDLE_TIMEOUT,
-                                                f'no request for {timeout:g} s (send ping); closing'))
-                else:
-                    await c.send(p.encode_error(None, p.UNAUTHENTICATED,
-                                                f'no auth request within {timeout:g} s; closing'))
-                return
+                line = await c.reader.readuntil(b'\n')
             except asyncio.LimitOverrunError:
                 self.stats['too_long'] += 1
                 await c.send(p.encode_error(None, p.LINE_TOO_LONG,
@@ -223,6 +240,7 @@ class CommServer:
                 return
             except asyncio.IncompleteReadError:
                 return                              # end of stream (a partial last line is ignored)
+            c.last_activity = time.monotonic()
             line = line[:-1]
             if line.endswith(b'\r'):
                 line = line[:-1]
@@ -230,6 +248,27 @@ class CommServer:
                 continue
             self.stats['requests'] += 1
             await self._dispatch(c, line)
+
+    async def _watchdog(self):
+        """Close connections that do not authenticate in time, or stay silent too long once authenticated."""
+        cfg = self.config
+        period = min(max(min(cfg.auth_timeout_s, cfg.idle_timeout_s) / 4, 0.02), 1.0)
+        while True:
+            await asyncio.sleep(period)
+            now = time.monotonic()
+            for c in list(self.clients):
+                if c.closed:
+                    continue
+                silent = now - c.last_activity
+                if not c.authed and now - c.connected > cfg.auth_timeout_s:
+                    c.writer.write(p.encode_error(None, p.UNAUTHENTICATED,
+                                                  f'no auth request within {cfg.auth_timeout_s:g} s; closing'))
+                    c.close()
+                elif c.authed and silent > cfg.idle_timeout_s:
+                    self.stats['idle_closed'] += 1
+                    c.writer.write(p.encode_error(None, p.IDLE_TIMEOUT,
+                                                  f'no request for {cfg.idle_timeout_s:g} s (send ping); closing'))
+                    c.close()
 
     async def _auth_failed(self, c: Client, rid, code: str, message: str):
         c.failures += 1
@@ -304,7 +343,7 @@ class CommServer:
             iid = f'{self._prefix}{next(self._ids)}'
             fut = asyncio.get_running_loop().create_future()
             self.pending[iid] = fut
-            self.send_to_mission(p.encode_request(iid, req.command, req.args))
+            self._queue_for_mission(p.encode_request(iid, req.command, req.args))
             try:
                 reply = await asyncio.wait_for(fut, self.config.mission_timeout_s)
             except asyncio.TimeoutError:

@@ -69,6 +69,7 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     assert all(abs(t.temperature - 21.0) < 1.0 for t in temps) and len(temps) >= n_temps  # no bad value forwarded
     # recovery
     sensors.temperature = 22.0
+    ros.spin_until(lambda: diags.get('environmental_inspection: temperature', (2,))[0] == 0, 10, 'recovery')
     res = ros.call(client, Trigger.Request())
     rec = json.loads(res.message)
     assert res.success and abs(rec['temperature_c'] - 22.0) < 0.5 and 'temperature' not in rec['faults']

@@ -127,3 +127,16 @@ def test_fuzz_random_json_validated_or_refused(obj):
             assert not (a.min_exclusive and v == a.min)
         if name in r.args and a.kind == 'enum':
             assert r.args[name] in a.choices
+
+
+def test_parse_batch_object_or_array_each_validated():
+    one = p.parse_batch('{"id": 1, "command": "stop"}', allowed=p.MISSION_COMMANDS)
+    assert [r.command for r in one] == ['stop']
+    mixed = p.parse_batch('[{"id": 1, "command": "hold"}, {"id": 2, "command": "climb_to", "args": {"height": -1}},'
+                          ' 5, {"id": 3, "command": "auth", "args": {"token": "x"}}]', allowed=p.MISSION_COMMANDS)
+    assert isinstance(mixed[0], p.Request)
+    assert [e.code for e in mixed[1:]] == [p.INVALID_ARGS, p.INVALID_REQUEST, p.UNKNOWN_COMMAND]
+    assert mixed[1].id == 2
+    bad = p.parse_batch('[{"id": 1,', allowed=p.MISSION_COMMANDS)
+    assert len(bad) == 1 and bad[0].code == p.PARSE_ERROR
+    assert p.parse_batch('[' + ','.join(['{"id": 1, "command": "stop"}'] * 2000) + ']')[0].code == p.INVALID_REQUEST

@@ -22,20 +22,21 @@ class FakeMission:
         self.answer = answer
         self.available = True
         self.received = []
+        self.messages = 0
         self.server = None
 
-    def send(self, line: bytes):
-        self.received.append(line)
+    def send(self, lines: list):
+        self.received.extend(lines)
+        self.messages += 1
         if not self.answer:
             return
-        try:
-            req = p.parse_request(line.rstrip(b'\n'), allowed=p.MISSION_COMMANDS)
-        except p.ProtocolError as e:
-            out = p.encode_error(e.id, e.code, e.message)
-        else:
+        out = []
+        for req in p.parse_batch(b'[' + b','.join(lines) + b']', allowed=p.MISSION_COMMANDS):
+            assert not isinstance(req, p.ProtocolError), req.message     # the server sends only valid ones
             o = self.sm.command(req.command, req.args, 0.0)
-            out = p.encode_result(req.id, o.as_dict()) if o.ok else p.encode_error(req.id, p.REFUSED, o.message)
-        asyncio.get_running_loop().call_soon(self.server.on_reply, out.decode())
+            out.append(p.reply_object(req.id, o.as_dict()) if o.ok else
+                       p.reply_object(req.id, error=(p.REFUSED, o.message)))
+        asyncio.get_running_loop().call_soon(self.server.on_reply, json.dumps(out if len(out) > 1 else out[0]))
 
 
 def run(coro_fn, answer=True, **cfg):
@@ -258,4 +259,5 @@ def test_pipelined_requests_all_answered_once(n):
         await c.send_raw(data)
         ids = sorted([(await c.read())['id'] for _ in range(n)])
         assert ids == list(range(n))
+        assert len(mission.received) == n // 2 and mission.messages < n // 2   # batched into fewer messages
     run(body)
