@@ -29,8 +29,8 @@ def start(launch, ros, extra=()):
     def command(name, **args):
         rid = f't{next(counter)}'
         pub.publish(String(data=json.dumps({'id': rid, 'command': name, 'args': args})))
-        return ros.spin_until(lambda: next((r for r in replies.items if r.get('id') == rid), None), 10,
-                              f'reply to {name}')
+        return ros.spin_until(lambda: next((r for r in replies.items if isinstance(r, dict) and r.get('id') == rid),
+                                           None), 10, f'reply to {name}')
 
     def wait_state(state, timeout=15.0, fragment=''):
         return ros.spin_until(lambda: status.last['state'] == state and fragment in status.last['reason']
@@ -56,6 +56,15 @@ def test_climb_to_height_from_gait_odometry_then_descend(launch, ros):
     assert rep['error']['code'] == 'invalid_args'
     rep = command('subscribe', streams=['telemetry'])      # a Communication-only command
     assert rep['error']['code'] == 'unknown_command'
+    rep = command('inspect')                               # no environmental_inspection running
+    assert rep['error']['code'] == 'refused' and 'not available' in rep['error']['message']
+    pub.publish(String(data='[{"id": "b1", "command": "hold"}, {"id": "b2", "command": "fly"}, 7]'))
+    batch = ros.spin_until(lambda: next((r for r in replies.items if isinstance(r, list)), None), 5, 'batch reply')
+    assert [r.get('id') for r in batch] == ['b1', 'b2', None]
+    assert [r['error']['code'] for r in batch] == ['refused', 'unknown_command', 'invalid_request']
+    pub.publish(String(data='{broken'))
+    ros.spin_until(lambda: any(isinstance(r, dict) and r.get('id') is None and r['error']['code'] == 'parse_error'
+                               for r in replies.items), 5, 'parse error reply')
     # the status service and a late subscriber of the latched topic
     client = ros.node.create_client(Trigger, 'mission/get_status')
     res = ros.call(client, Trigger.Request())
@@ -117,3 +126,9 @@ def test_never_heard_is_a_fault_after_the_grace(launch, ros):
     ros.spin_until(lambda: status.last and status.last['state'] == 'fault', 15, 'fault from silence')
     assert 'never heard' in status.last['reason']
     assert proc.stop() == 0
+
+
+def test_out_of_range_parameter_refused_at_start(launch):
+    proc = launch(executable('kamanbare_mission', 'mission_control') + ['--ros-args', '-p', 'speed_mps:=5.0'])
+    assert proc.proc.wait(20) != 0
+    assert 'speed_mps' in proc.output()
