@@ -1,0 +1,98 @@
+"""Replaying a recorded run's inputs into General Control reproduces its outputs.
+
+Run 1 (recorded): a clock driver (stand-in for the sim: /clock in 5 ms steps, scripted cmd_vel)
+drives ``general_control`` with use_sim_time; ``bag record`` records /clock, /cmd_vel and the
+node's cpg/output and joint_references. Run 2 (replay): a fresh ``general_control`` gets only the
+bag's /clock and /cmd_vel from ``bag play``; its outputs, matched by header.stamp, equal the
+recorded ones. (Actuators Control does not exist yet: its half of the issue's test is left for later.)
+"""
+
+import pathlib
+import sys
+import time
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[3]))
+from conftest import executable  # noqa: E402
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+GC_ARGS = ['--ros-args', '-p', 'use_sim_time:=true']
+
+
+def wait_for(pred, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+
+
+def stamp_ns(m):
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    # --- run 1, recorded
+    bag = tmp_path / 'run'
+    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '/clock', '/cmd_vel', '/cpg/output',
+                                                           '/joint_references', '-o', str(bag)], name='rec')
+    wait_for(lambda: 'Recording to' in rec.output(), 30, 'the recorder')
+    gc1 = launch(executable('kamanbare_general_control', 'general_control') + GC_ARGS, name='gc1')
+    wait_for(lambda: "Subscribed to topic '/joint_references'" in rec.output()
+             and "Subscribed to topic '/cpg/output'" in rec.output(), 40, 'the recorder to see general_control')
+    driver = launch([sys.executable, str(HERE / 'clock_driver.py'), '--ticks', '360', '--wait-subs', '2'],
+                    name='driver')
+    wait_for(lambda: 'DONE' in driver.output(), 60, 'the clock driver')
+    time.sleep(0.5)
+    assert rec.stop() == 0
+    gc1.stop()
+    recorded = {'/cpg/output': {}, '/joint_references': {}}
+    inputs = {'/clock': 0, '/cmd_vel': 0}
+    with Reader(str(bag)) as r:
+        for conn, _t, raw in r.messages():
+            m = TS.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic in recorded:
+                recorded[conn.topic][stamp_ns(m)] = (list(m.name), np.array(m.position))
+            else:
+                inputs[conn.topic] += 1
+    assert inputs == {'/clock': 360, '/cmd_vel': 3}
+    assert len(recorded['/cpg/output']) > 50, len(recorded['/cpg/output'])
+
+    # --- run 2, replayed inputs into a fresh node
+    got = {'/cpg/output': {}, '/joint_references': {}}
+    for topic in got:
+        ros.node.create_subscription(
+            JointState, topic, lambda m, topic=topic: got[topic].__setitem__(stamp_ns(m), (list(m.name),
+                                                                                           np.array(m.position))),
+            QoSProfile(depth=1000))
+    gc2 = launch(executable('kamanbare_general_control', 'general_control') + GC_ARGS, name='gc2')
+    ros.spin_until(lambda: ros.node.count_publishers('/joint_references') > 0, 40, 'general_control (replay)')
+    ros.spin_for(1.0)
+    player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(bag), '--topics', '/clock', '/cmd_vel',
+                                                              '--wait-for-subscribers', '20'], name='play')
+    ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
+    ros.spin_for(0.5)
+    assert player.proc.returncode == 0
+    gc2.stop()
+
+    # cpg/output is the integrated CPG: equal to rounding. joint_references also pass through a
+    # per-tick first-order gain filter, so a tick the executor merges under load (two 5 ms steps
+    # taken as one 10 ms step) moves them by O(dt^2): ~1e-4 rad was seen; 1e-3 rad is the bound.
+    for topic, tol in (('/cpg/output', 1e-6), ('/joint_references', 1e-3)):
+        rec_t, rep_t = recorded[topic], got[topic]
+        common = sorted(set(rec_t) & set(rep_t))
+        assert len(common) >= max(50, 0.8 * min(len(rec_t), len(rep_t))), (topic, len(common), len(rec_t),
+                                                                             len(rep_t))
+        worst = 0.0
+        for s in common:
+            assert rec_t[s][0] == rep_t[s][0]
+            worst = max(worst, float(np.max(np.abs(rec_t[s][1] - rep_t[s][1]))))
+        assert worst <= tol, (topic, worst)
