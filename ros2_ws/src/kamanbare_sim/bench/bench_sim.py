@@ -70,8 +70,8 @@ def walk_duty(k: int) -> np.ndarray:
     return d
 
 
-def core_step_us(ticks: int, iterations: int) -> float:
-    core = SimCore(URDF, SimParams(physics_dt=PHYSICS_DT, control_dt=CONTROL_DT, solver_iterations=iterations))
+def core_step_us(ticks: int, iterations: int, physics_dt: float = PHYSICS_DT) -> float:
+    core = SimCore(URDF, SimParams(physics_dt=physics_dt, control_dt=CONTROL_DT, solver_iterations=iterations))
     for k in range(40):
         core.step(walk_duty(k))
     t = time.perf_counter()
@@ -159,6 +159,11 @@ def main():
     row(figure='SimCore real-time factor (no ROS)', value=round(core_rtf, 2), unit='x real time',
         baseline=round(bare_rtf, 2), baseline_name='bare PyBullet', ratio=round(core_rtf / bare_rtf, 3),
         target='>= 10x', met=core_rtf >= 10)
+    c25 = core_step_us(600, iters, 0.0025)
+    row(figure='SimCore real-time factor at physics_dt 2.5 ms (not the default; for comparison)',
+        value=round(0.0025 / (c25 * 1e-6), 2), unit='x real time', baseline=round(core_rtf, 2),
+        baseline_name='SimCore at 1 ms', ratio=round(0.0025 / (c25 * 1e-6) / core_rtf, 3), target='>= 10x',
+        met=0.0025 / (c25 * 1e-6) >= 10)
     from domain_coordinator import domain_id
     with domain_id() as dom:
         os.environ['ROS_DOMAIN_ID'] = str(dom)

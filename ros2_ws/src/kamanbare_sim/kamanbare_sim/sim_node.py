@@ -283,14 +283,16 @@ class SimNode(Node):
         st = _stamp(c.t)
         self.m_clock.clock = st
         self.pub_clock.publish(self.m_clock)
-        js = self.m_pots
-        js.header.stamp = st
-        js.position = c.potentiometers().tolist()
-        self.pub_pots.publish(js)
+        # switches before potentiometers: a controller answering the potentiometer frame then
+        # already has the same tick's switch states
         sw = self.m_sw
         sw.header.stamp = st
         sw.position = c.switch_states().tolist()
         self.pub_sw.publish(sw)
+        js = self.m_pots
+        js.header.stamp = st
+        js.position = c.potentiometers().tolist()
+        self.pub_pots.publish(js)
         orn, gyro, acc = c.imu()
         imu = self.m_imu
         imu.header.stamp = st
