@@ -1,7 +1,8 @@
 """Environmental Inspection node: checked sensor samples tagged with the estimated height.
 
-Thin glue over :mod:`kamanbare_mission.sensor_check` and :mod:`kamanbare_mission.odometry`;
-topics and parameters are listed in this package's README.md.
+Thin glue over :mod:`kamanbare_mission.sensor_check`. The height comes from Mission Control's
+gait odometry (``mission/height``), the robot's single height estimate, so that samples and
+missions never disagree on it; topics and parameters are listed in this package's README.md.
 """
 
 from __future__ import annotations
@@ -15,11 +16,10 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import Illuminance, JointState, RelativeHumidity, Temperature
+from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from .odometry import GaitOdometry
 from .protocol import sanitize
 from .ros_util import array, declare, seconds, status
 from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
@@ -50,13 +50,9 @@ class EnvironmentalInspection(Node):
             tol = p(f'{name}_stuck_tolerance', 0.0, f'{name} changes up to this count as unchanged [{unit}]',
                     0.0, 1e6)
             self.checkers[name] = SensorChecker(name, unit, lo, hi, silence, stuck_s, stuck_n, tol)
-        self.odometry = GaitOdometry(
-            leg_reach_m=p('leg_reach_m', 0.15, 'assumed hip-axis-to-foot reach for gait odometry [m]', 0.01, 2.0),
-            claw_closed_max_rad=p('claw_closed_max_rad', 0.1, 'claw position at or below this grips [rad]',
-                                  0.0, 3.2),
-            surface_pitch_rad=p('surface_pitch_rad', math.pi / 2, 'climbed surface inclination (pi/2 vertical)',
-                                -math.pi / 2, math.pi / 2),
-            initial_height_m=p('initial_height_m', 0.0, 'height at start [m]', -10.0, 100.0))
+        self.height_timeout_s = p('height_timeout_s', 2.0, 'a height estimate older than this is not valid [s]',
+                                  0.1, 3600.0)
+        self.height = None                   # (value [m], node time [s]) of the last mission/height
         self.schedule = SamplingSchedule(self.every_m, self.every_s)
         self.raw = {}
         self.count = 0
@@ -68,7 +64,7 @@ class EnvironmentalInspection(Node):
         for name, mtype, *_ in SENSORS:
             self.create_subscription(mtype, f'env/{name}', lambda m, n=name: self._on_sensor(n, m),
                                      qos_profile_sensor_data)
-        self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
+        self.create_subscription(PointStamped, 'mission/height', self._on_height, 10)
         self.create_service(Trigger, 'inspection/sample_now', self._on_sample_now)
         now = seconds(self)
         for c in self.checkers.values():
@@ -88,8 +84,15 @@ class EnvironmentalInspection(Node):
                 self.get_logger().warning(verdict.reason)
             self._publish_diagnostics()
 
-    def _on_joints(self, msg):
-        self.odometry.update(msg.name, msg.position)
+    def _on_height(self, msg):
+        if math.isfinite(msg.point.z):
+            self.height = (float(msg.point.z), seconds(self))
+
+    def current_height(self, now):
+        """(height or None, valid): the last estimate, valid while fresher than height_timeout_s."""
+        if self.height is None:
+            return None, False
+        return self.height[0], now - self.height[1] <= self.height_timeout_s
 
     def _on_tick(self):
         now = seconds(self)
@@ -98,18 +101,19 @@ class EnvironmentalInspection(Node):
             if self._levels.get(name, OK) != level:
                 self._levels[name] = level
                 self._publish_diagnostics()
-        trigger = self.schedule.due(now, self.odometry.height_m)
+        height, _ = self.current_height(now)
+        trigger = self.schedule.due(now, 0.0 if height is None else height)
         if trigger:
             self.take_sample(trigger)
 
     def take_sample(self, trigger: str) -> dict:
         now = seconds(self)
-        height = self.odometry.height_m
-        self.schedule.taken(now, height)
+        height, height_valid = self.current_height(now)
+        self.schedule.taken(now, 0.0 if height is None else height)
         self.count += 1
         stamp = self.get_clock().now().to_msg()
         record = {'seq': self.count, 'stamp': now, 'trigger': trigger, 'height_m': height,
-                  'height_method': 'gait odometry', 'height_valid': self.odometry.samples > 0, 'faults': {}}
+                  'height_method': 'gait odometry (mission_control)', 'height_valid': height_valid, 'faults': {}}
         for name, mtype, field, *_ in SENSORS:
             c = self.checkers[name]
             verdict = c.check(now)
@@ -125,11 +129,12 @@ class EnvironmentalInspection(Node):
             setattr(out, field, float(value))
             out.variance = float(raw.variance) if raw is not None else 0.0
             self.pubs[name].publish(out)
-        hp = PointStamped()
-        hp.header.stamp = stamp
-        hp.header.frame_id = 'tree'
-        hp.point.z = float(height)
-        self.pub_height.publish(hp)
+        if height is not None:
+            hp = PointStamped()
+            hp.header.stamp = stamp
+            hp.header.frame_id = 'tree'
+            hp.point.z = float(height)
+            self.pub_height.publish(hp)
         record['valid'] = not record['faults']
         self.last_sample = record
         self.pub_sample.publish(String(data=json.dumps(sanitize(record), allow_nan=False)))
@@ -149,10 +154,12 @@ class EnvironmentalInspection(Node):
             statuses.append(status(f'environmental_inspection: {name}', v.level, v.reason,
                                    {'value': c.value, 'unit': c.unit, 'readings': c.readings,
                                     'rejected': c.rejected, 'range': f'[{c.min_valid:g}, {c.max_valid:g}]'}))
-        odo = self.odometry
-        statuses.append(status('environmental_inspection: height', OK if odo.samples else WARN,
-                               f'{odo.height_m:.3f} m (gait odometry)' if odo.samples else 'no joint_states yet',
-                               {'height_m': f'{odo.height_m:.4f}', 'strides': odo.strides, 'samples': self.count}))
+        height, valid = self.current_height(now)
+        message = (f'{height:.3f} m (gait odometry of mission_control)' if valid else
+                   'no height estimate yet (mission/height)' if height is None else
+                   f'height estimate stale (last {height:.3f} m)')
+        statuses.append(status('environmental_inspection: height', OK if valid else WARN, message,
+                               {'height_m': height, 'valid': valid, 'samples': self.count}))
         self.pub_diag.publish(array(self, statuses))
 
 

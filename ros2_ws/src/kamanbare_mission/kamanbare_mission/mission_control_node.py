@@ -13,7 +13,7 @@ import json
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PointStamped, Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 import rclpy
@@ -79,6 +79,7 @@ class MissionControl(Node):
         self.last_inspection = None
         self.inspections = 0
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
+        self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
         self.pub_status = self.create_publisher(String, 'mission/status', LATCHED)
         self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
         self.pub_inspection = self.create_publisher(String, 'mission/inspection', 50)
@@ -233,6 +234,11 @@ class MissionControl(Node):
             self.sm.inspection_requested = False
             self._start_inspection()
         self._send_velocity()
+        h = PointStamped()
+        h.header.stamp = self.get_clock().now().to_msg()
+        h.header.frame_id = 'tree'
+        h.point.z = float(self.odometry.height_m)
+        self.pub_height.publish(h)
 
     def _send_velocity(self):
         t = Twist()

@@ -5,7 +5,7 @@ import json
 import pathlib
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
 
@@ -21,11 +21,24 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
         '--ros-args', '-p', 'sample_period_s:=1.0', '-p', 'sample_every_m:=0.05', '-p', 'silence_timeout_s:=1.0',
         '-p', 'stuck_timeout_s:=1.0'])
     sensors = stub.Sensors(ros.node)
-    robot = stub.FakeRobot(ros.node)
-    cmd = ros.node.create_publisher(Twist, 'cmd_vel', 10)     # drives the stand-in's gait directly
+    height_pub = ros.node.create_publisher(PointStamped, 'mission/height', 10)   # Mission Control's estimate
+    climb = {'z': 0.0, 'v': 0.0}
+
+    def publish_height():
+        climb['z'] += climb['v'] * 0.05
+        msg = PointStamped()
+        msg.header.frame_id = 'tree'
+        msg.point.z = climb['z']
+        height_pub.publish(msg)
+    ros.node.create_timer(0.05, publish_height)
     samples = stub.JsonTopic(ros.node, 'inspection/sample')
     temps, diags = [], {}
     ros.node.create_subscription(Temperature, 'inspection/temperature', temps.append, 10)
+    tags = {}
+
+    def on_tag(m):
+        tags[(m.header.stamp.sec, m.header.stamp.nanosec)] = m.point.z
+    ros.node.create_subscription(PointStamped, 'inspection/height', on_tag, 10)
 
     def on_diag(msg):
         for s in msg.status:
@@ -36,14 +49,15 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     first = samples.last
     assert first['valid'] and abs(first['temperature_c'] - 21.0) < 0.5 and 0.5 < first['relative_humidity'] < 0.7
     assert first['illuminance_lux'] > 10000 and first['trigger'] == 'period'
+    assert first['height_valid'] and first['height_m'] == 0.0
     # the robot climbs: samples every 5 cm of estimated height, tagged with it
-    move = Twist()
-    move.linear.x = 0.1
-    ros.node.create_timer(0.1, lambda: cmd.publish(move))
+    climb['v'] = 0.1
     ros.spin_until(lambda: samples.last['height_m'] > 0.2, 15, 'height samples')
     heights = [s['height_m'] for s in samples.items if s['trigger'] == 'height']
     assert len(heights) >= 3 and all(b - a >= 0.045 for a, b in zip(heights, heights[1:]))
-    assert robot.v == 0.1
+    ros.spin_for(0.2)
+    stamp = (temps[-1].header.stamp.sec, temps[-1].header.stamp.nanosec)      # the height tag shares the stamp
+    assert abs(tags[stamp] - samples.last['height_m']) < 1e-9 and tags[stamp] > 0.2
     # sample now (the service)
     client = ros.node.create_client(Trigger, 'inspection/sample_now')
     res = ros.call(client, Trigger.Request())
