@@ -99,6 +99,8 @@ class SimCore:
             raise FileNotFoundError(f'URDF not found: {path}')
         worlds.validate(params.world)
         self.client = pb.connect(pb.GUI if params.gui else pb.DIRECT)
+        if self.client < 0:
+            raise RuntimeError('cannot connect to PyBullet' + (' GUI (is there a display?)' if params.gui else ''))
         c = self.client
         pb.setGravity(0, 0, -GRAVITY, physicsClientId=c)
         pb.setTimeStep(params.physics_dt, physicsClientId=c)

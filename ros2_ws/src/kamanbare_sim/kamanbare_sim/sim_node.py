@@ -416,7 +416,7 @@ def main(args=None):
     try:
         try:
             node = SimNode()
-        except (FileNotFoundError, ValueError) as exc:
+        except (FileNotFoundError, ValueError, RuntimeError) as exc:
             print(f'[sim] cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
         executor = SingleThreadedExecutor()
@@ -424,7 +424,13 @@ def main(args=None):
         while rclpy.ok():
             if node.needs_spin():
                 executor.spin_once(timeout_sec=node.wait_time())
-            node.poll()
+            if not rclpy.ok():
+                break
+            try:
+                node.poll()
+            except Exception:  # noqa: BLE001 - a SIGINT/SIGTERM shutdown racing with a publish
+                if rclpy.ok():
+                    raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -2,6 +2,7 @@
 
 import math
 import pathlib
+import signal
 import subprocess
 import sys
 import time
@@ -142,11 +143,13 @@ def test_bad_pwm_is_rejected_and_reported_and_claw_trips_its_switch(launch, ros)
     p.drive(60, claw1=-1.0)
     ros.spin_until(lambda: p.switch('claw1') == -1.0, 5.0, 'claw1 switch tripped')
     assert abs(p.pot('claw1')) < 0.02
+    sim.proc.send_signal(signal.SIGTERM)
+    assert sim.proc.wait(15) == 0, 'SIGTERM ends the sim cleanly'
 
 
 def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     sim = launch(sim_cmd('lockstep:=false', 'env_rate:=20.0', 'battery_rate:=20.0', 'world:=tree',
-                         'tree_radius:=0.3', rtf=1.0), name='sim')
+                         'tree_radius:=0.3', 'battery_charge:=0.05', 'diagnostics_period:=0.5', rtf=1.0), name='sim')
     n = ros.node
     got = {}
     clock = []
@@ -161,7 +164,11 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     ros.spin_until(lambda: len(got) == len(types) + 1, 30.0, f'every topic (have {sorted(got)})')
     assert '<robot name="kamanbare">' in got['desc'].data
     b = got['battery']
-    assert 11.0 < b.voltage < 12.7 and 0.9 < b.percentage <= 1.0 and b.current < 0
+    assert 9.6 < b.voltage < 10.5 and 0.04 < b.percentage < 0.0501 and b.current < 0, 'a low battery shows'
+    diags = []
+    n.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.extend(m.status), 10)
+    ros.spin_until(lambda: any(d.name.endswith('battery') and d.level == WARN and d.message == 'low' for d in diags),
+                   10.0, 'battery low on /diagnostics')
     assert got['imu'].header.frame_id == 'imu_link'
     assert abs(got['imu'].linear_acceleration.x) > 5.0, 'head up on the trunk: gravity along the body x axis'
     assert got['ground_truth/odom'].pose.pose.position.z > 0.3
@@ -171,7 +178,7 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     assert list(got['ground_truth/claws'].position) == [1.0] * 4, 'the claws start gripping the trunk'
     # real_time_factor 1: sim time follows the wall clock
     start = len(clock)
-    ros.spin_until(lambda: clock[-1][0] - clock[start][0] > 2.0, 10.0, '2 s of /clock')
+    ros.spin_until(lambda: len(clock) > start and clock[-1][0] - clock[start][0] > 2.0, 10.0, '2 s of /clock')
     (w0, t0), (w1, t1) = clock[start], clock[-1]
     assert 0.75 < (t1 - t0) / (w1 - w0) < 1.1, f'{t1 - t0:.3f} sim s in {w1 - w0:.3f} wall s'
     assert sim.stop() == 0, 'SIGINT ends the sim cleanly'
