@@ -23,13 +23,13 @@ import sys
 import threading
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from .ros_util import LATCHED, declare
+from .ros_util import LATCHED, declare, spin
 from .server import CommServer, ServerConfig
 
 
@@ -156,13 +156,7 @@ def main(args=None):
     executor = SingleThreadedExecutor()
     executor.add_node(node)
 
-    def spin():
-        try:
-            executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    thread = threading.Thread(target=spin, name='rclpy-spin', daemon=True)
+    thread = threading.Thread(target=spin, args=(node, executor), name='rclpy-spin', daemon=True)
     thread.start()
     code = 0
     try:

@@ -17,7 +17,6 @@ from geometry_msgs.msg import PointStamped, Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import BatteryState, JointState
@@ -26,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from . import protocol
 from .odometry import GaitOdometry
-from .ros_util import LATCHED, array, declare, level_of, seconds, status
+from .ros_util import LATCHED, array, declare, level_of, seconds, spin, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
 LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
@@ -290,9 +289,7 @@ def main(args=None):
     rclpy.init(args=args)
     node = MissionControl()
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin(node)          # rclpy.spin, with rclpy 7.1.6's shutdown races handled (ros_util.spin)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

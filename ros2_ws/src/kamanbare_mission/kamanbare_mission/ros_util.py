@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 LEVELS = {0: b'\x00', 1: b'\x01', 2: b'\x02', 3: b'\x03'}
@@ -50,3 +52,25 @@ def level_of(s: DiagnosticStatus) -> int:
 
 def seconds(node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
+
+
+def spin(node, executor=None):
+    """Spin until shutdown; a signal-triggered shutdown is a clean end, whatever it interrupted.
+
+    rclpy 7.1.6's signal handler shuts the context down while the executor may be inside a wait or
+    a callback: besides KeyboardInterrupt and ExternalShutdownException, that race surfaces as a
+    RuntimeError ('the given context is not valid', 'Failed to publish: publisher's context is
+    invalid', 'Unable to convert call argument'), seen here in about half of the SIGINTs sent to a
+    busy node. Such an error after the context is down is the shutdown; before, a real failure.
+    """
+    try:
+        if executor is None:
+            rclpy.spin(node)
+        else:
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        context = node.context
+        if context.ok():
+            raise
