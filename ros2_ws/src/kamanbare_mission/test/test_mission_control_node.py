@@ -4,6 +4,7 @@ import importlib.util
 import json
 import pathlib
 
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -132,3 +133,15 @@ def test_out_of_range_parameter_refused_at_start(launch):
     proc = launch(executable('kamanbare_mission', 'mission_control') + ['--ros-args', '-p', 'speed_mps:=5.0'])
     assert proc.proc.wait(20) != 0
     assert 'speed_mps' in proc.output()
+
+
+def test_second_robot_namespace(launch, ros):
+    """Relative names follow the namespace; /diagnostics stays absolute."""
+    proc = launch(executable('kamanbare_mission', 'mission_control') + ['--ros-args', '-r', '__ns:=/kamanbare2'])
+    status = stub.JsonTopic(ros.node, '/kamanbare2/mission/status', stub.LATCHED)
+    names = set()
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: names.update(s.name for s in m.status), 10)
+    ros.spin_until(lambda: status.items and 'mission_control: mission' in names, 15, 'namespaced status, diagnostics')
+    topics = dict(ros.node.get_topic_names_and_types())
+    assert '/kamanbare2/cmd_vel' in topics and '/cmd_vel' not in topics
+    assert proc.stop() == 0
