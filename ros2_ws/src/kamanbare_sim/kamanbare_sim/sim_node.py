@@ -4,10 +4,11 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 
 * in  ``motor_commands`` (sensor_msgs/JointState): ``effort`` = PWM duty in [-1, 1] per channel
   by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
-* out ``/clock``, ``hardware/potentiometers``, ``hardware/switches``, ``imu``, ``ground_truth/odom``
-  every control period; ``battery`` and ``ground_truth/claws`` at ``battery_rate``; ``env/*`` at
-  ``env_rate``; ``/diagnostics`` every ``diagnostics_period`` (wall clock) and at once after a
-  lockstep timeout or a rejected command; ``robot_description`` once, transient local.
+* out ``/clock``, ``hardware/potentiometers``, ``hardware/switches``, ``imu`` every control period;
+  ``ground_truth/odom`` at ``ground_truth_rate``; ``battery`` and ``ground_truth/claws`` at
+  ``battery_rate``; ``env/*`` at ``env_rate``; ``/diagnostics`` every ``diagnostics_period``
+  (wall clock) and at once after a lockstep timeout or a rejected command; ``robot_description``
+  once, transient local.
 
 Lockstep: tick k has sim time t_k. The sim publishes the sensors stamped t_k, then advances to
 t_k+1 only when a valid command with ``header.stamp >= t_k`` has arrived. If none arrives within
@@ -108,6 +109,8 @@ class SimNode(Node):
         self.battery_every = self._every(P('battery_rate', 10.0, 'battery and claw state rate [Hz]', (0.1, 1000.0)),
                                          control)
         self.env_every = self._every(P('env_rate', 2.0, 'environment sensors rate [Hz]', (0.1, 1000.0)), control)
+        self.odom_every = self._every(P('ground_truth_rate', 50.0, 'ground_truth/odom rate [Hz]', (0.1, 1000.0)),
+                                      control)
         self.diag_period = P('diagnostics_period', 1.0, '/diagnostics period [wall s]', (0.05, 60.0))
         self.add_on_set_parameters_callback(self._on_params)
 
@@ -302,17 +305,18 @@ class SimNode(Node):
         av.x, av.y, av.z = (float(v) for v in gyro)
         la.x, la.y, la.z = (float(v) for v in acc)
         self.pub_imu.publish(imu)
-        od = self.m_odom
-        od.header.stamp = st
-        pp = od.pose.pose
-        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in c.base_pos)
-        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(v) for v in c.base_orn)
-        r = np.array(c.rot_matrix()).reshape(3, 3)
-        lin, ang = r.T @ np.array(c.lin_vel), r.T @ np.array(c.ang_vel)   # twist in base_link
-        tw = od.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in lin)
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in ang)
-        self.pub_odom.publish(od)
+        if c.ticks % self.odom_every == 0:
+            od = self.m_odom
+            od.header.stamp = st
+            pp = od.pose.pose
+            pp.position.x, pp.position.y, pp.position.z = (float(v) for v in c.base_pos)
+            pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(v) for v in c.base_orn)
+            r = np.array(c.rot_matrix()).reshape(3, 3)
+            lin, ang = r.T @ np.array(c.lin_vel), r.T @ np.array(c.ang_vel)   # twist in base_link
+            tw = od.twist.twist
+            tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in lin)
+            tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in ang)
+            self.pub_odom.publish(od)
 
     def _publish_slow(self, force=False):
         c = self.core
