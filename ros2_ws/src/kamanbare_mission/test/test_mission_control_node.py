@@ -5,6 +5,8 @@ import json
 import pathlib
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -144,4 +146,33 @@ def test_second_robot_namespace(launch, ros):
     ros.spin_until(lambda: status.items and 'mission_control: mission' in names, 15, 'namespaced status, diagnostics')
     topics = dict(ros.node.get_topic_names_and_types())
     assert '/kamanbare2/cmd_vel' in topics and '/cmd_vel' not in topics
+    assert proc.stop() == 0
+
+
+def test_set_gait_sets_general_controls_gait_parameter(launch, ros):
+    proc, robot, status, command, wait_state, pub, replies = start(launch, ros)
+    gc = rclpy.create_node('general_control', context=ros.context)     # stands in for General Control's node
+    gc.declare_parameter('gait', 'walk')
+    gc.add_on_set_parameters_callback(lambda params: SetParametersResult(
+        successful=all(p.value != 'bound' for p in params), reason='bound needs a level surface'))
+    ros.executor.add_node(gc)
+    deadline = 15
+    while 'result' not in (rep := command('set_gait', gait='trot')):
+        assert 'not available' in rep['error']['message'], rep
+        ros.spin_for(0.3)
+        deadline -= 1
+        assert deadline > 0, rep
+    assert gc.get_parameter('gait').value == 'trot'
+    ros.spin_until(lambda: status.last['gait'] == 'trot', 5, 'gait in the status')
+    rep = command('set_gait', gait='bound')
+    assert rep['error']['code'] == 'refused' and 'level surface' in rep['error']['message']
+    assert gc.get_parameter('gait').value == 'trot'
+    command('climb_to', height=2.0)
+    rep = command('set_gait', gait='walk')
+    assert rep['error']['code'] == 'refused' and 'standing' in rep['error']['message']
+    rep = command('set_gait', gait='trot', speed=0.05)                  # same gait, new speed: fine while moving
+    assert rep['result']['accepted'] and 'trot at 0.05' in rep['result']['message']
+    ros.spin_until(lambda: abs(robot.v - 0.05) < 1e-9, 5, 'the new speed on cmd_vel')
+    ros.executor.remove_node(gc)
+    gc.destroy_node()
     assert proc.stop() == 0
