@@ -18,9 +18,12 @@ import math
 import numpy as np
 
 from . import theory
+from .climbing import ClawCoordinator, ClawParams, FootPathParams, FootTracker, LegState, leg_phases
+from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
 from .locomotion import LocomotionParams, command_to_gait
-from .network import CpgConfig, QuadrupedCpg, cycle_period
+from .network import CpgConfig, QuadrupedCpg, cycle_period, gait_phases
+from .robot_names import CHANNELS
 
 
 @dataclass
@@ -30,6 +33,18 @@ class ControllerParams:
     cmd_vel_timeout: float = 0.0      # 0: the last command holds
     stand_transition: float = 0.5     # s to blend into / out of the standing posture
     gain_filter: float = 0.3          # s, time constant of hip-gain changes (steering, speed)
+    leg_mapping: str = 'paper'        # 'paper': hip = gain * H; 'foot': foot path + inverse kinematics
+    surface: str = 'ground'           # 'ground': claws follow the phase; 'bark': claws grip, coordinated
+    feedback: bool = True             # closed loop: claw sensors gate the CPG, stretch reflex on feed_i
+    stretch_gain: float = 0.5         # feed_i per rad of hip tracking error (closed loop)
+
+    def validate(self):
+        if self.leg_mapping not in ('paper', 'foot'):
+            raise ValueError(f"leg_mapping must be 'paper' or 'foot', got {self.leg_mapping!r}")
+        if self.surface not in ('ground', 'bark'):
+            raise ValueError(f"surface must be 'ground' or 'bark', got {self.surface!r}")
+        if not (math.isfinite(self.stretch_gain) and self.stretch_gain >= 0.0):
+            raise ValueError(f'stretch_gain must be >= 0, got {self.stretch_gain}')
 
 
 @dataclass
@@ -50,16 +65,32 @@ class Event:
 class GeneralController:
     def __init__(self, config: CpgConfig, gait: str = 'walk', mapping: LegMappingParams | None = None,
                  loco: LocomotionParams | None = None, params: ControllerParams | None = None,
-                 method: str = 'rk4', stand: bool = False, running: bool = True, feed=None):
+                 method: str = 'rk4', stand: bool = False, running: bool = True, feed=None,
+                 foot: FootPathParams | None = None, claws: ClawParams | None = None,
+                 geometry: LegGeometry | None = None):
         self.mapping = mapping or LegMappingParams()
         self.mapping.validate()
         self.loco = loco or LocomotionParams()
         self.p = params or ControllerParams()
+        self.p.validate()
+        self.foot = foot or FootPathParams(duty_factor=self.mapping.duty_factor)
+        self.geometry = geometry or LegGeometry()
+        self.claws = ClawCoordinator(claws)
+        self.tracker = FootTracker(self.foot, self.geometry)
+        self.base_feed = np.zeros(8) if feed is None else np.asarray(feed, float)
+        self.tau = 0.0                    # CPG time: stops while the CPG is held
+        self.held = False                 # held by the claw coordination this tick
+        self.hold_time = 0.0
+        self.sensors = None               # (t, positions(16), velocities(16), switches(16))
         self.base_config = config
         self.time_scale = 1.0
         self.hip_target = np.full(4, self.mapping.hip_gain)
         self.hip_now = self.hip_target.copy()
         self.standing = stand
+        self._names = CHANNELS
+        self._last_hip_ref = np.zeros(4)
+        self._last_pos = np.zeros(16)
+        self._tau_feet = 0.0
         self.stand_level = 1.0 if stand else 0.0
         self.running = running
         self.cmd = (0.0, 0.0)
@@ -79,6 +110,7 @@ class GeneralController:
         self.t = None
         self._last_h1 = None
         self._crossings: list = []
+        self._init_crossings()
 
     # -- events for the host to log ------------------------------------------------------------
     def _event(self, level, text):
@@ -130,6 +162,26 @@ class GeneralController:
             self.cpg.reset('paper')
         self._crossings = []
         self._last_h1 = None
+        self._init_crossings()
+
+    def _init_crossings(self):
+        """Each leg's last upward H crossing in CPG time, as the gait's phase pattern places it."""
+        period = getattr(self, 'omega', None)
+        period = 2.0 * math.pi / period if period else self._period_guess()
+        lags = np.array(gait_phases(self.cpg.gait))
+        self.t_up = self.tau - lags * period
+        self._h_prev = self.cpg.h.copy()
+
+    # -- sensors (closed loop) ------------------------------------------------------------------
+    def observe(self, t: float, positions, velocities, switches) -> None:
+        """Joint sensor frame in CHANNELS order (potentiometer angles, speeds, end switches)."""
+        pos = np.asarray(positions, float)
+        vel = np.asarray(velocities, float)
+        sw = np.asarray(switches, float)
+        if pos.shape != (16,) or vel.shape != (16,) or sw.shape != (16,):
+            raise ValueError('sensor frame must have 16 positions, velocities and switch states')
+        self.sensors = (t, pos, vel, sw)
+        self.claws.observe(t, pos[3::4], vel[3::4], sw[3::4])
 
     # -- commands --------------------------------------------------------------------------------
     def set_cmd_vel(self, v: float, w: float, t: float | None = None) -> None:
@@ -143,7 +195,8 @@ class GeneralController:
             return
         if self.standing:
             self.standing = False
-            self.reset()  # hidden by the blend out of the standing posture
+            if self.p.leg_mapping == 'paper':
+                self.reset()  # hidden by the blend out of the standing posture
         if gait.time_scale != self.time_scale:
             self._apply_time_scale(gait.time_scale)
         self.hip_target = gait.hip_gain
@@ -166,15 +219,45 @@ class GeneralController:
                 self._event('warn', f'time jumped ahead by {dt:.3f} s: not integrated (gap skipped)')
             elif dt > 0.0:
                 self._blend(dt)
-                if self.running and not self.standing:
+                if self.running and not self._frozen():
+                    self._apply_reflexes()
                     self._integrate(dt)
+                elif self.held:
+                    self.hold_time += dt
         self.t = t
         return self._references(t)
+
+    def _frozen(self) -> bool:
+        """The CPG does not advance: standing, or held by the claw coordination."""
+        if self.p.leg_mapping == 'foot':
+            busy = any(s in (LegState.SWING, LegState.TOUCHDOWN, LegState.RETRY) for s in self.claws.state)
+            if self.standing and not busy:
+                return True  # on bark the posture is kept: standing means the CPG holds, claws closed
+        elif self.standing:
+            return True
+        return self.held
+
+    def _apply_reflexes(self) -> None:
+        """Stretch reflex (closed loop): a hip lagging its reference slows its own oscillator."""
+        feed = self.base_feed.copy()
+        if self.p.feedback and self.sensors is not None and self.p.stretch_gain > 0.0:
+            err = np.clip(self._last_hip_ref - self.sensors[1][0::4], -0.5, 0.5)
+            sign = np.sign(self.hip_now) + (self.hip_now == 0)
+            feed[0::2] -= self.p.stretch_gain * err * sign
+            feed[1::2] += self.p.stretch_gain * err * sign
+        self.cpg.set_feed(feed)
 
     def _integrate(self, dt: float) -> None:
         n = max(1, math.ceil(dt / self.p.integration_step - 1e-9))
         for _ in range(n):
             self.cpg.step(dt / n)
+        self.tau += dt
+        h = self.cpg.h
+        up = (self._h_prev < 0.0) & (h >= 0.0)
+        if np.any(up):
+            frac = -self._h_prev[up] / (h[up] - self._h_prev[up])
+            self.t_up[up] = self.tau - dt * (1.0 - frac)
+        self._h_prev = h.copy()
         if not np.all(np.isfinite(self.cpg.u)):
             self._event('error', 'CPG state diverged: resetting to the phase pattern')
             self.reset()
@@ -207,12 +290,65 @@ class GeneralController:
         h = self.cpg.h
         hdot = self.rates()
         self._track_period(t, float(h[0]))
+        if self.p.leg_mapping == 'foot':
+            return self._foot_references(t, h, hdot)
         names, pos, lift = joint_references(h, hdot, self.omega, self.mapping, self.hip_now)
+        self._last_hip_ref = pos[0::4].copy()
+        if self.p.surface == 'bark' and self.p.feedback:
+            pos[3::4] = self._claw_commands(t, lift)
         if self.stand_level > 0.0:
             _, stance = stance_references(self.mapping)
             pos = (1.0 - self.stand_level) * pos + self.stand_level * stance
             pos[3::4] = 0.0  # claws closed while standing or settling into it
         return Output(names, pos, h, hdot, lift)
+
+    def _claw_commands(self, t: float, lift) -> np.ndarray:
+        theta = leg_phases(self.tau, self.t_up, self.period, self.foot.duty_factor)
+        swing = theta >= self.foot.duty_factor
+        sw = self.sensors[3][3::4] if self.sensors is not None else np.zeros(4)
+        may_advance = self.claws.step(t, swing, ~swing, sw)
+        self.held = not may_advance and self.running
+        return self.claws.claw_cmd.copy()
+
+    def _foot_references(self, t: float, h, hdot) -> Output:
+        duty = self.foot.duty_factor
+        theta = leg_phases(self.tau, self.t_up, self.period, duty)
+        swing = theta >= duty
+        if self.tracker.feet is None and self.sensors is not None:
+            q = self.sensors[1]
+            self.tracker.capture(np.column_stack(forward(q[0::4], q[1::4], q[2::4], self.geometry)))
+        extra_x = extra_d = None
+        if self.p.surface == 'bark' and self.p.feedback:
+            claw = self._claw_commands(t, swing)
+            extra_x = self.claws.search_x * np.sign(self.hip_now)
+            extra_d = self.claws.search_depth
+            states = self.claws.state
+            # the leg states decide: a leg waiting to lift off stays in stance, one waiting for its
+            # grip stays at touchdown
+            moving = np.array([s in (LegState.SWING,) for s in states])
+            for k, s in enumerate(states):
+                if s == LegState.STANCE and swing[k]:
+                    theta[k] = duty - 1e-9
+                elif s in (LegState.TOUCHDOWN, LegState.RETRY, LegState.FAILED):
+                    theta[k] = 1.0 - 1e-9 if s != LegState.FAILED else theta[k]
+            swing = moving | np.array([s in (LegState.TOUCHDOWN, LegState.RETRY) for s in states])
+        else:
+            claw = np.where(swing, self.claws.p.claw_open, 0.0)
+            if self.standing:
+                claw = np.where(swing & (self.stand_level < 1.0), claw, 0.0)
+        dphase = (self.tau - self._tau_feet) / self.period
+        self._tau_feet = self.tau
+        self.tracker.update(theta, self.foot.stride * self.hip_now, swing, dphase, extra_x, extra_d)
+        try:
+            q1, q2, q3 = self.tracker.joint_angles()
+        except ValueError as exc:
+            self._event('error', f'foot path out of reach ({exc}): holding the last references')
+            return Output(self._names, self._last_pos, h, hdot, swing.astype(float))
+        pos = np.empty(16)
+        pos[0::4], pos[1::4], pos[2::4], pos[3::4] = q1, q2, q3, claw
+        self._last_hip_ref = pos[0::4].copy()
+        self._last_pos = pos
+        return Output(self._names, pos, h, hdot, swing.astype(float))
 
     @property
     def period(self) -> float:
@@ -226,6 +362,11 @@ class GeneralController:
                 'H': ' '.join(f'{x:+.4f}' for x in self.cpg.h),
                 'cmd_vel': f'{self.cmd[0]:+.3f} m/s {self.cmd[1]:+.3f} rad/s',
                 'time_scale': f'{self.time_scale:.3f}', 'hip_gains': ' '.join(f'{g:+.3f}' for g in self.hip_now),
-                'skipped_time_gaps': str(self.skipped_gaps), 'resets': str(self.resets)}
+                'skipped_time_gaps': str(self.skipped_gaps), 'resets': str(self.resets),
+                'leg_mapping': self.p.leg_mapping, 'surface': self.p.surface, 'feedback': str(self.p.feedback),
+                'cpg_held': str(self.held), 'held_time_s': f'{self.hold_time:.2f}',
+                'claw_states': ' '.join(s.name for s in self.claws.state),
+                'gripping': ' '.join(str(int(g)) for g in self.claws.gripping),
+                'no_support_events': str(self.claws.no_support_events), 'support_report': self.claws.report}
 
 
