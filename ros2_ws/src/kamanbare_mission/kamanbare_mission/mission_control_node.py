@@ -125,12 +125,14 @@ class MissionControl(Node):
             if s.name == 'general_control' or s.name.startswith('general_control:'):
                 level = level_of(s)
                 if level in (1, 2):
-                    self._after(lambda t, lv=level, m=f'{s.name}: {s.message}': self.sm.on_report(lv, m, t))
+                    part = s.name[len('general_control'):].lstrip(': ')     # the state machine adds the source
+                    text = f'{part}: {s.message}' if part else s.message
+                    self._after(lambda t, lv=level, m=text: self.sm.on_report(lv, m, t))
 
     def _on_sample(self, msg):
         try:
             record = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):
             self.get_logger().warning('inspection/sample: not JSON, ignored')
             return
         if not isinstance(record, dict):

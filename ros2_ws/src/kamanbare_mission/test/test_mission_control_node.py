@@ -90,6 +90,7 @@ def test_reports_battery_silence_and_services(launch, ros):
     wait_state('climbing')
     robot.report(1, 'leg 2: support point not found, searching')
     s = wait_state('holding', 5, 'support point')
+    assert s['reason'] == 'general_control: claws: leg 2: support point not found, searching'
     diag = s['last_report']
     assert diag['level'] == 'WARN'
     command('climb_to', height=5.0)
