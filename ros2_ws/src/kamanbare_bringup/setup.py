@@ -9,6 +9,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', ['config/graph.yaml']),
+        ('share/' + package_name + '/launch', ['launch/kamanbare.launch.py']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -20,6 +22,7 @@ setup(
         'console_scripts': [
             'bag = kamanbare_bringup.cli:main',
             'kamanbare-bag = kamanbare_bringup.cli:main',
+            'kamanbare-run = kamanbare_bringup.runner:main',
         ],
     },
 )

@@ -1,0 +1,152 @@
+# The Kamanbaré node graph, described once. Read by the runner (scripts/run, kamanbare_bringup.runner)
+# and by launch/kamanbare.launch.py (ros2 launch kamanbare_bringup kamanbare.launch.py), both through
+# kamanbare_bringup.graph. See kamanbare_bringup/graph.py for the meaning of every key.
+#
+# Placeholders in parameter values and arguments: {run} = the run folder, {bag} = the bag directory
+# inside it, {ns} = the namespace, and {<argument>} for the scenario/launch arguments (world, ...).
+# params_files are '<package>/<path inside the package's share directory>'.
+
+namespace: /kamanbare
+use_sim_time: true            # for every node unless it says otherwise; the sim publishes /clock
+
+nodes:
+  # the bag recorder starts first (it picks up every topic as it appears) and stops last
+  - name: recorder
+    package: kamanbare_bringup
+    executable: kamanbare-bag
+    arguments: [record, --all, --output, '{bag}', --node-name, kamanbare_bag_recorder]
+    use_sim_time: false       # its discovery and flush timers must run even when the sim pauses
+    role: recorder            # stopped last, with SIGINT, so the bag is closed properly
+    when: record              # only when recording is on (runner default; launch argument record)
+    restart: never
+    ready: {log: 'Recording to'}
+
+  - name: sim
+    package: kamanbare_sim
+    executable: sim
+    parameters:
+      world: '{world}'
+      gui: '{gui}'
+      lockstep: true
+      lockstep_timeout: 2.0
+      real_time_factor: '{real_time_factor}'
+    restart: never            # a restarted sim would start the world and the clock again
+    required: true            # without it the run ends
+    ready: {topic: /clock, type: rosgraph_msgs/msg/Clock}
+
+  - name: actuators_control
+    package: kamanbare_actuators
+    executable: actuators_control
+    params_files: [kamanbare_actuators/config/actuators_control.yaml]
+    restart: on-failure
+    max_restarts: 3
+    ready: {topic: joint_states, type: sensor_msgs/msg/JointState}
+
+  - name: general_control
+    package: kamanbare_general_control
+    executable: general_control
+    params_files: [kamanbare_general_control/config/general_control.yaml]
+    parameters:
+      stand_until_cmd_vel: true
+    restart: on-failure
+    max_restarts: 3
+    ready: {topic: cpg/output, type: sensor_msgs/msg/JointState}
+
+  - name: environmental_inspection
+    package: kamanbare_mission
+    executable: environmental_inspection
+    restart: on-failure
+    max_restarts: 3
+    ready: {diagnostic: 'environmental_inspection'}
+
+  - name: mission_control
+    package: kamanbare_mission
+    executable: mission_control
+    restart: on-failure
+    max_restarts: 3
+    ready: {topic: mission/status, type: std_msgs/msg/String}
+
+  - name: communication
+    package: kamanbare_mission
+    executable: communication
+    parameters:
+      port: '{comm_port}'
+      port_file: '{run}/communication.port'
+    restart: on-failure
+    max_restarts: 3
+    ready: {log: 'listening on'}
+
+# Arguments every scenario can set and the command line / launch arguments override.
+arguments:
+  world: flat
+  gui: false
+  real_time_factor: 0.0       # 0: as fast as the machine can (lockstep); --real-time: 1.0
+  comm_port: 7800             # the base-station TCP port; 0 = any free port (written to {run}/communication.port)
+  record: true
+
+# Scenarios: arguments, per-node parameter overrides and the mission, as data. Mission steps are
+# Mission Control commands (kamanbare_mission PROTOCOL.md) sent on mission/command; 'until' waits
+# for Mission Control's state (and optionally for more inspection samples) within 'timeout' sim
+# seconds; 'always: true' steps run even after a failed step (the safe ending).
+scenarios:
+  walk:
+    description: walk forward on flat ground (gait odometry counts the distance as 'height'), sample, stop
+    duration: 40.0            # sim seconds at most
+    arguments: {world: flat}
+    mission:
+      - {command: set_gait, args: {gait: walk, speed: 0.1}}
+      - {command: climb_to, args: {height: '{distance}'}, until: holding, timeout: 30.0}
+      - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
+      - {command: stop, until: idle, timeout: 5.0, always: true}
+    values: {distance: 1.0}
+
+  trunk:
+    description: the default mission - climb the trunk to a target height, inspect at intervals, descend
+    duration: 300.0
+    arguments: {world: tree}
+    nodes:
+      sim: {start_height: 0.5, start_gripped: true}
+    mission:
+      template: climb_inspect_descend
+      target_m: '{height}'
+      inspect_every_m: '{inspect_every}'
+      speed: 0.02
+      timeout_per_m: 150.0    # sim seconds allowed per metre of climbing or descending
+    values: {height: 0.3, inspect_every: 0.1}
+
+  wall:
+    description: climb the vertical bark wall to a target height, inspect at intervals, descend
+    duration: 300.0
+    arguments: {world: wall}
+    nodes:
+      sim: {start_height: 0.5, start_gripped: true}
+    mission:
+      template: climb_inspect_descend
+      target_m: '{height}'
+      inspect_every_m: '{inspect_every}'
+      speed: 0.02
+      timeout_per_m: 150.0
+    values: {height: 0.3, inspect_every: 0.1}
+
+  slope:
+    description: walk up a 20 degree slope, sample, stop
+    duration: 60.0
+    arguments: {world: slope}
+    nodes:
+      sim: {slope_angle: 20.0}
+      mission_control: {surface_pitch_rad: 0.349}
+      environmental_inspection: {surface_pitch_rad: 0.349}
+    mission:
+      - {command: set_gait, args: {gait: walk, speed: 0.05}}
+      - {command: climb_to, args: {height: '{height}'}, until: holding, timeout: 50.0}
+      - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
+      - {command: stop, until: idle, timeout: 5.0, always: true}
+    values: {height: 0.15}
+
+  idle:
+    description: start the graph and stand still (no mission) until --duration or Ctrl-C
+    duration: 0.0             # 0 = until Ctrl-C
+    arguments: {world: flat}
+    mission: []
+
+default_scenario: trunk

@@ -1,0 +1,411 @@
+"""The node graph description (``config/graph.yaml``), without ROS: parsing, scenarios, commands.
+
+One file describes the graph; the runner (:mod:`kamanbare_bringup.runner`) and the launch file
+(``launch/kamanbare.launch.py``) both read it through :func:`load_graph` and :func:`resolve`, so
+they start the same processes with the same parameters.
+
+Keys of the file:
+
+* ``namespace`` (``/kamanbare``), ``use_sim_time`` (default for every node).
+* ``nodes``: a list, in start order, of ``name``, ``package``, ``executable``, ``arguments`` (list,
+  before ``--ros-args``), ``params_files`` (``<package>/<path in its share directory>``),
+  ``parameters`` (dict), ``use_sim_time``, ``role`` (``node`` or ``recorder``: stopped last, with
+  SIGINT), ``when`` (an argument name: the node runs only when that argument is true),
+  ``restart`` (``never`` | ``on-failure`` | ``always``), ``max_restarts`` (3), ``restart_delay`` (1 s),
+  ``required`` (its end, when not restarted, ends the run) and ``ready`` (what shows it is up:
+  ``{topic, type}`` = its first message, ``{diagnostic: prefix}`` = a /diagnostics status whose
+  name starts with ``prefix``, ``{log: regex}`` = a line of its output).
+* ``arguments``: named values with defaults (``world``, ``gui``, ...), overridden by a scenario's
+  ``arguments`` and then by the command line (``--set name=value``) or the launch arguments.
+* ``scenarios``: per name ``description``, ``duration`` (sim seconds, 0 = until stopped),
+  ``arguments``, ``nodes`` (per-node parameter overrides), ``values`` (more placeholders) and
+  ``mission``: a list of steps ``{command, args, until, inspections, timeout, always}`` or a
+  template (``{template: climb_inspect_descend, target_m, inspect_every_m, speed, timeout_per_m}``).
+
+Placeholders ``{name}`` in parameter values and arguments take the arguments, the scenario's
+values, ``{run}``, ``{bag}`` and ``{ns}``; a value that is exactly one placeholder keeps the
+argument's type (bool, float, ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import os
+import pathlib
+import re
+
+PACKAGE = 'kamanbare_bringup'
+RESTART_MODES = ('never', 'on-failure', 'always')
+ROLES = ('node', 'recorder')
+READY_KINDS = ('topic', 'diagnostic', 'log')
+NODE_KEYS = {'name', 'package', 'executable', 'arguments', 'params_files', 'parameters', 'use_sim_time', 'role',
+             'when', 'restart', 'max_restarts', 'restart_delay', 'required', 'ready'}
+STEP_KEYS = {'command', 'args', 'until', 'inspections', 'timeout', 'always'}
+_PLACEHOLDER = re.compile(r'\{([A-Za-z_][A-Za-z0-9_]*)\}')
+
+
+class GraphError(ValueError):
+    """The graph description or a scenario is invalid; the message says where."""
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    mode: str = 'never'
+    max_restarts: int = 3
+    delay: float = 1.0
+
+    def __post_init__(self):
+        if self.mode not in RESTART_MODES:
+            raise GraphError(f'restart must be one of {RESTART_MODES}, got {self.mode!r}')
+        if self.max_restarts < 0 or self.delay < 0:
+            raise GraphError('max_restarts and restart_delay must be >= 0')
+
+    def should_restart(self, returncode: int, restarts_so_far: int) -> bool:
+        """Whether a process that ended with ``returncode`` (negative: killed by that signal) is started
+        again, after ``restarts_so_far`` restarts. Never while the run is stopping (the caller's part)."""
+        if self.mode == 'never' or restarts_so_far >= self.max_restarts:
+            return False
+        if self.mode == 'on-failure':
+            return returncode != 0
+        return True
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    package: str
+    executable: str
+    namespace: str
+    arguments: list = field(default_factory=list)
+    params_files: list = field(default_factory=list)      # resolved file paths
+    parameters: dict = field(default_factory=dict)        # without use_sim_time
+    use_sim_time: bool = True
+    role: str = 'node'
+    restart: RestartPolicy = field(default_factory=RestartPolicy)
+    required: bool = False
+    ready: dict = field(default_factory=dict)
+
+    def ros_args(self) -> list:
+        """``--ros-args`` part of the command line: namespace, parameter files, parameters."""
+        args = ['--ros-args', '-r', f'__ns:={self.namespace}']
+        for f in self.params_files:
+            args += ['--params-file', str(f)]
+        for k, v in self.all_parameters().items():
+            args += ['-p', f'{k}:={format_param(v)}']
+        return args
+
+    def all_parameters(self) -> dict:
+        return {**self.parameters, 'use_sim_time': self.use_sim_time}
+
+    def command(self, executable_path) -> list:
+        return [str(executable_path), *[str(a) for a in self.arguments], *self.ros_args()]
+
+
+@dataclass
+class Step:
+    command: str
+    args: dict = field(default_factory=dict)
+    until: tuple = ()            # Mission Control states that end the step
+    inspections: int = 0         # and at least this many more inspection samples
+    timeout: float = 30.0        # sim seconds
+    always: bool = False
+
+
+@dataclass
+class Plan:
+    scenario: str
+    description: str
+    namespace: str
+    duration: float
+    arguments: dict
+    values: dict
+    nodes: list
+    mission: list
+
+    def node(self, name: str) -> NodeSpec:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+
+def format_param(v) -> str:
+    """A parameter value as rcl's ``-p name:=value`` parses it (YAML)."""
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ('.nan' if math.isnan(v) else ('.inf' if v > 0 else '-.inf'))
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(format_param(x) for x in v) + ']'
+    return str(v)
+
+
+def parse_value(text: str):
+    """A command-line ``--set name=value`` value: YAML scalars (true, 1.5, ...), else the string."""
+    import yaml
+    try:
+        v = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    return v if isinstance(v, (bool, int, float, str, list)) else text
+
+
+def source_graph_path() -> pathlib.Path:
+    return pathlib.Path(__file__).resolve().parents[1] / 'config' / 'graph.yaml'
+
+
+def package_prefix(package: str) -> pathlib.Path | None:
+    """The install prefix of a package from AMENT_PREFIX_PATH (ament_index_python's rule), or None."""
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix and (pathlib.Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages'
+                       / package).exists():
+            return pathlib.Path(prefix)
+    return None
+
+
+def default_graph_path() -> pathlib.Path:
+    """The installed graph.yaml (share/kamanbare_bringup/config), else the one in the source tree."""
+    prefix = package_prefix(PACKAGE)
+    if prefix is not None:
+        cand = prefix / 'share' / PACKAGE / 'config' / 'graph.yaml'
+        if cand.is_file():
+            return cand
+    return source_graph_path()
+
+
+def share_file(spec: str) -> pathlib.Path:
+    """'<package>/<path>' -> <prefix>/share/<package>/<path>; GraphError when it does not exist."""
+    package, _, rel = spec.partition('/')
+    if not rel:
+        raise GraphError(f'params_files entry {spec!r} must be <package>/<path in its share directory>')
+    prefix = package_prefix(package)
+    if prefix is None:
+        raise GraphError(f'package {package} not found on AMENT_PREFIX_PATH (source the workspace: '
+                         '. scripts/env.sh, or run scripts/setup)')
+    path = prefix / 'share' / package / rel
+    if not path.is_file():
+        raise GraphError(f'{spec}: {path} does not exist (rebuild: scripts/setup)')
+    return path
+
+
+def executable_path(package: str, executable: str) -> pathlib.Path:
+    """<prefix>/lib/<package>/<executable>, what ``ros2 run <package> <executable>`` runs."""
+    prefix = package_prefix(package)
+    if prefix is None:
+        raise GraphError(f'package {package} not found on AMENT_PREFIX_PATH (. scripts/env.sh or scripts/setup)')
+    path = prefix / 'lib' / package / executable
+    if not path.exists():
+        raise GraphError(f'{path} is missing (rebuild: scripts/setup)')
+    return path
+
+
+def load_graph(path=None) -> dict:
+    """Read and check the graph file; GraphError names what is wrong."""
+    import yaml
+    path = pathlib.Path(path) if path else default_graph_path()
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise GraphError(f'{path}: {e}') from None
+    check_graph(data, str(path))
+    return data
+
+
+def check_graph(data, where: str = 'graph'):
+    if not isinstance(data, dict):
+        raise GraphError(f'{where}: the top level must be a mapping')
+    nodes = data.get('nodes')
+    if not isinstance(nodes, list) or not nodes:
+        raise GraphError(f'{where}: nodes must be a non-empty list')
+    seen = set()
+    for i, n in enumerate(nodes):
+        if not isinstance(n, dict):
+            raise GraphError(f'{where}: nodes[{i}] must be a mapping')
+        for key in ('name', 'package', 'executable'):
+            if not isinstance(n.get(key), str) or not n[key]:
+                raise GraphError(f'{where}: nodes[{i}] needs a {key}')
+        name = n['name']
+        unknown = set(n) - NODE_KEYS
+        if unknown:
+            raise GraphError(f'{where}: node {name}: unknown keys {sorted(unknown)}')
+        if name in seen:
+            raise GraphError(f'{where}: node {name} appears twice')
+        seen.add(name)
+        if n.get('role', 'node') not in ROLES:
+            raise GraphError(f'{where}: node {name}: role must be one of {ROLES}')
+        ready = n.get('ready', {})
+        if not isinstance(ready, dict) or (ready and not set(ready) & set(READY_KINDS)):
+            raise GraphError(f'{where}: node {name}: ready must name one of {READY_KINDS}')
+        if 'topic' in ready and 'type' not in ready:
+            raise GraphError(f'{where}: node {name}: a topic readiness check needs its type')
+        for key in ('arguments', 'params_files'):
+            if not isinstance(n.get(key, []), list):
+                raise GraphError(f'{where}: node {name}: {key} must be a list')
+        if not isinstance(n.get('parameters', {}), dict):
+            raise GraphError(f'{where}: node {name}: parameters must be a mapping')
+        try:
+            RestartPolicy(n.get('restart', 'never'), int(n.get('max_restarts', 3)), float(n.get('restart_delay', 1.0)))
+        except GraphError as e:
+            raise GraphError(f'{where}: node {name}: {e}') from None
+    scenarios = data.get('scenarios', {})
+    if not isinstance(scenarios, dict):
+        raise GraphError(f'{where}: scenarios must be a mapping')
+    for sname, sc in scenarios.items():
+        if not isinstance(sc, dict):
+            raise GraphError(f'{where}: scenario {sname} must be a mapping')
+        for node in (sc.get('nodes') or {}):
+            if node not in seen:
+                raise GraphError(f'{where}: scenario {sname} overrides unknown node {node}')
+        mission = sc.get('mission', [])
+        if isinstance(mission, list):
+            for j, st in enumerate(mission):
+                if not isinstance(st, dict) or 'command' not in st or set(st) - STEP_KEYS:
+                    raise GraphError(f'{where}: scenario {sname} mission[{j}] must be a mapping with a command '
+                                     f'and only {sorted(STEP_KEYS)}')
+        elif not (isinstance(mission, dict) and mission.get('template') in TEMPLATES):
+            raise GraphError(f'{where}: scenario {sname}: mission must be a list of steps or a template '
+                             f'({sorted(TEMPLATES)})')
+    default = data.get('default_scenario')
+    if default is not None and default not in scenarios:
+        raise GraphError(f'{where}: default_scenario {default} is not a scenario')
+
+
+def substitute(value, env: dict):
+    """Replace {name} placeholders; a value that is exactly one placeholder keeps its type."""
+    if isinstance(value, str):
+        m = _PLACEHOLDER.fullmatch(value)
+        if m:
+            if m.group(1) not in env:
+                raise GraphError(f'unknown placeholder {{{m.group(1)}}}')
+            return env[m.group(1)]
+
+        def rep(mm):
+            if mm.group(1) not in env:
+                raise GraphError(f'unknown placeholder {{{mm.group(1)}}} in {value!r}')
+            return format_param(env[mm.group(1)])
+        return _PLACEHOLDER.sub(rep, value)
+    if isinstance(value, list):
+        return [substitute(v, env) for v in value]
+    if isinstance(value, dict):
+        return {k: substitute(v, env) for k, v in value.items()}
+    return value
+
+
+def _like(default, v):
+    """An override takes the type of the default where that is safe (an int for a float argument)."""
+    if isinstance(default, bool):
+        return _truthy(v)
+    if isinstance(default, float) and isinstance(v, (int, float)) and not isinstance(v, bool):
+        return float(v)
+    return v
+
+
+def _truthy(v) -> bool:
+    if isinstance(v, str):
+        return v.strip().lower() in ('1', 'true', 'yes', 'on')
+    return bool(v)
+
+
+def climb_inspect_descend(target_m: float, inspect_every_m: float, speed: float = 0.02,
+                          timeout_per_m: float = 150.0, gait: str = 'walk') -> list:
+    """Climb to ``target_m`` in stages of ``inspect_every_m``, inspecting at each stage, then descend to
+    the ground and stop. Heights are Mission Control's estimate (gait odometry), from 0 at the start."""
+    target_m, every = float(target_m), float(inspect_every_m)
+    if not target_m > 0:
+        raise GraphError(f'climb_inspect_descend: target_m must be > 0, got {target_m}')
+    if not every > 0:
+        every = target_m
+    stages = []
+    h = every
+    while h < target_m - 1e-9:
+        stages.append(round(h, 6))
+        h += every
+    stages.append(target_m)
+    steps = [Step('set_gait', {'gait': gait, 'speed': float(speed)}, timeout=5.0)]
+    prev = 0.0
+    for h in stages:
+        steps.append(Step('climb_to', {'height': h}, ('holding',), timeout=10.0 + (h - prev) * timeout_per_m))
+        steps.append(Step('inspect', {}, ('holding',), inspections=1, timeout=15.0))
+        prev = h
+    steps.append(Step('descend', {'height': 0.0}, ('idle',), timeout=10.0 + target_m * timeout_per_m, always=True))
+    steps.append(Step('stop', {}, ('idle',), timeout=5.0, always=True))
+    return steps
+
+
+TEMPLATES = {'climb_inspect_descend': climb_inspect_descend}
+
+
+def _mission(mission, env: dict) -> list:
+    mission = substitute(mission, env)
+    if isinstance(mission, dict):
+        kwargs = {k: v for k, v in mission.items() if k != 'template'}
+        try:
+            return TEMPLATES[mission['template']](**kwargs)
+        except TypeError as e:
+            raise GraphError(f'mission template {mission["template"]}: {e}') from None
+    steps = []
+    for st in mission:
+        until = st.get('until', ())
+        steps.append(Step(command=st['command'], args=dict(st.get('args') or {}),
+                          until=(until,) if isinstance(until, str) else tuple(until),
+                          inspections=int(st.get('inspections', 0)), timeout=float(st.get('timeout', 30.0)),
+                          always=bool(st.get('always', False))))
+    return steps
+
+
+def resolve(graph: dict, scenario: str | None = None, overrides: dict | None = None, run_dir='.',
+            namespace: str | None = None, resolve_files: bool = True) -> Plan:
+    """The processes and the mission of one scenario with every placeholder filled in.
+
+    ``overrides``: argument or value names -> values (the command line's ``--set``, --gui, ...).
+    ``resolve_files``: look parameter files up on AMENT_PREFIX_PATH (False keeps '<package>/<path>').
+    """
+    scenarios = graph.get('scenarios', {})
+    name = scenario or graph.get('default_scenario') or next(iter(scenarios), None)
+    if name is None:
+        sc = {}
+        name = 'none'
+    elif name not in scenarios:
+        raise GraphError(f'unknown scenario {name!r}; have {sorted(scenarios)}')
+    else:
+        sc = scenarios[name]
+    overrides = dict(overrides or {})
+    args = dict(graph.get('arguments') or {})
+    args.update(sc.get('arguments') or {})
+    values = dict(sc.get('values') or {})
+    for k, v in overrides.items():
+        if k in args:
+            args[k] = _like(args[k], v)
+        elif k in values:
+            values[k] = v
+        else:
+            raise GraphError(f'--set {k}: not an argument ({sorted(args)}) or a value of scenario {name} '
+                             f'({sorted(values)})')
+    ns = namespace or graph.get('namespace', '/kamanbare')
+    if not ns.startswith('/'):
+        ns = '/' + ns
+    run_dir = str(run_dir)
+    env = {**values, **args, 'run': run_dir, 'bag': os.path.join(run_dir, 'bag'), 'ns': ns}
+    node_over = sc.get('nodes') or {}
+    default_sim_time = bool(graph.get('use_sim_time', True))
+    nodes = []
+    for n in graph['nodes']:
+        when = n.get('when')
+        if when is not None and not _truthy(env.get(when, False)):
+            continue
+        params = dict(n.get('parameters') or {})
+        params.update(node_over.get(n['name']) or {})
+        params = substitute(params, env)
+        files = [share_file(f) if resolve_files else f for f in n.get('params_files', [])]
+        nodes.append(NodeSpec(
+            name=n['name'], package=n['package'], executable=n['executable'], namespace=ns,
+            arguments=[str(a) for a in substitute(n.get('arguments', []), env)], params_files=files,
+            parameters=params, use_sim_time=bool(params.pop('use_sim_time', n.get('use_sim_time', default_sim_time))),
+            role=n.get('role', 'node'),
+            restart=RestartPolicy(n.get('restart', 'never'), int(n.get('max_restarts', 3)),
+                                  float(n.get('restart_delay', 1.0))),
+            required=bool(n.get('required', False)), ready=substitute(dict(n.get('ready') or {}), env)))
+    return Plan(scenario=name, description=sc.get('description', ''), namespace=ns,
+                duration=float(sc.get('duration', 0.0)), arguments=args, values=values, nodes=nodes,
+                mission=_mission(sc.get('mission', []), env))

@@ -1,0 +1,407 @@
+"""The runner: the whole robot graph, one process per node, a mission, a bag, a report.
+
+``scripts/run`` (or ``kamanbare-run``) reads ``config/graph.yaml`` (:mod:`kamanbare_bringup.graph`),
+starts every node as its own process with ``--ros-args -r __ns:=<ns>`` (and ``use_sim_time`` where
+the graph says so), prefixes their output lines with their names, waits until each is ready,
+drives the scenario's mission through Mission Control, shows live progress, and on the end of the
+mission, ``--duration``, Ctrl-C or SIGTERM stops the nodes and then the recorder (the bag is closed
+properly) and writes the run folder: ``bag/``, ``summary.json``, the plots, ``logs/<node>.log``.
+A second Ctrl-C skips the report. A crashed node is reported and restarted where its restart
+policy says so.
+
+ROS_DOMAIN_ID: the one in the environment if set; otherwise a free one is reserved for the run
+(domain_coordinator; printed, so another shell can join with ``export ROS_DOMAIN_ID=<n>``).
+ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST (the graph stays on this machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import pathlib
+import signal
+import sys
+import time
+
+from . import graph as gr
+from .runner_mission import MissionDriver
+from .runner_procs import Child, Supervisor
+
+CLAW_LETTER = {0.0: 'o', 1.0: 'G', 2.0: 'S'}     # sim claw state: free, gripping, slipped
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog='scripts/run', description=__doc__.splitlines()[0])
+    ap.add_argument('--scenario', help='scenario of the graph file (default: its default_scenario); --list shows them')
+    ap.add_argument('--list', action='store_true', help='list the scenarios and exit')
+    ap.add_argument('--duration', type=float, help='sim seconds before the run ends (0: until Ctrl-C or the end '
+                                                   'of the mission; default: the scenario\'s)')
+    ap.add_argument('--gui', action='store_true', help='PyBullet window (implies --real-time)')
+    ap.add_argument('--real-time', action='store_true', help='pace the sim to the wall clock (default: as fast as '
+                                                             'the machine can, in lockstep)')
+    ap.add_argument('--out', type=pathlib.Path, help='run folder (default runs/<date-time>)')
+    ap.add_argument('--namespace', help='robot namespace (default: the graph file\'s, /kamanbare)')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='override a graph argument (world, comm_port, ...) or a scenario value (height, ...)')
+    ap.add_argument('--no-record', action='store_true', help='no bag (and so no report)')
+    ap.add_argument('--graph', type=pathlib.Path, help='graph file (default: the installed config/graph.yaml)')
+    ap.add_argument('--ready-timeout', type=float, default=90.0, help='wall seconds for every node to be ready')
+    ap.add_argument('--report-only', metavar='BAG', help='only write summary.json and the plots of an existing bag '
+                                                         '(into --out, default the bag\'s parent folder)')
+    ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
+    return ap.parse_args(argv)
+
+
+def choose_domain(env: dict):
+    """(domain id, context manager to release it or None, how it was chosen)."""
+    if env.get('ROS_DOMAIN_ID', '').strip():
+        return int(env['ROS_DOMAIN_ID']), None, 'from the environment'
+    try:
+        import domain_coordinator
+        cm = domain_coordinator.domain_id()
+        return int(cm.__enter__()), cm, 'reserved with domain_coordinator'
+    except Exception:  # noqa: BLE001 - no coordinator: a PID-derived id is unique enough on one machine
+        return 1 + os.getpid() % 100, None, 'derived from the runner PID'
+
+
+def child_environment(base: dict, domain: int) -> dict:
+    env = dict(base)
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)   # each child venv process must bootstrap itself
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    return env
+
+
+class Monitor:
+    """The runner's own rclpy node: readiness, mission commands and replies, progress."""
+
+    def __init__(self, plan: gr.Plan):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+        from std_msgs.msg import String
+
+        from .record import import_type
+        self.rclpy = rclpy
+        self.node = rclpy.create_node('kamanbare_runner', namespace=plan.namespace)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.ready: dict = {}                 # node name -> wall time it became ready
+        self.sim_time = None
+        self.odom_z = self.odom_z0 = None
+        self.odom_xy0 = self.odom_xy = None
+        self.claws: dict = {}
+        self.battery_v = None
+        self.status = None
+        self.new_statuses: list = []
+        self.replies: dict = {}
+        self.warnings: dict = {}              # (name, message) -> count, for live fault lines
+        self.new_faults: list = []
+        self._topic_ready = {}
+        self._diag_ready = {}
+        for spec in plan.nodes:
+            r = spec.ready
+            if 'topic' in r:
+                self._topic_ready.setdefault(r['topic'], []).append(spec.name)
+            elif 'diagnostic' in r:
+                self._diag_ready[spec.name] = r['diagnostic']
+        for topic, names in self._topic_ready.items():
+            if topic in ('mission/status', 'ground_truth/odom', '/diagnostics'):
+                continue    # handled by the subscriptions below
+            msg_type = import_type(next(s.ready['type'] for s in plan.nodes if s.ready.get('topic') == topic))
+            self.node.create_subscription(msg_type, topic, lambda _m, n=names: self._mark(n), qos_profile_sensor_data)
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import BatteryState, JointState
+        latched = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(String, 'mission/status', self._on_status, latched)
+        self.node.create_subscription(String, 'mission/reply', self._on_reply, QoSProfile(depth=1000))
+        self.node.create_subscription(Odometry, 'ground_truth/odom', self._on_odom, qos_profile_sensor_data)
+        self.node.create_subscription(JointState, 'ground_truth/claws', self._on_claws, qos_profile_sensor_data)
+        self.node.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+        self.pub_cmd = self.node.create_publisher(String, 'mission/command', QoSProfile(depth=1000))
+        self._String = String
+
+    def _mark(self, names):
+        for n in names:
+            self.ready.setdefault(n, time.monotonic())
+
+    def _on_status(self, msg):
+        try:
+            s = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(s, dict):
+            self.status = s
+            self.new_statuses.append(s)
+            self._mark(self._topic_ready.get('mission/status', []))
+
+    def _on_reply(self, msg):
+        try:
+            data = json.loads(msg.data)
+        except ValueError:
+            return
+        for r in data if isinstance(data, list) else [data]:
+            if isinstance(r, dict) and 'id' in r:
+                self.replies[r['id']] = r
+
+    def _on_odom(self, msg):
+        st = msg.header.stamp
+        self.sim_time = st.sec + st.nanosec * 1e-9
+        p = msg.pose.pose.position
+        if self.odom_z0 is None:
+            self.odom_z0, self.odom_xy0 = p.z, (p.x, p.y)
+        self.odom_z, self.odom_xy = p.z, (p.x, p.y)
+        self._mark(self._topic_ready.get('ground_truth/odom', []))
+
+    def _on_claws(self, msg):
+        self.claws = dict(zip(msg.name, msg.position))
+
+    def _on_battery(self, msg):
+        self.battery_v = float(msg.voltage)
+
+    def _on_diag(self, msg):
+        for s in msg.status:
+            for node, prefix in self._diag_ready.items():
+                if s.name.lstrip('/').split('/')[-1].startswith(prefix) or prefix in s.name:
+                    self._mark([node])
+            level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
+            if level >= 1:
+                key = (s.name, s.message)
+                self.warnings[key] = self.warnings.get(key, 0) + 1
+                if self.warnings[key] == 1:
+                    self.new_faults.append(('WARN', 'ERROR', 'STALE')[min(level, 3) - 1] + f' {s.name}: {s.message}')
+
+    def spin_once(self, timeout=0.05):
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def send(self, text: str):
+        self.pub_cmd.publish(self._String(data=text))
+
+    def commander_ready(self) -> bool:
+        return self.pub_cmd.get_subscription_count() > 0
+
+    def progress(self, driver: MissionDriver | None, t_start) -> str:
+        s = self.status or {}
+        t = '   -  ' if self.sim_time is None or t_start is None else f'{self.sim_time - t_start:6.1f}'
+        legs = s.get('legs') or {}
+        claws = []
+        for k in range(1, 5):
+            sim = CLAW_LETTER.get(self.claws.get(f'claw{k}'))
+            grip = (legs.get(f'LEG{k}') or {}).get('gripping')
+            claws.append(sim if sim in ('G', 'S') else ('C' if grip else 'O' if grip is False else '?'))
+        batt = s.get('battery') or {}
+        volts = self.battery_v if self.battery_v is not None else batt.get('voltage')
+        height = s.get('height_m')
+        truth = '' if self.odom_z is None else f', true {self.odom_z - self.odom_z0:+.3f} m'
+        dist = ''
+        if self.odom_xy is not None:
+            dx, dy = self.odom_xy[0] - self.odom_xy0[0], self.odom_xy[1] - self.odom_xy0[1]
+            dist = f' | moved {(dx * dx + dy * dy) ** 0.5:.2f} m'
+        return (f'[run] t {t} s | {driver.describe() if driver else "no mission"} | state {s.get("state", "?")} | '
+                f'height {height if height is None else f"{height:.3f}"} m{truth}{dist} | battery '
+                f'{"?" if volts is None else f"{volts:.2f}"} V | claws {"".join(claws)}')
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def build_plan(args):
+    overrides = {}
+    for item in args.set:
+        if '=' not in item:
+            raise gr.GraphError(f'--set {item}: expected NAME=VALUE')
+        k, v = item.split('=', 1)
+        overrides[k.strip()] = gr.parse_value(v)
+    if args.gui:
+        overrides.setdefault('gui', True)
+        args.real_time = True
+    if args.real_time:
+        overrides.setdefault('real_time_factor', 1.0)
+    if args.no_record:
+        overrides['record'] = False
+    graph = gr.load_graph(args.graph)
+    return graph, overrides
+
+
+def run(args) -> int:
+    if args.report_only:
+        from .report import make_report
+        out = args.out or pathlib.Path(args.report_only).resolve().parent
+        make_report(args.report_only, out, namespace=args.namespace)
+        print(f'[run] wrote {out}/summary.json and the plots')
+        return 0
+    graph, overrides = build_plan(args)
+    if args.list:
+        for name, sc in graph.get('scenarios', {}).items():
+            mark = ' (default)' if name == graph.get('default_scenario') else ''
+            print(f'{name}{mark}: {sc.get("description", "")}')
+        return 0
+    out = (args.out or pathlib.Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
+    if (out / 'bag').exists():
+        print(f'[run] error: {out}/bag exists already; choose another --out', file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
+    duration = plan.duration if args.duration is None else args.duration
+    children = []
+    for spec in plan.nodes:
+        exe = gr.executable_path(spec.package, spec.executable)
+        children.append(Child(spec.name, spec.command(exe), role=spec.role, policy=spec.restart,
+                              required=spec.required, ready_log=spec.ready.get('log')))
+    (out / 'commands.txt').write_text(''.join(' '.join(c.cmd) + '\n' for c in children))
+
+    domain, domain_cm, how = choose_domain(os.environ)
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env = child_environment(os.environ, domain)
+
+    stop = {'count': 0, 'why': None}
+
+    def on_signal(signum, _frame):
+        stop['count'] += 1
+        stop['why'] = stop['why'] or signal.Signals(signum).name
+        if stop['count'] > 2:
+            raise KeyboardInterrupt
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    sup = Supervisor(children, env, out / 'logs', echo=not args.quiet)
+    say = sup.write_line
+    say(f'[run] scenario {plan.scenario}: {plan.description}')
+    say(f'[run] run folder {out}; namespace {plan.namespace}; ROS_DOMAIN_ID={domain} ({how}); '
+        f'discovery {env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; world {plan.arguments.get("world")}, '
+        f'real_time_factor {plan.arguments.get("real_time_factor")}, duration '
+        f'{"until the mission ends or Ctrl-C" if not duration else f"{duration:g} s of sim time"}')
+    mon = Monitor(plan)
+    driver = None
+    t_wall0 = time.monotonic()
+    outcome = {'ready': False, 'ended_by': None}
+    t_mission = None
+    try:
+        sup.start_all()
+        # ---- readiness -------------------------------------------------------------------
+        deadline = time.monotonic() + args.ready_timeout
+        reported = set()
+        while not stop['count'] and sup.failed is None:
+            mon.spin_once(0.05)
+            sup.poll()
+            for c in children:
+                if c.log_seen:
+                    mon.ready.setdefault(c.name, time.monotonic())
+            for name in sorted(set(mon.ready) - reported, key=lambda n: mon.ready[n]):
+                reported.add(name)
+                say(f'[run] ready: {name} ({mon.ready[name] - t_wall0:.1f} s)')
+            missing = [c.name for c in children if c.name not in mon.ready]
+            if not missing and (not plan.mission or mon.commander_ready()):
+                outcome['ready'] = True
+                break
+            if time.monotonic() > deadline:
+                say(f'[run] error: not ready after {args.ready_timeout:g} s: {", ".join(missing) or "mission/command"}')
+                break
+        if outcome['ready']:
+            say(f'[run] every node is ready ({time.monotonic() - t_wall0:.1f} s); mission of {len(plan.mission)} '
+                'step(s) starts')
+            driver = MissionDriver(plan.mission, mon.send, log=lambda m: say(f'[run] mission {m}'))
+            t_mission = mon.sim_time
+            last_print, last_sim, last_sim_wall = 0.0, mon.sim_time, time.monotonic()
+            done_at = None
+            tty = sys.stdout.isatty()
+            while not stop['count'] and sup.failed is None:
+                mon.spin_once(0.05)
+                sup.poll()
+                now = mon.sim_time if mon.sim_time is not None else 0.0
+                statuses, mon.new_statuses = mon.new_statuses, []
+                driver.update(now, statuses, mon.replies)
+                for f in mon.new_faults:
+                    say(f'[run] diagnostics: {f}')
+                mon.new_faults.clear()
+                wall = time.monotonic()
+                if mon.sim_time != last_sim:
+                    last_sim, last_sim_wall = mon.sim_time, wall
+                elif wall - last_sim_wall > 10.0:
+                    say('[run] warning: sim time has not advanced for 10 s of wall time')
+                    last_sim_wall = wall
+                if wall - last_print >= (1.0 if tty else 2.0):
+                    last_print = wall
+                    say(mon.progress(driver, t_mission))
+                if duration and t_mission is not None and now - t_mission >= duration:
+                    outcome['ended_by'] = f'duration {duration:g} s of sim time'
+                    break
+                if plan.mission and driver.done:
+                    if done_at is None:
+                        done_at = now
+                    elif now - done_at >= 1.0:          # a last second in the bag after the mission
+                        outcome['ended_by'] = 'mission ' + ('failed' if driver.failed else 'done')
+                        break
+        if stop['count']:
+            outcome['ended_by'] = f'{stop["why"]} received'
+        elif sup.failed:
+            outcome['ended_by'] = sup.failed
+        say(f'[run] stopping ({outcome["ended_by"]})')
+        if driver is not None:
+            say(mon.progress(driver, t_mission))
+    finally:
+        sim_end = mon.sim_time
+        mon.close()
+        stopped = sup.stop()
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+        if domain_cm is not None:
+            domain_cm.__exit__(None, None, None)
+    summary_extra = {
+        'scenario': plan.scenario, 'description': plan.description, 'namespace': plan.namespace,
+        'ros_domain_id': domain, 'arguments': plan.arguments, 'values': plan.values,
+        'ended_by': outcome['ended_by'], 'all_ready': outcome['ready'],
+        'ready_after_s': {n: round(t - t_wall0, 2) for n, t in mon.ready.items()},
+        'wall_time_s': round(time.monotonic() - t_wall0, 2),
+        'mission_sim_time_s': None if t_mission is None or sim_end is None else round(sim_end - t_mission, 3),
+        'mission_steps': driver.results if driver else [],
+        'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
+        'processes': {'events': sup.events, 'stopped': stopped,
+                      'restarts': {c.name: c.restarts for c in children if c.restarts}},
+    }
+    code = 0 if outcome['ready'] and sup.failed is None and summary_extra['mission_ok'] is not False else 1
+    if stop['count'] > 1:
+        say('[run] second signal: no report')
+        return 130
+    bag = out / 'bag'
+    if bag.exists():
+        from .report import make_report
+        try:
+            make_report(bag, out, extra=summary_extra, namespace=plan.namespace, log=say)
+            say(f'[run] wrote {out}: bag/, summary.json, ' + ', '.join(sorted(p.name for p in out.glob('*.png')))
+                + ', logs/')
+        except Exception as e:  # noqa: BLE001 - the run's own facts are still saved below
+            say(f'[run] error: the report failed: {type(e).__name__}: {e}')
+            (out / 'summary.json').write_text(json.dumps(summary_extra, indent=1, default=str))
+            code = 1
+    else:
+        (out / 'summary.json').write_text(json.dumps(summary_extra, indent=1, default=str))
+        say(f'[run] no bag recorded; wrote {out}/summary.json')
+    return code
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        return run(args)
+    except gr.GraphError as e:
+        print(f'[run] error: {e}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())
