@@ -22,23 +22,27 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from . import theory
+from .climbing import ClawParams, FootPathParams
 from .controller import ControllerParams, GeneralController
 from .legs import LegMappingParams
 from .locomotion import LocomotionParams
 from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
+from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
+CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
 
 # name: (default, description, (min, max) or None)
 FLOAT_PARAMS = {
@@ -65,6 +69,14 @@ FLOAT_PARAMS = {
     'cmd_vel_timeout': (0.0, 'stand still when cmd_vel stops for this long [s]; 0 = hold the last command',
                         (0.0, 60.0)),
     'stand_transition': (0.5, 'time to blend into the standing posture [s]', (0.0, 5.0)),
+    'stretch_gain': (0.5, 'closed loop: feed_i per rad of hip tracking error (stretch reflex)', (0.0, 10.0)),
+    'stride': (0.05, 'foot mapping: stance sweep at speed ratio 1 [m]', (0.0, 0.15)),
+    'foot_lift': (0.035, 'foot mapping: swing lift [m]', (0.0, 0.1)),
+    'search_step': (0.01, 'support search: extra reach per retry [m]', (0.0, 0.05)),
+}
+INT_PARAMS = {
+    'min_grips': (3, 'bark: other claws that must grip before a claw opens', (0, 3)),
+    'max_tries': (3, 'bark: touchdown retries before the robot stops and reports', (0, 20)),
 }
 MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
 
@@ -79,6 +91,19 @@ class GeneralControl(Node):
         for name, (default, desc, rng) in FLOAT_PARAMS.items():
             self.declare_parameter(name, float(default), ParameterDescriptor(
                 description=desc, type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(*rng)))
+        for name, (default, desc, (lo, hi)) in INT_PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=desc, type=ParameterType.PARAMETER_INTEGER,
+                integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]))
+        self.declare_parameter('leg_mapping', 'paper', ParameterDescriptor(
+            description="'paper': hip = hip_gain * H (ground); 'foot': foot path + inverse kinematics (bark)",
+            type=ParameterType.PARAMETER_STRING, additional_constraints='one of paper, foot'))
+        self.declare_parameter('surface', 'ground', ParameterDescriptor(
+            description="'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
+            type=ParameterType.PARAMETER_STRING, additional_constraints='one of ground, bark'))
+        self.declare_parameter('feedback', True, ParameterDescriptor(
+            description='closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i',
+            type=ParameterType.PARAMETER_BOOL))
         self.declare_parameter('feed', [0.0] * 8, ParameterDescriptor(
             description='constant feed_i input per neuron (8 values, open-loop CPG: zeros)',
             type=ParameterType.PARAMETER_DOUBLE_ARRAY))
@@ -115,7 +140,10 @@ class GeneralControl(Node):
         self.ctl = GeneralController(
             config, gait, self._mapping_from({}), self._loco_from({}), self._controller_params({}), method=method,
             stand=bool(self.get_parameter('stand_until_cmd_vel').value),
-            running=bool(self.get_parameter('autostart').value), feed=self._feed_from({}))
+            running=bool(self.get_parameter('autostart').value), feed=self._feed_from({}),
+            foot=self._foot_from({}), claws=self._claws_from({}))
+        self._switches = np.zeros(16)
+        self._reported = ''
         self._log_events()
 
         self.pub_output = self.create_publisher(JointState, 'cpg/output', 10)
@@ -123,6 +151,8 @@ class GeneralControl(Node):
         self.pub_refs = self.create_publisher(JointState, 'joint_references', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos_profile_sensor_data)
+        self.create_subscription(JointState, 'hardware/switches', self._on_switches, qos_profile_sensor_data)
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
@@ -168,6 +198,7 @@ class GeneralControl(Node):
             gait = self._value(changes, 'gait')
             if gait not in GAITS:
                 raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
+            self._controller_params(changes)
             step = float(self._value(changes, 'integration_step'))
             if step > 0.5 * min(config.tr, config.ta):
                 raise ValueError(f'integration_step {step:g} s is too long for Tr {config.tr:g} s / Ta '
@@ -185,12 +216,49 @@ class GeneralControl(Node):
         self.ctl.set_mapping(mapping)
         self.ctl.loco = self._loco_from(changes)
         self.ctl.p = self._controller_params(changes)
+        self.ctl.foot.stride, self.ctl.foot.lift = float(self._value(changes, 'stride')), float(
+            self._value(changes, 'foot_lift'))
+        self.ctl.claws.p = self._claws_from(changes)
         return SetParametersResult(successful=True)
 
     def _controller_params(self, changes) -> ControllerParams:
         v = lambda n: float(self._value(changes, n))  # noqa: E731
-        return ControllerParams(integration_step=v('integration_step'), max_catchup=v('max_catchup'),
-                                cmd_vel_timeout=v('cmd_vel_timeout'), stand_transition=v('stand_transition'))
+        p = ControllerParams(integration_step=v('integration_step'), max_catchup=v('max_catchup'),
+                             cmd_vel_timeout=v('cmd_vel_timeout'), stand_transition=v('stand_transition'),
+                             leg_mapping=str(self._value(changes, 'leg_mapping')),
+                             surface=str(self._value(changes, 'surface')),
+                             feedback=bool(self._value(changes, 'feedback')), stretch_gain=v('stretch_gain'))
+        p.validate()
+        return p
+
+    def _foot_from(self, changes) -> FootPathParams:
+        v = lambda n: float(self._value(changes, n))  # noqa: E731
+        return FootPathParams(stride=v('stride'), lift=v('foot_lift'), duty_factor=v('duty_factor'))
+
+    def _claws_from(self, changes) -> ClawParams:
+        return ClawParams(min_grips=int(self._value(changes, 'min_grips')),
+                          max_tries=int(self._value(changes, 'max_tries')),
+                          search_step=float(self._value(changes, 'search_step')),
+                          claw_open=float(self._value(changes, 'claw_open')))
+
+    # -- sensors --------------------------------------------------------------------------------
+    def _on_switches(self, msg: JointState):
+        for name, value in zip(msg.name, msg.position):
+            i = CHANNEL_INDEX.get(name)
+            if i is not None:
+                self._switches[i] = value
+
+    def _on_joint_states(self, msg: JointState):
+        pos = np.full(16, np.nan)
+        vel = np.zeros(16)
+        for j, name in enumerate(msg.name):
+            i = CHANNEL_INDEX.get(name)
+            if i is not None:
+                pos[i] = msg.position[j] if j < len(msg.position) else np.nan
+                vel[i] = msg.velocity[j] if j < len(msg.velocity) else 0.0
+        if np.all(np.isfinite(pos)):
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.ctl.observe(t, pos, vel, self._switches)
 
     def _log_events(self):
         for ev in self.ctl.take_events():
@@ -266,10 +334,27 @@ class GeneralControl(Node):
         else:
             status.level, status.message = DiagnosticStatus.OK, f'CPG running, {ctl.cpg.gait}'
         status.values = [KeyValue(key=k, value=v) for k, v in ctl.status().items()]
+        support = DiagnosticStatus(name=f'{self.get_name()}: support', hardware_id='kamanbare')
+        report = ctl.claws.report
+        if report:
+            support.level, support.message = DiagnosticStatus.ERROR, report
+        elif ctl.held:
+            support.level, support.message = DiagnosticStatus.WARN, 'gait waiting for a claw: ' + ' '.join(
+                s.name for s in ctl.claws.state)
+        else:
+            support.level, support.message = DiagnosticStatus.OK, 'supported'
+        support.values = [KeyValue(key='claw_states', value=' '.join(s.name for s in ctl.claws.state)),
+                          KeyValue(key='gripping', value=' '.join(str(int(g)) for g in ctl.claws.gripping)),
+                          KeyValue(key='no_support_events', value=str(ctl.claws.no_support_events)),
+                          KeyValue(key='slips', value=str(ctl.claws.slips)),
+                          KeyValue(key='tries', value=' '.join(str(n) for n in ctl.claws.tries))]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status]
+        msg.status = [status, support]
         self.pub_diag.publish(msg)
+        if report and report != self._reported:
+            self._reported = report
+            self.get_logger().error(report)
 
 
 def main(args=None):
