@@ -50,6 +50,8 @@ def parse_args(argv=None):
     ap.add_argument('--ready-timeout', type=float, default=90.0, help='wall seconds for every node to be ready')
     ap.add_argument('--report-only', metavar='BAG', help='only write summary.json and the plots of an existing bag '
                                                          '(into --out, default the bag\'s parent folder)')
+    ap.add_argument('--after-mission', type=float, default=1.0, metavar='S',
+                    help='sim seconds to keep running (and recording) after the mission ends (default 1)')
     ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
     return ap.parse_args(argv)
 
@@ -340,7 +342,7 @@ def run(args) -> int:
                 if plan.mission and driver.done:
                     if done_at is None:
                         done_at = now
-                    elif now - done_at >= 1.0:          # a last second in the bag after the mission
+                    elif now - done_at >= args.after_mission:     # the ending, in the bag too
                         outcome['ended_by'] = 'mission ' + ('failed' if driver.failed else 'done')
                         break
         if stop['count']:
