@@ -1,0 +1,147 @@
+"""The runner end to end: the whole graph as processes, the walk mission, a crash, SIGTERM, the run folder.
+
+One run (about a minute on 2 shared cores): the walk scenario on flat ground in lockstep as fast as
+the machine can, with a short walk (0.3 m of gait odometry) so the mission finishes in about 5 s
+of sim time. While it runs the test SIGKILLs the communication node (its policy restarts it);
+after the mission it sends SIGTERM, and then checks that every process is gone within the
+deadline, that the bag is complete (read with rosbags, a reader the project did not write) and
+that summary.json and the plots are there. Then the report is rebuilt from the bag alone.
+"""
+
+import json
+import os
+import pathlib
+import re
+import signal
+import sys
+import time
+
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from conftest import child_env
+
+NS = '/kamanbare'
+TS = get_typestore(Stores.ROS2_JAZZY)
+STOP_DEADLINE_S = 15.0        # SIGTERM -> every child gone (nodes 5 s SIGINT + 2 s SIGTERM, then the recorder)
+EXPECTED_TOPICS = ['/clock', '/diagnostics', f'{NS}/cpg/output', f'{NS}/joint_references', f'{NS}/joint_states',
+                   f'{NS}/ground_truth/odom', f'{NS}/ground_truth/claws', f'{NS}/motor_commands', f'{NS}/battery',
+                   f'{NS}/mission/status', f'{NS}/cmd_vel', f'{NS}/inspection/sample', f'{NS}/env/temperature']
+PLOTS = ['cpg_output.png', 'gait.png', 'joint_tracking.png', 'height.png']
+
+
+def runner_cmd(*args):
+    return [sys.executable, '-m', 'kamanbare_bringup.runner', *args]
+
+
+def wait_output(proc, pattern, timeout):
+    deadline = time.monotonic() + timeout
+    rx = re.compile(pattern, re.M)
+    while time.monotonic() < deadline:
+        m = rx.search(proc.output())
+        if m:
+            return m
+        assert proc.proc.poll() is None, f'the runner ended (code {proc.proc.returncode}) before {pattern!r}'
+        time.sleep(0.2)
+    raise AssertionError(f'no {pattern!r} in the runner output within {timeout:g} s')
+
+
+def gone(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_walk_scenario_end_to_end(launch, tmp_path):
+    out = tmp_path / 'run'
+    runner = launch(runner_cmd('--scenario', 'walk', '--duration', '0', '--set', 'comm_port=0', '--set',
+                               'distance=0.3', '--after-mission', '600', '--out', str(out)), name='runner',
+                    env=child_env())
+    started = wait_output(runner, r'^\[run\] started (.*)$', 60)
+    pids = {name: int(pid) for name, pid in re.findall(r'(\w+) \((\d+)\)', started.group(1))}
+    assert set(pids) == {'recorder', 'sim', 'actuators_control', 'general_control', 'environmental_inspection',
+                         'mission_control', 'communication'}
+    wait_output(runner, r'^\[run\] every node is ready', 120)
+    # output lines are prefixed with the node's name
+    text = runner.output()
+    assert re.search(r'^sim +\| .*sim ready: world flat', text, re.M), text[-3000:]
+    assert re.search(r'^general_control +\| ', text, re.M)
+    assert 'ROS_DOMAIN_ID=' + os.environ['ROS_DOMAIN_ID'] + ' (from the environment)' in text
+
+    os.kill(pids['communication'], signal.SIGKILL)           # a crash: on-failure restarts it
+    wait_output(runner, r'communication ended unexpectedly \(killed by SIGKILL\); restarting', 30)
+    wait_output(runner, r'^\[run\] restarting communication \(1/3\)', 30)
+    wait_output(runner, r'^\[run\] mission step 4/4 stop: ok', 150)
+
+    t0 = time.monotonic()
+    runner.proc.send_signal(signal.SIGTERM)
+    wait_output(runner, r'^\[run\] all processes stopped in', STOP_DEADLINE_S + 5)
+    stop_s = time.monotonic() - t0
+    code = runner.proc.wait(90)                               # then the report from the bag
+    text = runner.output()
+    assert code == 0, text[-4000:]
+    assert stop_s < STOP_DEADLINE_S, f'stopping took {stop_s:.1f} s'
+    summary = json.loads((out / 'summary.json').read_text())
+    all_pids = set(pids.values()) | {e['pid'] for e in summary['processes']['events'] if 'pid' in e}
+    assert len(all_pids) == 8                                 # 7 nodes + the restarted communication
+    assert all(gone(p) for p in all_pids), [p for p in all_pids if not gone(p)]
+    print(f'stopped in {stop_s:.1f} s; {text.splitlines()[-1]}')
+
+    # summary.json
+    assert summary['scenario'] == 'walk' and summary['ended_by'] == 'SIGTERM received'
+    assert summary['all_ready'] is True and summary['mission_ok'] is True
+    assert [s['command'] for s in summary['mission_steps']] == ['set_gait', 'climb_to', 'inspect', 'stop']
+    assert all(s['ok'] for s in summary['mission_steps'])
+    assert summary['processes']['restarts'] == {'communication': 1}
+    assert all(v.startswith('exit code') or 'SIG' in v for v in summary['processes']['stopped'].values())
+    assert summary['processes']['stopped']['recorder'] == 'exit code 0'
+    assert summary['forward_m'] > 0.15, summary['forward_m']
+    assert abs(summary['sideways_m']) < 0.2
+    assert summary['estimated_height']['max_m'] >= 0.28
+    assert summary['speeds']['mean_forward_mps'] > 0
+    assert len(summary['inspections']) >= 1
+    assert any(r['trigger'] == 'request' for r in summary['inspections'])
+    for r in summary['inspections']:
+        assert 20.0 < r['temperature_c'] < 35.0 and 0.0 <= r['relative_humidity'] <= 1.0
+    assert isinstance(summary['faults'], list)
+    assert set(summary['joint_tracking']) >= {'j11', 'j21', 'j31', 'j41'}
+    assert summary['joint_tracking']['j11']['rms_rad'] < 0.2
+    assert summary['gait']['duty_factor']['LEG1'] > 0.5
+    assert summary['final_state'] == 'idle'
+    assert summary['plots'] == PLOTS
+    for name in PLOTS:
+        data = (out / name).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10000, name
+    for name in pids:
+        assert (out / 'logs' / f'{name}.log').stat().st_size > 0, name
+
+    # the bag: complete and readable by rosbags, with every robot topic
+    with Reader(str(out / 'bag')) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        for conn, _t, raw in r.messages(connections=[c for c in r.connections if c.topic == f'{NS}/mission/status']):
+            last_status = json.loads(TS.deserialize_cdr(raw, conn.msgtype).data)
+    for topic in EXPECTED_TOPICS:
+        assert counts.get(topic, 0) > 0, (topic, sorted(counts))
+    assert last_status['state'] == 'idle'
+    assert counts[f'{NS}/cpg/output'] == summary['topics'][f'{NS}/cpg/output']
+
+    # the report again, from the bag alone (no graph running)
+    again = tmp_path / 'again'
+    rep = launch(runner_cmd('--report-only', str(out / 'bag'), '--out', str(again)), name='report', env=child_env())
+    assert rep.proc.wait(90) == 0, rep.output()[-3000:]
+    s2 = json.loads((again / 'summary.json').read_text())
+    assert s2['forward_m'] == summary['forward_m'] and s2['inspections'] == summary['inspections']
+    assert sorted(p.name for p in again.glob('*.png')) == sorted(PLOTS)
+
+
+def test_bad_arguments_fail_fast(launch, tmp_path):
+    p = launch(runner_cmd('--scenario', 'moon', '--out', str(tmp_path / 'x')), name='runner', env=child_env())
+    assert p.proc.wait(60) == 2
+    assert 'unknown scenario' in p.output()
+    p = launch(runner_cmd('--list'), name='runner-list', env=child_env())
+    assert p.proc.wait(60) == 0
+    listed = p.output()
+    assert 'walk:' in listed and 'trunk (default):' in listed
+    assert not pathlib.Path(tmp_path / 'x' / 'bag').exists()
