@@ -68,9 +68,11 @@ class MissionControl(Node):
             monitored=MONITORED)
         self.sm = MissionStateMachine(cfg)
         self.odometry = GaitOdometry(
-            leg_reach_m=p('leg_reach_m', 0.15, 'assumed hip-axis-to-foot reach for gait odometry [m]', 0.01, 2.0),
-            claw_closed_max_rad=p('claw_closed_max_rad', 0.1, 'claw position at or below this grips [rad]',
-                                  0.0, 3.2),
+            coxa_m=p('coxa_m', 0.04, 'hip axis to hip-elevation joint, for gait odometry [m] (URDF)', 0.0, 2.0),
+            femur_m=p('femur_m', 0.10, 'hip-elevation joint to knee [m] (URDF)', 0.0, 2.0),
+            shin_m=p('shin_m', 0.12, 'knee to foot [m] (URDF)', 0.0, 2.0),
+            claw_support_max_rad=p('claw_support_max_rad', 0.4,
+                                   'a leg supports while its claw is at or below this opening [rad]', 0.0, 3.2),
             surface_pitch_rad=p('surface_pitch_rad', math.pi / 2, 'climbed surface inclination (pi/2 vertical)',
                                 -math.pi / 2, math.pi / 2),
             initial_height_m=p('initial_height_m', 0.0, 'height at start [m]', -10.0, 100.0))
@@ -268,7 +270,7 @@ class MissionControl(Node):
             claw = self.joints.get(f'claw{k}')
             legs[leg] = {'hip': self.joints.get(f'j{k}1'), 'elevation': self.joints.get(f'j{k}2'),
                          'knee': self.joints.get(f'j{k}3'), 'claw': claw,
-                         'gripping': None if claw is None else claw <= self.odometry.claw_closed_max_rad}
+                         'gripping': None if claw is None else claw <= self.odometry.claw_support_max_rad}
         s.update(stamp=seconds(self), joints=self.joints, legs=legs, odometry=self.odometry.snapshot(),
                  last_inspection=self.last_inspection, inspections=self.inspections)
         return s

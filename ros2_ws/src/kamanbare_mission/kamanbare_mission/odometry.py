@@ -2,19 +2,23 @@
 
 How the estimate is made (and what it cannot see):
 
-* A leg whose claw is closed (claw position <= ``claw_closed_max_rad``; 0 = closed) grips the bark,
-  so its foot is fixed to the tree. The hip joint jk1 swings the leg about the body normal; with the
-  foot at reach ``r`` from the hip axis, the foot's position along the body's forward axis is
-  ``r * sin(theta_k1)``. While the foot is fixed, the body therefore advances by
-  ``-r * (sin(theta_now) - sin(theta_before))`` between two joint_states messages.
-* The body's advance is the mean of that over the legs that grip in both messages, and only when at
-  least ``min_stance_legs`` grip (otherwise the robot is not supported and nothing is integrated).
-  A jump larger than ``max_step_rad`` in one leg between two messages is treated as a glitch.
+* A leg supports the body while its claw is not open: claw position <= ``claw_support_max_rad``
+  (0 = closed; the gait opens a claw to about 0.8 rad for the swing, and a claw gripping bark stops
+  part-way, above 0). Its foot is then fixed to the surface.
+* The foot's position along the body's forward axis follows from the leg's own joint angles and
+  the link lengths of urdf/kamanbare.urdf (coxa 0.04 m, femur 0.10 m, shin 0.12 m):
+  reach ``r = coxa + femur*cos(q2) - shin*sin(q3 - q2)`` from the hip axis, forward position
+  ``x = r * sin(q1)`` (signs as in kamanbare_general_control.robot_names: q1 > 0 foot forward,
+  q2 > 0 foot lifted, q3 > 0 knee flexed). While the foot is fixed the body advances by ``-dx``.
+* The body's advance between two joint_states messages is the mean of ``-dx`` over the legs that
+  support in both, and only when at least ``min_stance_legs`` do (otherwise the robot is not
+  supported and nothing is integrated). A hip jump larger than ``max_step_rad`` between two
+  messages is treated as a glitch.
 * Height = ``initial_height_m + distance * sin(surface_pitch_rad)`` (pitch pi/2: a vertical trunk,
   forward is up).
-* ``r`` (``leg_reach_m``) is a fixed assumption, not measured: knee and hip-elevation angles change
-  the true reach. Claw slip, bark that gives way and a wrong pitch are invisible to it, and errors
-  accumulate with distance (dead reckoning). The sim's ground truth is never used.
+* Not seen: claw or foot slip, bark that gives way, a wrong pitch, a body not parallel to the
+  surface; the lengths are the model's, not measured. Errors accumulate with distance (dead
+  reckoning). The sim's ground truth is never used.
 * Swing-to-stance transitions are counted per leg as strides (a cross-check: distance / strides is
   the stride length).
 """
@@ -28,10 +32,18 @@ HIPS = ('j11', 'j21', 'j31', 'j41')
 CLAWS = ('claw1', 'claw2', 'claw3', 'claw4')
 
 
+def foot_forward(q1: float, q2: float, q3: float, coxa: float, femur: float, shin: float) -> float:
+    """Forward position of the foot from the hip axis [m] (leg kinematics of urdf/kamanbare.urdf)."""
+    reach = coxa + femur * math.cos(q2) - shin * math.sin(q3 - q2)
+    return reach * math.sin(q1)
+
+
 @dataclass
 class GaitOdometry:
-    leg_reach_m: float = 0.15
-    claw_closed_max_rad: float = 0.1
+    coxa_m: float = 0.04
+    femur_m: float = 0.10
+    shin_m: float = 0.12
+    claw_support_max_rad: float = 0.4
     surface_pitch_rad: float = math.pi / 2
     initial_height_m: float = 0.0
     min_stance_legs: int = 2
@@ -51,23 +63,26 @@ class GaitOdometry:
         index = {n: i for i, n in enumerate(names)}
         try:
             legs = []
-            for hip, claw in zip(HIPS, CLAWS):
-                theta = float(positions[index[hip]])
+            for k, (hip, claw) in enumerate(zip(HIPS, CLAWS), start=1):
+                q1 = float(positions[index[hip]])
+                q2 = float(positions[index[f'j{k}2']]) if f'j{k}2' in index else 0.0
+                q3 = float(positions[index[f'j{k}3']]) if f'j{k}3' in index else 0.0
                 claw_pos = float(positions[index[claw]])
-                if not (math.isfinite(theta) and math.isfinite(claw_pos)):
+                if not all(math.isfinite(v) for v in (q1, q2, q3, claw_pos)):
                     raise ValueError
-                legs.append((theta, claw_pos <= self.claw_closed_max_rad))
+                x = foot_forward(q1, q2, q3, self.coxa_m, self.femur_m, self.shin_m)
+                legs.append((q1, x, claw_pos <= self.claw_support_max_rad))
         except (KeyError, IndexError, ValueError, TypeError):
             self.ignored += 1
             return self.height_m
         self.samples += 1
         if self._prev is not None:
             moves = []
-            for k, ((theta, grip), (theta0, grip0)) in enumerate(zip(legs, self._prev)):
+            for k, ((q1, x, grip), (q1_0, x0, grip0)) in enumerate(zip(legs, self._prev)):
                 if grip and not grip0:
                     self.strides[k] += 1
-                if grip and grip0 and abs(theta - theta0) <= self.max_step_rad:
-                    moves.append(-self.leg_reach_m * (math.sin(theta) - math.sin(theta0)))
+                if grip and grip0 and abs(q1 - q1_0) <= self.max_step_rad:
+                    moves.append(-(x - x0))
             if len(moves) >= self.min_stance_legs:
                 self.distance_m += sum(moves) / len(moves)
         self._prev = legs
@@ -75,4 +90,4 @@ class GaitOdometry:
 
     def snapshot(self) -> dict:
         return {'height_m': self.height_m, 'distance_m': self.distance_m, 'strides': list(self.strides),
-                'method': 'gait odometry (hip angle x leg reach over gripping legs)'}
+                'method': 'gait odometry (foot kinematics over supporting legs)'}

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import random
+import sys
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -28,7 +29,7 @@ class FakeRobot:
     about v*dt, which is what Mission Control's gait odometry must recover.
     """
 
-    def __init__(self, node, rate=50.0, reach=0.15, amp=0.3):
+    def __init__(self, node, rate=50.0, reach=0.14, amp=0.3):
         self.node, self.dt, self.reach, self.amp = node, 1.0 / rate, reach, amp
         self.pub_js = node.create_publisher(JointState, 'joint_states', 10)
         self.pub_cpg = node.create_publisher(JointState, 'cpg/output', 10)
@@ -142,9 +143,12 @@ class Spinner:
             self.ros.executor.spin_once(timeout_sec=0.02)
 
     def __enter__(self):
+        self._interval = sys.getswitchinterval()
+        sys.setswitchinterval(0.0005)       # the test's main thread must not starve the spin thread
         self.thread.start()
         return self
 
     def __exit__(self, *exc):
         self._stop.set()
         self.thread.join(5)
+        sys.setswitchinterval(self._interval)
