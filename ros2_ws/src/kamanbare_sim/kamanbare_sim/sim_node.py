@@ -238,6 +238,8 @@ class SimNode(Node):
 
     def poll(self):
         now = time.monotonic()
+        if self.rtf > 0 and now < self.next_due:
+            return False                      # paced: not yet time for the next tick
         if self.lockstep:
             if self.pending is not None:
                 duty = self.pending
@@ -255,8 +257,6 @@ class SimNode(Node):
         else:
             duty = self.latest
         if self.rtf > 0:
-            if now < self.next_due:
-                return False
             self.next_due = max(self.next_due + self.control_dt / self.rtf, now - 0.05)
         self.core.step(duty)
         self.pending = None
@@ -402,10 +402,14 @@ class SimNode(Node):
                                 message='empty' if b.empty else 'low' if b.low else 'ok',
                                 values=kv(voltage=f'{b.voltage:.3f}', current=f'{b.current:.3f}',
                                           charge=f'{b.soc:.4f}'))
-        claws = DiagnosticStatus(name=f'{name}: claws', hardware_id=hw, level=OK, message='ok',
+        slips = sum(g.slips for g in self.core.claws)
+        slipped = slips > getattr(self, '_reported_slips', 0)
+        self._reported_slips = slips
+        claws = DiagnosticStatus(name=f'{name}: claws', hardware_id=hw, level=WARN if slipped else OK,
+                                 message=f'a grip slipped ({slips} slips)' if slipped else 'ok',
                                  values=[KeyValue(key=CHANNELS[i], value=g.state.name)
                                          for i, g in zip(self.core.claw_idx, self.core.claws)]
-                                 + kv(slips=sum(g.slips for g in self.core.claws)))
+                                 + kv(slips=slips))
         arr.status = [lock, cmd, batt, claws]
         self.pub_diag.publish(arr)
 
