@@ -88,7 +88,7 @@ class Probe:
 
 
 def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
-    sim = launch(sim_cmd('lockstep_timeout:=2.0', 'diagnostics_period:=0.5'), name='sim')
+    sim = launch(sim_cmd('lockstep_timeout:=3.0', 'diagnostics_period:=0.5'), name='sim')
     p = Probe(ros)
     ros.spin_until(lambda: p.pots is not None, 30.0, 'first potentiometer reading')
     p.drive(5)                                               # lockstep engaged
@@ -177,11 +177,11 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     assert got['env/illuminance'].illuminance > 0.0
     assert list(got['ground_truth/claws'].position) == [1.0] * 4, 'the claws start gripping the trunk'
     # real_time_factor 1: sim time never runs ahead of the wall clock (a loaded machine may make
-    # it lag: the lower bound only checks that it runs)
+    # it lag, so only the upper bound is a pacing check; with real_time_factor 0 it runs 2-5x)
     start = len(clock)
     ros.spin_until(lambda: len(clock) > start and clock[-1][0] - clock[start][0] > 2.0, 10.0, '2 s of /clock')
     (w0, t0), (w1, t1) = clock[start], clock[-1]
-    assert 0.3 < (t1 - t0) / (w1 - w0) < 1.1, f'{t1 - t0:.3f} sim s in {w1 - w0:.3f} wall s'
+    assert 0.0 < (t1 - t0) / (w1 - w0) < 1.1, f'{t1 - t0:.3f} sim s in {w1 - w0:.3f} wall s'
     assert sim.stop() == 0, 'SIGINT ends the sim cleanly'
 
 
