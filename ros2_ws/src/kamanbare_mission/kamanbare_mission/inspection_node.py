@@ -65,9 +65,6 @@ class EnvironmentalInspection(Node):
                                      qos_profile_sensor_data)
         self.create_subscription(PointStamped, 'mission/height', self._on_height, 10)
         self.create_service(Trigger, 'inspection/sample_now', self._on_sample_now)
-        now = seconds(self)
-        for c in self.checkers.values():
-            c.start(now)
         self._levels = {}
         self.create_timer(0.1, self._on_tick)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -95,6 +92,8 @@ class EnvironmentalInspection(Node):
 
     def _on_tick(self):
         now = seconds(self)
+        if now == 0.0:
+            return              # use_sim_time before the first /clock: silence is counted from the first tick
         for name, c in self.checkers.items():     # silence becomes visible here
             level = c.check(now).level
             if self._levels.get(name, OK) != level:

@@ -97,8 +97,6 @@ class MissionControl(Node):
         self.create_service(Trigger, 'mission/get_status', self._srv_status)
         for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
             self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
-        self._published = None
-        self.sm.tick(seconds(self), self.odometry.height_m)
         self.create_timer(1.0 / self.rate_hz, self._on_tick)
         self.create_timer(1.0 / status_hz, self._publish_status)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -232,6 +230,8 @@ class MissionControl(Node):
 
     # ---- periodic --------------------------------------------------------------------------
     def _on_tick(self):
+        if self.get_clock().now().nanoseconds == 0:
+            return              # use_sim_time before the first /clock: time has not started
         self._after(lambda now: self.sm.tick(now, self.odometry.height_m))
         if self.sm.inspection_requested:
             self.sm.inspection_requested = False

@@ -7,6 +7,7 @@ import pathlib
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -176,4 +177,25 @@ def test_set_gait_sets_general_controls_gait_parameter(launch, ros):
     ros.spin_until(lambda: abs(robot.v - 0.05) < 1e-9, 5, 'the new speed on cmd_vel')
     ros.executor.remove_node(gc)
     gc.destroy_node()
+    assert proc.stop() == 0
+
+
+def test_sim_time_starting_late_is_not_silence(launch, ros):
+    """Under use_sim_time the clock may start anywhere: the startup grace counts from the first tick."""
+    proc = launch(executable('kamanbare_mission', 'mission_control') + [
+        '--ros-args', '-p', 'use_sim_time:=true', '-p', 'startup_grace_s:=2.0', '-p', 'silence_timeout_s:=0.5'])
+    status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    clock_pub = ros.node.create_publisher(Clock, '/clock', 10)
+    sim = {'ns': 1000 * 10 ** 9}
+
+    def tick():
+        sim['ns'] += 50 * 10 ** 6
+        clock_pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=sim['ns']).to_msg()))
+    ros.node.create_timer(0.05, tick)
+    # nobody else is running: idle through the grace, then 'never heard' (not 1000 s of silence at once)
+    ros.spin_until(lambda: status.last and status.last['stamp'] > 1000.5, 20, 'status in sim time')
+    assert status.last['state'] == 'idle', status.last['reason']
+    s = ros.spin_until(lambda: status.last['state'] == 'fault' and status.last, 20, 'fault after the grace')
+    assert 'never heard' in s['reason'] and s['stamp'] > 1001.9
+    assert float(s['reason'].split(' for ')[1].split(' s')[0]) < 5.0
     assert proc.stop() == 0
