@@ -28,7 +28,7 @@
   <joint name="j12" type="revolute">
     <parent link="coxa1_1"/><child link="coxa2_1"/>
     <origin xyz="0.04 0 0" rpy="0 0 0"/><axis xyz="0 -1 0"/>
-    <limit lower="-0.6" upper="1.2" effort="2" velocity="8"/>
+    <limit lower="-1.2" upper="1.2" effort="2" velocity="8"/>
   </joint>
   <link name="coxa2_1">
     <inertial><origin xyz="0.05 0 0"/><mass value="0.12"/><inertia ixx="1.025e-05" iyy="0.000104" izz="0.00010625" ixy="0" ixz="0" iyz="0"/></inertial>
@@ -68,7 +68,7 @@
   <joint name="j22" type="revolute">
     <parent link="coxa1_2"/><child link="coxa2_2"/>
     <origin xyz="0.04 0 0" rpy="0 0 0"/><axis xyz="0 -1 0"/>
-    <limit lower="-0.6" upper="1.2" effort="2" velocity="8"/>
+    <limit lower="-1.2" upper="1.2" effort="2" velocity="8"/>
   </joint>
   <link name="coxa2_2">
     <inertial><origin xyz="0.05 0 0"/><mass value="0.12"/><inertia ixx="1.025e-05" iyy="0.000104" izz="0.00010625" ixy="0" ixz="0" iyz="0"/></inertial>
@@ -108,7 +108,7 @@
   <joint name="j32" type="revolute">
     <parent link="coxa1_3"/><child link="coxa2_3"/>
     <origin xyz="0.04 0 0" rpy="0 0 0"/><axis xyz="0 -1 0"/>
-    <limit lower="-0.6" upper="1.2" effort="2" velocity="8"/>
+    <limit lower="-1.2" upper="1.2" effort="2" velocity="8"/>
   </joint>
   <link name="coxa2_3">
     <inertial><origin xyz="0.05 0 0"/><mass value="0.12"/><inertia ixx="1.025e-05" iyy="0.000104" izz="0.00010625" ixy="0" ixz="0" iyz="0"/></inertial>
@@ -148,7 +148,7 @@
   <joint name="j42" type="revolute">
     <parent link="coxa1_4"/><child link="coxa2_4"/>
     <origin xyz="0.04 0 0" rpy="0 0 0"/><axis xyz="0 -1 0"/>
-    <limit lower="-0.6" upper="1.2" effort="2" velocity="8"/>
+    <limit lower="-1.2" upper="1.2" effort="2" velocity="8"/>
   </joint>
   <link name="coxa2_4">
     <inertial><origin xyz="0.05 0 0"/><mass value="0.12"/><inertia ixx="1.025e-05" iyy="0.000104" izz="0.00010625" ixy="0" ixz="0" iyz="0"/></inertial>

@@ -168,17 +168,27 @@ class SimCore:
         return min(pt[8] for pt in pts) if pts else None
 
     def _settle_legs(self):
-        """Tree/wall/slope start: per leg, the elevation (jk2) that puts the foot on the surface."""
+        """Tree/wall/slope start: per leg, the elevation and knee (jk2, jk3) that put the foot on the
+        surface: of the grid poses with the foot within 4 mm, the one nearest the zero pose."""
         body = self.world.surface
+        c = self.client
         for k, ci in enumerate(self.claw_idx):
-            j2 = self.joint_ids[ci - 2]
-            best, best_d = 0.0, None
-            for q in np.linspace(self.lower[ci - 2], self.upper[ci - 2], 91):
-                pb.resetJointState(self.robot, j2, q, physicsClientId=self.client)
-                d = self._foot_distance(k, body, 0.5)
-                if d is not None and d >= 0.0005 and (best_d is None or d < best_d):
-                    best, best_d = q, d
-            pb.resetJointState(self.robot, j2, best, physicsClientId=self.client)
+            j2, j3 = self.joint_ids[ci - 2], self.joint_ids[ci - 1]
+            touching, nearest = [], None
+            for q3 in np.linspace(self.lower[ci - 1], self.upper[ci - 1], 23):
+                pb.resetJointState(self.robot, j3, q3, physicsClientId=c)
+                for q2 in np.linspace(self.lower[ci - 2], self.upper[ci - 2], 37):
+                    pb.resetJointState(self.robot, j2, q2, physicsClientId=c)
+                    d = self._foot_distance(k, body, 0.5)
+                    if d is None or d < 0.0005:
+                        continue
+                    if d <= 0.004:
+                        touching.append((abs(q2) + abs(q3), q2, q3))
+                    if nearest is None or d < nearest[0]:
+                        nearest = (d, q2, q3)
+            best = min(touching)[1:] if touching else (nearest[1:] if nearest else (0.0, 0.0))
+            pb.resetJointState(self.robot, j2, best[0], physicsClientId=c)
+            pb.resetJointState(self.robot, j3, best[1], physicsClientId=c)
 
     def _update_mass_matrix(self):
         q = [pb.getJointState(self.robot, j, physicsClientId=self.client)[0] for j in self.revolute]

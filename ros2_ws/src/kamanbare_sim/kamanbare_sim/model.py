@@ -49,7 +49,7 @@ FOOT_RADIUS = 0.012                     # collision sphere at the canela tip
 # joint limits [rad] = the course between the two micro switches
 LIMITS = {
     1: (-0.8, 0.8),    # jk1 hip protraction (+) / retraction (-)
-    2: (-0.6, 1.2),    # jk2 elevation: lift (+) / press down (-)
+    2: (-1.2, 1.2),    # jk2 elevation: lift (+) / press down (-), far enough to hug a thin trunk
     3: (-0.8, 1.4),    # jk3 knee: flex (+) / extend (-)
     'claw': (0.0, 1.2),  # claw: closed (0) / open (+)
 }
