@@ -67,6 +67,8 @@ class MissionControl(Node):
                                    0.1, 600.0),
             monitored=MONITORED)
         self.sm = MissionStateMachine(cfg)
+        self.gait_timeout_s = p('gait_timeout_s', 1.5, 'General Control must confirm a gait change within this [s] '
+                                '(keep it below communication mission_timeout_s)', 0.05, 60.0)
         self.odometry = GaitOdometry(
             coxa_m=p('coxa_m', 0.04, 'hip axis to hip-elevation joint, for gait odometry [m] (URDF)', 0.0, 2.0),
             femur_m=p('femur_m', 0.10, 'hip-elevation joint to knee [m] (URDF)', 0.0, 2.0),
@@ -169,16 +171,34 @@ class MissionControl(Node):
         self._publish_replies([self._reply_object(req, outcome)], batch=False)
 
     def _set_gait(self, req):
-        """A gait change is General Control's 'gait' parameter: set it, then answer."""
+        """A gait change is General Control's 'gait' parameter: set it, then answer.
+
+        The answer comes within gait_timeout_s: General Control's parameter service can be
+        discovered before its node spins (a slow start), and the caller must not wait forever. A
+        late success still updates the gait Mission Control reports (General Control's is the truth).
+        """
         refusal = self.sm.precheck_set_gait(**req.args)
         if refusal is None and not self.gait_client.service_is_ready():
             refusal = 'general_control is not available to change the gait'
         if refusal is not None:
             self._reply(req, Outcome(False, self.sm.state, refusal))
             return
-        param = Parameter(name='gait', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                                            string_value=req.args['gait']))
+        gait, speed = req.args['gait'], req.args.get('speed')
+        param = Parameter(name='gait', value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=gait))
         future = self.gait_client.call_async(SetParameters.Request(parameters=[param]))
+        pending = {'answered': False, 'timer': None}
+
+        def finish(outcome):
+            if pending['timer'] is not None:
+                self.destroy_timer(pending['timer'])
+                pending['timer'] = None
+            if not pending['answered']:
+                pending['answered'] = True
+                self._reply(req, outcome)
+
+        def timed_out():
+            finish(Outcome(False, self.sm.state, f'general_control did not answer within {self.gait_timeout_s:g} s '
+                           '(it may still switch the gait when it does)'))
 
         def done(f):
             try:
@@ -187,9 +207,14 @@ class MissionControl(Node):
             except Exception as e:  # noqa: BLE001 - any failure refuses the command
                 ok, why = False, str(e)
             if ok:
-                self._reply(req, self._run('set_gait', req.args))
+                before = self.sm.gait
+                self.sm.gait_applied(gait, speed)
+                self.get_logger().info(f'gait {before} -> {gait} (general_control accepted)')
+                self._publish_status()
+                finish(Outcome(True, self.sm.state, f'gait {gait} at {self.sm.speed:g} m/s'))
             else:
-                self._reply(req, Outcome(False, self.sm.state, f'general_control refused the gait: {why}'))
+                finish(Outcome(False, self.sm.state, f'general_control refused the gait: {why}'))
+        pending['timer'] = self.create_timer(self.gait_timeout_s, timed_out)
         future.add_done_callback(done)
 
     def _srv_command(self, name, response):

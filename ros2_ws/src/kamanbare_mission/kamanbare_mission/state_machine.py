@@ -216,6 +216,12 @@ class MissionStateMachine:
         self.gait = gait
         return self._accept(f'gait {gait} at {self.speed:g} m/s')
 
+    def gait_applied(self, gait: str, speed: float | None = None):
+        """General Control has switched to ``gait`` (it is the truth, whatever the state meanwhile)."""
+        self.gait = gait
+        if speed is not None:
+            self.speed = float(speed)
+
     # ---- inputs ----------------------------------------------------------------------------
     def heard(self, source: str, now: float):
         self._heard[source] = now

@@ -157,13 +157,21 @@ def test_set_gait_sets_general_controls_gait_parameter(launch, ros):
     gc.declare_parameter('gait', 'walk')
     gc.add_on_set_parameters_callback(lambda params: SetParametersResult(
         successful=all(p.value != 'bound' for p in params), reason='bound needs a level surface'))
-    ros.executor.add_node(gc)
-    deadline = 15
-    while 'result' not in (rep := command('set_gait', gait='trot')):
+    # first not spinning (a node still starting): its service is discovered but does not answer
+    ros.spin_until(lambda: ros.node.get_service_names_and_types_by_node('general_control', '/') != [], 10,
+                   'the stand-in general_control discovered')
+    deadline = 30
+    while 'did not answer' not in (rep := command('set_gait', gait='pace'))['error']['message']:
         assert 'not available' in rep['error']['message'], rep
         ros.spin_for(0.3)
         deadline -= 1
         assert deadline > 0, rep
+    assert status.last['gait'] == 'walk'
+    ros.executor.add_node(gc)                                            # now it answers, late
+    ros.spin_until(lambda: status.last['gait'] == 'pace', 10, 'the late gait change reported')
+    assert gc.get_parameter('gait').value == 'pace'
+    rep = command('set_gait', gait='trot')
+    assert rep['result']['accepted'], rep
     assert gc.get_parameter('gait').value == 'trot'
     ros.spin_until(lambda: status.last['gait'] == 'trot', 5, 'gait in the status')
     rep = command('set_gait', gait='bound')

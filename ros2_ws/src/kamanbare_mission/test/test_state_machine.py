@@ -171,3 +171,10 @@ def test_snapshot_has_the_status_fields():
     s = m.snapshot()
     for key in ('state', 'reason', 'height_m', 'battery', 'faults', 'gait', 'history', 'heard_age_s'):
         assert key in s
+
+
+def test_gait_applied_is_the_truth_whatever_the_state():
+    m = machine()
+    m.command('climb_to', {'height': 1.0}, 0.0)
+    m.gait_applied('trot', 0.04)
+    assert m.gait == 'trot' and m.velocity() == 0.04
