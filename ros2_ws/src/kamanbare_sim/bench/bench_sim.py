@@ -142,6 +142,8 @@ def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int]:
 
 
 def main():
+    print('load average before the run: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg())
+          + f' ({os.cpu_count()} cores; other jobs on the machine slow every figure)')
     iters = SimParams().solver_iterations
     bare, core = [], []
     for _ in range(3):                       # alternate, take the best of each (least disturbed)
@@ -175,6 +177,8 @@ def main():
             row(figure=f'sim node real-time factor, {what}', value=round(rtf, 2), unit='x real time',
                 baseline=round(bare_rtf, 2), baseline_name='bare PyBullet (physics only)',
                 ratio=round(rtf / bare_rtf, 3), target='>= 10x', met=rtf >= 10)
+
+    print('load average after the run: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
 
 
 if __name__ == '__main__':
