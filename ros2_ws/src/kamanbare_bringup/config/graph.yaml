@@ -62,6 +62,10 @@ nodes:
   - name: mission_control
     package: kamanbare_mission
     executable: mission_control
+    parameters:
+      # general_control is not part of the sim's lockstep (the sim waits only for actuators_control),
+      # so on a loaded machine sim time can run ahead of it; 1 s (the default) then faulted runs
+      silence_timeout_s: 3.0
     restart: on-failure
     max_restarts: 3
     ready: {topic: mission/status, type: std_msgs/msg/String}
