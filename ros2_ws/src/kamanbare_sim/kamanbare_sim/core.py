@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import os
 import pathlib
 
 import numpy as np
@@ -98,6 +99,9 @@ class SimCore:
         if not path.is_file():
             raise FileNotFoundError(f'URDF not found: {path}')
         worlds.validate(params.world)
+        if params.gui and not os.environ.get('DISPLAY'):
+            # PyBullet's GUI calls exit(1) itself when it finds no X server: say why first
+            raise RuntimeError('gui: true needs an X display (DISPLAY is not set); use gui: false')
         self.client = pb.connect(pb.GUI if params.gui else pb.DIRECT)
         if self.client < 0:
             raise RuntimeError('cannot connect to PyBullet' + (' GUI (is there a display?)' if params.gui else ''))

@@ -186,10 +186,12 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
 
 
 def test_bad_start_parameters_stop_with_a_clear_message(tmp_path):
-    for params, text in ((['world:=moon'], 'unknown world'), ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found')):
+    cases = ((['world:=moon'], 'unknown world'), ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found'),
+             (['gui:=true'], 'X display'))
+    for params, text in cases:
         cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}']
         for x in params:
             cmd += ['-p', x]
-        r = subprocess.run(cmd, capture_output=True, text=True, env=child_env(), timeout=60)
+        r = subprocess.run(cmd, capture_output=True, text=True, env=child_env(DISPLAY=''), timeout=60)
         assert r.returncode != 0
         assert text in r.stdout + r.stderr
