@@ -7,6 +7,9 @@ json.dumps per line: no authentication, validation, limits or ROS). One Python c
 * latency: sequential request -> reply on one connection (p50, p99 over the samples);
 * throughput: one connection pipelining a window of requests.
 
+Each figure is the median over BENCH_ROUNDS rounds (3): the 2-core machine is shared, and single
+runs under load vary by a factor of two or more; every round is printed as well.
+
 Two request kinds: ``status`` (answered by Communication from Mission Control's latched status)
 and ``set_gait`` with the current gait (validated by Communication, then a full round trip
 through ROS to Mission Control and back). Rows are printed as ``BENCH {json}`` (scripts/benchtable.py).
@@ -21,6 +24,7 @@ import os
 import pathlib
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -32,6 +36,7 @@ TOKEN = 'bench-token-0123456789'
 LAT_N = int(os.environ.get('BENCH_LAT_N', '2000'))
 TPUT_N = int(os.environ.get('BENCH_TPUT_N', '10000'))
 WINDOW = 32
+ROUNDS = int(os.environ.get('BENCH_ROUNDS', '3'))   # each figure is the median over the rounds
 
 ECHO_SERVER = r'''
 import asyncio, json, sys
@@ -198,20 +203,31 @@ def main():
         gait = {'gait': 'walk', 'speed': 0.02}
         assert 'result' in c.call(3, 'set_gait', gait), 'set_gait refused'
         c.sock.close()
-        print(f'machine: {os.cpu_count()} cores; latency over {LAT_N} sequential requests, '
-              f'throughput over {TPUT_N} pipelined (window {WINDOW})')
+        load = os.getloadavg()[0]
+        print(f'machine: {os.cpu_count()} cores, load average {load:.1f} at start; latency over {LAT_N} sequential '
+              f'requests, throughput over {TPUT_N} pipelined (window {WINDOW}); median of {ROUNDS} rounds')
         base_name = 'bare asyncio NDJSON echo'
-        b50, b99 = latency(echo_port, 'status', {}, LAT_N, token=None)
-        b_tput = throughput(echo_port, 'status', {}, TPUT_N, token=None)
-        for label, command, args in (('status', 'status', {}), ('set_gait via Mission Control', 'set_gait', gait)):
-            cpu0 = [cpu_seconds(p.pid) for p in (comm, mission)]
-            t0 = time.perf_counter()
-            tput = throughput(port, command, args, TPUT_N if command == 'status' else TPUT_N // 2)
-            wall = time.perf_counter() - t0
-            cpu = [(cpu_seconds(p.pid) - c0) / wall for p, c0 in zip((comm, mission), cpu0)]
-            print(f'{label}: CPU load during the throughput run: communication {cpu[0]:.0%}, '
-                  f'mission_control {cpu[1]:.0%} of one core')
-            p50, p99 = latency(port, command, args, LAT_N if command == 'status' else LAT_N // 2)
+        kinds = (('status', 'status', {}), ('set_gait via Mission Control', 'set_gait', gait))
+        results = {label: [] for label, _, _ in kinds}
+        baseline = []
+        for _ in range(ROUNDS):
+            baseline.append(latency(echo_port, 'status', {}, LAT_N, token=None)
+                            + (throughput(echo_port, 'status', {}, TPUT_N, token=None),))
+            for label, command, args in kinds:
+                cpu0 = [cpu_seconds(p.pid) for p in (comm, mission)]
+                t0 = time.perf_counter()
+                tput = throughput(port, command, args, TPUT_N if command == 'status' else TPUT_N // 2)
+                wall = time.perf_counter() - t0
+                cpu = [(cpu_seconds(p.pid) - c0) / wall for p, c0 in zip((comm, mission), cpu0)]
+                p50, p99 = latency(port, command, args, LAT_N if command == 'status' else LAT_N // 2)
+                results[label].append((p50, p99, tput))
+                print(f'{label}: {tput:.0f} req/s (communication {cpu[0]:.0%}, mission_control {cpu[1]:.0%} '
+                      f'of a core), p50 {p50:.3f} ms, p99 {p99:.3f} ms')
+        med = lambda rows, i: statistics.median(r[i] for r in rows)
+        b50, b99, b_tput = med(baseline, 0), med(baseline, 1), med(baseline, 2)
+        print(f'baseline ({base_name}): {b_tput:.0f} req/s, p50 {b50:.3f} ms, p99 {b99:.3f} ms')
+        for label, rows in results.items():
+            p50, p99, tput = med(rows, 0), med(rows, 1), med(rows, 2)
             row(f'{label}: throughput', tput, 'req/s', b_tput, base_name, 'higher', '>= 1000 req/s', tput >= 1000)
             row(f'{label}: latency p50', p50, 'ms', b50, base_name, 'lower', None, None)
             row(f'{label}: latency p99', p99, 'ms', b99, base_name, 'lower', 'p99 < 10 ms', p99 < 10.0)
