@@ -104,6 +104,7 @@ class Monitor:
         self.warnings: dict = {}              # (name, message) -> count, for live fault lines
         self.new_faults: list = []
         self._topic_ready = {}
+        self._ready_subs = {}       # topic -> readiness subscription, destroyed once its nodes are ready
         self._diag_ready = {}
         for spec in plan.nodes:
             r = spec.ready
@@ -115,7 +116,8 @@ class Monitor:
             if topic in ('mission/status', 'ground_truth/odom', '/diagnostics'):
                 continue    # handled by the subscriptions below
             msg_type = import_type(next(s.ready['type'] for s in plan.nodes if s.ready.get('topic') == topic))
-            self.node.create_subscription(msg_type, topic, lambda _m, n=names: self._mark(n), qos_profile_sensor_data)
+            self._ready_subs[topic] = self.node.create_subscription(
+                msg_type, topic, lambda _m, n=names: self._mark(n), qos_profile_sensor_data)
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import BatteryState, JointState
@@ -123,12 +125,17 @@ class Monitor:
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(String, 'mission/status', self._on_status, latched)
         self.node.create_subscription(String, 'mission/reply', self._on_reply, QoSProfile(depth=1000))
-        self.node.create_subscription(Odometry, 'ground_truth/odom', self._on_odom, qos_profile_sensor_data)
-        self.node.create_subscription(JointState, 'ground_truth/claws', self._on_claws, qos_profile_sensor_data)
+        # the 200 Hz odometry (and the claws) are only sampled: a second node that no executor spins
+        # holds keep-last-1 subscriptions that poll() takes from, so no callback runs per message
+        self.probe = rclpy.create_node('kamanbare_runner_probe', namespace=plan.namespace)
+        last1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._odom_sub = self.probe.create_subscription(Odometry, 'ground_truth/odom', lambda m: None, last1)
+        self._claws_sub = self.probe.create_subscription(JointState, 'ground_truth/claws', lambda m: None, last1)
         self.node.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.pub_cmd = self.node.create_publisher(String, 'mission/command', QoSProfile(depth=1000))
         self._String = String
+        self._sampled = 0.0
 
     def _mark(self, names):
         for n in names:
@@ -180,8 +187,28 @@ class Monitor:
                 if self.warnings[key] == 1:
                     self.new_faults.append(('WARN', 'ERROR', 'STALE')[min(level, 3) - 1] + f' {s.name}: {s.message}')
 
+    @staticmethod
+    def _take(sub):
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, False)
+        return None if got is None else got[0]
+
+    def sample(self):
+        m = self._take(self._odom_sub)
+        if m is not None:
+            self._on_odom(m)
+        m = self._take(self._claws_sub)
+        if m is not None:
+            self._on_claws(m)
+
     def spin_once(self, timeout=0.05):
         self.executor.spin_once(timeout_sec=timeout)
+        for topic in [t for t in self._ready_subs if all(n in self.ready for n in self._topic_ready[t])]:
+            self.node.destroy_subscription(self._ready_subs.pop(topic))   # 200 Hz topics cost CPU
+        now = time.monotonic()
+        if now - self._sampled >= 0.1:
+            self._sampled = now
+            self.sample()
 
     def send(self, text: str):
         self.pub_cmd.publish(self._String(data=text))
@@ -213,6 +240,7 @@ class Monitor:
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
+        self.probe.destroy_node()
 
 
 def build_plan(args):
@@ -361,6 +389,8 @@ def run(args) -> int:
             signal.signal(s, h)
         if domain_cm is not None:
             domain_cm.__exit__(None, None, None)
+    cpu = dict(sup.cpu_report(), runner=round(time.process_time(), 2))
+    say('[run] CPU seconds per process: ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items()))
     summary_extra = {
         'scenario': plan.scenario, 'description': plan.description, 'namespace': plan.namespace,
         'ros_domain_id': domain, 'arguments': plan.arguments, 'values': plan.values,
@@ -370,7 +400,7 @@ def run(args) -> int:
         'mission_sim_time_s': None if t_mission is None or sim_end is None else round(sim_end - t_mission, 3),
         'mission_steps': driver.results if driver else [],
         'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
-        'processes': {'events': sup.events, 'stopped': stopped,
+        'processes': {'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
                       'restarts': {c.name: c.restarts for c in children if c.restarts}},
     }
     code = 0 if outcome['ready'] and sup.failed is None and summary_extra['mission_ok'] is not False else 1

@@ -33,6 +33,16 @@ def _die_with_parent():  # runs in the child between fork and exec
         pass
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a live process (and its reaped children) from /proc, or None."""
+    try:
+        with open(f'/proc/{pid}/stat') as fh:
+            fields = fh.read().rsplit(')', 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return sum(int(x) for x in fields[11:15]) / os.sysconf('SC_CLK_TCK')
+
+
 def describe_exit(code: int) -> str:
     if code is None:
         return 'running'
@@ -90,6 +100,8 @@ class Child:
         self.tail = deque(maxlen=30)
         self.exits: list = []
         self.gave_up = False
+        self.cpu_s = 0.0          # CPU seconds of the processes that ended, plus the last sample
+        self._cpu_live = 0.0
 
     @property
     def pid(self):
@@ -116,6 +128,7 @@ class Supervisor:
         self.clock = clock
         self.echo = echo
         self.t0 = clock()
+        self._cpu_at = 0.0
         self.say = say or (lambda msg: self.write_line(f'[run] {msg}'))
 
     # ---- output ---------------------------------------------------------------------------
@@ -184,9 +197,27 @@ class Supervisor:
             self.start(c)
         self.say('started ' + ', '.join(f'{c.name} ({c.pid})' for c in self.children))
 
+    def sample_cpu(self):
+        for c in self.children:
+            if c.running():
+                v = cpu_seconds(c.pid)
+                if v is not None:
+                    c._cpu_live = v
+
+    def _bank_cpu(self, c: Child):
+        c.cpu_s += c._cpu_live
+        c._cpu_live = 0.0
+
+    def cpu_report(self) -> dict:
+        """CPU seconds per node (sampled about once a second while running: a lower bound)."""
+        return {c.name: round(c.cpu_s + c._cpu_live, 2) for c in self.children}
+
     def poll(self):
         """Notice ended processes, restart them where the policy says, start due restarts."""
         now = self.clock()
+        if now - self._cpu_at >= 1.0:
+            self._cpu_at = now
+            self.sample_cpu()
         for c in self.children:
             if c.proc is None:
                 continue
@@ -203,6 +234,7 @@ class Supervisor:
             if c.reader is not None:
                 c.reader.join(timeout=1.0)
             c.exits.append({'pid': c.proc.pid, 'code': code})
+            self._bank_cpu(c)
             self.event(c, 'exited', code=code, how=describe_exit(code))
             tail = ' | '.join(list(c.tail)[-3:])
             if c.policy is not None and c.policy.should_restart(code, c.restarts):
@@ -241,6 +273,7 @@ class Supervisor:
     def stop(self, grace: float = 5.0, term: float = 2.0, recorder_grace: float = 15.0) -> dict:
         """Stop every process: nodes first (SIGINT, SIGTERM after ``grace``, SIGKILL after ``term``
         more), then the recorders the same way with ``recorder_grace``. Returns name -> how it ended."""
+        self.sample_cpu()
         self.stopping = True
         t_start = self.clock()
         nodes = [c for c in self.children if c.role != 'recorder']

@@ -245,3 +245,13 @@ def test_mission_driver_fault_fails_the_step():
     replies.update(reply(sent[-1], 'climbing'))
     d.update(1.0, [status('climbing', 0.5), dict(status('fault', 0.9), reason='general_control silent')], replies)
     assert d.done and d.failed and 'general_control silent' in d.results[0]['message']
+
+
+def test_cpu_accounting_of_a_busy_child(tmp_path):
+    from kamanbare_bringup.runner_procs import cpu_seconds
+    assert cpu_seconds(2 ** 22 + 12345) is None
+    busy = Child('busy', [PY, '-c', 'import time\nt = time.process_time()\nwhile time.process_time() - t < 2.0: pass'])
+    sup = Supervisor([busy], env(), tmp_path, out=io.StringIO())
+    sup.start_all()
+    wait_for(lambda: busy.gave_up, what='the busy child to end', sup=sup)
+    assert 0.8 <= sup.cpu_report()["busy"] <= 6.0, sup.cpu_report()  # sampled each second: a lower bound
