@@ -23,8 +23,9 @@ import sys
 import time
 import zlib
 
-from mcap.writer import CompressionType, Writer
 import yaml
+
+from .mcapwriter import McapWriter
 
 try:
     import zstandard
@@ -286,28 +287,28 @@ class BagWriter:
 
     def __init__(self, bag_dir: str, compression: str = 'none', chunk_size: int = 1 << 20,
                  max_bag_size: int = 0, max_bag_duration_ns: int = 0, custom_data: dict | None = None):
-        if os.path.exists(bag_dir):
-            raise BagError('output directory already exists', path=bag_dir)
         if compression not in ('none', 'zstd', 'lz4'):
             raise BagError(f'unknown chunk compression {compression!r} (none, zstd, lz4)')
         if compression == 'lz4' and lz4frame is None:
             raise BagError('lz4 compression needs the lz4 package; use zstd')
+        if os.path.exists(bag_dir):
+            raise BagError('output directory already exists', path=bag_dir)
         os.makedirs(bag_dir)
         self.dir = bag_dir
         self.name = os.path.basename(os.path.normpath(bag_dir))
-        self.compression = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
-                            'lz4': CompressionType.LZ4}[compression]
+        self.compression = '' if compression == 'none' else compression
         self.chunk_size = chunk_size
         self.max_bag_size = max_bag_size
         self.max_bag_duration_ns = max_bag_duration_ns
+        self._check_split = bool(max_bag_size or max_bag_duration_ns)
         self.custom_data = custom_data
         self.topics: list[dict] = []
+        self._counts: list[int] = []          # messages per topic
+        self._cids: list[int] = []            # topic -> channel id in the current file (0: not yet)
         self.files: list[dict] = []
-        self._writer = None
+        self._writer: McapWriter | None = None
         self._stream = None
-        self._channels: dict[int, int] = {}   # topic index -> channel id in the current file
         self._schemas: dict[str, int] = {}    # type -> schema id in the current file
-        self._pending = 0
         self.closed = False
         self._open_file()
         write_metadata(self.dir, self.metadata())
@@ -316,17 +317,19 @@ class BagWriter:
     def _open_file(self):
         path = f'{self.name}_{len(self.files)}.mcap'
         self._stream = open(os.path.join(self.dir, path), 'wb', buffering=1 << 20)
-        self._writer = Writer(self._stream, chunk_size=self.chunk_size, compression=self.compression)
-        self._writer.start(profile=PROFILE, library=f'kamanbare-bag/0.1 {self._writer_library()}')
-        self._channels.clear()
+        self._writer = McapWriter(self._stream, chunk_size=self.chunk_size, compression=self.compression)
+        self._writer.start(profile=PROFILE, library='kamanbare-bag 0.1')
+        self._cids = [0] * len(self.topics)
         self._schemas.clear()
-        self._pending = 0
         self.files.append({'path': path, 'start': 0, 'end': 0, 'count': 0})
+        self._f_start = self._f_end = 0
+        self._f_count = 0
 
-    @staticmethod
-    def _writer_library():
-        from mcap.writer import LIBRARY_IDENTIFIER
-        return LIBRARY_IDENTIFIER
+    def _sync(self):
+        f = self.files[-1]
+        f['start'], f['end'], f['count'] = self._f_start, self._f_end, self._f_count
+        for t, n in zip(self.topics, self._counts):
+            t['count'] = n
 
     def _close_file(self):
         w = self._writer
@@ -350,6 +353,8 @@ class BagWriter:
         """Registers a topic; returns the id to pass to ``write``. ``schema_text`` None = unknown."""
         self.topics.append({'name': name, 'type': type_name, 'schema': schema_text, 'qos': list(qos),
                             'type_hash': type_hash or '', 'count': 0})
+        self._counts.append(0)
+        self._cids.append(0)
         return len(self.topics) - 1
 
     def _register(self, tid: int) -> int:
@@ -362,53 +367,48 @@ class BagWriter:
                 sid = self._writer.register_schema(t['type'], SCHEMA_ENCODING, t['schema'].encode())
             self._schemas[t['type']] = sid
         meta = {'offered_qos_profiles': qos_to_yaml(t['qos']), 'topic_type_hash': t['type_hash']}
-        cid = self._channels[tid] = self._writer.register_channel(t['name'], MESSAGE_ENCODING, sid, meta)
+        cid = self._cids[tid] = self._writer.register_channel(t['name'], MESSAGE_ENCODING, sid, meta)
         return cid
 
     def write(self, tid: int, data: bytes, log_time: int, publish_time: int | None = None):
-        f = self.files[-1]
-        if f['count'] and ((self.max_bag_size and self._stream.tell() + self._pending >= self.max_bag_size) or
-                           (self.max_bag_duration_ns and log_time - f['start'] >= self.max_bag_duration_ns)):
+        if self._check_split and self._f_count and (
+                (self.max_bag_size and self._writer.pos + self._writer.pending_bytes >= self.max_bag_size) or
+                (self.max_bag_duration_ns and log_time - self._f_start >= self.max_bag_duration_ns)):
             self.split()
-            f = self.files[-1]
-        cid = self._channels.get(tid)
-        if cid is None:
-            cid = self._register(tid)
-        self._writer.add_message(cid, log_time, data, log_time if publish_time is None else publish_time, 0)
-        self._pending += len(data) + 31
-        if self._pending >= self.chunk_size:
-            self._pending = 0
-        if f['count'] == 0:
-            f['start'] = f['end'] = log_time
-        elif log_time < f['start']:
-            f['start'] = log_time
-        elif log_time > f['end']:
-            f['end'] = log_time
-        f['count'] += 1
-        self.topics[tid]['count'] += 1
+        cid = self._cids[tid] or self._register(tid)
+        self._writer.add_message(cid, log_time, data, log_time if publish_time is None else publish_time)
+        if self._f_count:
+            if log_time < self._f_start:
+                self._f_start = log_time
+            elif log_time > self._f_end:
+                self._f_end = log_time
+        else:
+            self._f_start = self._f_end = log_time
+        self._f_count += 1
+        self._counts[tid] += 1
 
     def flush(self, metadata: bool = True):
         """Close the open chunk and hand everything to the OS: a kill -9 keeps it."""
         if self._writer is None:
             return
-        self._writer._Writer__finalize_chunk()  # mcap 1.6.0 has no public chunk flush
-        self._pending = 0
+        self._writer.flush_chunk()
         self._stream.flush()
         if metadata:
             write_metadata(self.dir, self.metadata())
 
     def metadata(self) -> dict:
+        self._sync()
         return bag_metadata(self.files, self.topics, self.custom_data)
 
     @property
     def message_count(self) -> int:
-        return sum(f['count'] for f in self.files)
+        return sum(self._counts)
 
     def close(self):
         if self.closed:
             return
-        self.closed = True
         self._close_file()
+        self.closed = True
         write_metadata(self.dir, self.metadata())
 
     def __enter__(self):
@@ -416,10 +416,6 @@ class BagWriter:
 
     def __exit__(self, *exc):
         self.close()
-
-
-if not hasattr(Writer, '_Writer__finalize_chunk'):  # pragma: no cover - guards the pinned mcap version
-    raise ImportError('kamanbare_bringup needs mcap 1.6.x (Writer.__finalize_chunk)')
 
 
 # ------------------------------------------------------------------------------------------------
@@ -654,28 +650,33 @@ def _iter_file_messages(fs: FileScan, start_ns: int | None, channels: set | None
     """Messages of one scanned file in log-time order: (log_time, publish_time, channel_id, data)."""
     with open(fs.path, 'rb') as fh:
         buf = fh.read()
-    units = [(t0, t1, off, ln) for (t0, t1, off, ln) in fs.chunks]
-    units += [(t, t, off, 0) for (t, off) in fs.loose]
-    units.sort()
+    # Chunks (and loose messages) in order of (start time, file offset); a message's sort key is
+    # (log time, offset of its chunk, position in the chunk), so equal times keep file order. A
+    # message is released once it sorts before the next unit's (start time, offset): nothing in a
+    # unit not read yet can come before it.
+    units = sorted([(t0, off, ln) for (t0, _t1, off, ln) in fs.chunks] + [(t, off, 0) for (t, off) in fs.loose])
     if start_ns is not None:
-        units = [u for u in units if u[1] >= start_ns]
+        ends = {off: t1 for (_t0, t1, off, _ln) in fs.chunks}
+        units = [u for u in units if ends.get(u[1], u[0]) >= start_ns]
     heap: list = []
     seq = 0
+    unit_off = 0
 
     def push(log_time, pub_time, cid, data):
         nonlocal seq
         if (channels is None or cid in channels) and (start_ns is None or log_time >= start_ns):
-            heapq.heappush(heap, (log_time, seq, pub_time, cid, data))
+            heapq.heappush(heap, (log_time, unit_off, seq, pub_time, cid, data))
             seq += 1
 
-    for i, (_t0, _t1, off, ln) in enumerate(units):
+    for i, (_t0, off, ln) in enumerate(units):
+        unit_off = off
         if ln:
             _parse_records(fs, buf, off, off + ln, 0, False, push)
         else:  # one loose message record
             _parse_records(fs, buf, off, off + 9 + _U64.unpack_from(buf, off + 1)[0], 0, True, push)
-        horizon = units[i + 1][0] if i + 1 < len(units) else None
-        while heap and (horizon is None or heap[0][0] <= horizon):
-            log_time, _s, pub_time, cid, data = heapq.heappop(heap)
+        horizon = units[i + 1][:2] if i + 1 < len(units) else None
+        while heap and (horizon is None or heap[0][:2] < horizon):
+            log_time, _o, _s, pub_time, cid, data = heapq.heappop(heap)
             yield log_time, pub_time, cid, data
 
 
@@ -745,12 +746,11 @@ class BagReader:
 
 def _rewrite(fs: FileScan, path: str):
     """Write a complete MCAP file with the messages of a (truncated) scan, keeping their order."""
-    comp = {'': CompressionType.NONE, 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}.get(
-        fs.compression, CompressionType.ZSTD)
+    comp = fs.compression if fs.compression in ('', 'zstd') or (fs.compression == 'lz4' and lz4frame) else 'zstd'
     tmp = path + '.reindex.tmp'
     out = open(tmp, 'wb')
     if True:
-        w = Writer(out, compression=comp)
+        w = McapWriter(out, compression=comp)
         w.start(profile=fs.profile or PROFILE, library='kamanbare-bag reindex')
         sids = {}
         cids = {}

@@ -193,7 +193,7 @@ def test_split_by_size_and_duration(tmp_path):
     assert len(read_mcap_ros2(tmp_path / 'dur')) == 110
 
 
-@settings(max_examples=12, deadline=None, database=None)
+@settings(max_examples=int(os.environ.get("HYPO_N", "12")), deadline=None, database=None)
 @given(st.lists(st.tuples(st.sampled_from(['/a', '/b', '/c']), st.integers(0, 10**6),
                           st.lists(st.floats(allow_nan=False, width=64), max_size=20)), min_size=1, max_size=60),
        st.sampled_from(['none', 'zstd']), st.integers(300, 5000))
@@ -260,18 +260,19 @@ def test_flush_survives_a_crash_and_reindex_rebuilds(tmp_path):
     assert (bag / 'crash_0.mcap').read_bytes() == before
 
 
-def _chunk_offset(path):
+def _largest_chunk(path):
     with open(path, 'rb') as fh:
-        return make_reader(fh).get_summary().chunk_indexes[0].chunk_start_offset
+        c = max(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_length)
+        return c.chunk_start_offset, c.chunk_length
 
 
 def test_corrupt_chunk_names_file_and_offset(tmp_path):
     bag = tmp_path / 'bad'
     make_bag(bag, n=50)
     f = bag / 'bad_0.mcap'
-    off = _chunk_offset(f)
+    off, length = _largest_chunk(f)
     data = bytearray(f.read_bytes())
-    data[off + 200] ^= 0xFF
+    data[off + length // 2] ^= 0xFF
     f.write_bytes(bytes(data))
     with pytest.raises(bf.BagError) as e:
         bf.BagReader(str(bag))
@@ -345,3 +346,35 @@ def test_cli_unknown_message_type(tmp_path):
     assert 'u_0.mcap' in r.stderr and '/weird' in r.stderr and 'nosuch_msgs/msg/Thing' in r.stderr
     assert 'Traceback' not in r.stderr + r.stdout and 'Playing' not in r.stdout
 
+
+
+def test_lean_mcap_writer_indexes_statistics_and_crcs(tmp_path):
+    import struct
+    import zlib
+
+    from mcap.stream_reader import StreamReader
+    bag = tmp_path / 'lean'
+    make_bag(bag, n=500, compression='zstd', chunk_size=4000)
+    path = bag / 'lean_0.mcap'
+    raw = path.read_bytes()
+    with open(path, 'rb') as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        s = reader.get_summary()
+        assert s.statistics.message_count == 550 and s.statistics.chunk_count == len(s.chunk_indexes) > 10
+        counts = {s.channels[c].topic: n for c, n in s.statistics.channel_message_counts.items()}
+        assert counts == {'/js': 500, '/status': 50}
+        assert s.statistics.message_start_time == 1_000_000_000
+        assert s.statistics.message_end_time == 1_000_000_000 + 499 * 10_000_000
+        # indexed, time-bounded reads (chunk indexes + message indexes)
+        got = [m.log_time for _, _, m in reader.iter_messages(topics=['/js'], start_time=1_500_000_000,
+                                                              end_time=2_000_000_000)]
+        assert got == [1_000_000_000 + i * 10_000_000 for i in range(50, 100)]
+        for ci in s.chunk_indexes:
+            assert raw[ci.chunk_start_offset] == 0x06
+            for cid, off in ci.message_index_offsets.items():
+                assert raw[off] == 0x07 and struct.unpack_from('<H', raw, off + 9)[0] == cid
+    # every record parses and every chunk CRC matches, read front to back
+    assert sum(1 for _ in StreamReader(str(path), validate_crcs=True).records) > 30
+    # footer: summary CRC over summary start .. footer's summary_offset_start field (MCAP spec)
+    summary_start, _, crc = struct.unpack_from('<QQI', raw, len(raw) - 8 - 20)
+    assert crc == zlib.crc32(raw[summary_start:len(raw) - 8 - 4])
