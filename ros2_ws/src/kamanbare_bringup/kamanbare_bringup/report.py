@@ -7,9 +7,9 @@ or the ``stamp`` field of the JSON status), starting at the first robot message.
 Plots (each only when its topics are in the bag):
 
 * ``cpg_output.png``: H1..H4 from ``cpg/output`` (like the paper's Fig. 22);
-* ``gait.png``: per leg, the stance phases as bars over time (like the paper's Fig. 12), from the
-  sim's claw grips (``ground_truth/claws``, state 1) when any claw gripped, else from the commanded
-  claws (``joint_references``: a closed claw reference = stance);
+* ``gait.png``: per leg, the stance phases as bars over time (like the paper's Fig. 12) from the
+  commanded claws (``joint_references``: a closed claw reference = stance), with the sim's claw
+  grips on bark (``ground_truth/claws``, state 1) overlaid when there were any;
 * ``joint_tracking.png``: per leg, hip (jk1) and elevation (jk2) reference against measurement
   (``joint_references`` vs ``joint_states``), with the RMS error of every joint in the summary;
 * ``height.png``: the body's height above its start from ``ground_truth/odom``, the distance along
@@ -185,24 +185,27 @@ def stance_intervals(t, stance) -> list:
     return spans
 
 
-def gait_stance(d: BagData):
-    """(source, {leg: [(start, end), ...]}) in seconds from t0, and the duty factor per leg."""
-    gripped = any(v == 1.0 for _, c in d.claws for v in c.values())
-    if gripped:
-        source, series = 'claw grips (ground_truth/claws)', d.claws
-        test = (lambda v: v == 1.0)
-    elif d.refs:
-        source, series = 'commanded claw closed (joint_references)', d.refs
-        test = (lambda v: v <= STANCE_CLAW_MAX)
+def gait_stance(d: BagData, source: str = 'commanded'):
+    """({leg: [(start, end), ...]} in seconds from t0, {leg: duty factor}) of the stance phases, from
+    the commanded claws (``joint_references``: a closed claw reference = stance) or from the sim's
+    claw grips (``ground_truth/claws`` state 1, only where there is bark to grip)."""
+    if source == 'grips':
+        series, test = d.claws, (lambda v: v == 1.0)
     else:
-        return None, {}, {}
+        series, test = d.refs, (lambda v: v <= STANCE_CLAW_MAX)
+    if not series:
+        return {}, {}
     t = [r[0] - d.t0 for r in series]
     spans, duty = {}, {}
     for leg, claw in zip(LEGS, CLAWS):
         st = [test(r[1].get(claw, math.nan)) for r in series]
         spans[leg] = stance_intervals(t, st)
         duty[leg] = sum(st) / len(st) if st else None
-    return source, spans, duty
+    return spans, duty
+
+
+def gripped(d: BagData) -> bool:
+    return any(v == 1.0 for _, c in d.claws for v in c.values())
 
 
 def faults(d: BagData) -> list:
@@ -257,9 +260,11 @@ def summarize(d: BagData) -> dict:
     summary['inspections'] = inspection_table(d)
     summary['faults'] = faults(d)
     summary['joint_tracking'] = tracking(d)
-    source, _spans, duty = gait_stance(d)
-    if source:
-        summary['gait'] = {'source': source, 'duty_factor': duty}
+    _spans, duty = gait_stance(d)
+    if duty:
+        summary['gait'] = {'source': 'commanded claws (joint_references)', 'duty_factor': duty}
+        if gripped(d):
+            summary['gait']['grip_fraction'] = gait_stance(d, 'grips')[1]
     if len(d.cpg) > 50:
         try:
             import numpy as np
@@ -304,16 +309,23 @@ def plot_all(d: BagData, out: pathlib.Path) -> list:
         ax.legend(ncol=4, fontsize=8)
         save(fig, 'cpg_output.png')
 
-    source, spans, duty = gait_stance(d)
-    if source:
+    spans, duty = gait_stance(d)
+    if spans:
+        grips = gait_stance(d, 'grips')[0] if gripped(d) else {}
         fig, ax = plt.subplots(figsize=(10, 3))
         for i, leg in enumerate(LEGS):
-            ax.broken_barh([(a, b - a) for a, b in spans[leg]], (len(LEGS) - i - 0.4, 0.8), color='k')
+            y = len(LEGS) - i
+            ax.broken_barh([(a, b - a) for a, b in spans[leg]], (y - 0.4, 0.8), color='0.25',
+                           label='stance (commanded claw closed)' if i == 0 else None)
+            if grips:
+                ax.broken_barh([(a, b - a) for a, b in grips[leg]], (y - 0.15, 0.3), color='tab:orange',
+                               label='claw gripping bark (sim)' if i == 0 else None)
         ax.set_yticks([len(LEGS) - i for i in range(len(LEGS))],
                       [f'{leg} ({duty[leg]:.2f})' if duty[leg] is not None else leg for leg in LEGS])
-        ax.set(xlabel='sim time [s]', title=f'Gait diagram: stance bars (duty factor), from {source}; cf. Fig. 12')
+        ax.set(xlabel='sim time [s]', title='Gait diagram: stance phases per leg (duty factor), cf. Fig. 12')
         ax.set_ylim(0.4, len(LEGS) + 0.6)
         ax.grid(axis='x', alpha=0.3)
+        ax.legend(fontsize=7, loc='upper right')
         save(fig, 'gait.png')
 
     if d.refs and d.js:

@@ -40,6 +40,8 @@ class MissionDriver:
         return None if self.done else self.steps[self.index]
 
     def describe(self) -> str:
+        if not self.steps:
+            return 'no mission'
         if self.done:
             return f'mission {"failed" if self.failed else "done"}'
         st = self.steps[self.index]
