@@ -50,7 +50,7 @@ def node_entries(values: dict, graph_path=None) -> list:
 
 def _nodes(context, *args, **kwargs):
     from launch_ros.actions import Node
-    values = {k: context.perform_substitution(_config(k)) for k in ARGUMENTS}
+    values = {k: _config(k).perform(context) for k in ARGUMENTS}
     actions = []
     for e in node_entries(values):
         kwargs = {k: v for k, v in e.items() if v is not None}

@@ -72,7 +72,14 @@ def test_generate_launch_description_builds_nodes_with_the_jazzy_api(monkeypatch
     fake['launch'].LaunchDescription = lambda actions: list(actions)
     fake['launch.actions'].DeclareLaunchArgument = type('DeclareLaunchArgument', (_Recorded,), {})
     fake['launch.actions'].OpaqueFunction = type('OpaqueFunction', (_Recorded,), {})
-    fake['launch.substitutions'].LaunchConfiguration = lambda name: ('config', name)
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context.values[self.name]
+
+    fake['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
     fake['launch_ros.actions'].Node = type('Node', (_Recorded,), {})
     mod = load_launch_module()
     ld = mod.generate_launch_description()
@@ -83,10 +90,11 @@ def test_generate_launch_description_builds_nodes_with_the_jazzy_api(monkeypatch
     values = dict(declared, out=str(tmp_path), scenario='trunk')
 
     class Context:
-        def perform_substitution(self, sub):
-            return values[sub[1]]
+        pass
 
-    nodes = opaque[0].kwargs['function'](Context())
+    context = Context()
+    context.values = values
+    nodes = opaque[0].kwargs['function'](context)
     assert [n.kwargs['executable'] for n in nodes] == ['kamanbare-bag', 'sim', 'actuators_control', 'general_control',
                                                         'environmental_inspection', 'mission_control', 'communication']
     sim = nodes[1].kwargs
