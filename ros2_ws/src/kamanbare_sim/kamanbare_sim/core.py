@@ -218,6 +218,8 @@ class SimCore:
 
     def _try_grip(self, k: int, force: bool = False):
         d = self._nearest_bark(k)
+        if d is not None and not force and worlds.patch_missing(self.p.world, self._foot_tip(k)):
+            d = None  # a missing support point: nothing there to grip, the claw closes fully
         ci = self.claw_idx[k]
         if force:
             if d is None or d > self.p.claw.reach:

@@ -33,6 +33,29 @@ class WorldParams:
     start_height: float = 0.5      # m (wall, tree)
     ground_friction: float = 0.8
     bark_friction: float = 1.0
+    missing_fraction: float = 0.0  # wall, tree: fraction of bark patches a claw cannot grip
+    patch_size: float = 0.03       # m, side of a bark patch
+    patch_seed: int = 0            # which patches are missing
+
+
+def patch_missing(params: WorldParams, point) -> bool:
+    """True when the bark patch under ``point`` (world frame) cannot be gripped.
+
+    The bark surface is cut into square patches of ``patch_size`` in its own coordinates (wall:
+    y and z; trunk: arc length around the axis and z). Each patch is missing with probability
+    ``missing_fraction``, decided by a hash of its indices and ``patch_seed``: the same patches for
+    the same seed, whatever the order in which the robot visits them.
+    """
+    if params.missing_fraction <= 0.0:
+        return False
+    x, y, z = (float(v) for v in point)
+    if params.name == 'tree':
+        u = math.atan2(y, x) * params.tree_radius
+    else:
+        u = y
+    i, j = math.floor(u / params.patch_size), math.floor(z / params.patch_size)
+    rng = np.random.default_rng([params.patch_seed & 0x7FFFFFFF, i & 0xFFFFFFFF, j & 0xFFFFFFFF])
+    return bool(rng.random() < params.missing_fraction)
 
 
 @dataclass
@@ -64,6 +87,10 @@ def validate(params: WorldParams) -> None:
         raise ValueError(f'tree_radius {params.tree_radius} m outside 0.03..5')
     if params.ground_friction < 0 or params.bark_friction < 0:
         raise ValueError('friction coefficients must be >= 0')
+    if not 0.0 <= params.missing_fraction <= 1.0:
+        raise ValueError(f'missing_fraction {params.missing_fraction} outside 0..1')
+    if not params.patch_size > 0.0:
+        raise ValueError(f'patch_size must be > 0 m, got {params.patch_size}')
 
 
 def build(client: int, params: WorldParams, standing_height: float) -> World:
