@@ -214,7 +214,8 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except (RCLError, RuntimeError):
+        # SIGINT/SIGTERM shut the context down while a callback was publishing: a clean stop
         if rclpy.ok():
             raise
     finally:

@@ -13,7 +13,8 @@ loop from its joint reference and its potentiometer reading to a PWM duty in [-1
 * micro switches: a channel whose switch at one end is closed is never driven further that way
   (duty forced to 0 and the integral reset), and references are limited to the joint's course;
 * references: a reference outside the joint limits is clamped (reported); NaN/inf or an unknown
-  channel name is rejected (reported) and the channel keeps its previous reference.
+  channel name is rejected (reported) and the channel keeps its previous reference. Before the
+  first reference a joint holds the posture first measured, and a closed claw keeps closing.
 
 Safety: ``enabled = False`` gives zero PWM on every joint, while claws keep being driven to their
 state (a climbing robot must not let go). The watchdog: when references stop arriving for longer
@@ -36,6 +37,7 @@ KIND = tuple('claw' if c.startswith('claw') else ('hip', 'elevation', 'knee')[in
 KINDS = ('hip', 'elevation', 'knee', 'claw')
 INDEX = {c: i for i, c in enumerate(CHANNELS)}
 CLAW_CLOSED_BELOW = 0.1  # rad: a claw reference below this counts as "closed"
+CLAW_HOLD_BELOW = 0.5    # rad: a measured claw angle below this is a closed (or gripping) claw
 
 
 @dataclass
@@ -157,9 +159,15 @@ class MotorBoards:
         self.pos = pos.copy()
         self.t = t
 
+        missing = np.isnan(self.ref)
+        if np.any(missing):
+            # until a reference arrives: joints hold the first measured posture; claws that are shut or
+            # closed on bark (below CLAW_HOLD_BELOW) keep closing, so a gripping claw never lets go
+            hold = pos.copy()
+            shut = IS_CLAW & (pos < CLAW_HOLD_BELOW)
+            hold[shut] = self.lower[shut]
+            self.ref[missing] = hold[missing]
         ref = self.ref.copy()
-        missing = np.isnan(ref)
-        ref[missing] = pos[missing]  # until a reference arrives, hold where it is
         if self.last_ref_time is None:
             self.last_ref_time = t
         if t - self.last_ref_time > self.p.watchdog_timeout:

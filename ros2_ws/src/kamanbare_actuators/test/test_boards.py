@@ -62,7 +62,12 @@ def test_references_are_clamped_or_rejected_with_reasons():
     assert any('j12' in p and 'rejected' in p for p in problems)
     assert any('bogus' in p for p in problems)
     assert b.ref[INDEX['j11']] == 1.0
-    assert np.isnan(b.ref[INDEX['j12']])  # kept its previous (none yet): holds position
+    assert np.isnan(b.ref[INDEX['j12']])  # kept its previous (none yet)
+    b.update(0.0, np.full(16, 0.05))
+    assert b.ref[INDEX['j12']] == 0.05     # ... so it holds the first measured posture
+    assert b.ref[INDEX['claw1']] == 0.0    # and a closed claw keeps closing
+    d = b.update(0.005, np.full(16, 0.0))  # and pulls back when the joint sags
+    assert d[INDEX['j12']] > 0
     assert b.ref[INDEX['j13']] == 0.2
     assert b.rejected == 2 and b.clamped == 1
     assert b.set_references(['j11'], [0.1, 0.2], 0.0)[0].startswith('reference has')

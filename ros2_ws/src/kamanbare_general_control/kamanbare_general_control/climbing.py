@@ -101,8 +101,8 @@ class FootTracker:
 
     Stance: ``x -= S * dtheta / duty`` with y and z held where the foot touched down: gripped feet
     never pull against each other, whatever posture the robot started in or the stride changes to.
-    Swing: from the lift-off point to the touchdown target (S/2 ahead, the nominal lateral offset
-    and depth, plus any search offsets) along the swing curve of ``foot_path``.
+    Swing: from the lift-off point to the touchdown target (S/2 ahead, at the lateral offset and
+    depth of the last stance, plus any search offsets) along the swing curve of ``foot_path``.
     """
 
     def __init__(self, p: FootPathParams, g: LegGeometry | None = None):
@@ -114,14 +114,14 @@ class FootTracker:
     def capture(self, feet) -> None:
         self.feet = np.array(feet, dtype=float).reshape(4, 3)
 
-    def update(self, theta, stride, swinging, dphase, extra_x=None, extra_depth=None) -> np.ndarray:
-        """New foot positions for leg phases theta, per-leg strides, swing flags and the phase advance
-        ``dphase`` (cycles, the same for every leg: CPG time elapsed / period) since the last update."""
+    def update(self, swing_u, stride, swinging, dphase, extra_x=None, extra_depth=None) -> np.ndarray:
+        """New foot positions from each leg's swing progress (0..1), per-leg strides, swing flags and
+        the stance advance ``dphase`` (cycles, the same for every leg: CPG time elapsed / period)."""
         p = self.p
-        theta = np.asarray(theta, float)
+        swing_u = np.asarray(swing_u, float)
         stride = np.asarray(stride, float)
         if self.feet is None:
-            self.capture(np.column_stack(foot_path(theta, stride, p)))
+            self.capture(np.column_stack(foot_path(np.zeros(4), stride, p)))
         duty = p.duty_factor
         ex = np.zeros(4) if extra_x is None else np.asarray(extra_x, float)
         ed = np.zeros(4) if extra_depth is None else np.asarray(extra_depth, float)
@@ -129,8 +129,10 @@ class FootTracker:
             if swinging[k]:
                 if not self._was_swinging(k):
                     self.liftoff[k] = self.feet[k]
-                u = float(np.clip((theta[k] - duty) / (1.0 - duty), 0.0, 1.0))
-                target = np.array([stride[k] / 2.0 + ex[k], p.lateral, -p.depth - ed[k]])
+                u = float(np.clip(swing_u[k], 0.0, 1.0))
+                # touch down stride/2 ahead, at the lateral offset and depth the foot had in its last
+                # stance: along a wall or a trunk the surface is the same one stride further on
+                target = np.array([stride[k] / 2.0 + ex[k], self.liftoff[k, 1], self.liftoff[k, 2] - ed[k]])
                 w = u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)
                 pos = self.liftoff[k] + (target - self.liftoff[k]) * w
                 pos[2] += p.lift * math.sin(math.pi * u)
@@ -166,6 +168,9 @@ class ClawCoordinator:
         self._held_once = [False] * 4
         self._lost = [False] * 4
         self.slips = 0
+        self.due = np.zeros(4, bool)
+        self._in_window = np.zeros(4, bool)
+        self.swing_u = np.zeros(4)
         self.waits = 0
         self.no_support_events = 0
 
@@ -202,35 +207,47 @@ class ClawCoordinator:
                     self.grip_since[k] = t
                     self._grip_angle[k] = a
 
-    def step(self, t: float, swing_due, touchdown_due, claw_switch):
-        """Advance the leg states. ``swing_due[k]``: leg k's phase has reached lift-off;
-        ``touchdown_due[k]``: it has reached touchdown. Returns True when the CPG may advance."""
+    def step(self, t: float, dt: float, in_swing_window, swing_time: float, claw_switch, gated: bool = True):
+        """Advance the leg states by one control period ``dt``.
+
+        ``in_swing_window[k]``: leg k's CPG phase is in its swing part; entering it makes a lift-off
+        due (latched until done). A swing, once started, runs for ``swing_time`` seconds on its own
+        clock (``self.swing_u`` goes 0 -> 1), so a held CPG never freezes a foot in the air; then
+        the leg touches down. ``gated``: bark with sensors; otherwise lift-off and touchdown follow
+        the phase with no waiting. Returns True when the CPG may advance (stance feet move)."""
         p = self.p
         hold = False
+        entering = np.asarray(in_swing_window, bool) & ~self._in_window
+        self._in_window = np.asarray(in_swing_window, bool).copy()
+        self.due |= entering
         for k in range(4):
             s = self.state[k]
             if s == LegState.FAILED:
                 hold = True
             elif s == LegState.STANCE:
-                if self._lost[k]:
+                if gated and self._lost[k]:
                     # a gripping claw let go (slipped): reopen and grip again, the gait waits
                     self._lost[k] = False
                     self.slips += 1
                     self._enter(k, LegState.RETRY, t)
                     hold = True
-                elif swing_due[k]:
+                elif self.due[k]:
                     others = sum(self.gripping[j] for j in range(4) if j != k)
-                    if others >= p.min_grips:
+                    if not gated or others >= p.min_grips:
+                        self.due[k] = False
+                        self.swing_u[k] = 0.0
                         self._enter(k, LegState.SWING, t)
-                    elif LegState.SWING not in self.state:
-                        # never open a claw with too few others gripping; a leg already in swing
-                        # finishes it (its touchdown is what restores the grips)
-                        hold = True
+                    else:
+                        hold = True  # never open a claw with too few others gripping: the gait waits
                         self.waits += 1
             elif s == LegState.SWING:
-                if touchdown_due[k]:
-                    self._enter(k, LegState.TOUCHDOWN, t)
-                    hold = True
+                self.swing_u[k] = min(1.0, self.swing_u[k] + dt / max(swing_time, 1e-3))
+                if self.swing_u[k] >= 1.0:
+                    if gated:
+                        self._enter(k, LegState.TOUCHDOWN, t)
+                        hold = True
+                    else:
+                        self._enter(k, LegState.STANCE, t)
             elif s == LegState.TOUCHDOWN:
                 if self.gripping[k]:
                     self.tries[k] = 0
@@ -253,6 +270,11 @@ class ClawCoordinator:
         for k in range(4):
             self.claw_cmd[k] = p.claw_open if self.state[k] in (LegState.SWING, LegState.RETRY) else 0.0
         return not hold
+
+    @property
+    def swinging(self) -> np.ndarray:
+        """Legs whose foot is off its stance path: in swing, closing at touchdown, or retrying."""
+        return np.array([s in (LegState.SWING, LegState.TOUCHDOWN, LegState.RETRY) for s in self.state])
 
     def _search(self, k: int):
         n = self.tries[k]

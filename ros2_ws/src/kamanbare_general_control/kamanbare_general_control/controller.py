@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from . import theory
-from .climbing import ClawCoordinator, ClawParams, FootPathParams, FootTracker, LegState, leg_phases
+from .climbing import ClawCoordinator, ClawParams, FootPathParams, FootTracker, leg_phases
 from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
 from .locomotion import LocomotionParams, command_to_gait
@@ -43,6 +43,9 @@ class ControllerParams:
             raise ValueError(f"leg_mapping must be 'paper' or 'foot', got {self.leg_mapping!r}")
         if self.surface not in ('ground', 'bark'):
             raise ValueError(f"surface must be 'ground' or 'bark', got {self.surface!r}")
+        if self.surface == 'bark' and self.leg_mapping != 'foot':
+            raise ValueError("surface 'bark' needs leg_mapping 'foot': with the paper mapping gripped feet pull "
+                             'against each other and the claws slip')
         if not (math.isfinite(self.stretch_gain) and self.stretch_gain >= 0.0):
             raise ValueError(f'stretch_gain must be >= 0, got {self.stretch_gain}')
 
@@ -91,6 +94,7 @@ class GeneralController:
         self._last_hip_ref = np.zeros(4)
         self._last_pos = np.zeros(16)
         self._tau_feet = 0.0
+        self._t_feet = None
         self.stand_level = 1.0 if stand else 0.0
         self.running = running
         self.cmd = (0.0, 0.0)
@@ -202,7 +206,9 @@ class GeneralController:
         self.hip_target = gait.hip_gain
 
     # -- the loop --------------------------------------------------------------------------------
-    def update(self, t: float) -> Output:
+    def update(self, t: float) -> Output | None:
+        """Advance to time t; the references for it, or None while the foot mapping still waits
+        for its first joint sensor frame (it starts from the measured posture)."""
         p = self.p
         if (p.cmd_vel_timeout > 0.0 and self.last_cmd_time is not None and not self.standing
                 and t - self.last_cmd_time > p.cmd_vel_timeout):
@@ -229,13 +235,9 @@ class GeneralController:
 
     def _frozen(self) -> bool:
         """The CPG does not advance: standing, or held by the claw coordination."""
-        if self.p.leg_mapping == 'foot':
-            busy = any(s in (LegState.SWING, LegState.TOUCHDOWN, LegState.RETRY) for s in self.claws.state)
-            if self.standing and not busy:
-                return True  # on bark the posture is kept: standing means the CPG holds, claws closed
-        elif self.standing:
-            return True
-        return self.held
+        # standing holds the CPG: stance feet keep their place, a swing under way finishes on its own
+        # clock and its claw closes, so the robot ends up standing with every claw closed
+        return self.standing or self.held
 
     def _apply_reflexes(self) -> None:
         """Stretch reflex (closed loop): a hip lagging its reference slows its own oscillator."""
@@ -294,61 +296,45 @@ class GeneralController:
             return self._foot_references(t, h, hdot)
         names, pos, lift = joint_references(h, hdot, self.omega, self.mapping, self.hip_now)
         self._last_hip_ref = pos[0::4].copy()
-        if self.p.surface == 'bark' and self.p.feedback:
-            pos[3::4] = self._claw_commands(t, lift)
         if self.stand_level > 0.0:
             _, stance = stance_references(self.mapping)
             pos = (1.0 - self.stand_level) * pos + self.stand_level * stance
             pos[3::4] = 0.0  # claws closed while standing or settling into it
         return Output(names, pos, h, hdot, lift)
 
-    def _claw_commands(self, t: float, lift) -> np.ndarray:
-        theta = leg_phases(self.tau, self.t_up, self.period, self.foot.duty_factor)
-        swing = theta >= self.foot.duty_factor
-        sw = self.sensors[3][3::4] if self.sensors is not None else np.zeros(4)
-        may_advance = self.claws.step(t, swing, ~swing, sw)
-        self.held = not may_advance and self.running
-        return self.claws.claw_cmd.copy()
-
     def _foot_references(self, t: float, h, hdot) -> Output:
         duty = self.foot.duty_factor
         theta = leg_phases(self.tau, self.t_up, self.period, duty)
-        swing = theta >= duty
-        if self.tracker.feet is None and self.sensors is not None:
+        if self.tracker.feet is None:
+            if self.sensors is None:
+                return None  # the foot path starts from the measured posture: wait for the first frame
             q = self.sensors[1]
             self.tracker.capture(np.column_stack(forward(q[0::4], q[1::4], q[2::4], self.geometry)))
-        extra_x = extra_d = None
-        if self.p.surface == 'bark' and self.p.feedback:
-            claw = self._claw_commands(t, swing)
-            extra_x = self.claws.search_x * np.sign(self.hip_now)
-            extra_d = self.claws.search_depth
-            states = self.claws.state
-            # the leg states decide: a leg waiting to lift off stays in stance, one waiting for its
-            # grip stays at touchdown
-            moving = np.array([s in (LegState.SWING,) for s in states])
-            for k, s in enumerate(states):
-                if s == LegState.STANCE and swing[k]:
-                    theta[k] = duty - 1e-9
-                elif s in (LegState.TOUCHDOWN, LegState.RETRY, LegState.FAILED):
-                    theta[k] = 1.0 - 1e-9 if s != LegState.FAILED else theta[k]
-            swing = moving | np.array([s in (LegState.TOUCHDOWN, LegState.RETRY) for s in states])
-        else:
-            claw = np.where(swing, self.claws.p.claw_open, 0.0)
-            if self.standing:
-                claw = np.where(swing & (self.stand_level < 1.0), claw, 0.0)
+        gated = self.p.surface == 'bark' and self.p.feedback
+        dt = 0.0 if self._t_feet is None else max(0.0, t - self._t_feet)
+        self._t_feet = t
+        sw = self.sensors[3][3::4] if self.sensors is not None else np.zeros(4)
+        window = theta >= duty
+        if self.standing:
+            window = np.zeros(4, bool)  # no new lift-offs; swings under way finish
+        may_advance = self.claws.step(t, dt, window, (1.0 - duty) * self.period, sw, gated=gated)
+        self.held = gated and not may_advance and self.running
+        extra_x = self.claws.search_x * np.sign(self.hip_now) if gated else None
+        extra_d = self.claws.search_depth if gated else None
         dphase = (self.tau - self._tau_feet) / self.period
         self._tau_feet = self.tau
-        self.tracker.update(theta, self.foot.stride * self.hip_now, swing, dphase, extra_x, extra_d)
+        swinging = self.claws.swinging
+        self.tracker.update(self.claws.swing_u, self.foot.stride * self.hip_now, swinging, dphase, extra_x, extra_d)
         try:
             q1, q2, q3 = self.tracker.joint_angles()
         except ValueError as exc:
             self._event('error', f'foot path out of reach ({exc}): holding the last references')
-            return Output(self._names, self._last_pos, h, hdot, swing.astype(float))
+            return Output(self._names, self._last_pos, h, hdot, swinging.astype(float))
         pos = np.empty(16)
-        pos[0::4], pos[1::4], pos[2::4], pos[3::4] = q1, q2, q3, claw
+        pos[0::4], pos[1::4], pos[2::4], pos[3::4] = q1, q2, q3, self.claws.claw_cmd
         self._last_hip_ref = pos[0::4].copy()
         self._last_pos = pos
-        return Output(self._names, pos, h, hdot, swing.astype(float))
+        return Output(self._names, pos, h, hdot, swinging.astype(float))
 
     @property
     def period(self) -> float:
