@@ -273,6 +273,11 @@ def run(args) -> int:
         for name, sc in graph.get('scenarios', {}).items():
             mark = ' (default)' if name == graph.get('default_scenario') else ''
             print(f'{name}{mark}: {sc.get("description", "")}')
+            settable = {**(sc.get('arguments') or {}), **(sc.get('values') or {})}
+            print('    ' + ', '.join(f'{k}={v}' for k, v in settable.items())
+                  + f'; {sc.get("duration", 0):g} s of sim time at most')
+        defaults = graph.get('arguments') or {}
+        print('arguments (--set NAME=VALUE): ' + ', '.join(f'{k}={v}' for k, v in defaults.items()))
         return 0
     out = (args.out or pathlib.Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
     if (out / 'bag').exists():
@@ -301,7 +306,7 @@ def run(args) -> int:
         if stop['count'] > 2:
             raise KeyboardInterrupt
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
