@@ -35,9 +35,12 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 import rclpy
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
@@ -80,6 +83,11 @@ def _stamp(t: float) -> TimeMsg:
 class SimNode(Node):
     def __init__(self):
         super().__init__('sim')
+        if self.get_parameter('use_sim_time').value:
+            # the sim is the clock master: on its own /clock it would wait for itself
+            self.get_logger().warn('use_sim_time: true ignored: the sim publishes /clock and runs on the wall clock')
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
+        self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         P = self._param
         gui = P('gui', False, 'PyBullet GUI window instead of DIRECT')
         physics_dt = P('physics_dt', 0.001, 'physics step [s]', (1e-4, 0.01))
@@ -89,6 +97,8 @@ class SimNode(Node):
         slope = P('slope_angle', 0.0, 'slope world: angle [deg], uphill towards +x', (-90.0, 90.0))
         radius = P('tree_radius', 0.25, 'tree world: trunk radius [m]', (0.03, 5.0))
         height = P('start_height', 0.5, 'wall/tree worlds: start height of the body [m]', (0.2, 15.0))
+        missing = P('missing_fraction', 0.0, 'wall/tree: fraction of bark patches a claw cannot grip', (0.0, 1.0))
+        patch_seed = P('patch_seed', 0, 'wall/tree: which bark patches are missing', (0, 2 ** 31 - 1))
         gf = P('ground_friction', 0.8, 'lateral friction of ground and slope', (0.0, 3.0))
         bf = P('bark_friction', 1.0, 'lateral friction of bark (wall, trunk)', (0.0, 3.0))
         self.lockstep = P('lockstep', True, 'advance a tick only when its motor command has arrived')
@@ -117,7 +127,8 @@ class SimNode(Node):
         path = find_urdf(urdf)
         params = SimParams(physics_dt=physics_dt, control_dt=control, solver_iterations=iters, gui=gui, seed=seed,
                            world=worlds.WorldParams(name=world, slope_angle=slope, tree_radius=radius,
-                                                    start_height=height, ground_friction=gf, bark_friction=bf),
+                                                    start_height=height, ground_friction=gf, bark_friction=bf,
+                                                    missing_fraction=missing, patch_seed=patch_seed),
                            battery=BatteryParams(capacity_ah=capacity), battery_charge=charge,
                            claw=ClawParams(hold_force=hold, reach=reach), env=EnvParams(start_hour=hour),
                            pot_noise=pot_noise, adc_bits=adc_bits, start_gripped=gripped)
@@ -164,7 +175,7 @@ class SimNode(Node):
         self._make_messages()
         self._publish_tick()
         self._publish_slow(force=True)
-        self.create_timer(self.diag_period, self._diag_timer)
+        self.create_timer(self.diag_period, self._diag_timer, clock=self.steady)
         self.get_logger().info(
             f'sim ready: world {world}, URDF {path}, physics {physics_dt * 1e3:g} ms, control {control * 1e3:g} ms, '
             f'lockstep {self.lockstep} (timeout {self.timeout:g} s), real_time_factor {self.rtf:g}')
@@ -381,7 +392,7 @@ class SimNode(Node):
             return [KeyValue(key=k, value=str(v)) for k, v in items.items()]
 
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.header.stamp = _stamp(self.core.t)         # sim time, like every other message of the graph
         timed_out = events and self.timeouts > getattr(self, '_reported_timeouts', 0)
         self._reported_timeouts = self.timeouts
         lock = DiagnosticStatus(name=f'{name}: lockstep', hardware_id=hw,

@@ -180,3 +180,28 @@ def test_slope_world_starts_on_the_slope(angle):
             assert pb.getContactPoints(core.robot, core.world.surface, physicsClientId=core.client)
     finally:
         core.close()
+
+
+def test_missing_bark_patches_are_seeded_and_have_the_asked_fraction():
+    w = worlds.WorldParams(name='wall', missing_fraction=0.3, patch_seed=5)
+    pts = [(0.0, y, z) for y in np.arange(-0.5, 0.5, 0.03) for z in np.arange(0.0, 1.0, 0.03)]
+    a = [worlds.patch_missing(w, p) for p in pts]
+    assert a == [worlds.patch_missing(w, p) for p in reversed(pts)][::-1]       # order does not matter
+    assert 0.25 < np.mean(a) < 0.35
+    assert a != [worlds.patch_missing(worlds.WorldParams(name='wall', missing_fraction=0.3, patch_seed=6), p)
+                 for p in pts]
+    assert not any(worlds.patch_missing(worlds.WorldParams(name='wall'), p) for p in pts)
+    with pytest.raises(ValueError):
+        worlds.validate(worlds.WorldParams(name='wall', missing_fraction=1.5))
+
+
+def test_claw_closing_on_a_missing_patch_finds_no_support():
+    core = make(world=worlds.WorldParams(name='wall', missing_fraction=1.0))
+    try:
+        k, c = 0, IDX['claw1']
+        run(core, duty(claw1=1.0), 0.1)
+        run(core, duty(claw1=-1.0), 0.4)
+        assert core.claws[k].state == GripState.FREE
+        assert core.switch_states()[c] == -1.0, 'no bark to close on: the claw closes fully, switch trips'
+    finally:
+        core.close()

@@ -116,7 +116,8 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
 
 
 def test_bad_pwm_is_rejected_and_reported_and_claw_trips_its_switch(launch, ros):
-    sim = launch(sim_cmd('lockstep_timeout:=0.3', 'diagnostics_period:=0.5'), name='sim')
+    # use_sim_time: true (as a graph file may give every node) must not make the clock master wait for itself
+    sim = launch(sim_cmd('lockstep_timeout:=0.3', 'diagnostics_period:=0.5', 'use_sim_time:=true'), name='sim')
     p = Probe(ros)
     ros.spin_until(lambda: p.pots is not None and p.switches is not None, 30.0, 'first sensor readings')
     p.drive(3)
