@@ -251,6 +251,9 @@ def summarize(d: BagData) -> dict:
     if d.status:
         est = [float(s.get('height_m') or 0.0) for s in d.status]
         summary['estimated_height'] = {'method': 'Mission Control gait odometry', 'max_m': max(est), 'end_m': est[-1]}
+        if 'height_gain_m' in summary:     # the robot's own estimate against ground truth
+            summary['estimated_height']['true_height_gain_m'] = summary['height_gain_m']
+            summary['estimated_height']['true_forward_m'] = summary['forward_m']
         summary['mission_states'] = mission_states(d)
         summary['final_state'] = d.status[-1].get('state')
     if d.battery:
@@ -372,11 +375,21 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = BagData(bag_dir, namespace)
-    summary = {'bag': os.path.abspath(str(bag_dir)), **(extra or {}), **summarize(d)}
+    previous = {}
+    if extra is None and (out / 'summary.json').is_file():
+        # a report rebuilt in place keeps what only the run knew (mission steps, processes, ...)
+        try:
+            previous = json.loads((out / 'summary.json').read_text())
+        except ValueError:
+            previous = {}
+    summary = {**previous, 'bag': os.path.abspath(str(bag_dir)), **(extra or {}), **summarize(d)}
     summary['plots'] = plot_all(d, out)
     with open(out / 'summary.json', 'w') as fh:
         json.dump(_finite(summary), fh, indent=1, allow_nan=False)
-    log(format_summary(summary))
+    try:
+        log(format_summary(summary))
+    except BrokenPipeError:
+        pass
     return summary
 
 
@@ -391,8 +404,11 @@ def format_summary(s: dict) -> str:
                      + (f'{sp["mean_forward_mps"]:.4f} m/s ({sp["forward_body_lengths_per_s"]:.3f} body lengths/s)'
                         if sp.get('mean_forward_mps') is not None else 'n/a'))
     if 'estimated_height' in s:
-        lines.append(f'estimated height (gait odometry): max {s["estimated_height"]["max_m"]:.3f} m, end '
-                     f'{s["estimated_height"]["end_m"]:.3f} m; final state {s.get("final_state")}')
+        e = s['estimated_height']
+        truth = (f' (ground truth: height gain {e["true_height_gain_m"]:+.3f} m, forward {e["true_forward_m"]:+.3f} m)'
+                 if 'true_height_gain_m' in e else '')
+        lines.append(f'estimated height (gait odometry): max {e["max_m"]:.3f} m, end {e["end_m"]:.3f} m{truth}; '
+                     f'final state {s.get("final_state")}')
     if 'battery' in s:
         b = s['battery']
         lines.append(f'battery {b["start_v"]:.2f} V -> {b["end_v"]:.2f} V')

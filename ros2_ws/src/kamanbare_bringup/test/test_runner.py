@@ -134,6 +134,13 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     s2 = json.loads((again / 'summary.json').read_text())
     assert s2['forward_m'] == summary['forward_m'] and s2['inspections'] == summary['inspections']
     assert sorted(p.name for p in again.glob('*.png')) == sorted(PLOTS)
+    assert 'mission_steps' not in s2                  # only the run knows them...
+    (out / 'cpg_output.png').unlink()
+    rep = launch(runner_cmd('--report-only', str(out / 'bag')), name='report-in-place', env=child_env())
+    assert rep.proc.wait(90) == 0, rep.output()[-3000:]
+    s3 = json.loads((out / 'summary.json').read_text())
+    assert s3['mission_steps'] == summary['mission_steps']      # ...and a rebuild in place keeps them
+    assert (out / 'cpg_output.png').exists()
 
 
 def test_bad_arguments_fail_fast(launch, tmp_path):
