@@ -346,6 +346,10 @@ def run(args) -> int:
         if outcome['ready']:
             say(f'[run] every node is ready ({time.monotonic() - t_wall0:.1f} s); mission of {len(plan.mission)} '
                 'step(s) starts')
+            port_file = out / 'communication.port'
+            if port_file.is_file():
+                say(f'[run] base station: scripts/base_station --port {port_file.read_text().strip()} watch   '
+                    f'(other shells: export ROS_DOMAIN_ID={domain} to see the topics)')
             driver = MissionDriver(plan.mission, mon.send, log=lambda m: say(f'[run] mission {m}'))
             t_mission = mon.sim_time
             last_print, last_sim, last_sim_wall = 0.0, mon.sim_time, time.monotonic()
