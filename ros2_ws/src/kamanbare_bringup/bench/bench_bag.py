@@ -136,6 +136,21 @@ def baseline_mcap_ros2(n=20000):
     return n / (time.perf_counter() - t0)
 
 
+def mcap_lib_in_process(n=100000):
+    """The mcap library's Writer with the same raw CDR bytes (what the recorder used first)."""
+    from mcap.writer import Writer
+    data = serialized_joint_states(1000)
+    out = io.BytesIO()
+    w = Writer(out)
+    w.start('ros2')
+    cid = w.register_channel('/js', 'cdr', w.register_schema('sensor_msgs/msg/JointState', 'ros2msg', b''))
+    t0 = time.perf_counter()
+    for i in range(n):
+        w.add_message(cid, i, data[i % 1000], i)
+    w.finish()
+    return n / (time.perf_counter() - t0)
+
+
 def ours_in_process(n=100000):
     data = serialized_joint_states(1000)
     tmp = tempfile.mkdtemp()
@@ -210,6 +225,8 @@ def replay_run(tmp):
 
 def main():
     import domain_coordinator
+    print(f'load average before: {os.getloadavg()[0]:.2f} (2-core machines are shared: figures vary with it)',
+          flush=True)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     with domain_coordinator.domain_id() as domain:
         os.environ['ROS_DOMAIN_ID'] = str(domain)
@@ -217,9 +234,13 @@ def main():
         try:
             base = baseline_mcap_ros2()
             ours = ours_in_process()
-            row(figure='bag writer, in-process (raw CDR, mcap chunks)', value=round(ours), unit='msgs/s',
+            lib = mcap_lib_in_process()
+            row(figure='bag writer, in-process (raw CDR, 1 MiB chunks)', value=round(ours), unit='msgs/s',
                 baseline=round(base), baseline_name='mcap_ros2 Writer encoding JointState', ratio=round(ours / base, 2),
                 target=None, met=None)
+            row(figure='bag writer, in-process, vs the mcap library Writer on the same bytes', value=round(ours),
+                unit='msgs/s', baseline=round(lib), baseline_name='mcap.writer.Writer (raw CDR)',
+                ratio=round(ours / lib, 2))
             for label, count, rate in (('5 kHz', 25000, 5000), ('25 kHz', 75000, 25000), ('max rate', 100000, 0)):
                 r = record_run(tmp, label.replace(' ', ''), count, rate)
                 lost = r['published'] - r['unique']
@@ -242,6 +263,7 @@ def main():
             row(figure='replay timing error max', value=round(mx, 3), unit='ms')
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
+            print(f'load average after: {os.getloadavg()[0]:.2f}', flush=True)
 
 
 if __name__ == '__main__':
