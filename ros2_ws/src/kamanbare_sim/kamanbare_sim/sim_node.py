@@ -10,7 +10,9 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
   (wall clock) and at once after a lockstep timeout or a rejected command; ``robot_description``
   once, transient local.
 
-Lockstep: tick k has sim time t_k. The sim publishes the sensors stamped t_k, then advances to
+Lockstep: tick k has sim time t_k. Until the first valid command arrives the sim holds t = 0
+(``wait_for_first_command``), offering that frame again every 0.5 s, so start-up order and
+discovery time do not change the run. The sim publishes the sensors stamped t_k, then advances to
 t_k+1 only when a valid command with ``header.stamp >= t_k`` has arrived. If none arrives within
 ``lockstep_timeout`` seconds (wall clock) it advances anyway with every duty at 0 (a motor board
 whose host went quiet stops its motors), counts the timeout and reports it (log + /diagnostics
@@ -102,6 +104,8 @@ class SimNode(Node):
         gf = P('ground_friction', 0.8, 'lateral friction of ground and slope', (0.0, 3.0))
         bf = P('bark_friction', 1.0, 'lateral friction of bark (wall, trunk)', (0.0, 3.0))
         self.lockstep = P('lockstep', True, 'advance a tick only when its motor command has arrived')
+        self.wait_first = P('wait_for_first_command', True,
+                            'lockstep: hold t=0 (no timeout) until the first valid motor_commands arrives')
         self.timeout = P('lockstep_timeout', 1.0, 'wall seconds to wait for a tick command', (0.001, 3600.0),
                          dynamic=True)
         self.rtf = P('real_time_factor', 1.0, '0 = as fast as possible, 1 = wall clock pace', (0.0, 1000.0),
@@ -161,6 +165,8 @@ class SimNode(Node):
         self.create_subscription(JointState, 'motor_commands', self._on_command, reliable)
 
         self.pending = None          # duties answering the current tick
+        self.first_seen = False      # a valid command has arrived (the controller is up)
+        self.last_republish = 0.0
         self.latest = np.zeros(len(CHANNELS))
         self.accepted = self.rejected = self.stale = self.timeouts = 0
         self.last_reject = ''
@@ -214,6 +220,7 @@ class SimNode(Node):
             self._publish_diagnostics(urgent=True)
             return
         self.accepted += 1
+        self.first_seen = True
         self.latest = duty
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp_ns >= self._now_ns():
@@ -229,7 +236,9 @@ class SimNode(Node):
         """How long the executor may block before ``poll`` has something to decide."""
         now = time.monotonic()
         waits = [self.diag_period]
-        if self.lockstep and self.pending is None:
+        if self.lockstep and self.pending is None and self._holding_start():
+            waits.append(self.last_republish + 0.5 - now)
+        elif self.lockstep and self.pending is None:
             waits.append(self.tick_wall + self.timeout - now)
         elif self.rtf > 0:
             waits.append(self.next_due - now)
@@ -247,6 +256,9 @@ class SimNode(Node):
             return True
         return False
 
+    def _holding_start(self) -> bool:
+        return self.wait_first and not self.first_seen
+
     def poll(self):
         now = time.monotonic()
         if self.rtf > 0 and now < self.next_due:
@@ -254,6 +266,14 @@ class SimNode(Node):
         if self.lockstep:
             if self.pending is not None:
                 duty = self.pending
+            elif self._holding_start():
+                # no controller yet: hold t=0 and offer its frame again for late joiners (same messages)
+                if now - self.last_republish >= 0.5:
+                    self.last_republish = now
+                    for pub, msg in ((self.pub_clock, self.m_clock), (self.pub_sw, self.m_sw),
+                                     (self.pub_pots, self.m_pots), (self.pub_imu, self.m_imu)):
+                        pub.publish(msg)
+                return False
             elif now - self.tick_wall >= self.timeout:
                 self.timeouts += 1
                 self.events_since_diag = True
@@ -398,7 +418,9 @@ class SimNode(Node):
         lock = DiagnosticStatus(name=f'{name}: lockstep', hardware_id=hw,
                                 level=WARN if timed_out else OK,
                                 message=(f'lockstep timeout: no motor_commands within {self.timeout:g} s '
-                                         f'({self.timeouts} timeouts)') if timed_out else 'running',
+                                         f'({self.timeouts} timeouts)') if timed_out
+                                else 'waiting for the first motor_commands' if self.lockstep and self._holding_start()
+                                else 'running',
                                 values=kv(sim_time=f'{self.core.t:.3f}', ticks=self.core.ticks, timeouts=self.timeouts,
                                           lockstep=self.lockstep, real_time_factor=f'{self.measured_rtf:.2f}'))
         rej = self.rejected > getattr(self, '_reported_rejected', 0)

@@ -120,7 +120,15 @@ def test_bad_pwm_is_rejected_and_reported_and_claw_trips_its_switch(launch, ros)
     sim = launch(sim_cmd('lockstep_timeout:=0.3', 'diagnostics_period:=0.5', 'use_sim_time:=true'), name='sim')
     p = Probe(ros)
     ros.spin_until(lambda: p.pots is not None and p.switches is not None, 30.0, 'first sensor readings')
+    # no controller yet: t = 0 is held (no timeout although lockstep_timeout is 0.3 s), its frame offered again
+    frames = []
+    ros.node.create_subscription(JointState, f'{NS}/hardware/potentiometers', frames.append, 10)
+    ros.spin_for(1.6)
+    assert p.clock == 0.0 and len(frames) >= 2, (p.clock, len(frames))
+    assert all(f.header.stamp.sec == 0 and f.header.stamp.nanosec == 0 for f in frames)
+    assert not p.diag('lockstep', WARN)
     p.drive(3)
+    assert p.clock > 0.0
     good = list(CHANNELS)
     bad = {
         'outside [-1, 1]': (good, [1.5] + [0.0] * 15),
