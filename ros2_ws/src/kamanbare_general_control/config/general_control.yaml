@@ -15,7 +15,7 @@
     integration_method: rk4
     integration_step: 0.001
     hip_gain: 1.0
-    duty_factor: 0.75
+    duty_factor: 0.85
     j2_stance: 0.0
     j2_lift: 0.35
     j3_stance: 0.0

@@ -76,7 +76,7 @@ class GeneralController:
         self.loco = loco or LocomotionParams()
         self.p = params or ControllerParams()
         self.p.validate()
-        self.foot = foot or FootPathParams(duty_factor=self.mapping.duty_factor)
+        self.foot = foot or FootPathParams()
         self.geometry = geometry or LegGeometry()
         self.claws = ClawCoordinator(claws)
         self.tracker = FootTracker(self.foot, self.geometry)

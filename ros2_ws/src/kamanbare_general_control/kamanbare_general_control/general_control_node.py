@@ -56,7 +56,9 @@ FLOAT_PARAMS = {
     'integration_step': (0.001, 'largest CPG integration step [s]; each control tick is split into '
                          'steps no longer than this', (1e-4, 0.02)),
     'hip_gain': (1.0, 'hip reference J*1 = hip_gain * H [rad per unit H]', (-5.0, 5.0)),
-    'duty_factor': (0.75, 'fraction of a cycle each foot is on the surface', (0.5, 0.95)),
+    'duty_factor': (0.85, 'paper mapping: fraction of a cycle each foot is commanded on the surface',
+                    (0.5, 0.95)),
+    'foot_duty_factor': (0.75, 'foot mapping: fraction of a cycle in stance', (0.5, 0.95)),
     'j2_stance': (0.0, 'joint 2 reference in stance [rad]', (-1.5, 1.5)),
     'j2_lift': (0.35, 'joint 2 lift added at mid-swing [rad]', (-1.5, 1.5)),
     'j3_stance': (0.0, 'joint 3 reference in stance [rad]', (-1.5, 1.5)),
@@ -233,7 +235,7 @@ class GeneralControl(Node):
 
     def _foot_from(self, changes) -> FootPathParams:
         v = lambda n: float(self._value(changes, n))  # noqa: E731
-        return FootPathParams(stride=v('stride'), lift=v('foot_lift'), duty_factor=v('duty_factor'))
+        return FootPathParams(stride=v('stride'), lift=v('foot_lift'), duty_factor=v('foot_duty_factor'))
 
     def _claws_from(self, changes) -> ClawParams:
         return ClawParams(min_grips=int(self._value(changes, 'min_grips')),

@@ -14,8 +14,10 @@ centred on the fastest forward hip motion (theta = 3 pi / 2); in it the lift pro
     Jk3 = j3_stance + j3_lift * s        (knee flexes to clear the surface)
     clawk = claw_open if s > 0 else 0    (claw opens for the swing, closed in stance)
 
-With the default duty factor 0.75 each foot is on the surface three quarters of a cycle, so in the
-quarter-period walk three feet are down at every instant.
+The default duty factor is 0.85: the body rocks as a leg lifts, so the feet the sim sees touching
+the ground are down a little less than commanded; at 0.85 the measured duty factor on flat ground
+is 0.83-0.87 per leg (at 0.75 commanded it was 0.59-0.75), above the 0.75 that keeps three feet
+down in the quarter-period walk.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from .robot_names import CHANNELS
 @dataclass
 class LegMappingParams:
     hip_gain: float = 1.0      # rad per unit of H
-    duty_factor: float = 0.75  # fraction of a cycle each foot is on the surface
+    duty_factor: float = 0.85  # fraction of a cycle each foot is commanded on the surface
     j2_stance: float = 0.0     # rad
     j2_lift: float = 0.35      # rad added at mid-swing
     j3_stance: float = 0.0     # rad
