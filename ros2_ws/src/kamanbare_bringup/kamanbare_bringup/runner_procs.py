@@ -236,7 +236,7 @@ class Supervisor:
             c.exits.append({'pid': c.proc.pid, 'code': code})
             self._bank_cpu(c)
             self.event(c, 'exited', code=code, how=describe_exit(code))
-            tail = ' | '.join(list(c.tail)[-3:])
+            tail = ' | '.join(line[:160] for line in list(c.tail)[-3:] if line.strip())
             if c.policy is not None and c.policy.should_restart(code, c.restarts):
                 c.restart_at = now + c.policy.delay
                 self.say(f'{c.name} ended unexpectedly ({describe_exit(code)}); restarting in '
