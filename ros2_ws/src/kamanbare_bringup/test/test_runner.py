@@ -152,3 +152,25 @@ def test_bad_arguments_fail_fast(launch, tmp_path):
     listed = p.output()
     assert 'walk:' in listed and 'trunk (default):' in listed
     assert not pathlib.Path(tmp_path / 'x' / 'bag').exists()
+
+
+def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
+    """Ctrl-C sends SIGINT to the terminal's foreground process group: the runner's. The nodes are in
+    their own sessions, so only the runner gets it and stops them in order."""
+    out = tmp_path / 'idle'
+    runner = launch(runner_cmd('--scenario', 'idle', '--no-record', '--set', 'comm_port=0', '--out', str(out)),
+                    name='runner-idle', env=child_env(), start_new_session=True)
+    started = wait_output(runner, r'^\[run\] started (.*)$', 60)
+    pids = [int(p) for p in re.findall(r'\((\d+)\)', started.group(1))]
+    assert len(pids) == 6                                     # no recorder with --no-record
+    assert all(os.getpgid(p) != os.getpgid(runner.pid) for p in pids)
+    wait_output(runner, r'^\[run\] every node is ready', 120)
+    t0 = time.monotonic()
+    os.killpg(runner.pid, signal.SIGINT)
+    code = runner.proc.wait(STOP_DEADLINE_S + 30)
+    assert code == 0, runner.output()[-3000:]
+    assert time.monotonic() - t0 < STOP_DEADLINE_S + 10
+    assert all(gone(p) for p in pids)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['ended_by'] == 'SIGINT received' and summary['mission_ok'] is None
+    assert not (out / 'bag').exists()
