@@ -131,6 +131,9 @@ def main(argv=None) -> int:
         result['missing_support']['closed_loop' if feedback else 'open_loop'] = {
             'runs': rows, 'never_fell': sum(not x['fell'] for x in rows), 'reached_end': sum(
                 not x['fell'] and not x['stopped'] for x in rows), 'mean_climb_m': round(float(np.mean(climbed)), 4)}
+    r = offline.run('wall', duration=args.duration, feedback=False)
+    result['intact_bark_open_loop'] = {'climbed_m': round(r.climbed(), 4), 'fell': r.fell}
+    print('open loop on intact bark', result['intact_bark_open_loop'], flush=True)
     (args.out / 'climbing.json').write_text(json.dumps(result, indent=2))
     print(f'wrote {args.out}/climbing.json and gait-*.png')
     return 0
