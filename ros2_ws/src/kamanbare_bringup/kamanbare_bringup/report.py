@@ -15,6 +15,8 @@ Plots (each only when its topics are in the bag):
 * ``height.png``: the body's height above its start from ``ground_truth/odom``, the distance along
   the start heading, and Mission Control's own height estimate (``mission/status``).
 
+The CPG outputs are also written as numbers, ``cpg_output.csv`` (t, H1..H4).
+
 Usage: ``python -m kamanbare_bringup.report BAG [--out DIR]`` (the runner's ``--report-only BAG``).
 """
 
@@ -384,6 +386,11 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
             previous = {}
     summary = {**previous, 'bag': os.path.abspath(str(bag_dir)), **(extra or {}), **summarize(d)}
     summary['plots'] = plot_all(d, out)
+    if d.cpg:                                   # the CPG outputs as numbers too (t from the first robot message)
+        with open(out / 'cpg_output.csv', 'w') as fh:
+            fh.write('t,H1,H2,H3,H4\n')
+            for t, h in d.cpg:
+                fh.write(f'{t - d.t0:.4f},' + ','.join(f'{x:.6f}' for x in h[:4]) + '\n')
     with open(out / 'summary.json', 'w') as fh:
         json.dump(_finite(summary), fh, indent=1, allow_nan=False)
     try:

@@ -116,6 +116,8 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10000, name
     for name in pids:
         assert (out / 'logs' / f'{name}.log').stat().st_size > 0, name
+    csv = (out / 'cpg_output.csv').read_text().splitlines()
+    assert csv[0] == 't,H1,H2,H3,H4' and len(csv) - 1 == summary['topics'][f'{NS}/cpg/output']
 
     # the bag: complete and readable by rosbags, with every robot topic
     with Reader(str(out / 'bag')) as r:
