@@ -20,6 +20,7 @@ import pybullet as pb
 from kamanbare_actuators.boards import BoardParams, MotorBoards
 from kamanbare_general_control.climbing import ClawParams, FootPathParams
 from kamanbare_general_control.controller import ControllerParams, GeneralController
+from kamanbare_general_control.legs import LegMappingParams
 from kamanbare_general_control.network import PRESETS
 from kamanbare_sim import worlds
 from kamanbare_sim.claw import ClawParams as SimClawParams
@@ -34,8 +35,10 @@ SCENARIOS = {
     # 20 degrees: the body stands 0.13 m above its feet, which are 0.11 m fore and aft of its centre,
     # so without claws it tips over backwards on slopes steeper than about atan(0.11 / 0.13) = 40
     # degrees (at 30 degrees it already tips while stepping); the slope is not bark, claws cannot hold
+    # uphill the rear legs carry more of the weight: the walk's commanded duty factor 0.85 leaves the
+    # front feet too light to push (0.04 m in 20 s), 0.75 climbs the slope (0.27 m)
     'slope': (worlds.WorldParams(name='slope', slope_angle=20.0, ground_friction=1.2),
-              dict(leg_mapping='paper', surface='ground')),
+              dict(leg_mapping='paper', surface='ground', mapping_duty_factor=0.75)),
     'wall': (worlds.WorldParams(name='wall'), dict(leg_mapping='foot', surface='bark')),
     'trunk': (worlds.WorldParams(name='tree', tree_radius=0.25), dict(leg_mapping='foot', surface='bark')),
 }
@@ -76,11 +79,13 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
     ctl_kw = {**ctl_kw, 'feedback': feedback, **(controller or {})}
     foot_kw = {k: ctl_kw.pop(k) for k in list(ctl_kw) if k in FootPathParams.__dataclass_fields__}
     claw_kw = {k: ctl_kw.pop(k) for k in list(ctl_kw) if k in ClawParams.__dataclass_fields__}
+    map_kw = {k[len('mapping_'):]: ctl_kw.pop(k) for k in list(ctl_kw) if k.startswith('mapping_')}
     core = SimCore(str(URDF), SimParams(world=world, seed=seed, claw=SimClawParams(hold_force=hold_force),
                                         **(sim or {})))
     try:
         boards = MotorBoards(core.lower, core.upper, BoardParams())
-        ctl = GeneralController(PRESETS['paper-tuned'], params=ControllerParams(**ctl_kw), stand=True,
+        ctl = GeneralController(PRESETS['paper-tuned'], mapping=LegMappingParams(**map_kw),
+                                params=ControllerParams(**ctl_kw), stand=True,
                                 foot=FootPathParams(**foot_kw), claws=ClawParams(**claw_kw))
         dt = core.p.control_dt
         n = int(round(duration / dt))
