@@ -109,12 +109,15 @@ scenarios:
     duration: 300.0
     arguments: {world: tree}
     nodes:
-      sim: {start_height: 0.5, start_gripped: true}
+      # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
+      sim: {start_height: 0.5, start_gripped: true, claw_hold_force: 40.0}
+      # on bark: foot-path mapping and sensor-gated claws (README, Climbing)
+      general_control: {leg_mapping: foot, surface: bark}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'
       inspect_every_m: '{inspect_every}'
-      speed: 0.02
+      speed: 0.05
       timeout_per_m: 150.0    # sim seconds allowed per metre of climbing or descending
     values: {height: 0.3, inspect_every: 0.1}
 
@@ -123,12 +126,15 @@ scenarios:
     duration: 300.0
     arguments: {world: wall}
     nodes:
-      sim: {start_height: 0.5, start_gripped: true}
+      # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
+      sim: {start_height: 0.5, start_gripped: true, claw_hold_force: 40.0}
+      # on bark: foot-path mapping and sensor-gated claws (README, Climbing)
+      general_control: {leg_mapping: foot, surface: bark}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'
       inspect_every_m: '{inspect_every}'
-      speed: 0.02
+      speed: 0.05
       timeout_per_m: 150.0
     values: {height: 0.3, inspect_every: 0.1}
 
@@ -137,7 +143,8 @@ scenarios:
     duration: 60.0
     arguments: {world: slope}
     nodes:
-      sim: {slope_angle: 20.0}
+      sim: {slope_angle: 20.0, ground_friction: 1.2}
+      general_control: {duty_factor: 0.75}
       mission_control: {surface_pitch_rad: 0.349}
       environmental_inspection: {surface_pitch_rad: 0.349}
     mission:
