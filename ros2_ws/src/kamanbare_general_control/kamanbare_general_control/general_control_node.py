@@ -340,9 +340,11 @@ class GeneralControl(Node):
         report = ctl.claws.report
         if report:
             support.level, support.message = DiagnosticStatus.ERROR, report
-        elif ctl.held:
-            support.level, support.message = DiagnosticStatus.WARN, 'gait waiting for a claw: ' + ' '.join(
-                s.name for s in ctl.claws.state)
+        elif any(ctl.claws.tries):
+            # searching for a support point (a touchdown found nothing): WARN; waiting the usual
+            # fraction of a second for a claw to grip at touchdown is normal climbing, not a warning
+            legs = ', '.join(f'LEG{k + 1} try {n}' for k, n in enumerate(ctl.claws.tries) if n)
+            support.level, support.message = DiagnosticStatus.WARN, f'searching for a support point: {legs}'
         else:
             support.level, support.message = DiagnosticStatus.OK, 'supported'
         support.values = [KeyValue(key='claw_states', value=' '.join(s.name for s in ctl.claws.state)),
