@@ -5,7 +5,7 @@
   real-time factor (sim seconds per wall second, from ground_truth/odom stamps).
 * the runner's full graph (all seven processes, recorder included) running the walk scenario;
   figure: its real-time factor over the mission, from summary.json (mission sim time over the
-  wall time between "every node is ready" and the stop). Ratio full / core (1.0 = the four extra
+  mission's wall time). Ratio full / core (1.0 = the four extra
   processes cost nothing).
 * start-up: wall seconds from the runner's start to every node ready; stop: SIGTERM to every
   process gone (from the runner's own "stopped in" line); the report from the bag: wall seconds.
@@ -120,7 +120,7 @@ def full_graph(tmp) -> dict:
     m = re.search(r'all processes stopped in ([\d.]+) s', text)
     summary = json.loads((out / 'summary.json').read_text())
     return {'ready_s': summary['wall_time_s'] if ready is None else ready - t0,
-            'rtf': summary['mission_sim_time_s'] / (stopping - ready),
+            'rtf': summary.get('real_time_factor') or summary['mission_sim_time_s'] / (stopping - ready),
             'stop_s': float(m.group(1)) if m else None,
             'report_s': time.monotonic() - stopped if stopped else None}
 
@@ -131,6 +131,8 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         core = core_graph_rtf(tmp)
         full = full_graph(tmp)
+    load = os.getloadavg()[0]
+    print(f'load average at the end: {load:.1f} on {os.cpu_count()} cores (other work skews the figures)')
     row(figure='full graph (7 processes, recording) real-time factor, walk, lockstep', value=round(full['rtf'], 3),
         unit='sim s / wall s', baseline=round(core, 3), baseline_name='sim + actuators + general_control alone',
         ratio=round(full['rtf'] / core, 3), target='>= 0.5 of the core graph', met=full['rtf'] / core >= 0.5)

@@ -46,6 +46,9 @@ def parse_args(argv=None):
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='override a graph argument (world, comm_port, ...) or a scenario value (height, ...)')
     ap.add_argument('--no-record', action='store_true', help='no bag (and so no report)')
+    ap.add_argument('--record-exclude', metavar='REGEX',
+                    help='topics the recorder leaves out (e.g. "hardware/|imu|motor_commands|cpg/state|/clock" '
+                         'for a lighter bag that still makes every plot)')
     ap.add_argument('--graph', type=pathlib.Path, help='graph file (default: the installed config/graph.yaml)')
     ap.add_argument('--ready-timeout', type=float, default=90.0, help='wall seconds for every node to be ready')
     ap.add_argument('--report-only', metavar='BAG', help='only write summary.json and the plots of an existing bag '
@@ -288,6 +291,8 @@ def run(args) -> int:
     duration = plan.duration if args.duration is None else args.duration
     children = []
     for spec in plan.nodes:
+        if spec.role == 'recorder' and args.record_exclude:
+            spec.arguments += ['--exclude', args.record_exclude]
         exe = gr.executable_path(spec.package, spec.executable)
         children.append(Child(spec.name, spec.command(exe), role=spec.role, policy=spec.restart,
                               required=spec.required, ready_log=spec.ready.get('log')))
@@ -321,7 +326,7 @@ def run(args) -> int:
     driver = None
     t_wall0 = time.monotonic()
     outcome = {'ready': False, 'ended_by': None}
-    t_mission = None
+    t_mission = wall_mission = wall_end = None
     try:
         sup.start_all()
         # ---- readiness -------------------------------------------------------------------
@@ -352,6 +357,7 @@ def run(args) -> int:
                     f'(other shells: export ROS_DOMAIN_ID={domain} to see the topics)')
             driver = MissionDriver(plan.mission, mon.send, log=lambda m: say(f'[run] mission {m}'))
             t_mission = mon.sim_time
+            wall_mission = time.monotonic()
             last_print, last_sim, last_sim_wall = 0.0, mon.sim_time, time.monotonic()
             done_at = None
             tty = sys.stdout.isatty()
@@ -386,6 +392,7 @@ def run(args) -> int:
             outcome['ended_by'] = f'{stop["why"]} received'
         elif sup.failed:
             outcome['ended_by'] = sup.failed
+        wall_end = time.monotonic()
         say(f'[run] stopping ({outcome["ended_by"]})')
         if driver is not None:
             say(mon.progress(driver, t_mission))
@@ -407,11 +414,15 @@ def run(args) -> int:
         'ready_after_s': {n: round(t - t_wall0, 2) for n, t in mon.ready.items()},
         'wall_time_s': round(time.monotonic() - t_wall0, 2),
         'mission_sim_time_s': None if t_mission is None or sim_end is None else round(sim_end - t_mission, 3),
+        'mission_wall_time_s': None if wall_mission is None or wall_end is None else round(wall_end - wall_mission, 2),
         'mission_steps': driver.results if driver else [],
         'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
         'processes': {'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
                       'restarts': {c.name: c.restarts for c in children if c.restarts}},
     }
+    if summary_extra['mission_sim_time_s'] and summary_extra['mission_wall_time_s']:
+        summary_extra['real_time_factor'] = round(summary_extra['mission_sim_time_s']
+                                                  / summary_extra['mission_wall_time_s'], 3)
     code = 0 if outcome['ready'] and sup.failed is None and summary_extra['mission_ok'] is not False else 1
     if stop['count'] > 1:
         say('[run] second signal: no report')
