@@ -1,5 +1,10 @@
-"""Test stand-in for the sim's time master: /clock in fixed steps paced to the wall clock, and a
-scripted cmd_vel (published 1 ms after a clock tick, so its order against the clock is unambiguous).
+"""Test stand-in for the sim's time master: /clock in fixed steps paced to the wall clock, and one
+cmd_vel 0.3 s before the first tick.
+
+A cmd_vel *between* ticks would make the run depend on the order in which the node's executor
+takes a pending /clock update and a pending cmd_vel when it was descheduled (subscription order,
+not arrival order): on a loaded machine two runs of the same node then differ by a tick in when
+the command applies. Before the first tick its place is unambiguous.
 
     python clock_driver.py --ticks N --step 0.005 --wait-subs 2
 """
@@ -15,7 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 T0 = 100.0
-SCRIPT = {60: (0.08, 0.0), 160: (0.08, 0.3), 260: (0.0, 0.0)}  # tick -> (linear.x, angular.z)
+CMD = (0.08, 0.3)  # linear.x, angular.z
 
 
 def main():
@@ -35,7 +40,11 @@ def main():
     while (clock.get_subscription_count() < a.wait_subs or cmd.get_subscription_count() < a.wait_subs) \
             and time.monotonic() < deadline and not stop:
         time.sleep(0.02)
-    time.sleep(0.5)
+    time.sleep(0.2)
+    tw = Twist()
+    tw.linear.x, tw.angular.z = CMD
+    cmd.publish(tw)
+    time.sleep(0.3)
     print('START', flush=True)
     t_wall = time.perf_counter()
     for k in range(a.ticks):
@@ -48,11 +57,6 @@ def main():
         ns = int(round((T0 + k * a.step) * 1e9))
         msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
         clock.publish(msg)
-        if k in SCRIPT:
-            time.sleep(0.001)
-            tw = Twist()
-            tw.linear.x, tw.angular.z = SCRIPT[k]
-            cmd.publish(tw)
     print('DONE', flush=True)
     while not stop:
         time.sleep(0.05)
