@@ -365,6 +365,8 @@ def run(args) -> int:
                 mon.spin_once(0.05)
                 sup.poll()
                 now = mon.sim_time if mon.sim_time is not None else 0.0
+                if t_mission is None:
+                    t_mission = mon.sim_time           # the first sampled odometry after ready
                 statuses, mon.new_statuses = mon.new_statuses, []
                 driver.update(now, statuses, mon.replies)
                 for f in mon.new_faults:
