@@ -43,6 +43,18 @@ from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
 CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
+_ORDER_CACHE: dict = {}
+
+
+def channel_order(names):
+    """Indices that put a 16-channel message's values in CHANNELS order (cached per name list), or
+    None when the names are not exactly the 16 channels."""
+    key = tuple(names)
+    if key not in _ORDER_CACHE:
+        if sorted(key) != sorted(CHANNELS):
+            return None
+        _ORDER_CACHE[key] = np.array([key.index(c) for c in CHANNELS])
+    return _ORDER_CACHE[key]
 
 # name: (default, description, (min, max) or None)
 FLOAT_PARAMS = {
@@ -245,19 +257,16 @@ class GeneralControl(Node):
 
     # -- sensors --------------------------------------------------------------------------------
     def _on_switches(self, msg: JointState):
-        for name, value in zip(msg.name, msg.position):
-            i = CHANNEL_INDEX.get(name)
-            if i is not None:
-                self._switches[i] = value
+        idx = channel_order(msg.name)
+        if idx is not None and len(msg.position) == len(CHANNELS):
+            self._switches = np.asarray(msg.position, float)[idx]
 
     def _on_joint_states(self, msg: JointState):
-        pos = np.full(16, np.nan)
-        vel = np.zeros(16)
-        for j, name in enumerate(msg.name):
-            i = CHANNEL_INDEX.get(name)
-            if i is not None:
-                pos[i] = msg.position[j] if j < len(msg.position) else np.nan
-                vel[i] = msg.velocity[j] if j < len(msg.velocity) else 0.0
+        idx = channel_order(msg.name)
+        if idx is None or len(msg.position) != len(CHANNELS):
+            return
+        pos = np.asarray(msg.position, float)[idx]
+        vel = np.asarray(msg.velocity, float)[idx] if len(msg.velocity) == len(CHANNELS) else np.zeros(16)
         if np.all(np.isfinite(pos)):
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             self.ctl.observe(t, pos, vel, self._switches)
