@@ -91,7 +91,9 @@ arguments:
 # Scenarios: arguments, per-node parameter overrides and the mission, as data. Mission steps are
 # Mission Control commands (kamanbare_mission PROTOCOL.md) sent on mission/command; 'until' waits
 # for Mission Control's state (and optionally for more inspection samples) within 'timeout' sim
-# seconds; 'always: true' steps run even after a failed step (the safe ending).
+# seconds; 'target_tolerance' also needs the height estimate that close to args.height (else the
+# step is sent again, 'retries' times); 'always: true' steps run even after a failed step (the
+# safe ending).
 scenarios:
   walk:
     description: walk forward on flat ground (gait odometry counts the distance as 'height'), sample, stop
@@ -99,7 +101,7 @@ scenarios:
     arguments: {world: flat}
     mission:
       - {command: set_gait, args: {gait: walk, speed: 0.1}}
-      - {command: climb_to, args: {height: '{distance}'}, until: holding, timeout: 30.0}
+      - {command: climb_to, args: {height: '{distance}'}, until: holding, timeout: 30.0, target_tolerance: 0.05}
       - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
       - {command: stop, until: idle, timeout: 5.0, always: true}
     values: {distance: 1.0}
@@ -149,7 +151,8 @@ scenarios:
       environmental_inspection: {surface_pitch_rad: 0.349}
     mission:
       - {command: set_gait, args: {gait: walk, speed: 0.05}}
-      - {command: climb_to, args: {height: '{height}'}, until: holding, timeout: 50.0}
+      - {command: climb_to, args: {height: '{height}'}, until: holding, timeout: 50.0, target_tolerance: 0.05,
+         retries: 2}
       - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
       - {command: stop, until: idle, timeout: 5.0, always: true}
     values: {height: 0.15}

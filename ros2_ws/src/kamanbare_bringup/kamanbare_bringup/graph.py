@@ -41,7 +41,7 @@ ROLES = ('node', 'recorder')
 READY_KINDS = ('topic', 'diagnostic', 'log')
 NODE_KEYS = {'name', 'package', 'executable', 'arguments', 'params_files', 'parameters', 'use_sim_time', 'role',
              'when', 'restart', 'max_restarts', 'restart_delay', 'required', 'ready'}
-STEP_KEYS = {'command', 'args', 'until', 'inspections', 'timeout', 'always'}
+STEP_KEYS = {'command', 'args', 'until', 'inspections', 'timeout', 'always', 'target_tolerance', 'retries'}
 _PLACEHOLDER = re.compile(r'\{([A-Za-z_][A-Za-z0-9_]*)\}')
 
 
@@ -108,8 +108,10 @@ class Step:
     args: dict = field(default_factory=dict)
     until: tuple = ()            # Mission Control states that end the step
     inspections: int = 0         # and at least this many more inspection samples
-    timeout: float = 30.0        # sim seconds
+    timeout: float = 30.0        # sim seconds (per try)
     always: bool = False
+    target_tolerance: float | None = None   # |estimated height - args.height| allowed at the end
+    retries: int = 0             # sends again when Mission Control stops short of the target
 
 
 @dataclass
@@ -308,9 +310,12 @@ def _truthy(v) -> bool:
 
 
 def climb_inspect_descend(target_m: float, inspect_every_m: float, speed: float = 0.02,
-                          timeout_per_m: float = 150.0, gait: str = 'walk') -> list:
+                          timeout_per_m: float = 150.0, gait: str = 'walk', tolerance: float = 0.05,
+                          retries: int = 3) -> list:
     """Climb to ``target_m`` in stages of ``inspect_every_m``, inspecting at each stage, then descend to
-    the ground and stop. Heights are Mission Control's estimate (gait odometry), from 0 at the start."""
+    the ground and stop. Heights are Mission Control's estimate (gait odometry), from 0 at the start;
+    a climb or descent that Mission Control holds more than ``tolerance`` short is sent again up to
+    ``retries`` times."""
     target_m, every = float(target_m), float(inspect_every_m)
     if not target_m > 0:
         raise GraphError(f'climb_inspect_descend: target_m must be > 0, got {target_m}')
@@ -325,10 +330,12 @@ def climb_inspect_descend(target_m: float, inspect_every_m: float, speed: float 
     steps = [Step('set_gait', {'gait': gait, 'speed': float(speed)}, timeout=5.0)]
     prev = 0.0
     for h in stages:
-        steps.append(Step('climb_to', {'height': h}, ('holding',), timeout=10.0 + (h - prev) * timeout_per_m))
+        steps.append(Step('climb_to', {'height': h}, ('holding',), timeout=10.0 + (h - prev) * timeout_per_m,
+                          target_tolerance=tolerance, retries=retries))
         steps.append(Step('inspect', {}, ('holding',), inspections=1, timeout=15.0))
         prev = h
-    steps.append(Step('descend', {'height': 0.0}, ('idle',), timeout=10.0 + target_m * timeout_per_m, always=True))
+    steps.append(Step('descend', {'height': 0.0}, ('idle',), timeout=10.0 + target_m * timeout_per_m, always=True,
+                      target_tolerance=tolerance, retries=retries))
     steps.append(Step('stop', {}, ('idle',), timeout=5.0, always=True))
     return steps
 
@@ -350,7 +357,10 @@ def _mission(mission, env: dict) -> list:
         steps.append(Step(command=st['command'], args=dict(st.get('args') or {}),
                           until=(until,) if isinstance(until, str) else tuple(until),
                           inspections=int(st.get('inspections', 0)), timeout=float(st.get('timeout', 30.0)),
-                          always=bool(st.get('always', False))))
+                          always=bool(st.get('always', False)),
+                          target_tolerance=(None if st.get('target_tolerance') is None
+                                            else float(st['target_tolerance'])),
+                          retries=int(st.get('retries', 0))))
     return steps
 
 

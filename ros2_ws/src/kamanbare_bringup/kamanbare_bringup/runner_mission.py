@@ -5,7 +5,10 @@ A step is a Mission Control command (kamanbare_mission PROTOCOL.md) sent as a re
 has ``until``, when ``mission/status`` then shows one of those states (with at least
 ``inspections`` more inspection samples) within ``timeout`` sim seconds. A refused command, a fault
 or a time-out fails the step; after a failure only the ``always`` steps (the safe ending: descend,
-stop) still run.
+stop) still run. A step with ``target_tolerance`` (climb_to, descend) also needs Mission Control's
+height estimate within that of its ``height``: Mission Control holds short of the target when
+General Control reports a problem (support point not found, obstacle), and then the step is sent
+again up to ``retries`` times before it fails.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import json
 
 
 class MissionDriver:
-    def __init__(self, steps: list, send, log=print):
+    def __init__(self, steps: list, send, log=print, retry_delay: float = 2.0):
         """``send(request_json: str)`` publishes on mission/command; ``log(str)`` reports progress."""
         self.steps = steps
         self.send = send
@@ -29,6 +32,9 @@ class MissionDriver:
         self._left = False
         self._pending: list = []
         self._reply_state = None
+        self._tries = 0
+        self._retry_at = 0.0
+        self.retry_delay = retry_delay
         self.status: dict | None = None
 
     @property
@@ -58,6 +64,7 @@ class MissionDriver:
             self.failed = True
         self.index += 1
         self.phase = 'send'
+        self._tries = 0
 
     def update(self, now: float, statuses: list, replies: dict):
         """Advance with the sim time, the Mission Control status dicts received since the last call (in
@@ -70,6 +77,8 @@ class MissionDriver:
         while not self.done:
             st = self.steps[self.index]
             if self.phase == 'send':
+                if now < self._retry_at:
+                    return                      # let General Control finish what made Mission Control hold
                 if self.failed and not st.always:
                     self.results.append({'step': self.index + 1, 'command': st.command, 'args': st.args,
                                          'ok': None, 'message': 'skipped after a failed step'})
@@ -121,8 +130,26 @@ class MissionDriver:
                             continue
                     more = int(s.get('inspections') or 0) - self._inspections0
                     if state in st.until and more >= st.inspections:
+                        height = float(s.get('height_m') or 0)
+                        target = st.args.get('height')
+                        if st.target_tolerance is not None and target is not None \
+                                and abs(height - float(target)) > st.target_tolerance:
+                            # Mission Control stopped short (a General Control report holds it)
+                            why = f'{state} at {height:.3f} m, target {float(target):g} m: {s.get("reason", "")}'
+                            if self._tries < st.retries:
+                                self._tries += 1
+                                self.log(f'{self.describe()}: {why}; retrying ({self._tries}/{st.retries}) in '
+                                         f'{self.retry_delay:g} s')
+                                self.phase = 'send'
+                                self._retry_at = now + self.retry_delay
+                                ended = True
+                                break
+                            self._finish(False, now, why)
+                            ended = True
+                            break
                         self._finish(True, now, f'{state}' + (f', {more} inspection(s)' if st.inspections else '')
-                                     + f', height {float(s.get("height_m") or 0):.3f} m')
+                                     + f', height {height:.3f} m' + (f' after {self._tries} retries' if self._tries
+                                                                      else ''))
                         ended = True
                         break
                 self._pending = []

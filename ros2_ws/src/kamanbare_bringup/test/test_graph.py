@@ -88,6 +88,7 @@ def test_climb_inspect_descend_stages():
     assert steps[0].args == {'gait': 'walk', 'speed': 0.03}
     assert steps[-2].always and steps[-1].always and not steps[1].always
     assert steps[1].timeout == pytest.approx(20.0)
+    assert steps[1].target_tolerance == 0.05 and steps[1].retries == 3 and steps[2].target_tolerance is None
     with pytest.raises(gr.GraphError):
         gr.climb_inspect_descend(0.0, 0.1)
 

@@ -255,3 +255,34 @@ def test_cpu_accounting_of_a_busy_child(tmp_path):
     sup.start_all()
     wait_for(lambda: busy.gave_up, what='the busy child to end', sup=sup)
     assert 0.8 <= sup.cpu_report()["busy"] <= 6.0, sup.cpu_report()  # sampled each second: a lower bound
+
+
+def test_mission_driver_retries_a_climb_that_mission_control_held_short():
+    sent = []
+    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0, target_tolerance=0.05, retries=1)
+    d = MissionDriver([st], sent.append, log=lambda m: None, retry_delay=2.0)
+    replies = {}
+    d.update(0.0, [status('holding', 0.0, height=0.1)], replies)
+    replies.update(reply(sent[-1], 'climbing'))
+    short = dict(status('holding', 3.0, height=0.21), reason='general_control: support: searching')
+    d.update(3.0, [status('climbing', 1.0), short], replies)
+    assert not d.done and len(sent) == 1                      # held short: a retry after the delay
+    d.update(4.0, [], replies)
+    assert len(sent) == 1
+    d.update(5.1, [], replies)
+    assert len(sent) == 2 and json.loads(sent[-1])['command'] == 'climb_to'
+    replies.update(reply(sent[-1], 'climbing'))
+    d.update(6.0, [status('climbing', 5.5), status('holding', 9.0, height=0.29)], replies)
+    assert d.done and not d.failed and 'after 1 retries' in d.results[0]['message']
+
+
+def test_mission_driver_fails_a_climb_held_short_after_its_retries():
+    sent = []
+    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0, target_tolerance=0.05, retries=0)
+    d = MissionDriver([st], sent.append, log=lambda m: None)
+    replies = {}
+    d.update(0.0, [], replies)
+    replies.update(reply(sent[-1], 'climbing'))
+    d.update(3.0, [status('climbing', 1.0), dict(status('holding', 3.0, height=0.2), reason='obstacle')], replies)
+    assert d.done and d.failed
+    assert d.results[0]['message'] == 'holding at 0.200 m, target 0.3 m: obstacle'
