@@ -187,7 +187,7 @@ print('DONE', len(got), flush=True)
 '''
 
 
-def replay_run(tmp):
+def replay_run(tmp, extra=()):
     bag = os.path.join(tmp, 'replay')
     data = serialized_joint_states(3000)
     w = bf.BagWriter(bag)
@@ -208,7 +208,7 @@ def replay_run(tmp):
                            stderr=subprocess.STDOUT, env=env())
     try:
         wait_output(slog, 'READY', 60)
-        play = subprocess.Popen(BAG + ['play', bag, '--wait-for-subscribers', '30', '--delay', '0.5'],
+        play = subprocess.Popen(BAG + ['play', bag, '--wait-for-subscribers', '30', '--delay', '0.5', *extra],
                                 stdout=open(plog, 'w'), stderr=subprocess.STDOUT, env=env())
         play.wait(120)
         wait_output(slog, 'DONE', 30)
