@@ -638,7 +638,8 @@ def scan_mcap(path: str, strict: bool = True) -> FileScan:
         if len(buf) > 16 and buf[-8:] == MAGIC and t.pos < len(buf):  # complete file, bad record inside
             fs.error = BagError(f'corrupt: {t.why}', path, t.pos)
         else:
-            fs.error = BagError(f'truncated: {t.why}; run: kamanbare-bag reindex <bag dir>', path, t.pos)
+            fs.error = BagError(f'truncated: {t.why}; run: kamanbare-bag reindex '
+                                f'{os.path.dirname(path) or "."}', path, t.pos)
     except _Corrupt as c:
         fs.error = BagError(f'corrupt: {c.why}', path, c.pos)
     if fs.error is not None and strict:
