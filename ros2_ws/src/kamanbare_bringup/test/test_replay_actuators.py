@@ -1,0 +1,100 @@
+"""Replaying a recorded run's sensor topics into Actuators Control reproduces its outputs.
+
+Run 1 (recorded): a sensor driver (stand-in for the sim: the URDF on the latched
+robot_description, one joint_references and one switches frame, then 300 potentiometer frames)
+drives ``actuators_control``; ``bag record`` records the inputs and its motor_commands and
+joint_states. Run 2: a fresh ``actuators_control`` gets only the bag's inputs from ``bag play``
+(the latched robot_description replayed transient local); its outputs, matched by stamp, equal
+the recorded ones.
+"""
+
+import pathlib
+import sys
+import time
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[3]))
+from conftest import executable  # noqa: E402
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+INPUTS = ['/robot_description', '/joint_references', '/hardware/switches', '/hardware/potentiometers']
+OUTPUTS = ['/motor_commands', '/joint_states']
+AC_ARGS = ['--ros-args', '-p', 'watchdog_timeout:=10.0']  # references are sent once, before the frames
+
+
+def wait_for(pred, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+
+
+def key(m):
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def fields(m):
+    return list(m.name), np.array(m.position), np.array(m.velocity), np.array(m.effort)
+
+
+def test_replay_into_actuators_control_reproduces_outputs(launch, ros, tmp_path):
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    bag = tmp_path / 'run'
+    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', *INPUTS, *OUTPUTS, '-o', str(bag)], name='rec')
+    wait_for(lambda: 'Recording to' in rec.output(), 30, 'the recorder')
+    ac1 = launch(executable('kamanbare_actuators', 'actuators_control') + AC_ARGS, name='ac1')
+    wait_for(lambda: all(f"Subscribed to topic '{t}'" in rec.output() for t in OUTPUTS), 40,
+             'the recorder to see actuators_control')
+    driver = launch([sys.executable, str(HERE / 'sensor_driver.py'), '--wait-subs', '2'], name='driver')
+    wait_for(lambda: 'DONE' in driver.output(), 60, 'the sensor driver')
+    time.sleep(0.5)
+    assert rec.stop() == 0
+    ac1.stop()
+    recorded = {t: {} for t in OUTPUTS}
+    pots = []
+    with Reader(str(bag)) as r:
+        for conn, _t, raw in r.messages():
+            if conn.topic in OUTPUTS:
+                m = TS.deserialize_cdr(raw, conn.msgtype)
+                recorded[conn.topic][key(m)] = fields(m)
+            elif conn.topic == '/hardware/potentiometers':
+                pots.append(key(TS.deserialize_cdr(raw, conn.msgtype)))
+    assert len(pots) == 300
+    assert len(recorded['/motor_commands']) >= 250, len(recorded['/motor_commands'])
+
+    got = {t: {} for t in OUTPUTS}
+    for topic in OUTPUTS:
+        ros.node.create_subscription(JointState, topic,
+                                     lambda m, topic=topic: got[topic].__setitem__(key(m), fields(m)),
+                                     QoSProfile(depth=1000))
+    replayed_pots = []
+    ros.node.create_subscription(JointState, '/hardware/potentiometers', lambda m: replayed_pots.append(key(m)),
+                                 QoSProfile(depth=1000))
+    ac2 = launch(executable('kamanbare_actuators', 'actuators_control') + AC_ARGS, name='ac2')
+    ros.spin_until(lambda: ros.node.count_publishers('/motor_commands') > 0, 40, 'actuators_control (replay)')
+    ros.spin_for(1.0)
+    player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(bag), '--topics', *INPUTS,
+                                                              '--wait-for-subscribers', '20'], name='play')
+    ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
+    ros.spin_for(0.5)
+    assert player.proc.returncode == 0
+    ac2.stop()
+    assert replayed_pots == pots
+
+    for topic in OUTPUTS:
+        rec_t, rep_t = recorded[topic], got[topic]
+        common = sorted(set(rec_t) & set(rep_t))
+        assert len(common) >= 0.9 * len(rec_t), (topic, len(common), len(rec_t), len(rep_t))
+        for s in common:
+            a, b = rec_t[s], rep_t[s]
+            assert a[0] == b[0]
+            for x, y in zip(a[1:], b[1:]):
+                np.testing.assert_allclose(x, y, rtol=0, atol=1e-9, err_msg=f'{topic} at stamp {s}')
