@@ -305,13 +305,23 @@ def plot_all(d: BagData, out: pathlib.Path) -> list:
 
     if d.cpg:
         t = np.array([r[0] for r in d.cpg]) - d.t0
-        h = np.array([r[1] for r in d.cpg])
-        fig, ax = plt.subplots(figsize=(10, 4))
-        for k in (0, 3, 1, 2):
-            ax.plot(t, h[:, k], label=f'H{k + 1} ({LEGS[k]})', lw=1)
-        ax.set(xlabel='sim time [s]', ylabel='H', title='CPG outputs (cpg/output), cf. the paper\'s Fig. 22')
-        ax.grid(alpha=0.3)
-        ax.legend(ncol=4, fontsize=8)
+        h = np.array([r[1][:4] for r in d.cpg])
+        long_run = t[-1] - t[0] > 30.0
+        fig, axes = plt.subplots(2 if long_run else 1, 1, figsize=(10, 6.5 if long_run else 4), squeeze=False)
+        windows = [(t[0], t[-1])]
+        if long_run:        # and a Fig. 22-sized window from where the outputs start to move
+            moving = np.nonzero(np.any(np.abs(np.diff(h, axis=0)) > 1e-3, axis=1))[0]
+            start = t[moving[0]] if moving.size else t[0]
+            windows.append((start, start + 15.0))
+        for ax, (a, b) in zip(axes[:, 0], windows):
+            sel = (t >= a) & (t <= b)
+            for k in (0, 3, 1, 2):
+                ax.plot(t[sel], h[sel, k], label=f'H{k + 1} ({LEGS[k]})', lw=1)
+            ax.set(xlabel='sim time [s]', ylabel='H')
+            ax.grid(alpha=0.3)
+            ax.legend(ncol=4, fontsize=8)
+        axes[0, 0].set_title('CPG outputs (cpg/output), cf. the paper\'s Fig. 22'
+                             + ('; below: 15 s from the first motion' if long_run else ''))
         save(fig, 'cpg_output.png')
 
     spans, duty = gait_stance(d)
