@@ -21,15 +21,13 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from kamanbare_general_control.node_main import spin_node
 from kamanbare_general_control.robot_names import CHANNELS, LEGS
 
 from .boards import INDEX, KINDS, BoardParams, Gains, MotorBoards, default_gains
@@ -207,22 +205,7 @@ class ActuatorsControl(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ActuatorsControl()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RCLError, RuntimeError):
-        # SIGINT/SIGTERM shut the context down while a callback was publishing: a clean stop
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(ActuatorsControl, args, 'actuators_control')
 
 
 if __name__ == '__main__':

@@ -23,9 +23,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -39,6 +36,7 @@ from .legs import LegMappingParams
 from .locomotion import LocomotionParams
 from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
+from .node_main import spin_node
 from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
@@ -371,25 +369,7 @@ class GeneralControl(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = GeneralControl()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RCLError, RuntimeError):
-        # SIGINT/SIGTERM shut the context down while a callback was publishing: a clean stop
-        if rclpy.ok():
-            raise
-    except ValueError as exc:
-        print(f'general_control: error: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(GeneralControl, args, 'general_control')
 
 
 if __name__ == '__main__':

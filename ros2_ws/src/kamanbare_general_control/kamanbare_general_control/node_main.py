@@ -1,0 +1,36 @@
+"""The one ``main()`` of the project's rclpy nodes: init, spin, clean stop on SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+
+
+def spin_node(factory, args=None, name: str = 'node') -> int:
+    """Create the node with ``factory()`` and spin it until shutdown; returns the exit code.
+
+    rclpy installs SIGINT/SIGTERM handlers in ``init``. A signal that shuts the context down while
+    a callback is publishing surfaces as RCLError/RuntimeError from ``spin``: a clean stop when the
+    context is already down. A ValueError from the factory (bad parameters) is reported, exit 2.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RCLError, RuntimeError):
+        if rclpy.ok():
+            raise
+    except ValueError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
