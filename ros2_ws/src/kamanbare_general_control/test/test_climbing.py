@@ -42,10 +42,13 @@ def test_stance_feet_move_alike_whatever_the_start_posture():
 def test_swing_goes_from_liftoff_to_the_touchdown_target():
     tr = FootTracker(P)
     tr.capture(np.tile([-0.03, 0.13, -0.115], (4, 1)))
-    for th in np.linspace(P.duty_factor, 1.0, 50, endpoint=False):
-        tr.update(np.full(4, th), np.full(4, 0.05), np.ones(4, bool), 0.0)
-    tr.update(np.full(4, 0.9999999), np.full(4, 0.05), np.ones(4, bool), 0.0)
-    np.testing.assert_allclose(tr.feet[0], [0.025, P.lateral, -P.depth], atol=1e-5)
+    heights = []
+    for u in np.linspace(0.0, 1.0, 51):
+        tr.update(np.full(4, u), np.full(4, 0.05), np.ones(4, bool), 0.0)
+        heights.append(tr.feet[0, 2])
+    # lands stride/2 ahead, at the lateral offset and depth of its last stance (same surface further on)
+    np.testing.assert_allclose(tr.feet[0], [0.025, 0.13, -0.115], atol=1e-9)
+    assert max(heights) == pytest.approx(-0.115 + P.lift, abs=1e-3)
 
 
 def test_leg_phases():
@@ -58,33 +61,52 @@ def gripped(c, t, legs=(0, 1, 2, 3)):
     c.observe(t, angle, np.zeros(4), np.where(angle > 0, 0.0, -1.0))
 
 
+DT = 0.05
+NONE = np.zeros(4, bool)
+LEG1 = np.array([True, False, False, False])
+
+
 def test_claw_never_opens_with_too_few_grips():
     c = ClawCoordinator(ClawParams(settle_time=0.0))
     gripped(c, 0.0, legs=(0, 1, 3))        # LEG3 not gripping
-    assert not c.step(0.0, [True, False, False, False], [False] * 4, np.zeros(4))  # LEG1 due: only 2 others
+    assert not c.step(0.0, DT, LEG1, 0.5, np.zeros(4))  # LEG1 due: only 2 others grip -> the gait waits
     assert c.state[0] == LegState.STANCE and c.claw_cmd[0] == 0.0
     gripped(c, 0.1)
-    assert c.step(0.1, [True, False, False, False], [False] * 4, np.zeros(4))
+    assert c.step(0.1, DT, LEG1, 0.5, np.zeros(4))      # the lift-off stayed due; now it goes
     assert c.state[0] == LegState.SWING and c.claw_cmd[0] > 0
+
+
+def test_swing_runs_on_its_own_clock_then_waits_for_the_grip():
+    c = ClawCoordinator(ClawParams(settle_time=0.0))
+    gripped(c, 0.0)
+    c.step(0.0, DT, LEG1, 0.5, np.zeros(4))
+    t = 0.0
+    while c.state[0] == LegState.SWING:
+        t += DT
+        c.step(t, DT, LEG1, 0.5, np.zeros(4))
+    assert t == pytest.approx(0.5, abs=DT + 1e-9)
+    assert c.state[0] == LegState.TOUCHDOWN and c.claw_cmd[0] == 0.0
+    gripped(c, t + DT)
+    assert c.step(t + DT, DT, NONE, 0.5, np.zeros(4))
+    assert c.state[0] == LegState.STANCE
 
 
 def test_missing_support_retries_then_stops_and_reports():
     c = ClawCoordinator(ClawParams(settle_time=0.0, max_tries=2, reopen_time=0.1))
     gripped(c, 0.0)
-    c.step(0.0, [True, False, False, False], [False] * 4, np.zeros(4))
-    c.step(0.1, [False] * 4, [True, False, False, False], np.zeros(4))    # touchdown: closing
+    c.step(0.0, DT, LEG1, 0.1, np.zeros(4))
+    c.step(0.2, 0.2, LEG1, 0.1, np.zeros(4))          # the swing ends: touchdown, closing
     assert c.state[0] == LegState.TOUCHDOWN
-    t = 0.2
-    for _ in range(10):
-        sw = np.array([-1.0, 0, 0, 0])                                   # closed on nothing
+    t = 0.4
+    for _ in range(12):
+        sw = np.array([-1.0, 0, 0, 0])                 # closed on nothing
         gripped(c, t, legs=(1, 2, 3))
-        advance = c.step(t, [False] * 4, [False] * 4, sw)
-        assert not advance                                                 # the gait waits
+        assert not c.step(t, 0.2, NONE, 0.1, sw)       # the gait waits
         t += 0.2
     assert c.state == [LegState.FAILED] * 4
     assert 'LEG1 after 2 tries' in c.report
-    assert np.all(c.claw_cmd == 0.0)                                       # every claw closed
-    assert c.search_x[0] > 0 and c.search_depth[0] > 0                     # it searched both ways
+    assert np.all(c.claw_cmd == 0.0)                   # every claw closed
+    assert c.search_x[0] > 0 and c.search_depth[0] > 0  # it searched both ways
 
 
 def test_a_slipped_claw_regrips():
@@ -92,5 +114,13 @@ def test_a_slipped_claw_regrips():
     gripped(c, 0.0)
     assert c.gripping[2]
     gripped(c, 0.05, legs=(0, 1, 3))          # LEG3's claw closes further: it let go
-    assert not c.step(0.05, [False] * 4, [False] * 4, np.zeros(4))
+    assert not c.step(0.05, DT, NONE, 0.5, np.zeros(4))
     assert c.state[2] == LegState.RETRY and c.slips == 1
+
+
+def test_open_loop_follows_the_phase_without_waiting():
+    c = ClawCoordinator(ClawParams())
+    assert c.step(0.0, DT, LEG1, 0.1, np.zeros(4), gated=False)   # nobody grips: it opens anyway
+    assert c.state[0] == LegState.SWING
+    c.step(0.2, 0.2, LEG1, 0.1, np.zeros(4), gated=False)
+    assert c.state[0] == LegState.STANCE                            # no waiting for a grip
