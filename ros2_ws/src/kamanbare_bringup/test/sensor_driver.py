@@ -1,6 +1,8 @@
 """Test stand-in for the sim's hardware side, for Actuators Control: the latched URDF on
 robot_description, one joint_references frame and one switches frame, then potentiometer frames
-(16 channels, a slow sine per channel) every 10 ms of stamped time, paced to the wall clock.
+(16 channels, a slow sine per channel) every 10 ms of stamped time, paced to the wall clock
+(--period, default 20 ms: a node descheduled for longer than its queue of 10 frames lasts drops
+frames, and its controller state then differs).
 
 References and switches go out once, 0.3 s before the first potentiometer frame: a frame between
 potentiometer frames would apply to one frame or the next depending on how the node's executor
@@ -29,6 +31,7 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument('--frames', type=int, default=300)
     p.add_argument('--wait-subs', type=int, default=1)
+    p.add_argument('--period', type=float, default=0.02, help='wall-clock seconds between frames')
     a = p.parse_args()
     stop = []
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -62,7 +65,7 @@ def main():
     for k in range(a.frames):
         if stop:
             break
-        while time.perf_counter() < t_wall + k * 0.01:
+        while time.perf_counter() < t_wall + k * a.period:
             time.sleep(0.0002)
         t = k * 0.01
         pots.publish(frame(k, [0.15 * math.sin(2 * math.pi * 0.7 * t + i) for i in range(16)]))

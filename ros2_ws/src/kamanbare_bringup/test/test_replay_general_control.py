@@ -87,7 +87,8 @@ def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
     ros.spin_until(lambda: ros.node.count_publishers('/joint_references') > 0, 40, 'general_control (replay)')
     ros.spin_for(1.0)
     player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(bag), '--topics', '/clock', '/cmd_vel',
-                                                              '--wait-for-subscribers', '20'], name='play')
+                                                              '--wait-for-subscribers', '20', '--delay', '1.0'],
+                    name='play')
     ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
     ros.spin_for(0.5)
     assert player.proc.returncode == 0
