@@ -254,6 +254,8 @@ def build_plan(args):
         k, v = item.split('=', 1)
         overrides[k.strip()] = gr.parse_value(v)
     if args.gui:
+        if not (os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')):
+            raise gr.GraphError('--gui needs a display (DISPLAY is not set); run without --gui for the headless sim')
         overrides.setdefault('gui', True)
         args.real_time = True
     if args.real_time:

@@ -154,6 +154,12 @@ def test_bad_arguments_fail_fast(launch, tmp_path):
     listed = p.output()
     assert 'walk:' in listed and 'trunk (default):' in listed
     assert not pathlib.Path(tmp_path / 'x' / 'bag').exists()
+    headless = child_env()
+    headless.pop('DISPLAY', None)
+    headless.pop('WAYLAND_DISPLAY', None)
+    p = launch(runner_cmd('--gui', '--out', str(tmp_path / 'y')), name='runner-gui', env=headless)
+    assert p.proc.wait(60) == 2
+    assert '--gui needs a display' in p.output()
 
 
 def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
