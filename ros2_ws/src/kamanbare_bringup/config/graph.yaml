@@ -120,7 +120,7 @@ scenarios:
       target_m: '{height}'
       inspect_every_m: '{inspect_every}'
       speed: 0.05
-      timeout_per_m: 150.0    # sim seconds allowed per metre of climbing or descending
+      timeout_per_m: 150.0    # sim seconds allowed per metre of climbing (descent: descend_timeout_per_m, 1000)
     values: {height: 0.3, inspect_every: 0.1}
 
   wall:
