@@ -4,7 +4,7 @@ Run 1 (recorded): a clock driver (stand-in for the sim: /clock in 5 ms steps, a 
 drives ``general_control`` with use_sim_time; ``bag record`` records /clock, /cmd_vel and the
 node's cpg/output and joint_references. Run 2 (replay): a fresh ``general_control`` gets only the
 bag's /clock and /cmd_vel from ``bag play``; its outputs, matched by header.stamp, equal the
-recorded ones. (Actuators Control does not exist yet: its half of the issue's test is left for later.)
+recorded ones. (Actuators Control: test_replay_actuators.py.)
 """
 
 import pathlib
