@@ -70,7 +70,7 @@ def spin(node, executor=None):
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
+    except Exception:  # noqa: BLE001 - any error once the context is down is the shutdown race
         context = node.context
         if context.ok():
             raise
