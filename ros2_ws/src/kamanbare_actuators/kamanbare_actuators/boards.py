@@ -18,8 +18,9 @@ loop from its joint reference and its potentiometer reading to a PWM duty in [-1
 
 Safety: ``enabled = False`` gives zero PWM on every joint, while claws keep being driven to their
 state (a climbing robot must not let go). The watchdog: when references stop arriving for longer
-than ``watchdog_timeout``, every joint holds the posture it had when they stopped (its measured
-position at that moment) and claws that were closed stay closed; it clears when references return.
+than ``watchdog_timeout`` (once they have started), every joint holds the posture it had when they
+stopped (its measured position at that moment) and claws that were closed stay closed; it clears
+when references return.
 """
 
 from __future__ import annotations
@@ -168,9 +169,8 @@ class MotorBoards:
             hold[shut] = self.lower[shut]
             self.ref[missing] = hold[missing]
         ref = self.ref.copy()
-        if self.last_ref_time is None:
-            self.last_ref_time = t
-        if t - self.last_ref_time > self.p.watchdog_timeout:
+        # the watchdog arms with the first reference: before it the boards hold the first posture
+        if self.last_ref_time is not None and t - self.last_ref_time > self.p.watchdog_timeout:
             if not self.watchdog:
                 self.watchdog = True
                 self.watchdog_trips += 1

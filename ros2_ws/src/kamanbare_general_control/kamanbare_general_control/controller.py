@@ -22,7 +22,7 @@ from .climbing import ClawCoordinator, ClawParams, FootPathParams, FootTracker, 
 from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
 from .locomotion import LocomotionParams, command_to_gait
-from .network import CpgConfig, QuadrupedCpg, cycle_period, gait_phases
+from .network import CpgConfig, QuadrupedCpg, cycle_period, gait_phases, start_state
 from .robot_names import CHANNELS
 
 
@@ -159,8 +159,11 @@ class GeneralController:
 
     def reset(self) -> None:
         """Back to the gait's phase pattern (or the paper-like start if the pattern cannot exist)."""
+        # the limit cycle's states do not depend on the time scale (Tr and Ta scaled together only
+        # slow the same orbit down), so the pattern is computed once for the base parameters and
+        # cached: a reset in a callback (resuming from standing) costs no integration
         try:
-            self.cpg.reset('phase')
+            self.cpg.net.set_state(*start_state(self.base_config, self.cpg.gait, method=self.cpg.method))
         except RuntimeError as exc:
             self._event('warn', f'{exc}: starting from the paper-like state instead')
             self.cpg.reset('paper')
