@@ -198,8 +198,12 @@ class ClawCoordinator:
                 if self.gripping[k]:
                     self._held_once[k] = True
             else:
-                if self._held_once[k] and self.state[k] == LegState.STANCE:
-                    self._lost[k] = True  # it was gripping and the claw moved on: it let go
+                if (self._held_once[k] and self.state[k] == LegState.STANCE
+                        and (claw_switch[k] < -0.5 or a <= p.grip_detect)):
+                    # it was gripping and has now closed further than bark allows: it let go.
+                    # Noise or a jolt (a speed spike, a small wander) is not evidence of that: a
+                    # claw reopened on a false alarm would let go for real.
+                    self._lost[k] = True
                 self._held_once[k] = False
                 self.grip_since[k] = None
                 self.gripping[k] = False
