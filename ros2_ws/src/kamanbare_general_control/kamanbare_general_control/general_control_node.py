@@ -348,10 +348,11 @@ class GeneralControl(Node):
         if report:
             support.level, support.message = DiagnosticStatus.ERROR, report
         elif any(ctl.claws.tries):
-            # searching for a support point (a touchdown found nothing): WARN; waiting the usual
-            # fraction of a second for a claw to grip at touchdown is normal climbing, not a warning
+            # searching for a support point (a touchdown found nothing) is the recovery working, as is
+            # the wait for a claw to grip at each touchdown: OK with what it does; only giving up
+            # (max_tries failed) is an ERROR, which Mission Control acts on
             legs = ', '.join(f'LEG{k + 1} try {n}' for k, n in enumerate(ctl.claws.tries) if n)
-            support.level, support.message = DiagnosticStatus.WARN, f'searching for a support point: {legs}'
+            support.level, support.message = DiagnosticStatus.OK, f'searching for a support point: {legs}'
         else:
             support.level, support.message = DiagnosticStatus.OK, 'supported'
         support.values = [KeyValue(key='claw_states', value=' '.join(s.name for s in ctl.claws.state)),
