@@ -220,11 +220,14 @@ class MotorBoards:
             if self.watchdog:
                 level = 2
                 msgs.append('watchdog: no joint references, holding posture')
-            bad = [n for n, x in zip(names, e) if x > self.p.tracking_warn]
+            # a claw commanded closed that stops on bark holds its error and its full closing duty by
+            # design (that is the grip), so claws count only while they are commanded open
+            closing = IS_CLAW[sl] & (self.ref[sl] < CLAW_CLOSED_BELOW)
+            bad = [n for n, x, c in zip(names, e, closing) if x > self.p.tracking_warn and not c]
             if bad:
                 level = max(level, 1)
                 msgs.append('tracking error on ' + ', '.join(bad))
-            sat = [n for n, s in zip(names, self._sat[sl]) if s > self.p.saturation_warn]
+            sat = [n for n, s, c in zip(names, self._sat[sl], closing) if s > self.p.saturation_warn and not c]
             if sat:
                 level = max(level, 1)
                 msgs.append('saturated: ' + ', '.join(sat))
