@@ -15,12 +15,12 @@ def no_slip(run):
     return [e for e in run.events if e[2] == 'slip']
 
 
-@pytest.mark.parametrize('scenario', ['wall', 'trunk'])
+@pytest.mark.parametrize('scenario', ['wall', 'trunk', 'slope45'])
 def test_climbs_and_never_falls(scenario):
     r = offline.run(scenario, duration=20.0)
     print(f'{scenario}: climbed {r.climbed():.3f} m in {r.duration:.1f} s, {r.status["no_support_events"]} '
           f'touchdowns without a grip (all recovered), wall time {r.wall_time:.1f} s')
-    assert r.climbed() >= 0.15
+    assert r.climbed() >= (0.15 if scenario != 'slope45' else 0.15 * np.sin(np.radians(45)))
     assert not r.fell
     assert no_slip(r) == []
     assert r.gripping.sum(axis=1).min() >= 3  # never fewer than three claws on the bark

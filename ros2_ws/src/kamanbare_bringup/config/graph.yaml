@@ -157,6 +157,23 @@ scenarios:
       - {command: stop, until: idle, timeout: 5.0, always: true}
     values: {height: 0.15}
 
+  slope45:
+    description: climb a 45 degree slope covered in bark with the claws, inspect, descend
+    duration: 300.0
+    arguments: {world: slope}
+    nodes:
+      sim: {slope_angle: 45.0, slope_bark: true, start_gripped: true, claw_hold_force: 40.0}
+      general_control: {leg_mapping: foot, surface: bark}
+      mission_control: {surface_pitch_rad: 0.785}
+      environmental_inspection: {surface_pitch_rad: 0.785}
+    mission:
+      template: climb_inspect_descend
+      target_m: '{height}'
+      inspect_every_m: '{inspect_every}'
+      speed: 0.05
+      timeout_per_m: 150.0
+    values: {height: 0.15, inspect_every: 0.05}
+
   idle:
     description: start the graph and stand still (no mission) until --duration or Ctrl-C
     duration: 0.0             # 0 = until Ctrl-C

@@ -39,6 +39,9 @@ SCENARIOS = {
     # front feet too light to push (0.04 m in 20 s), 0.75 climbs the slope (0.27 m)
     'slope': (worlds.WorldParams(name='slope', slope_angle=20.0, ground_friction=1.2),
               dict(leg_mapping='paper', surface='ground', mapping_duty_factor=0.75)),
+    # a 45 degree slope covered in bark (a leaning trunk's face): the claws hold the robot on it
+    'slope45': (worlds.WorldParams(name='slope', slope_angle=45.0, slope_bark=True),
+                dict(leg_mapping='foot', surface='bark')),
     'wall': (worlds.WorldParams(name='wall'), dict(leg_mapping='foot', surface='bark')),
     'trunk': (worlds.WorldParams(name='tree', tree_radius=0.25), dict(leg_mapping='foot', surface='bark')),
 }

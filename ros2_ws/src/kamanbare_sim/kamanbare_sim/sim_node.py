@@ -97,6 +97,7 @@ class SimNode(Node):
         iters = P('solver_iterations', 20, 'PyBullet constraint solver iterations', (1, 500))
         world = P('world', 'flat', 'world: ' + ' | '.join(worlds.WORLDS))
         slope = P('slope_angle', 0.0, 'slope world: angle [deg], uphill towards +x', (-90.0, 90.0))
+        slope_bark = P('slope_bark', False, 'slope world: covered in bark, so the claws can grip it')
         radius = P('tree_radius', 0.25, 'tree world: trunk radius [m]', (0.03, 5.0))
         height = P('start_height', 0.5, 'wall/tree worlds: start height of the body [m]', (0.2, 15.0))
         missing = P('missing_fraction', 0.0, 'wall/tree: fraction of bark patches a claw cannot grip', (0.0, 1.0))
@@ -130,7 +131,8 @@ class SimNode(Node):
 
         path = find_urdf(urdf)
         params = SimParams(physics_dt=physics_dt, control_dt=control, solver_iterations=iters, gui=gui, seed=seed,
-                           world=worlds.WorldParams(name=world, slope_angle=slope, tree_radius=radius,
+                           world=worlds.WorldParams(name=world, slope_angle=slope, slope_bark=slope_bark,
+                                                    tree_radius=radius,
                                                     start_height=height, ground_friction=gf, bark_friction=bf,
                                                     missing_fraction=missing, patch_seed=patch_seed),
                            battery=BatteryParams(capacity_ah=capacity), battery_charge=charge,

@@ -10,7 +10,8 @@ Every world has a ground plane at z = 0 (the robot falls onto it when it loses i
 * ``tree``:  a vertical trunk (cylinder, radius ``tree_radius``, 20 m tall) on the z axis; the
   robot on its +x side, head up, base at ``start_height``.
 
-Bark (wall, trunk) is grippable by the claws; the ground and the slope are not. ``ground_friction``
+Bark (wall, trunk, and a slope with ``slope_bark``) is grippable by the claws; the ground and a
+plain slope are not. ``ground_friction``
 and ``bark_friction`` are the lateral friction coefficients (the feet use the same).
 """
 
@@ -33,6 +34,7 @@ class WorldParams:
     start_height: float = 0.5      # m (wall, tree)
     ground_friction: float = 0.8
     bark_friction: float = 1.0
+    slope_bark: bool = False       # slope: covered in bark (a leaning trunk face), so claws can grip it
     missing_fraction: float = 0.0  # wall, tree: fraction of bark patches a claw cannot grip
     patch_size: float = 0.03       # m, side of a bark patch
     patch_seed: int = 0            # which patches are missing
@@ -107,12 +109,13 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
         a = math.radians(params.slope_angle)
         orn = pb.getQuaternionFromEuler((0, -a, 0))
         slope = pb.createMultiBody(0, plane, basePosition=(0, 0, 0), baseOrientation=orn, physicsClientId=client)
-        pb.changeDynamics(slope, -1, lateralFriction=params.ground_friction, physicsClientId=client)
+        friction = params.bark_friction if params.slope_bark else params.ground_friction
+        pb.changeDynamics(slope, -1, lateralFriction=friction, physicsClientId=client)
         normal = (-math.sin(a), 0.0, math.cos(a))
         # 0.4 m up the slope (down it when the angle is negative), clear of the ground plane
         s_up = 0.4 if a >= 0 else -0.4
         pos = tuple(s_up * u + h0 * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
-        return World(params, ground, slope, [], pos, orn, normal)
+        return World(params, ground, slope, [slope] if params.slope_bark else [], pos, orn, normal)
     if params.name == 'wall':
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(0.05, 3.0, 10.0), physicsClientId=client)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=(0.05, 3.0, 10.0), rgbaColor=(0.45, 0.3, 0.2, 1),
