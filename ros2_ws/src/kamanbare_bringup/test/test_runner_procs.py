@@ -122,7 +122,11 @@ def test_stop_ends_nodes_first_then_the_recorder_and_escalates(tmp_path):
     rec = Child('recorder', [PY, '-c', STOPPER, 'recorder', str(marks), '0'], role='recorder', ready_log='^ready')
     sup = Supervisor([rec, *nodes, stubborn], env(), tmp_path, out=io.StringIO())
     sup.start_all()
-    wait_for(lambda: all(c.log_seen for c in sup.children), what='the children to start', sup=sup)
+    try:
+        wait_for(lambda: all(c.log_seen for c in sup.children), what='the children to start', sup=sup)
+    except BaseException:
+        sup.stop(grace=0.5, term=0.5, recorder_grace=0.5)  # a failed start leaves no process behind
+        raise
     pids = [c.pid for c in sup.children]
     t0 = time.monotonic()
     how = sup.stop(grace=1.0, term=0.5, recorder_grace=5.0)
