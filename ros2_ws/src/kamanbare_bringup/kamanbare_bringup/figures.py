@@ -52,39 +52,13 @@ def gait_diagram(run: offline.Run, path, title: str, window=(5.0, 15.0)):
 
 def step_responses(path, amp=0.3, duration=0.6):
     """0.3 rad steps of j11, j12, j13 on the sim's motor model with the tuned boards (flat ground)."""
-    from kamanbare_actuators.boards import BoardParams, MotorBoards
-    from kamanbare_general_control.robot_names import CHANNELS
-    from kamanbare_sim.core import SimCore, SimParams
     fig, ax = plt.subplots(figsize=(7, 3.5))
     figures = {}
     for joint in ('j11', 'j12', 'j13'):
-        sim = SimCore(str(offline.URDF), SimParams())
-        try:
-            b = MotorBoards(sim.lower, sim.upper, BoardParams())
-            i = CHANNELS.index(joint)
-            t, dt = 0.0, sim.p.control_dt
-            ref = np.clip(np.zeros(16), sim.lower, sim.upper)
-            for _ in range(100):
-                b.set_references(CHANNELS, ref, t)
-                sim.step(b.update(t, sim.potentiometers(), sim.switch_states()))
-                t += dt
-            start = sim.q[i]
-            ref[i] = start + amp
-            trace = []
-            for _ in range(int(duration / dt)):
-                b.set_references(CHANNELS, ref, t)
-                sim.step(b.update(t, sim.potentiometers(), sim.switch_states()))
-                t += dt
-                trace.append(sim.q[i])
-        finally:
-            sim.close()
-        y = (np.array(trace) - start) / amp
-        tt = np.arange(1, len(y) + 1) * dt
-        rise = float(tt[np.argmax(y >= 0.9)] - tt[np.argmax(y >= 0.1)])
-        figures[joint] = {'rise_time_s': round(rise, 3), 'overshoot': round(float(max(0.0, y.max() - 1.0)), 4),
-                          'steady_error': round(float(abs(1.0 - y[-20:].mean())), 4)}
-        ax.plot(tt * 1000, y * amp, label=f'{joint}: rise {rise * 1000:.0f} ms, overshoot '
-                f'{figures[joint]["overshoot"] * 100:.1f} %')
+        tt, y, f = offline.step_response(joint, amp, duration, tail=20)
+        figures[joint] = {k: round(v, 4) for k, v in f.items()}
+        ax.plot(tt * 1000, y * amp, label=f'{joint}: rise {f["rise_time_s"] * 1000:.0f} ms, overshoot '
+                f'{f["overshoot"] * 100:.1f} %')
     ax.axhline(amp, color='k', ls=':', lw=1)
     ax.set_xlabel('time after the step [ms]')
     ax.set_ylabel('joint angle change [rad]')

@@ -137,3 +137,37 @@ def tilt(orn) -> np.ndarray:
         rel = pb.getDifferenceQuaternion(tuple(q0), tuple(q))
         out.append(2.0 * math.acos(min(1.0, abs(rel[3]))))
     return np.array(out)
+
+
+def step_response(joint: str, amp: float = 0.3, duration: float = 1.0, tail: int = 40):
+    """Step one joint by ``amp`` rad with the tuned motor boards on the sim's motor and robot model
+    (flat ground, the others holding). Returns (t [s], normalised response, figures) where figures
+    has the 10-90 % rise time [s], the overshoot and the mean steady error over the last ``tail``
+    samples (fractions of the step)."""
+    from kamanbare_general_control.robot_names import CHANNELS
+    core = SimCore(str(URDF), SimParams())
+    try:
+        boards = MotorBoards(core.lower, core.upper, BoardParams())
+        i = CHANNELS.index(joint)
+        dt = core.p.control_dt
+        ref = np.clip(np.zeros(16), core.lower, core.upper)
+        t = 0.0
+        for _ in range(100):  # settle on the stance posture
+            boards.set_references(CHANNELS, ref, t)
+            core.step(boards.update(t, core.potentiometers(), core.switch_states()))
+            t += dt
+        start = core.q[i]
+        ref[i] = start + amp
+        trace = []
+        for _ in range(int(duration / dt)):
+            boards.set_references(CHANNELS, ref, t)
+            core.step(boards.update(t, core.potentiometers(), core.switch_states()))
+            t += dt
+            trace.append(core.q[i])
+    finally:
+        core.close()
+    y = (np.array(trace) - start) / amp
+    tt = np.arange(1, len(y) + 1) * dt
+    figures = {'rise_time_s': float(tt[np.argmax(y >= 0.9)] - tt[np.argmax(y >= 0.1)]),
+               'overshoot': float(max(0.0, y.max() - 1.0)), 'steady_error': float(abs(1.0 - y[-tail:].mean()))}
+    return tt, y, figures
