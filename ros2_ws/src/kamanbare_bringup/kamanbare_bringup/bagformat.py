@@ -25,18 +25,9 @@ import zlib
 
 import yaml
 
-from .mcapwriter import McapWriter
+# the MCAP magic and the optional chunk codecs are the writer's: one definition for both directions
+from .mcapwriter import MAGIC, McapWriter, lz4frame, zstandard
 
-try:
-    import zstandard
-except ImportError:  # pragma: no cover - pinned in requirements.txt
-    zstandard = None
-try:
-    import lz4.frame as lz4frame
-except ImportError:
-    lz4frame = None
-
-MAGIC = b'\x89MCAP0\r\n'
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
