@@ -1,0 +1,226 @@
+"""How well a run did the job, from the sim's ground truth and the robot's own reports (ROS-free).
+
+One definition for both ways of running a scenario: the graph run reads its inputs from the bag
+(``ground_truth/odom``, ``ground_truth/claws``, ``mission/status``, ``/diagnostics``), the offline
+run records the same series in process (:mod:`kamanbare_bringup.offline`). Inputs, in sim seconds:
+
+* ``odom``: ``[(t, x, y, z, (qx, qy, qz, qw)), ...]``: the body's true pose (world frame, z up);
+* ``claws``: ``[(t, {claw name: state}), ...]``: the sim's claw states, 0 free, 1 gripping bark,
+  2 slipped (lost its grip; stays 2 until the claw has been opened again);
+* ``status``: Mission Control's status dicts (``stamp``, ``state``, ``reason``, ``velocity_mps``);
+* ``diag``: ``[(t, status name, level, message), ...]`` from /diagnostics (0 OK, 1 WARN, 2 ERROR).
+
+Definitions (constants below):
+
+* **fall**: the true body height drops by at least ``FALL_DROP_M`` (0.10 m) within ``FALL_WINDOW_S``
+  (0.2 s), i.e. faster than 0.5 m/s, 2.5 times the fastest speed any command can ask of the gait
+  (0.2 m/s, Mission Control's ``max_speed_mps``; the gait itself climbs at a few cm/s). A body in
+  free fall loses 0.10 m in 0.14 s, so any drop from a lost grip counts. Samples that start such a
+  drop belong to one fall until a gap of more than ``FALL_MERGE_S`` (1 s) without one (a bounce on
+  the ground is not a second fall). ``falls`` counts them; ``fall_events`` has each one's start time,
+  start and lowest height.
+* **min_gripping_claws**: the fewest claws gripping bark at any sample while the robot is on bark:
+  from the first sample with at least two claws gripping to the end of the run (a fall that ends on
+  the ground counts, with 0). None when no two claws ever gripped (flat ground, plain slope).
+* **slips**: ground-truth grip losses: a claw's state changing to 2 (slipped). The sim publishes its
+  claw states at 10 Hz and on every tick with a grip event, so no slip is missed.
+* **stall**: while Mission Control commands motion (``velocity_mps`` not 0), the body makes less than
+  ``STALL_PROGRESS_M`` (0.01 m) of progress for longer than ``STALL_TIME_S`` (5 s). Progress is
+  the true displacement along the body's forward axis (at the start of the interval), signed by the
+  command: sliding back while commanded forward is no progress. **stalls_unreported** counts the
+  stalls with no WARN or ERROR status from General Control (a /diagnostics name starting with
+  ``general_control``) between the stall's start and ``REPORT_GRACE_S`` (1 s, General Control's
+  diagnostics period) after its end; ``stall_events`` lists every stall with whether it was reported.
+* **height_gain_m**: true body height at the end minus at the start.
+* **climb_speed_mps**: true height gained over the time Mission Control is ``climbing``: the sum over
+  every climbing interval of its height change over the sum of their durations.
+* **descent_speed_mps**: the same over the ``descending`` intervals, positive downwards.
+* **body_lengths_per_s**: the climbing speed along the surface in body lengths (``BODY_LENGTH_M``
+  0.28 m) per second: the straight-line true displacement over each climbing interval, summed, over
+  their total duration (on a wall or trunk: the climb speed; on flat ground: the walking speed).
+
+Speeds are None when the run had no such interval.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+BODY_LENGTH_M = 0.28          # kamanbare_sim model: body box length
+FALL_DROP_M = 0.10
+FALL_WINDOW_S = 0.2
+FALL_MERGE_S = 1.0
+STALL_TIME_S = 5.0
+STALL_PROGRESS_M = 0.01
+REPORT_GRACE_S = 1.0
+GRIPPING, SLIPPED = 1.0, 2.0
+REPORTER = 'general_control'
+
+
+def forward_axis(q) -> np.ndarray:
+    """The body's x axis (its head direction) in the world frame, from an xyzw quaternion."""
+    x, y, z, w = q
+    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
+
+
+def falls(odom) -> list:
+    """Fall episodes: [{'t', 'from_m', 'to_m'}] (t in the odometry's own time)."""
+    if len(odom) < 2:
+        return []
+    t = np.array([r[0] for r in odom], float)
+    z = np.array([r[3] for r in odom], float)
+    end = np.searchsorted(t, t + FALL_WINDOW_S, side='right')
+    starts = [i for i in range(len(t)) if z[i] - z[i:end[i]].min() >= FALL_DROP_M]
+    events = []
+    for i in starts:
+        if events and t[i] - events[-1]['_last'] <= FALL_MERGE_S:
+            ev = events[-1]
+        else:
+            ev = {'t': float(t[i]), 'from_m': float(z[i]), '_first': i}
+            events.append(ev)
+        ev['_last'] = float(t[i])
+        ev['_end'] = int(end[i])
+    out = []
+    for ev in events:
+        out.append({'t': ev['t'], 'from_m': ev['from_m'], 'to_m': float(z[ev['_first']:ev['_end']].min())})
+    return out
+
+
+def gripping_counts(claws) -> list:
+    return [sum(1 for v in states.values() if v == GRIPPING) for _t, states in claws]
+
+
+def min_gripping_claws(claws):
+    counts = gripping_counts(claws)
+    first = next((i for i, n in enumerate(counts) if n >= 2), None)
+    return None if first is None else int(min(counts[first:]))
+
+
+def slips(claws) -> dict:
+    """Per claw, how many times its state changed to slipped."""
+    out, prev = {}, {}
+    for _t, states in claws:
+        for name, v in states.items():
+            out.setdefault(name, 0)
+            if v == SLIPPED and prev.get(name) != SLIPPED:
+                out[name] += 1
+            prev[name] = v
+    return out
+
+
+def _steps(status, key):
+    """[(t, value)] of a status field, in time order."""
+    rows = [(float(s['stamp']), s.get(key)) for s in status if isinstance(s.get('stamp'), (int, float))]
+    rows.sort(key=lambda r: r[0])
+    return rows
+
+
+def state_intervals(status, state: str, t_end: float) -> list:
+    """[(start, end)] during which Mission Control's status showed ``state``."""
+    spans, start = [], None
+    for t, s in _steps(status, 'state'):
+        if s == state and start is None:
+            start = t
+        elif s != state and start is not None:
+            spans.append((start, t))
+            start = None
+    if start is not None and t_end > start:
+        spans.append((start, t_end))
+    return spans
+
+
+def _pose_at(t_odom, xyz, tq: float) -> np.ndarray:
+    return np.array([np.interp(tq, t_odom, xyz[:, k]) for k in range(3)])
+
+
+def speeds(odom, status) -> dict:
+    out = {'climb_speed_mps': None, 'descent_speed_mps': None, 'body_lengths_per_s': None}
+    if len(odom) < 2 or not status:
+        return out
+    t = np.array([r[0] for r in odom], float)
+    xyz = np.array([r[1:4] for r in odom], float)
+    for key, state, sign in (('climb_speed_mps', 'climbing', 1.0), ('descent_speed_mps', 'descending', -1.0)):
+        dur = rise = along = 0.0
+        for a, b in state_intervals(status, state, float(t[-1])):
+            a, b = max(a, t[0]), min(b, t[-1])
+            if b <= a:
+                continue
+            pa, pb = _pose_at(t, xyz, a), _pose_at(t, xyz, b)
+            dur += b - a
+            rise += pb[2] - pa[2]
+            along += float(np.linalg.norm(pb - pa))
+        if dur > 0:
+            out[key] = sign * rise / dur
+            if state == 'climbing':
+                out['body_lengths_per_s'] = along / dur / BODY_LENGTH_M
+    return out
+
+
+def stalls(odom, status, diag) -> list:
+    """Stall intervals: [{'t', 'end_t', 'reported', 'commanded_mps'}]."""
+    if len(odom) < 2 or not status:
+        return []
+    cmds = [(t, float(v or 0.0)) for t, v in _steps(status, 'velocity_mps')]
+    reports = sorted(t for t, name, level, _m in diag if level in (1, 2) and str(name).startswith(REPORTER))
+    out, anchor, open_stall = [], None, None
+    k = -1
+
+    def close(t_end):
+        a = open_stall['t']
+        i = int(np.searchsorted(reports, a, side='left'))
+        open_stall['end_t'] = float(t_end)
+        open_stall['reported'] = bool(i < len(reports) and reports[i] <= t_end + REPORT_GRACE_S)
+        out.append(open_stall)
+
+    for t, x, y, z, q in odom:
+        while k + 1 < len(cmds) and cmds[k + 1][0] <= t:
+            k += 1
+        v = cmds[k][1] if k >= 0 else 0.0
+        p = np.array([x, y, z], float)
+        if v == 0.0:
+            if open_stall is not None:
+                close(t)
+                open_stall = None
+            anchor = None
+            continue
+        if anchor is None or math.copysign(1.0, v) != anchor[3]:
+            if open_stall is not None:
+                close(t)
+                open_stall = None
+            anchor = (t, p, forward_axis(q), math.copysign(1.0, v))
+            continue
+        progress = anchor[3] * float(np.dot(p - anchor[1], anchor[2]))
+        if progress >= STALL_PROGRESS_M:
+            if open_stall is not None:
+                close(t)
+                open_stall = None
+            anchor = (t, p, forward_axis(q), anchor[3])
+        elif open_stall is None and t - anchor[0] > STALL_TIME_S:
+            open_stall = {'t': float(anchor[0]), 'commanded_mps': v}
+    if open_stall is not None:
+        close(odom[-1][0])
+    return out
+
+
+def compute(odom, claws, status, diag, t0: float = 0.0) -> dict:
+    """Every metric of the module docstring; event times relative to ``t0``."""
+    fall_list = falls(odom)
+    stall_list = stalls(odom, status, diag)
+    slip_counts = slips(claws)
+    rel = lambda v: round(v - t0, 3)  # noqa: E731
+    out = {
+        'falls': len(fall_list),
+        'fall_events': [{'t': rel(f['t']), 'from_m': round(f['from_m'], 4), 'to_m': round(f['to_m'], 4)}
+                        for f in fall_list],
+        'min_gripping_claws': min_gripping_claws(claws),
+        'slips': sum(slip_counts.values()),
+        'slips_per_claw': slip_counts,
+        'stalls_unreported': sum(1 for s in stall_list if not s['reported']),
+        'stall_events': [{'t': rel(s['t']), 'end_t': rel(s['end_t']), 'reported': s['reported'],
+                          'commanded_mps': s['commanded_mps']} for s in stall_list],
+        'height_gain_m': float(odom[-1][3] - odom[0][3]) if len(odom) >= 2 else None,
+    }
+    out.update(speeds(odom, status))
+    return out

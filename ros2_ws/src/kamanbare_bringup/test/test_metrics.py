@@ -1,0 +1,122 @@
+"""The run metrics (kamanbare_bringup.metrics) on synthetic series with known answers."""
+
+import math
+
+import pytest
+
+from kamanbare_bringup import metrics as m
+
+UP = (0.0, -math.sqrt(0.5), 0.0, math.sqrt(0.5))      # body x axis pointing up (+z): on a wall, head up
+FLAT = (0.0, 0.0, 0.0, 1.0)                           # body x axis along world +x
+
+
+def odom_of(fn, t_end, dt=0.02, q=UP):
+    """[(t, x, y, z, q)] with (x, y, z) = fn(t)."""
+    n = int(round(t_end / dt)) + 1
+    return [(k * dt, *fn(k * dt), q) for k in range(n)]
+
+
+def status_of(*rows):
+    """Mission Control statuses from (t, state, velocity)."""
+    return [{'stamp': t, 'state': s, 'velocity_mps': v, 'reason': ''} for t, s, v in rows]
+
+
+def test_forward_axis():
+    assert m.forward_axis(FLAT) == pytest.approx([1, 0, 0])
+    assert m.forward_axis(UP) == pytest.approx([0, 0, 1])
+
+
+def test_a_drop_faster_than_the_gait_is_a_fall_and_a_slow_descent_is_not():
+    # climbs at 0.02 m/s for 10 s, free fall from 0.7 m to the ground (z = 0.1), lies there, a bounce
+    def z(t):
+        if t < 10.0:
+            return 0.5 + 0.02 * t
+        fall = 0.7 - 0.5 * 9.81 * (t - 10.0) ** 2
+        return max(0.1, fall) + (0.02 if 10.5 < t < 10.6 else 0.0)
+    ev = m.falls(odom_of(lambda t: (0.0, 0.0, z(t)), 15.0))
+    assert len(ev) == 1
+    assert ev[0]['t'] == pytest.approx(10.0 - m.FALL_WINDOW_S, abs=0.2)
+    assert ev[0]['from_m'] == pytest.approx(0.7, abs=0.01) and ev[0]['to_m'] == pytest.approx(0.1)
+    # descending at 0.2 m/s (the fastest command) for 10 s: no fall
+    assert m.falls(odom_of(lambda t: (0.0, 0.0, 3.0 - 0.2 * t), 10.0)) == []
+
+
+def test_two_separate_drops_are_two_falls():
+    def z(t):
+        return 1.0 if t < 2 else 0.8 if t < 6 else 0.6      # two 0.2 m steps, 4 s apart
+    assert len(m.falls(odom_of(lambda t: (0, 0, z(t)), 10.0))) == 2
+
+
+def test_gripping_claws_and_slips():
+    claws = [(0.0, {'claw1': 0, 'claw2': 0, 'claw3': 0, 'claw4': 0}),      # on the ground: not yet on bark
+             (1.0, {'claw1': 1, 'claw2': 1, 'claw3': 0, 'claw4': 0}),
+             (2.0, {'claw1': 1, 'claw2': 1, 'claw3': 1, 'claw4': 1}),
+             (3.0, {'claw1': 2, 'claw2': 1, 'claw3': 1, 'claw4': 1}),      # claw1 slips
+             (3.1, {'claw1': 2, 'claw2': 1, 'claw3': 1, 'claw4': 1}),      # still slipped: same slip
+             (4.0, {'claw1': 0, 'claw2': 1, 'claw3': 1, 'claw4': 1}),
+             (5.0, {'claw1': 2, 'claw2': 1, 'claw3': 1, 'claw4': 1})]      # and again
+    assert m.min_gripping_claws(claws) == 2
+    assert m.slips(claws) == {'claw1': 2, 'claw2': 0, 'claw3': 0, 'claw4': 0}
+    fell = claws + [(6.0, {'claw1': 2, 'claw2': 2, 'claw3': 0, 'claw4': 0})]
+    assert m.min_gripping_claws(fell) == 0
+    assert m.min_gripping_claws([(0.0, {'claw1': 0, 'claw2': 0})]) is None    # never on bark
+
+
+def test_climb_and_descent_speeds_from_the_mission_states():
+    # 10 s standing, 20 s climbing at 0.03 m/s, 10 s holding, 10 s descending at 0.05 m/s
+    def z(t):
+        return 0.5 + 0.03 * min(max(t - 10, 0), 20) - 0.05 * min(max(t - 40, 0), 10)
+    odom = odom_of(lambda t: (0.0, 0.0, z(t)), 55.0)
+    status = status_of((0, 'idle', 0), (10, 'climbing', 0.05), (30, 'holding', 0), (40, 'descending', -0.05),
+                       (50, 'idle', 0))
+    s = m.speeds(odom, status)
+    assert s['climb_speed_mps'] == pytest.approx(0.03)
+    assert s['descent_speed_mps'] == pytest.approx(0.05)
+    assert s['body_lengths_per_s'] == pytest.approx(0.03 / m.BODY_LENGTH_M)
+    out = m.compute(odom, [], status, [])
+    assert out['height_gain_m'] == pytest.approx(z(55.0) - z(0.0))
+    assert m.speeds(odom, status_of((0, 'idle', 0)))['climb_speed_mps'] is None
+
+
+def test_walking_speed_in_body_lengths_on_flat_ground():
+    odom = odom_of(lambda t: (0.07 * t, 0.0, 0.13), 20.0, q=FLAT)
+    s = m.speeds(odom, status_of((0, 'climbing', 0.1), (20, 'holding', 0)))
+    assert s['climb_speed_mps'] == pytest.approx(0.0)
+    assert s['body_lengths_per_s'] == pytest.approx(0.25)
+
+
+def test_stalls_need_a_command_no_progress_and_are_unreported_without_a_general_control_report():
+    # commanded up from t=5; climbs until 10, then no progress until 30, then climbs again
+    def z(t):
+        return 0.5 + 0.02 * (min(max(t - 5, 0), 5) + max(t - 30, 0))
+    odom = odom_of(lambda t: (0.0, 0.0, z(t)), 40.0)
+    status = status_of((0, 'idle', 0), (5, 'climbing', 0.05))
+    ev = m.stalls(odom, status, [])
+    assert len(ev) == 1
+    assert ev[0]['t'] == pytest.approx(10.0, abs=0.6) and ev[0]['end_t'] == pytest.approx(30.5, abs=0.6)
+    assert ev[0]['reported'] is False
+    assert m.compute(odom, [], status, [])['stalls_unreported'] == 1
+    # a General Control WARN during it explains it; another node's WARN does not
+    reported = m.stalls(odom, status, [(20.0, 'general_control: support', 1, 'searching')])
+    assert reported[0]['reported'] is True
+    other = m.stalls(odom, status, [(20.0, 'sim: lockstep', 1, 'late')])
+    assert other[0]['reported'] is False
+    # not commanded to move (holding): standing still is no stall
+    assert m.stalls(odom, status_of((0, 'idle', 0), (5, 'climbing', 0.05), (10.1, 'holding', 0)), []) == []
+
+
+def test_sliding_back_while_commanded_forward_is_no_progress():
+    odom = odom_of(lambda t: (0.0, 0.0, 1.0 - 0.01 * t), 20.0)     # slides down 1 cm/s, commanded up
+    ev = m.stalls(odom, status_of((0, 'climbing', 0.05)), [])
+    assert len(ev) == 1 and ev[0]['t'] == pytest.approx(0.0)
+    # the same motion commanded downwards is progress
+    assert m.stalls(odom, status_of((0, 'descending', -0.05)), []) == []
+
+
+def test_compute_has_every_field_and_relative_times():
+    odom = odom_of(lambda t: (0.0, 0.0, 0.5), 2.0)
+    out = m.compute([(t + 100, *r) for t, *r in odom], [], [], [], t0=100.0)
+    assert set(out) >= {'falls', 'min_gripping_claws', 'slips', 'stalls_unreported', 'height_gain_m',
+                        'climb_speed_mps', 'descent_speed_mps', 'body_lengths_per_s'}
+    assert out['falls'] == 0 and out['slips'] == 0 and out['stalls_unreported'] == 0
+    assert out['min_gripping_claws'] is None and out['climb_speed_mps'] is None
