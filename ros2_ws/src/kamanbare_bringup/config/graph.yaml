@@ -30,6 +30,20 @@ nodes:
       lockstep: true
       lockstep_timeout: 2.0
       real_time_factor: '{real_time_factor}'
+      seed: '{seed}'
+      tree_radius: '{tree_radius}'
+      slope_angle: '{slope_angle}'
+      slope_bark: '{slope_bark}'
+      ground_friction: '{ground_friction}'
+      missing_fraction: '{missing_fraction}'
+      patch_seed: '{patch_seed}'
+      start_height: '{start_height}'
+      start_gripped: '{start_gripped}'
+      start_on_ground: '{start_on_ground}'
+      start_distance: '{start_distance}'
+      claw_hold_force: '{claw_hold_force}'
+      claw_shear_force: '{claw_shear_force}'
+      claw_pull_force: '{claw_pull_force}'
     restart: never            # a restarted sim would start the world and the clock again
     required: true            # without it the run ends
     ready: {topic: /clock, type: rosgraph_msgs/msg/Clock}
@@ -63,6 +77,7 @@ nodes:
     package: kamanbare_mission
     executable: mission_control
     parameters:
+      yaw_rate_rps: '{yaw_rate}'
       # general_control is not part of the sim's lockstep (the sim waits only for actuators_control),
       # so on a loaded machine sim time can run ahead of it; 1 s (the default) then faulted runs
       silence_timeout_s: 3.0
@@ -88,6 +103,43 @@ arguments:
   comm_port: 7800             # the base-station TCP port; 0 = any free port (written to {run}/communication.port)
   record: true
 
+argument_help:
+  world: {help: 'sim world', choices: [flat, slope, wall, tree]}
+  gui: 'PyBullet window (the runner then paces the sim to the wall clock)'
+  real_time_factor: {help: 'sim pace: 0 = as fast as the machine can (lockstep), 1 = the wall clock', min: 0.0,
+                     max: 1000.0}
+  comm_port: {help: 'base-station TCP port; 0 = any free port (written to {run}/communication.port)', min: 0,
+              max: 65535}
+  record: 'record every topic into {run}/bag (the report needs it)'
+
+# Scenario values: --set NAME=VALUE changes them (scripts/run --list shows them with the scenario's
+# defaults); a scenario's own 'values' override these defaults. A null default is not passed: the
+# node keeps its own default, and a value set for a parameter the node does not have is an error.
+values:
+  seed: {default: 0, min: 0, max: 2147483647, help: 'seed of every sim noise source'}
+  tree_radius: {default: 0.25, min: 0.03, max: 5.0, help: 'tree world: trunk radius [m]'}
+  slope_angle: {default: 0.0, min: -90.0, max: 90.0, help: 'slope world: angle [deg], uphill towards +x'}
+  slope_bark: {default: false, help: 'slope world: covered in bark, so the claws can grip it'}
+  ground_friction: {default: 0.8, min: 0.0, max: 3.0, help: 'lateral friction of the ground and a plain slope'}
+  missing_fraction: {default: 0.0, min: 0.0, max: 1.0, help: 'bark: fraction of bark patches a claw cannot grip'}
+  patch_seed: {default: 0, min: 0, max: 2147483647, help: 'bark: which bark patches are missing'}
+  start_height: {default: 0.5, min: 0.2, max: 15.0, help: 'wall/tree: start height of the body [m]'}
+  start_gripped: {default: true, help: 'wall/tree/bark slope: start with the claws gripping the bark'}
+  start_on_ground: {default: null, type: bool, help: 'start on the ground in front of the trunk or wall'}
+  start_distance: {default: null, type: float, min: 0.0, max: 5.0,
+                   help: 'start on the ground: distance from the trunk or wall [m]'}
+  claw_hold_force: {default: 15.0, min: 0.0, max: 1000.0, help: 'most force a claw grip holds [N]'}
+  claw_shear_force: {default: null, type: float, min: 0.0, max: 1000.0,
+                     help: 'most force a claw grip holds along the bark [N]'}
+  claw_pull_force: {default: null, type: float, min: 0.0, max: 1000.0,
+                    help: 'most force a claw grip holds pulled off the bark [N]'}
+  speed: {default: 0.05, min: 0.001, max: 0.2, help: "climbing/walking speed sent on cmd_vel [m/s] (Mission Control's max_speed_mps)"}
+  yaw_rate: {default: null, type: float, min: -1.0, max: 1.0,
+             help: 'yaw rate while moving, cmd_vel angular.z [rad/s] (Mission Control parameter yaw_rate_rps)'}
+  height: {default: 0.3, min: 0.01, max: 30.0, help: 'climb target: height above the start [m] (gait odometry)'}
+  inspect_every: {default: 0.1, min: 0.0, max: 30.0, help: 'inspect every this much height on the way up [m] (0 = only at the top)'}
+  distance: {default: 1.0, min: 0.01, max: 30.0, help: 'walk: distance to walk [m] (gait odometry)'}
+
 # Scenarios: arguments, per-node parameter overrides and the mission, as data. Mission steps are
 # Mission Control commands (kamanbare_mission PROTOCOL.md) sent on mission/command; 'until' waits
 # for Mission Control's state (and optionally for more inspection samples) within 'timeout' sim
@@ -100,79 +152,73 @@ scenarios:
     duration: 40.0            # sim seconds at most
     arguments: {world: flat}
     mission:
-      - {command: set_gait, args: {gait: walk, speed: 0.1}}
+      - {command: set_gait, args: {gait: walk, speed: '{speed}'}}
       - {command: climb_to, args: {height: '{distance}'}, until: holding, timeout: 30.0, target_tolerance: 0.05}
       - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
       - {command: stop, until: idle, timeout: 5.0, always: true}
-    values: {distance: 1.0}
+    values: {distance: 1.0, speed: 0.1}
 
   trunk:
     description: the default mission - climb the trunk to a target height, inspect at intervals, descend
     duration: 300.0
     arguments: {world: tree}
     nodes:
-      # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
-      sim: {start_height: 0.5, start_gripped: true, claw_hold_force: 40.0}
       # on bark: foot-path mapping and sensor-gated claws (README, Climbing)
       general_control: {leg_mapping: foot, surface: bark}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'
       inspect_every_m: '{inspect_every}'
-      speed: 0.05
+      speed: '{speed}'
       timeout_per_m: 150.0    # sim seconds allowed per metre of climbing (descent: descend_timeout_per_m, 1000)
-    values: {height: 0.3, inspect_every: 0.1}
+    # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
+    values: {height: 0.3, inspect_every: 0.1, claw_hold_force: 40.0}
 
   wall:
     description: climb the vertical bark wall to a target height, inspect at intervals, descend
     duration: 300.0
     arguments: {world: wall}
     nodes:
-      # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
-      sim: {start_height: 0.5, start_gripped: true, claw_hold_force: 40.0}
       # on bark: foot-path mapping and sensor-gated claws (README, Climbing)
       general_control: {leg_mapping: foot, surface: bark}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'
       inspect_every_m: '{inspect_every}'
-      speed: 0.05
+      speed: '{speed}'
       timeout_per_m: 150.0
-    values: {height: 0.3, inspect_every: 0.1}
+    # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
+    values: {height: 0.3, inspect_every: 0.1, claw_hold_force: 40.0}
 
   slope:
     description: walk up a 20 degree slope, sample, stop
     duration: 60.0
     arguments: {world: slope}
     nodes:
-      sim: {slope_angle: 20.0, ground_friction: 1.2}
       general_control: {duty_factor: 0.75}
       mission_control: {surface_pitch_rad: 0.349}
-      environmental_inspection: {surface_pitch_rad: 0.349}
     mission:
-      - {command: set_gait, args: {gait: walk, speed: 0.05}}
+      - {command: set_gait, args: {gait: walk, speed: '{speed}'}}
       - {command: climb_to, args: {height: '{height}'}, until: holding, timeout: 50.0, target_tolerance: 0.05,
          retries: 2}
       - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
       - {command: stop, until: idle, timeout: 5.0, always: true}
-    values: {height: 0.15}
+    values: {height: 0.15, slope_angle: 20.0, ground_friction: 1.2}
 
   slope45:
     description: climb a 45 degree slope covered in bark with the claws, inspect, descend
     duration: 300.0
     arguments: {world: slope}
     nodes:
-      sim: {slope_angle: 45.0, slope_bark: true, start_gripped: true, claw_hold_force: 40.0}
       general_control: {leg_mapping: foot, surface: bark}
       mission_control: {surface_pitch_rad: 0.785}
-      environmental_inspection: {surface_pitch_rad: 0.785}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'
       inspect_every_m: '{inspect_every}'
-      speed: 0.05
+      speed: '{speed}'
       timeout_per_m: 150.0
-    values: {height: 0.15, inspect_every: 0.05}
+    values: {height: 0.15, inspect_every: 0.05, slope_angle: 45.0, slope_bark: true, claw_hold_force: 40.0}
 
   idle:
     description: start the graph and stand still (no mission) until --duration or Ctrl-C

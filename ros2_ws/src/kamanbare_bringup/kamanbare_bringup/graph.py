@@ -17,14 +17,19 @@ Keys of the file:
   name starts with ``prefix``, ``{log: regex}`` = a line of its output).
 * ``arguments``: named values with defaults (``world``, ``gui``, ...), overridden by a scenario's
   ``arguments`` and then by the command line (``--set name=value``) or the launch arguments.
+* ``help``: what each argument means (``--list`` shows it).
+* ``values``: the scenario values (placeholders) with their specs ``{default, help, type, min, max,
+  choices}``: ``type`` (bool, int, float, str) is the default's unless given (a null default needs
+  it: null means "not passed", the node keeps its own default); ``--set`` values are checked
+  against type, range and choices. A scenario's own ``values`` override the defaults.
 * ``scenarios``: per name ``description``, ``duration`` (sim seconds, 0 = until stopped),
-  ``arguments``, ``nodes`` (per-node parameter overrides), ``values`` (more placeholders) and
+  ``arguments``, ``nodes`` (per-node parameter overrides), ``values`` (default overrides) and
   ``mission``: a list of steps ``{command, args, until, inspections, timeout, always}`` or a
   template (``{template: climb_inspect_descend, target_m, inspect_every_m, speed, timeout_per_m}``).
 
 Placeholders ``{name}`` in parameter values and arguments take the arguments, the scenario's
 values, ``{run}``, ``{bag}`` and ``{ns}``; a value that is exactly one placeholder keeps the
-argument's type (bool, float, ...).
+argument's type (bool, float, ...). A node parameter that resolves to null is not passed.
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ ROLES = ('node', 'recorder')
 READY_KINDS = ('topic', 'diagnostic', 'log')
 NODE_KEYS = {'name', 'package', 'executable', 'arguments', 'params_files', 'parameters', 'use_sim_time', 'role',
              'when', 'restart', 'max_restarts', 'restart_delay', 'required', 'ready'}
+VALUE_KEYS = {'default', 'help', 'type', 'min', 'max', 'choices'}
+VALUE_TYPES = {'bool': bool, 'int': int, 'float': float, 'str': str}
 STEP_KEYS = {'command', 'args', 'until', 'inspections', 'timeout', 'always', 'target_tolerance', 'retries'}
 _PLACEHOLDER = re.compile(r'\{([A-Za-z_][A-Za-z0-9_]*)\}')
 
@@ -124,6 +131,7 @@ class Plan:
     values: dict
     nodes: list
     mission: list
+    settable: dict = field(default_factory=dict)    # --set name -> (ValueSpec, value in this plan)
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -214,6 +222,105 @@ def load_graph(path=None) -> dict:
     return data
 
 
+@dataclass(frozen=True)
+class ValueSpec:
+    """A settable name (an argument or a scenario value): its default, meaning, type and limits."""
+    name: str
+    default: object
+    help: str
+    type: str
+    min: float | None = None
+    max: float | None = None
+    choices: tuple = ()
+
+    def describe(self) -> str:
+        limits = []
+        if self.choices:
+            limits.append(' | '.join(map(str, self.choices)))
+        if self.min is not None or self.max is not None:
+            limits.append(f'{"" if self.min is None else f"{self.min:g} "}..'
+                          f'{"" if self.max is None else f" {self.max:g}"}')
+        default = 'not set (the node\'s own default)' if self.default is None else format_param(self.default)
+        return f'{self.help} ({self.type}{", " + "; ".join(limits) if limits else ""}; default {default})'
+
+    def check(self, v):
+        """``v`` converted to the spec's type; GraphError with a one-line reason otherwise."""
+        bad = f'--set {self.name}={format_param(v) if v is not None else "null"}'
+        kind = VALUE_TYPES[self.type]
+        if kind is bool:
+            if isinstance(v, str) and v.strip().lower() in ('true', 'false', 'yes', 'no', 'on', 'off', '1', '0'):
+                v = _truthy(v)
+            if not isinstance(v, bool):
+                raise GraphError(f'{bad}: expected true or false ({self.help})')
+        elif kind in (int, float):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise GraphError(f'{bad}: expected a number ({self.help})')
+            if kind is int:
+                if not float(v).is_integer():
+                    raise GraphError(f'{bad}: expected a whole number ({self.help})')
+                v = int(v)
+            else:
+                v = float(v)
+            if not math.isfinite(v):
+                raise GraphError(f'{bad}: expected a finite number ({self.help})')
+            if self.min is not None and v < self.min:
+                raise GraphError(f'{bad}: below the minimum {self.min:g} ({self.help})')
+            if self.max is not None and v > self.max:
+                raise GraphError(f'{bad}: above the maximum {self.max:g} ({self.help})')
+        else:
+            if not isinstance(v, str):
+                v = format_param(v)
+        if self.choices and v not in self.choices:
+            raise GraphError(f'{bad}: expected one of {", ".join(map(str, self.choices))} ({self.help})')
+        return v
+
+
+def _spec(name: str, raw, default=None, where: str = 'graph') -> ValueSpec:
+    if isinstance(raw, str):
+        raw = {'help': raw}
+    if not isinstance(raw, dict) or set(raw) - VALUE_KEYS or not isinstance(raw.get('help'), str):
+        raise GraphError(f'{where}: {name} must be a mapping with a help text and only {sorted(VALUE_KEYS)}')
+    default = raw.get('default', default)
+    kind = raw.get('type')
+    if kind is None:
+        kind = next((k for k, t in VALUE_TYPES.items() if type(default) is t), None)   # noqa: E721 - bool vs int
+    if kind not in VALUE_TYPES:
+        raise GraphError(f'{where}: {name} needs a type (one of {sorted(VALUE_TYPES)})')
+    spec = ValueSpec(name, default, raw['help'], kind, raw.get('min'), raw.get('max'), tuple(raw.get('choices') or ()))
+    if default is not None:
+        try:
+            spec.check(default)
+        except GraphError as e:
+            raise GraphError(f'{where}: the default of {e}') from None
+    return spec
+
+
+def value_specs(graph: dict, where: str = 'graph') -> dict:
+    """name -> ValueSpec of every argument and scenario value (``--set`` names)."""
+    specs = {}
+    helps = graph.get('argument_help') or {}
+    for name, default in (graph.get('arguments') or {}).items():
+        if name not in helps:
+            raise GraphError(f'{where}: argument {name} has no argument_help entry')
+        specs[name] = _spec(name, helps[name], default, where)
+    for name, raw in (graph.get('values') or {}).items():
+        if name in specs:
+            raise GraphError(f'{where}: {name} is both an argument and a value')
+        specs[name] = _spec(name, raw, None, where)
+    return specs
+
+
+def placeholders(obj) -> set:
+    """The {name} placeholders used anywhere in a nested structure."""
+    if isinstance(obj, str):
+        return set(_PLACEHOLDER.findall(obj))
+    if isinstance(obj, dict):
+        return set().union(set(), *(placeholders(v) for v in obj.values()))
+    if isinstance(obj, (list, tuple)):
+        return set().union(set(), *(placeholders(v) for v in obj))
+    return set()
+
+
 def check_graph(data, where: str = 'graph'):
     if not isinstance(data, dict):
         raise GraphError(f'{where}: the top level must be a mapping')
@@ -268,6 +375,16 @@ def check_graph(data, where: str = 'graph'):
         elif not (isinstance(mission, dict) and mission.get('template') in TEMPLATES):
             raise GraphError(f'{where}: scenario {sname}: mission must be a list of steps or a template '
                              f'({sorted(TEMPLATES)})')
+    specs = value_specs(data, where)
+    for sname, sc in scenarios.items():
+        for section in ('arguments', 'values'):
+            for k, v in (sc.get(section) or {}).items():
+                if k not in specs:
+                    raise GraphError(f'{where}: scenario {sname} {section}: {k} is not declared (values or arguments)')
+                try:
+                    specs[k].check(v)
+                except GraphError as e:
+                    raise GraphError(f'{where}: scenario {sname}: {e}') from None
     default = data.get('default_scenario')
     if default is not None and default not in scenarios:
         raise GraphError(f'{where}: default_scenario {default} is not a scenario')
@@ -292,15 +409,6 @@ def substitute(value, env: dict):
     if isinstance(value, dict):
         return {k: substitute(v, env) for k, v in value.items()}
     return value
-
-
-def _like(default, v):
-    """An override takes the type of the default where that is safe (an int for a float argument)."""
-    if isinstance(default, bool):
-        return _truthy(v)
-    if isinstance(default, float) and isinstance(v, (int, float)) and not isinstance(v, bool):
-        return float(v)
-    return v
 
 
 def _truthy(v) -> bool:
@@ -384,17 +492,22 @@ def resolve(graph: dict, scenario: str | None = None, overrides: dict | None = N
     else:
         sc = scenarios[name]
     overrides = dict(overrides or {})
+    specs = value_specs(graph)
     args = dict(graph.get('arguments') or {})
     args.update(sc.get('arguments') or {})
-    values = dict(sc.get('values') or {})
+    values = {k: spec.default for k, spec in specs.items() if k not in args}
+    values.update(sc.get('values') or {})
+    used = used_values(graph, sc)
     for k, v in overrides.items():
+        if k not in specs:
+            raise GraphError(f'--set {k}: not an argument or a value (scripts/run --list shows them: '
+                             f'{", ".join(sorted(specs))})')
         if k in args:
-            args[k] = _like(args[k], v)
-        elif k in values:
-            values[k] = v
+            args[k] = specs[k].check(v)
+        elif k not in used:
+            raise GraphError(f'--set {k}: scenario {name} does not use it (it uses {", ".join(sorted(used))})')
         else:
-            raise GraphError(f'--set {k}: not an argument ({sorted(args)}) or a value of scenario {name} '
-                             f'({sorted(values)})')
+            values[k] = specs[k].check(v)
     ns = namespace or graph.get('namespace', '/kamanbare')
     if not ns.startswith('/'):
         ns = '/' + ns
@@ -409,7 +522,7 @@ def resolve(graph: dict, scenario: str | None = None, overrides: dict | None = N
             continue
         params = dict(n.get('parameters') or {})
         params.update(node_over.get(n['name']) or {})
-        params = substitute(params, env)
+        params = {k: v for k, v in substitute(params, env).items() if v is not None}   # null: not passed
         files = [share_file(f) if resolve_files else f for f in n.get('params_files', [])]
         nodes.append(NodeSpec(
             name=n['name'], package=n['package'], executable=n['executable'], namespace=ns,
@@ -420,5 +533,13 @@ def resolve(graph: dict, scenario: str | None = None, overrides: dict | None = N
                                   float(n.get('restart_delay', 1.0))),
             required=bool(n.get('required', False)), ready=substitute(dict(n.get('ready') or {}), env)))
     return Plan(scenario=name, description=sc.get('description', ''), namespace=ns,
-                duration=float(sc.get('duration', 0.0)), arguments=args, values=values, nodes=nodes,
-                mission=_mission(sc.get('mission', []), env))
+                duration=float(sc.get('duration', 0.0)), arguments=args,
+                values={k: v for k, v in values.items() if k in used}, nodes=nodes,
+                mission=_mission(sc.get('mission', []), env),
+                settable={k: (specs[k], args[k] if k in args else values[k]) for k in specs if k in args or k in used})
+
+
+def used_values(graph: dict, sc: dict) -> set:
+    """The value names a scenario uses: placeholders of the graph's nodes, its node overrides and its mission."""
+    return placeholders([[n.get('parameters'), n.get('arguments'), n.get('ready')] for n in graph.get('nodes', [])]
+                        + [sc.get('nodes'), sc.get('mission')])

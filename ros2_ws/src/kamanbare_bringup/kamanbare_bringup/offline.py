@@ -1,5 +1,14 @@
 """The whole closed loop in one process, without ROS: sim core + motor boards + General Control.
 
+Two entry points. :func:`run` steps a fixed speed command (parameter sweeps, the README figures,
+the climbing tests). :func:`run_plan` runs a scenario of ``config/graph.yaml`` as ``scripts/run
+--offline`` does: the same node parameters (read by :func:`sim_params`, :func:`controller_from`,
+:func:`mission_from`), the same mission steps driven by the runner's own
+:class:`kamanbare_bringup.runner_mission.MissionDriver` through an in-process Mission Control
+(:class:`LocalMissionControl`: ``kamanbare_mission``'s state machine, gait odometry and sensor
+checks), and the same report (:func:`kamanbare_bringup.report.write_report` on a
+:class:`Recording` of the topics the graph run would have recorded).
+
 The same ROS-free objects the nodes wrap (``kamanbare_sim.core.SimCore``,
 ``kamanbare_actuators.boards.MotorBoards``, ``kamanbare_general_control.controller``), stepped in
 lockstep at the control period: deterministic for a seed, and much faster than the process graph.
@@ -10,7 +19,9 @@ claw that grips, or a foot sphere touching the ground.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+import json
 import math
 import pathlib
 
@@ -171,3 +182,432 @@ def step_response(joint: str, amp: float = 0.3, duration: float = 1.0, tail: int
     figures = {'rise_time_s': float(tt[np.argmax(y >= 0.9)] - tt[np.argmax(y >= 0.1)]),
                'overshoot': float(max(0.0, y.max() - 1.0)), 'steady_error': float(abs(1.0 - y[-tail:].mean()))}
     return tt, y, figures
+
+
+# ---- a scenario of the graph file, in process ------------------------------------------------
+
+class OfflineError(ValueError):
+    """A scenario cannot run offline as described (a parameter no object takes, a bad value)."""
+
+
+def _fields(cls) -> dict:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+# sim node parameters that configure only the node (its clock, pacing, publication rates)
+SIM_NODE_ONLY = {'lockstep', 'lockstep_timeout', 'wait_for_first_command', 'real_time_factor', 'urdf_path',
+                 'battery_rate', 'env_rate', 'ground_truth_rate', 'diagnostics_period', 'gui'}
+# sim node parameters whose SimParams field has another name: name -> (part, field)
+SIM_RENAMED = {'world': ('world', 'name'), 'control_period': ('sim', 'control_dt'),
+               'battery_capacity': ('battery', 'capacity_ah'), 'start_hour': ('env', 'start_hour')}
+
+
+def sim_target(name: str):
+    """(part, field) that the sim node parameter ``name`` sets: part 'sim' (SimParams), 'world'
+    (WorldParams), 'claw' (the sim's ClawParams: parameters ``claw_<field>``), 'battery', 'env';
+    ('node', name) for node-only parameters. OfflineError when this sim has no such setting."""
+    if name in SIM_NODE_ONLY:
+        return 'node', name
+    if name in SIM_RENAMED:
+        return SIM_RENAMED[name]
+    if name in _fields(SimParams) and name not in ('world', 'battery', 'claw', 'env'):
+        return 'sim', name
+    if name in _fields(worlds.WorldParams):
+        return 'world', name
+    if name.startswith('claw_'):
+        for field_name in (name[len('claw_'):], name):
+            if field_name in _fields(SimClawParams):
+                return 'claw', field_name
+    raise OfflineError(f'sim parameter {name}: this sim has no such setting (no field {name} in SimParams or '
+                       f'WorldParams{", nor " + name[5:] + " in the claw model" if name.startswith("claw_") else ""})')
+
+
+def sim_params(params: dict) -> SimParams:
+    """SimParams from the sim node's parameters (the names ``sim_node`` declares)."""
+    parts = {'sim': {}, 'world': {}, 'claw': {}, 'battery': {}, 'env': {}}
+    for name, value in params.items():
+        part, field_name = sim_target(name)
+        if part != 'node':
+            parts[part][field_name] = value
+    from kamanbare_sim.battery import BatteryParams
+    from kamanbare_sim.environment import EnvParams
+    try:
+        world = worlds.WorldParams(**parts['world'])
+        worlds.validate(world)
+        return SimParams(world=world, claw=SimClawParams(**parts['claw']), battery=BatteryParams(**parts['battery']),
+                         env=EnvParams(**parts['env']), **parts['sim'])
+    except (TypeError, ValueError) as e:
+        raise OfflineError(f'sim: {e}') from None
+
+
+def node_parameters(spec) -> dict:
+    """A node's parameters as the node gets them: its parameter files (``/**`` or its name), then the
+    graph's ``parameters``."""
+    import yaml
+    out = {}
+    for f in spec.params_files:
+        data = yaml.safe_load(pathlib.Path(f).read_text()) or {}
+        for key in ('/**', spec.name, f'{spec.namespace.strip("/")}/{spec.name}', f'/{spec.namespace.strip("/")}/'
+                    f'{spec.name}'):
+            out.update((data.get(key) or {}).get('ros__parameters') or {})
+    out.update(spec.parameters)
+    return out
+
+
+def controller_from(params: dict) -> GeneralController:
+    """General Control's controller from its node parameters (names and defaults of
+    ``general_control_node``); OfflineError for a parameter the controller does not take."""
+    from kamanbare_general_control.general_control_node import FLOAT_PARAMS, INT_PARAMS, MAPPING_KEYS
+    from kamanbare_general_control.locomotion import LocomotionParams
+    from kamanbare_general_control.network import CpgConfig
+    v = {k: d[0] for k, d in {**FLOAT_PARAMS, **INT_PARAMS}.items()}
+    v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
+             integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
+             control_rate=200.0, diagnostics_period=1.0)
+    unknown = sorted(set(params) - set(v))
+    if unknown:
+        raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')
+    v.update(params)
+    try:
+        cfg = CpgConfig(tr=float(v['tr']), ta=float(v['ta']), b=float(v['b']), u0=float(v['u0']),
+                        a=-float(v['w_intra']), c=-float(v['w_inter']))
+        cfg.validate()
+        return GeneralController(
+            cfg, v['gait'], LegMappingParams(**{k: float(v[k]) for k in MAPPING_KEYS}),
+            LocomotionParams(nominal_speed=float(v['nominal_speed']), track=float(v['track']),
+                             max_ratio=float(v['max_speed_ratio'])),
+            ControllerParams(integration_step=float(v['integration_step']), max_catchup=float(v['max_catchup']),
+                             cmd_vel_timeout=float(v['cmd_vel_timeout']), stand_transition=float(v['stand_transition']),
+                             leg_mapping=str(v['leg_mapping']), surface=str(v['surface']),
+                             feedback=bool(v['feedback']), stretch_gain=float(v['stretch_gain'])),
+            method=str(v['integration_method']), stand=bool(v['stand_until_cmd_vel']), running=bool(v['autostart']),
+            feed=np.asarray(v['feed'], float),
+            foot=FootPathParams(stride=float(v['stride']), lift=float(v['foot_lift']),
+                                duty_factor=float(v['foot_duty_factor'])),
+            claws=ClawParams(min_grips=int(v['min_grips']), max_tries=int(v['max_tries']),
+                             search_step=float(v['search_step']), claw_open=float(v['claw_open'])))
+    except (TypeError, ValueError, RuntimeError) as e:
+        raise OfflineError(f'general_control: {e}') from None
+
+
+def general_control_statuses(ctl: GeneralController) -> list:
+    """General Control's /diagnostics statuses [(name, level, message)]: the node's rule (the CPG: WARN
+    when stopped or cmd_vel timed out; support: ERROR with the controller's report, else OK)."""
+    if not ctl.running:
+        cpg = (1, 'CPG stopped (outputs held)')
+    elif ctl.cmd_timed_out:
+        cpg = (1, 'cmd_vel timed out: standing still')
+    else:
+        cpg = (0, 'standing, claws closed' if ctl.standing else f'CPG running, {ctl.cpg.gait}')
+    report = ctl.claws.report
+    support = (2, report) if report else (0, 'supported')
+    return [('general_control: cpg', *cpg), ('general_control: support', *support)]
+
+
+MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0}
+
+
+def mission_from(params: dict):
+    """(MissionStateMachine, GaitOdometry, node-only settings) from Mission Control's parameters."""
+    from kamanbare_mission.odometry import GaitOdometry
+    from kamanbare_mission.state_machine import MissionConfig, MissionStateMachine
+    cfg, odo, node = {}, {}, dict(MISSION_NODE_ONLY)
+    for name, value in params.items():
+        if name in _fields(MissionConfig) and name != 'monitored':
+            cfg[name] = value
+        elif name in _fields(GaitOdometry) and not name.startswith('_'):
+            odo[name] = value
+        elif name in node:
+            node[name] = float(value)
+        else:
+            raise OfflineError(f'mission_control parameter {name}: Mission Control has no such setting')
+    try:
+        return MissionStateMachine(MissionConfig(**cfg)), GaitOdometry(**odo), node
+    except (TypeError, ValueError) as e:
+        raise OfflineError(f'mission_control: {e}') from None
+
+
+class LocalInspection:
+    """Environmental Inspection in process: checked sensor readings (``kamanbare_mission.sensor_check``),
+    samples on request and on its schedule, tagged with Mission Control's height estimate."""
+
+    def __init__(self, params: dict):
+        from kamanbare_mission.inspection_node import JSON_KEYS, SENSORS
+        from kamanbare_mission.sensor_check import SamplingSchedule, SensorChecker
+        v = {'sample_every_m': 0.1, 'sample_period_s': 10.0, 'silence_timeout_s': 5.0, 'stuck_timeout_s': 30.0,
+             'stuck_min_readings': 5, 'height_timeout_s': 2.0}
+        for name, _t, _f, _unit, lo, hi in SENSORS:
+            v.update({f'{name}_min': lo, f'{name}_max': hi, f'{name}_stuck_tolerance': 0.0})
+        unknown = sorted(set(params) - set(v))
+        if unknown:
+            raise OfflineError(f'environmental_inspection parameter(s) {", ".join(unknown)}: no such setting')
+        v.update(params)
+        self.keys = JSON_KEYS
+        self.checkers = {name: SensorChecker(name, unit, float(v[f'{name}_min']), float(v[f'{name}_max']),
+                                             float(v['silence_timeout_s']), float(v['stuck_timeout_s']),
+                                             int(v['stuck_min_readings']), float(v[f'{name}_stuck_tolerance']))
+                         for name, _t, _f, unit, _lo, _hi in SENSORS}
+        self.schedule = SamplingSchedule(float(v['sample_every_m']), float(v['sample_period_s']))
+        self.count = 0
+
+    def feed(self, readings: dict, now: float):
+        for name, value in readings.items():
+            self.checkers[name].feed(value, now)
+
+    def sample(self, trigger: str, now: float, height: float) -> dict:
+        self.schedule.taken(now, height)
+        self.count += 1
+        record = {'seq': self.count, 'stamp': now, 'trigger': trigger, 'height_m': height,
+                  'height_method': 'gait odometry (mission_control)', 'height_valid': True, 'faults': {}}
+        for name, c in self.checkers.items():
+            value = c.good_value(now)
+            record[self.keys[name]] = value
+            if value is None:
+                record['faults'][name] = c.check(now).reason
+        record['valid'] = not record['faults']
+        return record
+
+
+class LocalMissionControl:
+    """Mission Control in process: requests (``kamanbare_mission.protocol``) into its state machine,
+    gait odometry from the joint sensors, General Control's reports, battery, inspections; its
+    statuses as the node publishes them (``status_rate_hz`` and on every change)."""
+
+    def __init__(self, params: dict, ctl: GeneralController, inspection: LocalInspection):
+        self.sm, self.odometry, self.node = mission_from(params)
+        self.ctl, self.inspection = ctl, inspection
+        self.replies: dict = {}
+        self.statuses: list = []          # every status published, in order
+        self.new_statuses: list = []      # since the driver last took them
+        self.samples: list = []
+        self.joints: dict = {}
+        self.last_inspection = None
+        self.now = 0.0
+        self._status_due = 0.0
+
+    def command(self, text: str, now: float):
+        """One ``mission/command`` message (a request object or an array of them)."""
+        from kamanbare_mission import protocol
+        self.now = now
+        for req in protocol.parse_batch(text, allowed=protocol.MISSION_COMMANDS):
+            if isinstance(req, protocol.ProtocolError):
+                self.replies[req.id] = protocol.reply_object(req.id, error=(req.code, req.message))
+                continue
+            before = self.sm.state
+            outcome = self.sm.command(req.command, req.args, now)
+            if outcome.ok and req.command == 'set_gait' and self.ctl.cpg.gait != self.sm.gait:
+                self.ctl.set_gait(self.sm.gait)          # General Control's gait parameter
+            self.replies[req.id] = (protocol.reply_object(req.id, outcome.as_dict()) if outcome.ok else
+                                    protocol.reply_object(req.id, error=(protocol.REFUSED, outcome.message)))
+            self._changed(before)
+
+    def cmd_vel(self):
+        """(linear.x, angular.z) Mission Control sends General Control."""
+        v = self.sm.velocity()
+        return v, (self.node['yaw_rate_rps'] if v != 0.0 else 0.0)
+
+    def joint_states(self, positions):
+        from kamanbare_general_control.robot_names import CHANNELS
+        self.sm.heard('actuators_control', self.now)
+        self.joints = dict(zip(CHANNELS, (float(x) for x in positions)))
+        self.odometry.update(CHANNELS, positions)
+
+    def report(self, statuses: list, now: float):
+        """General Control's /diagnostics statuses [(name, level, message)]."""
+        self.sm.heard('general_control', now)
+        for name, level, message in statuses:
+            if level in (1, 2):
+                before = self.sm.state
+                part = name[len('general_control'):].lstrip(': ')
+                self.sm.on_report(level, f'{part}: {message}' if part else message, now)
+                self._changed(before)
+
+    def battery(self, voltage: float, fraction: float, now: float):
+        before = self.sm.state
+        self.sm.on_battery(voltage, fraction, now)
+        self._changed(before)
+
+    def tick(self, now: float):
+        self.now = now
+        self.sm.heard('general_control', now)      # in process, General Control is never silent
+        before = self.sm.state
+        self.sm.tick(now, self.odometry.height_m)
+        self._changed(before)
+        if self.sm.inspection_requested:
+            self.sm.inspection_requested = False
+            self._take_sample('request', now)
+        due = self.inspection.schedule.due(now, self.odometry.height_m)
+        if due:
+            self._take_sample(due, now)
+        if now >= self._status_due:
+            self.publish_status(now)
+
+    def _take_sample(self, trigger: str, now: float):
+        record = self.inspection.sample(trigger, now, self.odometry.height_m)
+        self.samples.append(record)
+        self.last_inspection = record
+        if trigger == 'request':
+            ok = any(record[k] is not None for k in self.inspection.keys.values())
+            before = self.sm.state
+            self.sm.inspection_done(ok, 'sample taken' if ok else json.dumps(record['faults']), now)
+            self._changed(before)
+
+    def _changed(self, before: str):
+        if self.sm.state != before:
+            self.publish_status(self.now)
+
+    def publish_status(self, now: float):
+        self._status_due = now + 1.0 / self.node['status_rate_hz']
+        s = self.sm.snapshot()
+        support = self.odometry.claw_support_max_rad
+        legs = {f'LEG{k}': {'hip': self.joints.get(f'j{k}1'), 'elevation': self.joints.get(f'j{k}2'),
+                            'knee': self.joints.get(f'j{k}3'), 'claw': self.joints.get(f'claw{k}'),
+                            'gripping': None if f'claw{k}' not in self.joints else self.joints[f'claw{k}'] <= support}
+                for k in range(1, 5)}
+        s.update(stamp=now, joints=dict(self.joints), legs=legs, odometry=self.odometry.snapshot(),
+                 last_inspection=self.last_inspection, inspections=len(self.samples))
+        self.statuses.append(s)
+        self.new_statuses.append(s)
+
+    def diagnostics(self) -> tuple:
+        sm = self.sm
+        level = 2 if sm.state == 'fault' else 1 if (sm.battery == 'low' or (
+            sm.state == 'holding' and sm.reason.startswith('general_control'))) else 0
+        return ('mission_control: mission', level, f'{sm.state}: {sm.reason}')
+
+
+@dataclass
+class Recording:
+    """What the graph run's bag holds, as :class:`kamanbare_bringup.report.BagData` has it: the
+    same series (sim time stamps), so the report reads either."""
+    ns: str = '/kamanbare'
+    t0: float = 0.0
+    cpg: list = field(default_factory=list)
+    refs: list = field(default_factory=list)
+    js: list = field(default_factory=list)
+    odom: list = field(default_factory=list)
+    claws: list = field(default_factory=list)
+    battery: list = field(default_factory=list)
+    status: list = field(default_factory=list)
+    samples: list = field(default_factory=list)
+    diag: list = field(default_factory=list)
+    names: dict = field(default_factory=dict)
+
+    @property
+    def counts(self) -> dict:
+        n = {'cpg/output': self.cpg, 'joint_references': self.refs, 'joint_states': self.js,
+             'ground_truth/odom': self.odom, 'ground_truth/claws': self.claws, 'battery': self.battery,
+             'mission/status': self.status, 'inspection/sample': self.samples}
+        out = {f'{self.ns}/{k}': len(v) for k, v in n.items() if v}
+        if self.diag:
+            out['/diagnostics'] = len(self.diag)
+        return out
+
+
+# offline recording rates (the graph run's: cpg/output 200 Hz, joint topics 200 Hz, odometry 50 Hz)
+RECORD_JOINTS_EVERY = 4         # control ticks: joint_references and joint_states at 50 Hz
+RECORD_ODOM_EVERY = 4           # ground_truth/odom at 50 Hz, as the sim node
+SLOW_EVERY = 20                 # battery and ground_truth/claws at 10 Hz (and on every grip event)
+MISSION_START_S = 1.0           # the mission starts after this much standing (the graph run: once ready)
+
+
+def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, log=print,
+             progress_every: float = 10.0):
+    """Run a resolved graph plan (:func:`kamanbare_bringup.graph.resolve`) in process.
+
+    Returns (Recording, facts): ``facts`` has the mission driver's results and how the run ended.
+    ``duration``: sim seconds after the mission starts (None: the plan's; 0: until the mission ends).
+    """
+    import time
+
+    from kamanbare_general_control.robot_names import CHANNELS
+
+    from .runner_mission import MissionDriver
+    names = {n.name for n in plan.nodes}
+    for needed in ('sim', 'general_control', 'actuators_control'):
+        if needed not in names:
+            raise OfflineError(f'the graph has no {needed} node')
+    duration = plan.duration if duration is None else duration
+    if not duration and not plan.mission:
+        raise OfflineError('a scenario without a mission needs --duration offline (it would never end)')
+    simp = sim_params(node_parameters(plan.node('sim')))
+    simp = dataclasses.replace(simp, gui=False)
+    ctl = controller_from(node_parameters(plan.node('general_control')))
+    inspection = LocalInspection(node_parameters(plan.node('environmental_inspection'))
+                                 if 'environmental_inspection' in names else {})
+    mc = LocalMissionControl(node_parameters(plan.node('mission_control')) if 'mission_control' in names else {},
+                             ctl, inspection)
+    rec = Recording(ns=plan.namespace, names={'joint_references': list(CHANNELS), 'joint_states': list(CHANNELS)})
+    driver = MissionDriver(plan.mission, lambda text: mc.command(text, core.t), log=lambda m: log(f'mission {m}'))
+    core = SimCore(str(URDF), simp)
+    wall0 = time.perf_counter()
+    ended_by = None
+    try:
+        boards = MotorBoards(core.lower, core.upper, BoardParams())
+        dt = core.p.control_dt
+        mc_every = max(1, int(round(1.0 / mc.node['rate_hz'] / dt)))
+        diag_every = max(1, int(round(1.0 / dt)))
+        env_every = max(1, int(round(0.5 / dt)))
+        done_at = None
+        next_progress = MISSION_START_S
+        k = 0
+        while True:
+            t = core.t
+            pots = core.potentiometers()
+            sw = core.switch_states()
+            ctl.observe(t, pots, boards.vel, sw)
+            mc.now = t
+            mc.joint_states(pots)
+            if k % env_every == 0:
+                temp, rh, lux = core.environment()
+                inspection.feed({'temperature': temp, 'humidity': rh, 'illuminance': lux}, t)
+            if k % SLOW_EVERY == 0:
+                mc.battery(float(core.battery.voltage), float(core.battery.soc), t)
+                rec.battery.append((t, float(core.battery.voltage), float(core.battery.soc)))
+            if k % diag_every == 0:
+                statuses = general_control_statuses(ctl)
+                mc.report(statuses, t)
+                rec.diag.extend((t, *s) for s in statuses)
+                rec.diag.append((t, *mc.diagnostics()))
+            if k % mc_every == 0:
+                mc.tick(t)
+                if t >= MISSION_START_S - 1e-9:
+                    statuses, mc.new_statuses = mc.new_statuses, []
+                    driver.update(t, statuses, mc.replies)
+                ctl.set_cmd_vel(*mc.cmd_vel(), t)          # Mission Control's cmd_vel, every tick
+            out = ctl.update(t)
+            boards.set_references(out.names, out.positions, t)
+            duty = boards.update(t, pots, sw)
+            rec.cpg.append((t, [float(x) for x in out.h]))
+            if k % RECORD_JOINTS_EVERY == 0:
+                rec.refs.append((t, dict(zip(out.names, (float(x) for x in out.positions)))))
+                rec.js.append((t, dict(zip(CHANNELS, (float(x) for x in pots)))))
+            if k % RECORD_ODOM_EVERY == 0:
+                rec.odom.append((t, *(float(x) for x in core.base_pos), tuple(float(x) for x in core.base_orn)))
+            events = len(core.grip_events)
+            core.step(duty)
+            k += 1
+            if k % SLOW_EVERY == 0 or len(core.grip_events) != events:
+                rec.claws.append((core.t, {CHANNELS[i]: float(g.state) for i, g in zip(core.claw_idx, core.claws)}))
+            now = core.t
+            if now >= next_progress:
+                next_progress += progress_every
+                st = mc.sm
+                log(f'[offline] t {now - MISSION_START_S:6.1f} s | {driver.describe()} | state {st.state} | '
+                    f'height {mc.odometry.height_m:.3f} m, true {core.base_pos[2] - rec.odom[0][3]:+.3f} m | claws '
+                    + ''.join('G' if g else 'o' for g in core.gripping()))
+            if duration and now - MISSION_START_S >= duration:
+                ended_by = f'duration {duration:g} s of sim time'
+                break
+            if plan.mission and driver.done:
+                done_at = now if done_at is None else done_at
+                if now - done_at >= after_mission:
+                    ended_by = 'mission ' + ('failed' if driver.failed else 'done')
+                    break
+    finally:
+        core.close()
+    rec.status = mc.statuses
+    rec.samples = mc.samples
+    facts = {'ended_by': ended_by, 'driver': driver, 'mission_start': MISSION_START_S, 'sim_end': core.t,
+             'wall_time_s': time.perf_counter() - wall0}
+    return rec, facts

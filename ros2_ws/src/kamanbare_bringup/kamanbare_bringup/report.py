@@ -29,7 +29,7 @@ import os
 import pathlib
 import sys
 
-BODY_LENGTH_M = 0.28          # kamanbare_sim model: body box length
+from .metrics import BODY_LENGTH_M, compute as job_metrics
 LEGS = ('LEG1', 'LEG2', 'LEG3', 'LEG4')
 CLAWS = ('claw1', 'claw2', 'claw3', 'claw4')
 STANCE_CLAW_MAX = 0.05        # a claw reference at or below this [rad] is closed: the foot is in stance
@@ -282,6 +282,8 @@ def summarize(d: BagData) -> dict:
                               'amplitude': list(res.amplitude), 'phase_lags': list(res.phase_lags)}
         except Exception as e:  # noqa: BLE001 - too few cycles (a short run): the figure says why
             summary['cpg'] = {'analysis': f'not available: {e}'}
+    # falls, grips, slips, unreported stalls, climb speeds: kamanbare_bringup.metrics
+    summary.update(job_metrics(d.odom, d.claws, d.status, d.diag, t0=d.t0))
     if d.claws:
         summary['claw_states_end'] = {k: {0.0: 'free', 1.0: 'gripping', 2.0: 'slipped'}.get(v, v)
                                       for k, v in d.claws[-1][1].items()}
@@ -387,6 +389,12 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = BagData(bag_dir, namespace)
+    return write_report(d, out, extra, bag=os.path.abspath(str(bag_dir)), log=log)
+
+
+def write_report(d, out: pathlib.Path, extra: dict | None = None, bag: str | None = None, log=print) -> dict:
+    """summary.json, the plots and cpg_output.csv of ``d``: a :class:`BagData`, or anything with the
+    same series (the offline run's recording, :class:`kamanbare_bringup.offline.Recording`)."""
     previous = {}
     if extra is None and (out / 'summary.json').is_file():
         # a report rebuilt in place keeps what only the run knew (mission steps, processes, ...)
@@ -394,7 +402,7 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
             previous = json.loads((out / 'summary.json').read_text())
         except ValueError:
             previous = {}
-    summary = {**previous, 'bag': os.path.abspath(str(bag_dir)), **(extra or {}), **summarize(d)}
+    summary = {**previous, 'bag': bag, **(extra or {}), **summarize(d)}
     summary['plots'] = plot_all(d, out)
     if d.cpg:                                   # the CPG outputs as numbers too (t from the first robot message)
         with open(out / 'cpg_output.csv', 'w') as fh:

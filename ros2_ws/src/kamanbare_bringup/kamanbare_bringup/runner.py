@@ -55,6 +55,9 @@ def parse_args(argv=None):
                                                          '(into --out, default the bag\'s parent folder)')
     ap.add_argument('--after-mission', type=float, default=1.0, metavar='S',
                     help='sim seconds to keep running (and recording) after the mission ends (default 1)')
+    ap.add_argument('--offline', action='store_true',
+                    help='run the scenario in process (sim, motor boards, General Control, Mission Control logic), '
+                         'no ROS graph: deterministic for a seed, the same summary.json')
     ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
     return ap.parse_args(argv)
 
@@ -274,6 +277,8 @@ def run(args) -> int:
         print(f'[run] wrote {out}/summary.json and the plots')
         return 0
     graph, overrides = build_plan(args)
+    if args.offline and not args.list:
+        return run_offline(args, graph, overrides)
     if args.list:
         for name, sc in graph.get('scenarios', {}).items():
             mark = ' (default)' if name == graph.get('default_scenario') else ''
@@ -411,22 +416,14 @@ def run(args) -> int:
             domain_cm.__exit__(None, None, None)
     cpu = dict(sup.cpu_report(), runner=round(time.process_time(), 2))
     say('[run] CPU seconds per process: ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items()))
-    summary_extra = {
-        'scenario': plan.scenario, 'description': plan.description, 'namespace': plan.namespace,
-        'ros_domain_id': domain, 'arguments': plan.arguments, 'values': plan.values,
-        'ended_by': outcome['ended_by'], 'all_ready': outcome['ready'],
-        'ready_after_s': {n: round(t - t_wall0, 2) for n, t in mon.ready.items()},
-        'wall_time_s': round(time.monotonic() - t_wall0, 2),
-        'mission_sim_time_s': None if t_mission is None or sim_end is None else round(sim_end - t_mission, 3),
-        'mission_wall_time_s': None if wall_mission is None or wall_end is None else round(wall_end - wall_mission, 2),
-        'mission_steps': driver.results if driver else [],
-        'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
-        'processes': {'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
-                      'restarts': {c.name: c.restarts for c in children if c.restarts}},
-    }
-    if summary_extra['mission_sim_time_s'] and summary_extra['mission_wall_time_s']:
-        summary_extra['real_time_factor'] = round(summary_extra['mission_sim_time_s']
-                                                  / summary_extra['mission_wall_time_s'], 3)
+    summary_extra = summary_facts(
+        plan, ros_domain_id=domain, ended_by=outcome['ended_by'], all_ready=outcome['ready'],
+        ready_after_s={n: round(t - t_wall0, 2) for n, t in mon.ready.items()},
+        wall_time_s=time.monotonic() - t_wall0,
+        mission_sim_time_s=None if t_mission is None or sim_end is None else sim_end - t_mission,
+        mission_wall_time_s=None if wall_mission is None or wall_end is None else wall_end - wall_mission,
+        driver=driver, processes={'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
+                                  'restarts': {c.name: c.restarts for c in children if c.restarts}})
     code = 0 if outcome['ready'] and sup.failed is None and summary_extra['mission_ok'] is not False else 1
     if stop['count'] > 1:
         say('[run] second signal: no report')
@@ -446,6 +443,58 @@ def run(args) -> int:
         (out / 'summary.json').write_text(json.dumps(summary_extra, indent=1, default=str))
         say(f'[run] no bag recorded; wrote {out}/summary.json')
     return code
+
+
+def summary_facts(plan: gr.Plan, *, ros_domain_id, ended_by, all_ready, ready_after_s, wall_time_s,
+                  mission_sim_time_s, mission_wall_time_s, driver, processes, mode='graph') -> dict:
+    """What only the run knows, for summary.json (the same keys in the graph and the offline run)."""
+    facts = {
+        'mode': mode, 'scenario': plan.scenario, 'description': plan.description, 'namespace': plan.namespace,
+        'ros_domain_id': ros_domain_id, 'arguments': plan.arguments, 'values': plan.values,
+        'ended_by': ended_by, 'all_ready': all_ready, 'ready_after_s': ready_after_s,
+        'wall_time_s': round(wall_time_s, 2),
+        'mission_sim_time_s': None if mission_sim_time_s is None else round(mission_sim_time_s, 3),
+        'mission_wall_time_s': None if mission_wall_time_s is None else round(mission_wall_time_s, 2),
+        'mission_steps': driver.results if driver else [],
+        'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
+        'processes': processes, 'real_time_factor': None,
+    }
+    if facts['mission_sim_time_s'] and facts['mission_wall_time_s']:
+        facts['real_time_factor'] = round(facts['mission_sim_time_s'] / facts['mission_wall_time_s'], 3)
+    return facts
+
+
+def run_offline(args, graph, overrides) -> int:
+    """``--offline``: the scenario in process (kamanbare_bringup.offline.run_plan), no ROS graph; the
+    same summary.json keys and the plots the recording allows."""
+    from . import offline
+    from .report import write_report
+    out = (args.out or pathlib.Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S-offline')).resolve()
+    plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
+    if args.gui or args.real_time:
+        raise gr.GraphError('--offline runs as fast as it can, headless: drop --gui / --real-time')
+    out.mkdir(parents=True, exist_ok=True)
+    say = print
+    say(f'[run] scenario {plan.scenario} offline (in process, no ROS graph): {plan.description}')
+    say(f'[run] run folder {out}; world {plan.arguments.get("world")}')
+    cpu0 = time.process_time()
+    try:
+        rec, facts = offline.run_plan(plan, args.duration, args.after_mission, log=lambda m: say(
+            m if m.startswith('[') else f'[run] {m}'))
+    except offline.OfflineError as e:
+        raise gr.GraphError(str(e)) from None
+    driver = facts['driver']
+    sim_s = facts['sim_end'] - facts['mission_start']
+    summary = summary_facts(
+        plan, ros_domain_id=None, ended_by=facts['ended_by'], all_ready=True, ready_after_s={},
+        wall_time_s=facts['wall_time_s'], mission_sim_time_s=sim_s, mission_wall_time_s=facts['wall_time_s'],
+        driver=driver, mode='offline',
+        processes={'events': [], 'stopped': {}, 'cpu_s': {'offline': round(time.process_time() - cpu0, 2)},
+                   'restarts': {}})
+    say(f'[run] stopping ({facts["ended_by"]})')
+    write_report(rec, out, summary, bag=None, log=say)
+    say(f'[run] wrote {out}: summary.json, ' + ', '.join(sorted(p.name for p in out.glob('*.png'))))
+    return 0 if summary['mission_ok'] is not False else 1
 
 
 def main(argv=None) -> int:
