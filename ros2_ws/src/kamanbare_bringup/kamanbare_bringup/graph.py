@@ -238,8 +238,8 @@ class ValueSpec:
         if self.choices:
             limits.append(' | '.join(map(str, self.choices)))
         if self.min is not None or self.max is not None:
-            limits.append(f'{"" if self.min is None else f"{self.min:g} "}..'
-                          f'{"" if self.max is None else f" {self.max:g}"}')
+            limits.append(f'{"" if self.min is None else format_param(self.min) + " "}..'
+                          f'{"" if self.max is None else " " + format_param(self.max)}')
         default = 'not set (the node\'s own default)' if self.default is None else format_param(self.default)
         return f'{self.help} ({self.type}{", " + "; ".join(limits) if limits else ""}; default {default})'
 
@@ -505,7 +505,8 @@ def resolve(graph: dict, scenario: str | None = None, overrides: dict | None = N
         if k in args:
             args[k] = specs[k].check(v)
         elif k not in used:
-            raise GraphError(f'--set {k}: scenario {name} does not use it (it uses {", ".join(sorted(used))})')
+            raise GraphError(f'--set {k}: scenario {name} does not use it (it uses '
+                             f'{", ".join(sorted(used & set(specs)))})')
         else:
             values[k] = specs[k].check(v)
     ns = namespace or graph.get('namespace', '/kamanbare')

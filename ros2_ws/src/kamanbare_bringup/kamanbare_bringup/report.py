@@ -29,7 +29,9 @@ import os
 import pathlib
 import sys
 
-from .metrics import BODY_LENGTH_M, compute as job_metrics
+from .metrics import BODY_LENGTH_M
+from .metrics import compute as job_metrics
+
 LEGS = ('LEG1', 'LEG2', 'LEG3', 'LEG4')
 CLAWS = ('claw1', 'claw2', 'claw3', 'claw4')
 STANCE_CLAW_MAX = 0.05        # a claw reference at or below this [rad] is closed: the foot is in stance
@@ -434,6 +436,14 @@ def format_summary(s: dict) -> str:
                  if 'true_height_gain_m' in e else '')
         lines.append(f'estimated height (gait odometry): max {e["max_m"]:.3f} m, end {e["end_m"]:.3f} m{truth}; '
                      f'final state {s.get("final_state")}')
+    if 'falls' in s:
+        def speed(key):
+            return 'n/a' if s.get(key) is None else f'{s[key]:.4f} m/s'
+        bl = s.get('body_lengths_per_s')
+        lines.append(f'falls {s["falls"]}, fewest claws gripping on bark {s.get("min_gripping_claws")}, slips '
+                     f'{s.get("slips")}, unreported stalls {s.get("stalls_unreported")}; climb '
+                     f'{speed("climb_speed_mps")} ({"n/a" if bl is None else f"{bl:.3f}"} body lengths/s), '
+                     f'descent {speed("descent_speed_mps")}')
     if 'battery' in s:
         b = s['battery']
         lines.append(f'battery {b["start_v"]:.2f} V -> {b["end_v"]:.2f} V')

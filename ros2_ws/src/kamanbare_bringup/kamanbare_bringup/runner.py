@@ -280,14 +280,7 @@ def run(args) -> int:
     if args.offline and not args.list:
         return run_offline(args, graph, overrides)
     if args.list:
-        for name, sc in graph.get('scenarios', {}).items():
-            mark = ' (default)' if name == graph.get('default_scenario') else ''
-            print(f'{name}{mark}: {sc.get("description", "")}')
-            settable = {**(sc.get('arguments') or {}), **(sc.get('values') or {})}
-            print('    ' + ', '.join(f'{k}={v}' for k, v in settable.items())
-                  + f'; {sc.get("duration", 0):g} s of sim time at most')
-        defaults = graph.get('arguments') or {}
-        print('arguments (--set NAME=VALUE): ' + ', '.join(f'{k}={v}' for k, v in defaults.items()))
+        print(list_text(graph, args.scenario, overrides))
         return 0
     out = (args.out or pathlib.Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
     if (out / 'bag').exists():
@@ -295,6 +288,7 @@ def run(args) -> int:
         return 2
     out.mkdir(parents=True, exist_ok=True)
     plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
+    check_sim_parameters(plan)
     duration = plan.duration if args.duration is None else args.duration
     children = []
     for spec in plan.nodes:
@@ -355,6 +349,11 @@ def run(args) -> int:
             if time.monotonic() > deadline:
                 say(f'[run] error: not ready after {args.ready_timeout:g} s: {", ".join(missing) or "mission/command"}')
                 break
+        if outcome['ready']:
+            missing = undeclared_parameters(mon, plan)
+            if missing:
+                say(f'[run] error: {missing}')
+                outcome['ready'], outcome['ended_by'], outcome['code'] = False, missing, 2
         if outcome['ready']:
             say(f'[run] every node is ready ({time.monotonic() - t_wall0:.1f} s); mission of {len(plan.mission)} '
                 'step(s) starts')
@@ -425,6 +424,7 @@ def run(args) -> int:
         driver=driver, processes={'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
                                   'restarts': {c.name: c.restarts for c in children if c.restarts}})
     code = 0 if outcome['ready'] and sup.failed is None and summary_extra['mission_ok'] is not False else 1
+    code = outcome.get('code', code)
     if stop['count'] > 1:
         say('[run] second signal: no report')
         return 130
@@ -443,6 +443,77 @@ def run(args) -> int:
         (out / 'summary.json').write_text(json.dumps(summary_extra, indent=1, default=str))
         say(f'[run] no bag recorded; wrote {out}/summary.json')
     return code
+
+
+def check_sim_parameters(plan: gr.Plan):
+    """Every sim parameter of the plan is one this sim has (the same check as --offline's): ROS would
+    silently ignore a parameter the node does not declare."""
+    from .offline import OfflineError, sim_target
+    if any(n.name == 'sim' for n in plan.nodes):
+        for name in plan.node('sim').parameters:
+            try:
+                sim_target(name)
+            except OfflineError as e:
+                raise gr.GraphError(str(e)) from None
+
+
+def undeclared_parameters(mon, plan: gr.Plan, timeout: float = 10.0) -> str:
+    """Ask each running node (its list_parameters service) whether it declares every parameter the
+    graph passes it: ROS ignores the others silently. '' when all are there (or a node cannot be
+    asked in time: then nothing is claimed)."""
+    from rcl_interfaces.srv import ListParameters
+    missing = []
+    for spec in plan.nodes:
+        wanted = set(spec.parameters) - {'use_sim_time'}
+        if spec.role != 'node' or not wanted:
+            continue
+        client = mon.node.create_client(ListParameters, f'{spec.namespace.rstrip("/")}/{spec.name}/list_parameters')
+        try:
+            deadline = time.monotonic() + timeout
+            while not client.service_is_ready() and time.monotonic() < deadline:
+                mon.spin_once(0.05)
+            if not client.service_is_ready():
+                continue
+            future = client.call_async(ListParameters.Request())
+            while not future.done() and time.monotonic() < deadline:
+                mon.spin_once(0.05)
+            if not future.done() or future.result() is None:
+                continue
+            have = set(future.result().result.names)
+            absent = sorted(wanted - have)
+            if absent:
+                missing.append(f'{spec.name} does not declare {", ".join(absent)}')
+        finally:
+            mon.node.destroy_client(client)
+    return ('parameters the nodes would ignore: ' + '; '.join(missing)) if missing else ''
+
+
+def list_text(graph: dict, scenario: str | None = None, overrides: dict | None = None) -> str:
+    """``--list``: the scenarios, and every --set name with its default and meaning; with
+    ``--scenario``, the values that scenario uses as it would run them (``--set`` applied)."""
+    lines = []
+    if scenario:
+        plan = gr.resolve(graph, scenario, {k: v for k, v in (overrides or {}).items()}, resolve_files=False)
+        lines.append(f'{plan.scenario}: {plan.description}; {plan.duration:g} s of sim time at most '
+                     '(--duration; both modes)')
+        lines.append('  --set NAME=VALUE (here with this scenario\'s values):')
+        for name, (spec, value) in plan.settable.items():
+            shown = 'not set' if value is None else gr.format_param(value)
+            lines.append(f'    {name} = {shown}: {spec.describe()}')
+        return '\n'.join(lines)
+    lines.append('scenarios (--scenario NAME; --list --scenario NAME shows the values it uses):')
+    for name, sc in graph.get('scenarios', {}).items():
+        mark = ' (default)' if name == graph.get('default_scenario') else ''
+        own = {**(sc.get('arguments') or {}), **(sc.get('values') or {})}
+        lines.append(f'  {name}{mark}: {sc.get("description", "")}; {sc.get("duration", 0):g} s of sim time at most'
+                     + (f'; sets {", ".join(f"{k}={gr.format_param(v)}" for k, v in own.items())}' if own else ''))
+    lines.append('--set NAME=VALUE (graph and --offline runs alike):')
+    for name, spec in gr.value_specs(graph).items():
+        users = [s for s, sc in graph.get('scenarios', {}).items() if name in (graph.get('arguments') or {})
+                 or name in gr.used_values(graph, sc)]
+        lines.append(f'  {name}: {spec.describe()}'
+                     + ('' if len(users) == len(graph.get('scenarios', {})) else f' [{", ".join(users)}]'))
+    return '\n'.join(lines)
 
 
 def summary_facts(plan: gr.Plan, *, ros_domain_id, ended_by, all_ready, ready_after_s, wall_time_s,
@@ -473,7 +544,6 @@ def run_offline(args, graph, overrides) -> int:
     plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
     if args.gui or args.real_time:
         raise gr.GraphError('--offline runs as fast as it can, headless: drop --gui / --real-time')
-    out.mkdir(parents=True, exist_ok=True)
     say = print
     say(f'[run] scenario {plan.scenario} offline (in process, no ROS graph): {plan.description}')
     say(f'[run] run folder {out}; world {plan.arguments.get("world")}')
@@ -492,6 +562,7 @@ def run_offline(args, graph, overrides) -> int:
         processes={'events': [], 'stopped': {}, 'cpu_s': {'offline': round(time.process_time() - cpu0, 2)},
                    'restarts': {}})
     say(f'[run] stopping ({facts["ended_by"]})')
+    out.mkdir(parents=True, exist_ok=True)
     write_report(rec, out, summary, bag=None, log=say)
     say(f'[run] wrote {out}: summary.json, ' + ', '.join(sorted(p.name for p in out.glob('*.png'))))
     return 0 if summary['mission_ok'] is not False else 1
