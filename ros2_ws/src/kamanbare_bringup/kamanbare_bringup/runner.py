@@ -286,9 +286,9 @@ def run(args) -> int:
     if (out / 'bag').exists():
         print(f'[run] error: {out}/bag exists already; choose another --out', file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
     check_sim_parameters(plan)
+    out.mkdir(parents=True, exist_ok=True)
     duration = plan.duration if args.duration is None else args.duration
     children = []
     for spec in plan.nodes:
