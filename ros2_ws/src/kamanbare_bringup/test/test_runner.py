@@ -110,6 +110,20 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     assert summary['joint_tracking']['j11']['rms_rad'] < 0.2
     assert summary['gait']['duty_factor']['LEG1'] > 0.5
     assert summary['final_state'] == 'idle'
+    assert summary['mode'] == 'graph'
+    # the job metrics from the bag's ground truth (kamanbare_bringup.metrics)
+    assert summary['min_gripping_claws'] is None and summary['slips'] == 0      # flat ground: no bark
+    assert summary['falls'] == len(summary['fall_events'])
+    assert summary['stalls_unreported'] == sum(not e['reported'] for e in summary['stall_events'])
+    assert summary['body_lengths_per_s'] > 0 and summary['descent_speed_mps'] is None
+    # the offline run of the same scenario writes the same keys
+    off = tmp_path / 'offline'
+    rep = launch(runner_cmd('--offline', '--scenario', 'walk', '--set', 'distance=0.3', '--out', str(off)),
+                 name='offline', env=child_env())
+    assert rep.proc.wait(300) == 0, rep.output()[-3000:]
+    offline_summary = json.loads((off / 'summary.json').read_text())
+    assert sorted(offline_summary) == sorted(summary)
+    assert offline_summary['plots'] == PLOTS
     assert summary['plots'] == PLOTS
     for name in PLOTS:
         data = (out / name).read_bytes()
