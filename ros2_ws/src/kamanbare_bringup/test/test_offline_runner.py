@@ -133,3 +133,17 @@ def test_list_shows_every_settable_value_with_default_and_meaning(capsys):
     text = capsys.readouterr().out
     assert 'height = 0.5: climb target' in text and 'claw_hold_force = 40.0' in text
     assert '    distance =' not in text               # the walk's value: not one wall uses
+
+
+def test_unset_values_are_not_passed_and_set_ones_keep_their_type():
+    graph = gr.load_graph()
+    sim = gr.resolve(graph, 'trunk', resolve_files=False).node('sim').parameters
+    assert not {'start_on_ground', 'start_distance', 'claw_shear_force', 'claw_pull_force'} & set(sim)
+    assert sim['world'] == 'tree' and sim['claw_hold_force'] == 40.0
+    plan = gr.resolve(graph, 'trunk', {'tree_radius': 1, 'patch_seed': 4, 'missing_fraction': 0.2, 'speed': 0.08,
+                                       'yaw_rate': 0.3}, resolve_files=False)
+    sim = plan.node('sim').parameters
+    assert sim['tree_radius'] == 1.0 and isinstance(sim['tree_radius'], float)
+    assert sim['patch_seed'] == 4 and sim['missing_fraction'] == 0.2
+    assert plan.node('mission_control').parameters['yaw_rate_rps'] == 0.3
+    assert plan.mission[0].args == {'gait': 'walk', 'speed': 0.08}
