@@ -34,7 +34,8 @@ Definitions (constants below):
 * **height_gain_m**: true body height at the end minus at the start.
 * **climb_speed_mps**: true height gained over the time Mission Control is ``climbing``: the sum over
   every climbing interval of its height change over the sum of their durations.
-* **descent_speed_mps**: the same over the ``descending`` intervals, positive downwards.
+* **descent_speed_mps**: the same over the ``descending`` intervals, positive downwards (a fall
+  during one counts in it: read it with ``falls``).
 * **body_lengths_per_s**: the climbing speed along the surface in body lengths (``BODY_LENGTH_M``
   0.28 m) per second: the straight-line true displacement over each climbing interval, summed, over
   their total duration (on a wall or trunk: the climb speed; on flat ground: the walking speed).
