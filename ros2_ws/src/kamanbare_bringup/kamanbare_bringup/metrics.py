@@ -21,7 +21,9 @@ Definitions (constants below):
   start and lowest height.
 * **min_gripping_claws**: the fewest claws gripping bark at any sample while the robot is on bark:
   from the first sample with at least two claws gripping to the end of the run (a fall that ends on
-  the ground counts, with 0). None when no two claws ever gripped (flat ground, plain slope).
+  the ground counts, with 0), or to the first Mission Control status whose state or reason names a
+  ``dismount`` (letting go of the bark on purpose). None when no two claws ever gripped (flat
+  ground, plain slope).
 * **slips**: ground-truth grip losses: a claw's state changing to 2 (slipped). The sim publishes its
   claw states at 10 Hz and on every tick with a grip event, so no slip is missed.
 * **stall**: while Mission Control commands motion (``velocity_mps`` not 0), the body makes less than
@@ -93,10 +95,16 @@ def gripping_counts(claws) -> list:
     return [sum(1 for v in states.values() if v == GRIPPING) for _t, states in claws]
 
 
-def min_gripping_claws(claws):
+def min_gripping_claws(claws, status=()):
     counts = gripping_counts(claws)
     first = next((i for i, n in enumerate(counts) if n >= 2), None)
-    return None if first is None else int(min(counts[first:]))
+    if first is None:
+        return None
+    off = [t for t, s in _steps(status, 'state') if 'dismount' in str(s)]
+    off += [t for t, r in _steps(status, 'reason') if 'dismount' in str(r)]
+    t_off = min([t for t in off if t >= claws[first][0]], default=math.inf)
+    on_bark = [n for (t, _s), n in zip(claws[first:], counts[first:]) if t < t_off]
+    return int(min(on_bark)) if on_bark else None
 
 
 def slips(claws) -> dict:
@@ -215,7 +223,7 @@ def compute(odom, claws, status, diag, t0: float = 0.0) -> dict:
         'falls': len(fall_list),
         'fall_events': [{'t': rel(f['t']), 'from_m': round(f['from_m'], 4), 'to_m': round(f['to_m'], 4)}
                         for f in fall_list],
-        'min_gripping_claws': min_gripping_claws(claws),
+        'min_gripping_claws': min_gripping_claws(claws, status),
         'slips': sum(slip_counts.values()),
         'slips_per_claw': slip_counts,
         'stalls_unreported': sum(1 for s in stall_list if not s['reported']),

@@ -604,6 +604,8 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
                 if now - done_at >= after_mission:
                     ended_by = 'mission ' + ('failed' if driver.failed else 'done')
                     break
+    except KeyboardInterrupt:            # Ctrl-C: the report of what ran so far
+        ended_by = 'SIGINT received'
     finally:
         core.close()
     rec.status = mc.statuses

@@ -9,6 +9,11 @@ properly) and writes the run folder: ``bag/``, ``summary.json``, the plots, ``lo
 A second Ctrl-C skips the report. A crashed node is reported and restarted where its restart
 policy says so.
 
+``--offline`` runs the same scenario in process instead (:func:`run_offline`,
+:func:`kamanbare_bringup.offline.run_plan`): no ROS graph, the same mission driver and summary keys.
+``--set NAME=VALUE`` values are checked against their declaration in the graph file (type, range,
+use by the scenario) in both modes; ``--list`` shows them.
+
 ROS_DOMAIN_ID: the one in the environment if set; otherwise a free one is reserved for the run
 (domain_coordinator; printed, so another shell can join with ``export ROS_DOMAIN_ID=<n>``).
 ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST (the graph stays on this machine).

@@ -60,6 +60,11 @@ def test_gripping_claws_and_slips():
     fell = claws + [(6.0, {'claw1': 2, 'claw2': 2, 'claw3': 0, 'claw4': 0})]
     assert m.min_gripping_claws(fell) == 0
     assert m.min_gripping_claws([(0.0, {'claw1': 0, 'claw2': 0})]) is None    # never on bark
+    # letting go of the bark on purpose at the end (a dismount) is not counted; a fall before it is
+    dismount = status_of((5.5, 'dismounting', -0.05))
+    assert m.min_gripping_claws(fell, dismount) == 2
+    assert m.min_gripping_claws(fell, [{'stamp': 5.5, 'state': 'descending', 'reason': 'dismount command'}]) == 2
+    assert m.min_gripping_claws(fell, status_of((6.5, 'dismounting', -0.05))) == 0
 
 
 def test_climb_and_descent_speeds_from_the_mission_states():
