@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import os
 import pathlib
 import signal
@@ -549,13 +550,18 @@ def run_offline(args, graph, overrides) -> int:
     plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
     if args.gui or args.real_time:
         raise gr.GraphError('--offline runs as fast as it can, headless: drop --gui / --real-time')
+    if args.duration is not None and not (args.duration >= 0 and math.isfinite(args.duration)):
+        raise gr.GraphError(f'--duration {args.duration:g}: expected sim seconds >= 0')
     say = print
+
+    def progress(m):
+        if not args.quiet:
+            say(m if m.startswith('[') else f'[run] {m}')
     say(f'[run] scenario {plan.scenario} offline (in process, no ROS graph): {plan.description}')
     say(f'[run] run folder {out}; world {plan.arguments.get("world")}')
     cpu0 = time.process_time()
     try:
-        rec, facts = offline.run_plan(plan, args.duration, args.after_mission, log=lambda m: say(
-            m if m.startswith('[') else f'[run] {m}'))
+        rec, facts = offline.run_plan(plan, args.duration, args.after_mission, log=progress)
     except offline.OfflineError as e:
         raise gr.GraphError(str(e)) from None
     driver = facts['driver']
