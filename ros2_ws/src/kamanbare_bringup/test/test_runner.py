@@ -200,3 +200,21 @@ def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['ended_by'] == 'SIGINT received' and summary['mission_ok'] is None
     assert not (out / 'bag').exists()
+
+
+def test_a_parameter_no_node_declares_is_an_error_not_ignored(launch, tmp_path):
+    """ROS drops a -p parameter the node does not declare; the runner asks every node and refuses."""
+    import yaml
+    graph = yaml.safe_load((pathlib.Path(__file__).resolve().parents[1] / 'config' / 'graph.yaml').read_text())
+    graph['scenarios']['idle']['nodes'] = {'general_control': {'no_such_gain': 1.5}}
+    path = tmp_path / 'graph.yaml'
+    path.write_text(yaml.safe_dump(graph))
+    out = tmp_path / 'run'
+    runner = launch(runner_cmd('--graph', str(path), '--scenario', 'idle', '--no-record', '--set', 'comm_port=0',
+                               '--quiet', '--out', str(out)), name='runner-undeclared', env=child_env())
+    code = runner.proc.wait(180)
+    text = runner.output()
+    assert code == 2, text[-3000:]
+    assert '[run] error: parameters the nodes would ignore: general_control does not declare no_such_gain' in text
+    summary = json.loads((out / 'summary.json').read_text())
+    assert 'no_such_gain' in summary['ended_by']
