@@ -27,7 +27,10 @@ Definitions (constants below):
 * **slips**: ground-truth grip losses: a claw's state changing to 2 (slipped). The sim publishes its
   claw states at 10 Hz and on every tick with a grip event, so no slip is missed.
 * **stall**: while Mission Control commands motion (``velocity_mps`` not 0), the body makes less than
-  ``STALL_PROGRESS_M`` (0.01 m) of progress for longer than ``STALL_TIME_S`` (5 s). Progress is
+  ``STALL_PROGRESS_M`` (0.01 m) of progress for longer than ``STALL_TIME_S`` (5 s); for a command so
+  slow that 0.01 m would take more than a quarter of that time to be covered at the commanded speed
+  (below 0.008 m/s), the needed progress is ``STALL_FRACTION`` (0.25) of the distance the command
+  asks for in ``STALL_TIME_S`` (at 0.001 m/s: 1.25 mm in 5 s). Progress is
   the true displacement along the body's forward axis (at the start of the interval), signed by the
   command: sliding back while commanded forward is no progress. **stalls_unreported** counts the
   stalls with no WARN or ERROR status from General Control (a /diagnostics name starting with
@@ -57,6 +60,7 @@ FALL_WINDOW_S = 0.2
 FALL_MERGE_S = 1.0
 STALL_TIME_S = 5.0
 STALL_PROGRESS_M = 0.01
+STALL_FRACTION = 0.25
 REPORT_GRACE_S = 1.0
 GRIPPING, SLIPPED = 1.0, 2.0
 REPORTER = 'general_control'
@@ -201,7 +205,7 @@ def stalls(odom, status, diag) -> list:
             anchor = (t, p, forward_axis(q), math.copysign(1.0, v))
             continue
         progress = anchor[3] * float(np.dot(p - anchor[1], anchor[2]))
-        if progress >= STALL_PROGRESS_M:
+        if progress >= min(STALL_PROGRESS_M, STALL_FRACTION * abs(v) * STALL_TIME_S):
             if open_stall is not None:
                 close(t)
                 open_stall = None

@@ -110,6 +110,13 @@ def test_stalls_need_a_command_no_progress_and_are_unreported_without_a_general_
     assert m.stalls(odom, status_of((0, 'idle', 0), (5, 'climbing', 0.05), (10.1, 'holding', 0)), []) == []
 
 
+def test_a_very_slow_command_needs_proportionally_less_progress():
+    odom = odom_of(lambda t: (0.0, 0.0, 0.5 + 0.0008 * t), 30.0)    # 0.8 mm/s, commanded 1 mm/s: moving
+    assert m.stalls(odom, status_of((0, 'climbing', 0.001)), []) == []
+    # commanded 5 cm/s: stalled, each 1 cm taking 12.5 s (two stalls in 30 s, each ended by 1 cm of progress)
+    assert len(m.stalls(odom, status_of((0, 'climbing', 0.05)), [])) == 2
+
+
 def test_sliding_back_while_commanded_forward_is_no_progress():
     odom = odom_of(lambda t: (0.0, 0.0, 1.0 - 0.01 * t), 20.0)     # slides down 1 cm/s, commanded up
     ev = m.stalls(odom, status_of((0, 'climbing', 0.05)), [])
