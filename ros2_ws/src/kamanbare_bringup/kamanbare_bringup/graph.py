@@ -17,7 +17,8 @@ Keys of the file:
   name starts with ``prefix``, ``{log: regex}`` = a line of its output).
 * ``arguments``: named values with defaults (``world``, ``gui``, ...), overridden by a scenario's
   ``arguments`` and then by the command line (``--set name=value``) or the launch arguments.
-* ``help``: what each argument means (``--list`` shows it).
+* ``argument_help``: what each argument means (``--list`` shows it): a text, or a spec like the
+  values' (``help``, ``choices``, ``min``, ``max``; the default is the argument's).
 * ``values``: the scenario values (placeholders) with their specs ``{default, help, type, min, max,
   choices}``: ``type`` (bool, int, float, str) is the default's unless given (a null default needs
   it: null means "not passed", the node keeps its own default); ``--set`` values are checked
