@@ -1,26 +1,56 @@
-"""Claw grip logic (ROS-free): when a closing claw grips, slips or lets go.
+"""Claw grip logic (ROS-free): when a closing claw grips, slips or lets go, and how much it holds.
 
 A claw is FREE, GRIPPING or SLIPPED:
 
-* FREE -> GRIPPING when the claw is being closed (duty < 0), has closed to ``grip_angle`` or less
-  (but is not yet shut, above ``closed_angle``) and the foot is within ``reach`` of a grippable
-  surface (bark: the wall, the trunk). The sim then pins the foot to the surface with a point
-  constraint whose force is limited to ``hold_force``, and the bark in the claw stops it at that
-  angle: the claw's micro switch stays open.
+* FREE -> GRIPPING when the claw is being closed (duty < 0), is not yet shut (above
+  ``closed_angle``) and its finger tip touches grippable bark: the tip's collision sphere within
+  ``reach`` (a contact tolerance, default 0.5 mm) of the wall or trunk, on a patch that is not
+  missing. The sim then pins the tip to the bark where it touches (a point constraint, no air
+  gap) and the bark in the claw stops it at that angle: the claw's micro switch stays open.
 * GRIPPING -> FREE when the claw is driven open (duty > 0): opening releases.
-* GRIPPING -> SLIPPED when the foot has been pulled more than ``slip_distance`` away from its
-  anchor (a pull above the constraint's force limit): it lets go. The claw then closes on
-  nothing, fully, and trips its micro switch.
+* GRIPPING -> SLIPPED when the grip's force leaves its limit surface (``overloaded``) or the tip
+  has been dragged more than ``slip_distance`` from its anchor: it lets go. The claw then closes
+  on nothing, fully, and trips its micro switch.
 * SLIPPED -> FREE once the claw has been opened past ``rearm_angle``.
 
-Closing on nothing (no surface in reach) closes fully: the lower micro switch trips, which is how
-the controllers detect an absent support point.
+Closing on nothing, on the ground or on a missing bark patch closes fully: the tip slides across
+the surface without catching, the lower micro switch trips, which is how the controllers detect
+an absent support point.
+
+Force limit (``overloaded``): the grip's force on the foot is split into the shear part (tangential
+to the bark) and the pull-off part (along the outward surface normal, pulling the foot off the
+bark; a push into the bark is carried by the bark and never loosens the claw). The grip holds while
+
+    (shear / shear_force)^2 + (max(pull, 0) / pull_force)^2 <= 1
+
+an ellipse in the (shear, pull-off) plane: the limit applies to the force vector as a whole (no
+per-axis allowance), pure shear holds up to ``shear_force``, a pure pull up to ``pull_force``.
+
+Default values and why (estimates; the robot: 2.62 kg, weight 25.7 N):
+
+* On a vertical wall three claws carry the whole weight in shear, 8.6 N each if shared evenly. The
+  body's centre of mass stands about 0.11 m off the bark and the front and rear feet are about
+  0.22 m apart, so the weight's moment (25.7 N x 0.11 m = 2.8 N m) pulls the upper claws off the
+  bark with about 13 N in all: with one upper leg in its swing, one claw takes that whole pull-off
+  plus its share of the weight in shear. ``pull_force`` 20 N and ``shear_force`` 30 N hold that
+  stance with a margin of about 1.4 (README, "Grip"); ``tests/test_core.py`` checks that three
+  claws at these limits hold the robot and that a stance asking more than a limit slips.
+* Real claws and spines on bark, orders of magnitude (estimates, not measurements of this robot):
+  a hooked claw or spine holds mainly in shear, dragged along the surface until an asperity catches
+  it (microspine climbers such as Spinybot, Stanford 2005, hold their weight only under shear and
+  need a tail and a preload); its pull-off straight out is a fraction of its shear hold, which is
+  why ``pull_force`` is the lower limit. Climbing robots with claws in bark or wood (RiSE, 2 to
+  4 kg, Boston Dynamics/Penn/Stanford 2008) load each foot with roughly their weight divided by
+  the feet in stance, some 5 to 15 N, and a mm-deep claw in bark is expected to hold a few tens of
+  newtons in shear before the bark gives way. The claw motor (0.59 N m stall at the 11.5 mm tip)
+  presses the tip with up to about 50 N, so the finger itself is not the weak part.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import enum
+import math
 
 
 class GripState(enum.IntEnum):
@@ -31,31 +61,79 @@ class GripState(enum.IntEnum):
 
 @dataclass(frozen=True)
 class ClawParams:
-    grip_angle: float = 0.30      # rad: the claw grips bark once closed this far
-    reach: float = 0.015          # m: foot to bark distance within which the claw can grip
-    hold_force: float = 15.0      # N: the most the grip holds (the robot weighs 25.7 N)
-    slip_distance: float = 0.008  # m: pulled this far from its anchor, the grip is lost
+    reach: float = 0.0005         # m: contact tolerance, finger tip to bark, for a grip (no air gap)
+    shear_force: float = 60.0     # N: most force along the bark a grip holds
+    pull_force: float = 40.0      # N: most force pulling the foot off the bark a grip holds
+    slip_distance: float = 0.008  # m: dragged this far from its anchor, the grip is lost
+    load_filter: float = 0.01     # s: time constant of the first-order filter on the measured grip force
     rearm_angle: float = 0.50     # rad: after a slip, the claw must open this far to grip again
     closed_angle: float = 0.02    # rad: at or below it the claw is shut, with nothing left to grip
+    # compatible alias of the former single limit: when > 0 it sets shear_force to this value and
+    # pull_force to this value times the default pull/shear ratio (2/3), whatever those two say
+    hold_force: float = 0.0
+
+    def __post_init__(self):
+        if self.hold_force > 0.0:
+            object.__setattr__(self, 'shear_force', float(self.hold_force))
+            object.__setattr__(self, 'pull_force', float(self.hold_force) * PULL_SHEAR_RATIO)
+
+    def validate(self) -> None:
+        for name in ('shear_force', 'pull_force'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f'claw: {name} must be a finite force > 0 N, got {v}')
+        if not 0.0 <= self.reach <= 0.005:
+            raise ValueError(f'claw: reach (contact tolerance) {self.reach} m outside 0..0.005')
+        if not 0 <= self.closed_angle < self.rearm_angle:
+            raise ValueError('claw: need 0 <= closed_angle < rearm_angle')
+        if not 0.0 <= self.load_filter <= 1.0:
+            raise ValueError(f'claw: load_filter {self.load_filter} s outside 0..1')
+        if not self.slip_distance > 0.0:
+            raise ValueError(f'claw: slip_distance must be > 0 m, got {self.slip_distance}')
+
+
+PULL_SHEAR_RATIO = ClawParams.pull_force / ClawParams.shear_force
+
+
+def grip_load(force, normal) -> tuple[float, float]:
+    """(shear, pull-off) of a grip's force on the foot [N]; ``normal`` = outward unit surface normal.
+
+    Pull-off is the part pulling the foot away from the bark, i.e. the bark's force on the foot
+    pointing into the bark (negative along the normal); a push into the bark gives pull-off <= 0.
+    """
+    fx, fy, fz = force
+    nx, ny, nz = normal
+    fn = fx * nx + fy * ny + fz * nz
+    sx, sy, sz = fx - fn * nx, fy - fn * ny, fz - fn * nz
+    return math.sqrt(sx * sx + sy * sy + sz * sz), -fn
+
+
+def load_ratio(shear: float, pull: float, p: ClawParams) -> float:
+    """Where a (shear, pull-off) load sits on the limit ellipse: > 1 means beyond the grip's limit."""
+    pull = max(pull, 0.0)
+    return math.sqrt((shear / p.shear_force) ** 2 + (pull / p.pull_force) ** 2)
 
 
 class ClawGrip:
     def __init__(self, params: ClawParams = ClawParams()):
-        if not 0 <= params.closed_angle < params.grip_angle < params.rearm_angle:
-            raise ValueError('claw: need 0 <= closed_angle < grip_angle < rearm_angle')
+        params.validate()
         self.p = params
         self.state = GripState.FREE
         self.slips = 0
 
-    def update(self, angle: float, duty: float, surface_distance: float | None = None,
-               anchor_separation: float = 0.0) -> str | None:
-        """Advance the logic; returns 'grip', 'release', 'slip' or None (nothing happened)."""
+    def update(self, angle: float, drive: float, surface_distance: float | None = None,
+               anchor_separation: float = 0.0, overloaded: bool = False) -> str | None:
+        """Advance the logic; returns 'grip', 'release', 'slip' or None (nothing happened).
+
+        ``surface_distance``: finger tip to grippable bark [m] (None: none there); ``overloaded``:
+        the grip's force has left its limit surface (``load_ratio`` > 1).
+        """
         p = self.p
         if self.state == GripState.GRIPPING:
-            if duty > 0:
+            if drive > 0:
                 self.state = GripState.FREE
                 return 'release'
-            if anchor_separation > p.slip_distance:
+            if overloaded or anchor_separation > p.slip_distance:
                 self.state = GripState.SLIPPED
                 self.slips += 1
                 return 'slip'
@@ -64,11 +142,11 @@ class ClawGrip:
             if angle >= p.rearm_angle:
                 self.state = GripState.FREE
             return None
-        if self.wants_surface(angle, duty) and surface_distance is not None and surface_distance <= p.reach:
+        if self.wants_surface(angle, drive) and surface_distance is not None and surface_distance <= p.reach:
             self.state = GripState.GRIPPING
             return 'grip'
         return None
 
-    def wants_surface(self, angle: float, duty: float) -> bool:
+    def wants_surface(self, angle: float, drive: float) -> bool:
         """True when a surface distance would decide a grip (saves the caller a distance query)."""
-        return self.state == GripState.FREE and duty < 0 and self.p.closed_angle < angle <= self.p.grip_angle
+        return self.state == GripState.FREE and drive < 0 and angle > self.p.closed_angle

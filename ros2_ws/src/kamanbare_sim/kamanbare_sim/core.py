@@ -25,7 +25,7 @@ import pybullet as pb
 
 from . import model, motor, worlds
 from .battery import Battery, BatteryParams
-from .claw import ClawGrip, ClawParams, GripState
+from .claw import ClawGrip, ClawParams, GripState, grip_load, load_ratio
 from .environment import EnvField, EnvParams
 from .sensors import MicroSwitches, Potentiometers
 
@@ -147,12 +147,18 @@ class SimCore:
         self.battery = Battery(params.battery, params.battery_charge)
         self.env = EnvField(params.env, rng=rng)
         self.claws = [ClawGrip(params.claw) for _ in self.claw_idx]
-        self.grip_cid = [None] * len(self.claw_idx)
-        self.anchor = [None] * len(self.claw_idx)
+        self.claw_link = [by_name[CHANNELS[i]][0] for i in self.claw_idx]   # a joint's child link has its index
+        n_claws = len(self.claw_idx)
+        self.grip_cid, self.anchor, self.anchor_local = [None] * n_claws, [None] * n_claws, [None] * n_claws
+        self.grip_normal, self.grip_load, self.peak_ratio = [None] * n_claws, [None] * n_claws, [0.0] * n_claws
+        self.grip_force = [[0.0, 0.0, 0.0] for _ in range(n_claws)]   # filtered force on each gripping foot
+        self.row_cap = 2.0 * max(params.claw.shear_force, params.claw.pull_force)
+        self.load_alpha = params.physics_dt / (params.claw.load_filter + params.physics_dt)
         self.t = 0.0
         self.ticks = 0
         self.duty = np.zeros(len(CHANNELS))
         self.applied_duty = np.zeros(len(CHANNELS))
+        self.drive = np.zeros(len(CHANNELS))
         self.motor_current = np.zeros(len(CHANNELS))
         self.grip_events: list = []
         if self.world.surface != self.world.ground:
@@ -161,9 +167,9 @@ class SimCore:
         self._prev_lin_vel = np.array(self.lin_vel)
         self.lin_acc_world = np.zeros(3)
         self._update_mass_matrix()
-        if params.start_gripped and self.world.grippable:
+        if params.start_gripped and self.world.grippable and not params.world.start_on_ground:
             for k in range(len(self.claws)):
-                self._try_grip(k, force=True)
+                self._start_grip(k)
             self._read_state()
 
     # --- set-up -------------------------------------------------------------------------------
@@ -173,15 +179,17 @@ class SimCore:
 
     def _settle_legs(self):
         """Tree/wall/slope start: per leg, the elevation and knee (jk2, jk3) that put the foot on the
-        surface: of the grid poses with the foot within 4 mm, the one nearest the zero pose."""
+        surface: of the grid poses with the foot within 4 mm, the one nearest the zero pose, then the
+        elevation refined until the foot pad rests on the surface (0.1 to 0.5 mm clear)."""
         body = self.world.surface
         c = self.client
         for k, ci in enumerate(self.claw_idx):
             j2, j3 = self.joint_ids[ci - 2], self.joint_ids[ci - 1]
             touching, nearest = [], None
+            grid2 = np.linspace(self.lower[ci - 2], self.upper[ci - 2], 37)
             for q3 in np.linspace(self.lower[ci - 1], self.upper[ci - 1], 23):
                 pb.resetJointState(self.robot, j3, q3, physicsClientId=c)
-                for q2 in np.linspace(self.lower[ci - 2], self.upper[ci - 2], 37):
+                for q2 in grid2:
                     pb.resetJointState(self.robot, j2, q2, physicsClientId=c)
                     d = self._foot_distance(k, body, 0.5)
                     if d is None or d < 0.0005:
@@ -191,8 +199,20 @@ class SimCore:
                     if nearest is None or d < nearest[0]:
                         nearest = (d, q2, q3)
             best = min(touching)[1:] if touching else (nearest[1:] if nearest else (0.0, 0.0))
-            pb.resetJointState(self.robot, j2, best[0], physicsClientId=c)
             pb.resetJointState(self.robot, j3, best[1], physicsClientId=c)
+            q2, span = best[0], float(grid2[1] - grid2[0])
+            for _ in range(3):   # refine: the clearance nearest 0.3 mm (never into the surface)
+                cands = []
+                for q in np.linspace(q2 - span, q2 + span, 21):
+                    q = float(np.clip(q, self.lower[ci - 2], self.upper[ci - 2]))
+                    pb.resetJointState(self.robot, j2, q, physicsClientId=c)
+                    d = self._foot_distance(k, body, 0.5)
+                    if d is not None and d >= 0.0001:
+                        cands.append((abs(d - 0.0003), q))
+                if cands:
+                    q2 = min(cands)[1]
+                span /= 10.0
+            pb.resetJointState(self.robot, j2, q2, physicsClientId=c)
 
     def _update_mass_matrix(self):
         q = [pb.getJointState(self.robot, j, physicsClientId=self.client)[0] for j in self.revolute]
@@ -202,73 +222,134 @@ class SimCore:
         self.minv_diag = np.array([minv[off + self.dof_of[j], off + self.dof_of[j]] for j in self.joint_ids])
 
     # --- claws --------------------------------------------------------------------------------
-    def _foot_tip(self, k: int) -> np.ndarray:
-        st = pb.getLinkState(self.robot, self.foot_link[k], computeForwardKinematics=True, physicsClientId=self.client)
-        pos, orn = st[4], st[5]
-        tip, _ = pb.multiplyTransforms(pos, orn, (0, 0, -model.CANELA_LEN), (0, 0, 0, 1))
-        return np.array(tip)
-
-    def _nearest_bark(self, k: int):
+    def _finger_contact(self, k: int, tolerance: float):
+        """The claw tip's nearest point on grippable bark within ``tolerance``: (distance, point on the
+        bark, outward normal there, point on the tip), all world frame; None when no bark is that near."""
         best = None
         for body in self.world.grippable:
-            d = self._foot_distance(k, body, self.p.claw.reach + 0.001)
-            if d is not None and (best is None or d < best):
-                best = d
+            for pt in pb.getClosestPoints(self.robot, body, tolerance, linkIndexA=self.claw_link[k],
+                                          physicsClientId=self.client):
+                if best is None or pt[8] < best[0]:
+                    best = (pt[8], pt[6], pt[7], pt[5])
         return best
 
-    def _try_grip(self, k: int, force: bool = False):
-        d = self._nearest_bark(k)
-        if d is not None and not force and worlds.patch_missing(self.p.world, self._foot_tip(k)):
-            d = None  # a missing support point: nothing there to grip, the claw closes fully
-        ci = self.claw_idx[k]
-        if force:
-            if d is None or d > self.p.claw.reach:
-                return
-            self.claws[k].state = GripState.GRIPPING
-            pb.resetJointState(self.robot, self.joint_ids[ci], self.p.claw.grip_angle * 0.9,
-                               physicsClientId=self.client)
-        elif self.claws[k].update(self.q[ci], self.duty[ci], d) != 'grip':
-            return
-        self._attach(k)
+    def _grip_contact(self, k: int):
+        """The contact a closing claw grips: on bark, not on a missing patch; else None."""
+        con = self._finger_contact(k, self.p.claw.reach)
+        if con is None or worlds.patch_missing(self.p.world, con[1]):
+            return None  # nothing to catch (or a missing support point): the claw closes fully
+        return con
 
-    def _attach(self, k: int):
-        tip = self._foot_tip(k)
-        # PyBullet puts a constraint's parent frame at the link's centre of mass, not its URDF frame
-        com = pb.getDynamicsInfo(self.robot, self.foot_link[k], physicsClientId=self.client)[3]
-        local = (-com[0], -com[1], -model.CANELA_LEN - com[2])
+    def _start_grip(self, k: int):
+        """Start gripped: close the claw from shut until its tip touches the bark, and grip there."""
+        ci = self.claw_idx[k]
+        for q in np.linspace(self.p.claw.closed_angle + 0.01, self.upper[ci], 119):
+            pb.resetJointState(self.robot, self.joint_ids[ci], float(q), physicsClientId=self.client)
+            con = self._finger_contact(k, self.p.claw.reach)
+            if con is not None:
+                if worlds.patch_missing(self.p.world, con[1]):
+                    break
+                self.claws[k].state = GripState.GRIPPING
+                self._attach(k, con)
+                return
+        pb.resetJointState(self.robot, self.joint_ids[ci], 0.0, physicsClientId=self.client)
+
+    def _try_grip(self, k: int):
+        ci = self.claw_idx[k]
+        con = self._grip_contact(k)
+        if self.claws[k].update(self.q[ci], self.drive[ci], None if con is None else con[0]) == 'grip':
+            self._attach(k, con)
+
+    def _link_point(self, k: int, local) -> np.ndarray:
+        """World position of a point given in the foot link's centre-of-mass frame."""
+        st = pb.getLinkState(self.robot, self.foot_link[k], computeForwardKinematics=True, physicsClientId=self.client)
+        return np.array(pb.multiplyTransforms(st[0], st[1], local, (0, 0, 0, 1))[0])
+
+    def _attach(self, k: int, contact):
+        """Pin the claw's tip to the bark where it touches: a point constraint holding the tip's contact
+        point (in the foot link's centre-of-mass frame: PyBullet's constraint frame) where it is, within
+        ``reach`` of the bark, so the grip starts with no pull and no gap. The hooked tip is in the bark:
+        its own contact with that bark is off while it grips (the constraint is that contact); the foot
+        pad still rests on the bark. The claw joint is locked, so the finger is rigid on the foot."""
+        _, on_bark, normal, on_tip = contact
+        c = self.client
+        st = pb.getLinkState(self.robot, self.foot_link[k], computeForwardKinematics=True, physicsClientId=c)
+        inv_pos, inv_orn = pb.invertTransform(st[0], st[1])
+        local = pb.multiplyTransforms(inv_pos, inv_orn, on_tip, (0, 0, 0, 1))[0]
         cid = pb.createConstraint(self.robot, self.foot_link[k], -1, -1, pb.JOINT_POINT2POINT, (0, 0, 0),
-                                  local, tuple(tip), physicsClientId=self.client)
-        pb.changeConstraint(cid, maxForce=self.p.claw.hold_force, physicsClientId=self.client)
-        self.grip_cid[k], self.anchor[k] = cid, tip
+                                  local, tuple(on_tip), physicsClientId=c)
+        # the solver's per-axis cap sits above the grip's limits, so a load beyond them shows in the
+        # measured force (and lets go) instead of being clipped silently
+        pb.changeConstraint(cid, maxForce=self.row_cap, physicsClientId=c)
+        for body in self.world.grippable:
+            pb.setCollisionFilterPair(self.robot, body, self.claw_link[k], -1, 0, physicsClientId=c)
+        n = np.asarray(normal, float)
+        self.grip_cid[k], self.anchor[k] = cid, np.array(on_tip, float)
+        self.anchor_local[k], self.grip_normal[k] = local, tuple(n / max(np.linalg.norm(n), 1e-12))
+        self.grip_load[k] = (0.0, 0.0)
+        self.grip_force[k] = [0.0, 0.0, 0.0]
+        self.peak_ratio[k] = 0.0
         # the bark in the claw stops it where it is: lock the joint there by its limits (a position-level
         # constraint; a velocity motor alone drifts when the solver shares it with the foot's anchor)
         ci = self.claw_idx[k]
-        q = float(pb.getJointState(self.robot, self.joint_ids[ci], physicsClientId=self.client)[0])
+        q = float(pb.getJointState(self.robot, self.joint_ids[ci], physicsClientId=c)[0])
         pb.changeDynamics(self.robot, self.joint_ids[ci], jointLowerLimit=q, jointUpperLimit=q + 1e-4,
-                          physicsClientId=self.client)
+                          physicsClientId=c)
         self.grip_events.append((self.t, CHANNELS[self.claw_idx[k]], 'grip'))
 
     def _detach(self, k: int, why: str):
         if self.grip_cid[k] is not None:
             pb.removeConstraint(self.grip_cid[k], physicsClientId=self.client)
+            for body in self.world.grippable:
+                pb.setCollisionFilterPair(self.robot, body, self.claw_link[k], -1, 1, physicsClientId=self.client)
         ci = self.claw_idx[k]
         pb.changeDynamics(self.robot, self.joint_ids[ci], jointLowerLimit=float(self.lower[ci]),
                           jointUpperLimit=float(self.upper[ci]), physicsClientId=self.client)
-        self.grip_cid[k], self.anchor[k] = None, None
+        self.grip_cid[k], self.anchor[k], self.anchor_local[k], self.grip_normal[k] = None, None, None, None
+        self.grip_load[k] = None
         self.grip_events.append((self.t, CHANNELS[self.claw_idx[k]], why))
+
+    def _measure_grips(self, gripping):
+        """After a physics step: each grip's force on the foot (PyBullet's constraint state), smoothed by a
+        first-order filter of time constant ``load_filter`` (single-step solver impulses move no hook in
+        bark), as shear and pull-off; a grip beyond its limit surface lets go at once (a slip)."""
+        p = self.p.claw
+        a = self.load_alpha
+        for k in gripping:
+            cid = self.grip_cid[k]
+            if cid is None:
+                continue
+            fx, fy, fz = pb.getConstraintState(cid, physicsClientId=self.client)   # the force on the world
+            f = self.grip_force[k]
+            f[0] += a * (-fx - f[0])
+            f[1] += a * (-fy - f[1])
+            f[2] += a * (-fz - f[2])
+            shear, pull = grip_load(f, self.grip_normal[k])
+            self.grip_load[k] = (shear, pull)
+            r = load_ratio(shear, pull, p)
+            if r > self.peak_ratio[k]:
+                self.peak_ratio[k] = r
+            if r > 1.0:
+                ci = self.claw_idx[k]
+                if self.claws[k].update(self.q[ci], self.drive[ci], None, 0.0, overloaded=True) == 'slip':
+                    self._detach(k, 'slip')
 
     def _update_claws(self):
         for k, ci in enumerate(self.claw_idx):
             cl = self.claws[k]
             if cl.state == GripState.GRIPPING:
-                sep = float(np.linalg.norm(self._foot_tip(k) - self.anchor[k]))
-                ev = cl.update(self.q[ci], self.duty[ci], None, sep)
+                sep = float(np.linalg.norm(self._link_point(k, self.anchor_local[k]) - self.anchor[k]))
+                ev = cl.update(self.q[ci], self.drive[ci], None, sep)
                 if ev:
                     self._detach(k, ev)
             elif cl.state == GripState.SLIPPED:
-                cl.update(self.q[ci], self.duty[ci])
-            elif cl.wants_surface(self.q[ci], self.duty[ci]) and self.world.grippable:
+                cl.update(self.q[ci], self.drive[ci])
+            elif cl.wants_surface(self.q[ci], self.drive[ci]) and self.world.grippable:
                 self._try_grip(k)
+
+    def grip_loads(self) -> list:
+        """Per claw, the grip's last measured (shear, pull-off) force [N], or None when it is not gripping."""
+        return list(self.grip_load)
 
     def gripping(self) -> list:
         return [c.state == GripState.GRIPPING for c in self.claws]
@@ -296,16 +377,24 @@ class SimCore:
         volt = d * np.maximum(vb - self.drop, 0.0)
         t = self.drive_k * volt
         tau0 = np.sign(t) * np.maximum(np.abs(t) - self.tau_c, 0.0)
+        self.drive = tau0   # what the claw logic sees: a claw closes (< 0) or opens (> 0) only when driven
         target = tau0 / self.b
         kd = np.minimum(1.0, self.b * self.p.physics_dt * self.minv_diag)
-        force = self.force_limit.copy()
+        # the most the motor resists with: its line at this speed, |tau0| + b*|w|, plus the gearbox's
+        # friction. In a free chain the implicit motor never reaches it; in a closed chain (feet pinned
+        # by their claws) the solver would otherwise let a velocity motor push with any torque up to
+        # its force limit, whatever the duty
+        force = np.minimum(self.force_limit, np.abs(tau0) + self.b * np.abs(self.w) + self.tau_c)
         for k, ci in enumerate(self.claw_idx):
             if self.claws[k].state == GripState.GRIPPING:  # the bark in the claw stops it
                 target[ci], kd[ci] = 0.0, 1.0
         pb.setJointMotorControlArray(self.robot, self.joint_ids, pb.VELOCITY_CONTROL, targetVelocities=target.tolist(),
                                      forces=force.tolist(), velocityGains=kd.tolist(), physicsClientId=self.client)
+        gripping = [k for k, cid in enumerate(self.grip_cid) if cid is not None]
         for _ in range(self.substeps):
             pb.stepSimulation(physicsClientId=self.client)
+            if gripping:
+                self._measure_grips(gripping)
         self.applied_duty = d
         self._read_state()
         dt = self.p.control_dt

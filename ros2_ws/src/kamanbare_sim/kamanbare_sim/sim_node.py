@@ -50,7 +50,7 @@ from std_msgs.msg import String
 
 from . import worlds
 from .battery import BatteryParams
-from .claw import ClawParams
+from .claw import PULL_SHEAR_RATIO, ClawParams
 from .core import CHANNELS, SimCore, SimParams, parse_command
 from .environment import EnvParams
 
@@ -117,9 +117,20 @@ class SimNode(Node):
         adc_bits = P('adc_bits', 12, 'potentiometer ADC resolution [bits]', (4, 16))
         charge = P('battery_charge', 1.0, 'initial state of charge 0..1', (0.0, 1.0))
         capacity = P('battery_capacity', 2.2, 'battery capacity [Ah]', (0.001, 100.0))
-        hold = P('claw_hold_force', 15.0, 'most force a claw grip holds [N]', (0.0, 1000.0))
-        reach = P('claw_reach', 0.015, 'foot-to-bark distance within which a claw grips [m]', (0.0, 0.1))
+        shear = P('claw_shear_force', ClawParams.shear_force,
+                  'most force along the bark (shear) a claw grip holds before it slips [N]', (0.1, 1000.0))
+        pull = P('claw_pull_force', ClawParams.pull_force,
+                 'most force pulling a foot off the bark (along the outward normal) a claw grip holds [N]',
+                 (0.1, 1000.0))
+        hold = P('claw_hold_force', 0.0, 'former single claw limit, an alias: > 0 sets claw_shear_force to it '
+                 f'and claw_pull_force to {PULL_SHEAR_RATIO:.3g} times it [N]; 0 = unused', (0.0, 1000.0))
+        reach = P('claw_reach', ClawParams.reach,
+                  'contact tolerance: claw tip to bark distance at which a closing claw grips [m]', (0.0, 0.005))
         gripped = P('start_gripped', True, 'wall/tree worlds: start with the claws gripping the bark')
+        on_ground = P('start_on_ground', False,
+                      'wall/tree/slope worlds: start standing on the ground in front of the surface, claws free')
+        distance = P('start_distance', 0.10,
+                     'start_on_ground: gap from the body front face to the wall/trunk/slope foot [m]', (0.0, 10.0))
         hour = P('start_hour', 10.0, 'time of day at sim time 0 [h]', (0.0, 24.0))
         self.battery_every = self._every(P('battery_rate', 10.0, 'battery and claw state rate [Hz]', (0.1, 1000.0)),
                                          control)
@@ -134,9 +145,11 @@ class SimNode(Node):
                            world=worlds.WorldParams(name=world, slope_angle=slope, slope_bark=slope_bark,
                                                     tree_radius=radius,
                                                     start_height=height, ground_friction=gf, bark_friction=bf,
-                                                    missing_fraction=missing, patch_seed=patch_seed),
+                                                    missing_fraction=missing, patch_seed=patch_seed,
+                                                    start_on_ground=on_ground, start_distance=distance),
                            battery=BatteryParams(capacity_ah=capacity), battery_charge=charge,
-                           claw=ClawParams(hold_force=hold, reach=reach), env=EnvParams(start_hour=hour),
+                           claw=ClawParams(shear_force=shear, pull_force=pull, hold_force=hold, reach=reach),
+                           env=EnvParams(start_hour=hour),
                            pot_noise=pot_noise, adc_bits=adc_bits, start_gripped=gripped)
         self.core = SimCore(path, params)   # raises with a clear message on a bad URDF/world
         self.control_dt = control

@@ -38,6 +38,8 @@ class WorldParams:
     missing_fraction: float = 0.0  # wall, tree: fraction of bark patches a claw cannot grip
     patch_size: float = 0.03       # m, side of a bark patch
     patch_seed: int = 0            # which patches are missing
+    start_on_ground: bool = False  # wall, tree, slope: start standing on the ground in front of the surface
+    start_distance: float = 0.10   # m: start_on_ground: gap from the body's front face to the surface
 
 
 def patch_missing(params: WorldParams, point) -> bool:
@@ -93,6 +95,21 @@ def validate(params: WorldParams) -> None:
         raise ValueError(f'missing_fraction {params.missing_fraction} outside 0..1')
     if not params.patch_size > 0.0:
         raise ValueError(f'patch_size must be > 0 m, got {params.patch_size}')
+    if not (math.isfinite(params.start_distance) and 0.0 <= params.start_distance <= 10.0):
+        raise ValueError(f'start_distance {params.start_distance} m outside 0..10')
+    if params.start_on_ground and params.name == 'slope' and params.slope_angle <= 0.0:
+        raise ValueError('start_on_ground on a slope needs it to rise (slope_angle > 0): a falling slope '
+                         'has no ground in front of it')
+
+
+# with every joint at 0 the body box is the robot's foremost part: its front face is BODY_FRONT ahead
+# of the base, the front feet's centres 0.03 m behind that face (hips at +-0.11 m, legs straight out)
+BODY_FRONT = 0.14
+
+
+def _on_ground(params: WorldParams, face_x: float, h0: float) -> tuple:
+    """Base pose standing on the ground, level, facing -x towards a surface whose face is at x = face_x."""
+    return (face_x + params.start_distance + BODY_FRONT, 0.0, h0), (0.0, 0.0, 1.0, 0.0)
 
 
 def build(client: int, params: WorldParams, standing_height: float) -> World:
@@ -112,6 +129,9 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
         friction = params.bark_friction if params.slope_bark else params.ground_friction
         pb.changeDynamics(slope, -1, lateralFriction=friction, physicsClientId=client)
         normal = (-math.sin(a), 0.0, math.cos(a))
+        if params.start_on_ground:   # on the ground below the slope's foot (x < 0), facing uphill (+x)
+            pos = (-(params.start_distance + BODY_FRONT), 0.0, h0)
+            return World(params, ground, ground, [slope] if params.slope_bark else [], pos, (0, 0, 0, 1), (0, 0, 1))
         # 0.4 m up the slope (down it when the angle is negative), clear of the ground plane
         s_up = 0.4 if a >= 0 else -0.4
         pos = tuple(s_up * u + h0 * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
@@ -122,6 +142,8 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
                                    physicsClientId=client)
         wall = pb.createMultiBody(0, shape, vis, basePosition=(-0.05, 0, 10.0), physicsClientId=client)
         pb.changeDynamics(wall, -1, lateralFriction=params.bark_friction, physicsClientId=client)
+        if params.start_on_ground:
+            return World(params, ground, ground, [wall], *_on_ground(params, 0.0, h0), (0, 0, 1))
         return World(params, ground, wall, [wall], (h0, 0, params.start_height), _quat_from_matrix(head_up),
                      (1, 0, 0))
     r = params.tree_radius
@@ -130,5 +152,7 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
                                physicsClientId=client)
     trunk = pb.createMultiBody(0, shape, vis, basePosition=(0, 0, 10.0), physicsClientId=client)
     pb.changeDynamics(trunk, -1, lateralFriction=params.bark_friction, physicsClientId=client)
+    if params.start_on_ground:
+        return World(params, ground, ground, [trunk], *_on_ground(params, r, h0), (0, 0, 1))
     return World(params, ground, trunk, [trunk], (r + h0, 0, params.start_height), _quat_from_matrix(head_up),
                  (1, 0, 0))

@@ -1,12 +1,14 @@
 """SimCore (PyBullet + the models, no ROS): joints, switches, claws, worlds, determinism, bad input."""
 
+import dataclasses
 import pathlib
 
 import numpy as np
 import pybullet as pb
 import pytest
 
-from kamanbare_sim import motor, worlds
+from kamanbare_actuators.boards import BoardParams, MotorBoards
+from kamanbare_sim import model, motor, worlds
 from kamanbare_sim.claw import ClawParams, GripState
 from kamanbare_sim.core import CHANNELS, SimCore, SimParams, parse_command
 
@@ -79,27 +81,150 @@ def test_claw_closing_on_nothing_closes_fully_and_trips_its_switch():
         core.close()
 
 
-@pytest.mark.parametrize('name', ['wall', 'tree'])
-def test_claws_on_bark_hold_the_robot(name):
-    core = make(world=worlds.WorldParams(name=name))
+class Holder:
+    """The robot's motor boards holding joint references (the start pose unless told otherwise)."""
+
+    def __init__(self, core):
+        self.core, self.t = core, 0.0
+        self.boards = MotorBoards(core.lower, core.upper, BoardParams())
+        self.ref = core.q.copy()
+        self.ref[3::4] = 0.0                       # claws: commanded closed
+
+    def run(self, seconds, each=None):
+        core = self.core
+        for _ in range(int(round(seconds / core.p.control_dt))):
+            if each is not None:
+                each()
+            self.boards.set_references(CHANNELS, self.ref, self.t)
+            core.step(self.boards.update(self.t, core.potentiometers(), core.switch_states()))
+            self.t += core.p.control_dt
+
+
+def slips(core):
+    return [ch for _, ch, ev in core.grip_events if ev == 'slip']
+
+
+@pytest.mark.parametrize('world', [worlds.WorldParams(name='wall'), worlds.WorldParams(name='tree'),
+                                   worlds.WorldParams(name='tree', tree_radius=1.0),
+                                   worlds.WorldParams(name='slope', slope_angle=45.0, slope_bark=True)])
+def test_claws_on_bark_hold_the_robot(world):
+    core = make(world=world)
     try:
         assert all(core.gripping())
         p0 = np.array(core.base_pos)
-        run(core, duty(), 1.5)
-        assert all(core.gripping())
-        assert np.linalg.norm(np.array(core.base_pos) - p0) < 0.03
+        Holder(core).run(1.5)
+        assert all(core.gripping()) and slips(core) == []
+        assert np.linalg.norm(np.array(core.base_pos) - p0) < 0.01
         assert all(core.switch_states()[i] == 0.0 for i in core.claw_idx), 'bark in the claw: switch open'
     finally:
         core.close()
 
 
-def test_grip_slips_when_pulled_harder_than_its_hold_force():
-    core = make(world=worlds.WorldParams(name='wall'), claw=ClawParams(hold_force=2.0))  # weight share ~6.4 N
+def test_grips_are_where_the_claw_tips_touch_the_bark():
+    core = make(world=worlds.WorldParams(name='wall'))     # the wall's face is the plane x = 0
+    try:
+        for k in range(4):
+            assert core.anchor[k][0] == pytest.approx(0.0, abs=core.p.claw.reach + 1e-4), 'no air gap'
+            pad = pb.getClosestPoints(core.robot, core.world.surface, 0.01, linkIndexA=core.foot_link[k],
+                                      physicsClientId=core.client)
+            assert pad and min(pt[8] for pt in pad) < 0.001, 'the foot pad rests on the bark'
+    finally:
+        core.close()
+
+
+def test_without_grips_the_robot_falls_off_the_wall():
+    core = make(world=worlds.WorldParams(name='wall'), start_gripped=False)
     try:
         z0 = core.base_pos[2]
-        run(core, duty(), 1.0)
+        Holder(core).run(1.0)
         assert not any(core.gripping())
-        assert any(ev == 'slip' for _, _, ev in core.grip_events)
+        assert core.base_pos[2] < z0 - 0.3, 'nothing holds it: it falls to the ground'
+    finally:
+        core.close()
+
+
+@pytest.mark.parametrize('leg', [0, 1, 2, 3])
+def test_three_claws_at_the_default_limits_hold_the_robot_on_a_wall(leg):
+    """One claw opens and its foot lifts off (a swing): the other three, at the documented limits, hold."""
+    core = make(world=worlds.WorldParams(name='wall'))
+    assert (core.p.claw.shear_force, core.p.claw.pull_force) == (ClawParams().shear_force, ClawParams().pull_force)
+    try:
+        h = Holder(core)
+        p0 = np.array(core.base_pos)
+        h.ref[4 * leg + 3] = 0.8
+        h.run(0.2)
+        lift = h.ref[4 * leg + 1] + 0.3 * np.minimum(1.0, np.arange(1, 61) / 60)   # lift the foot off in 0.3 s
+
+        def swing():
+            h.ref[4 * leg + 1] = lift[min(int(round(h.t / core.p.control_dt)) - 40, 59)]
+        h.run(2.0, swing)
+        assert [g for k, g in enumerate(core.gripping()) if k != leg] == [True] * 3
+        assert not core.gripping()[leg] and slips(core) == []
+        assert np.linalg.norm(np.array(core.base_pos) - p0) < 0.02
+        assert max(core.peak_ratio[k] for k in range(4) if k != leg) < 1.0
+    finally:
+        core.close()
+
+
+@pytest.mark.parametrize('direction', ['pull', 'shear'])
+def test_a_claw_pulled_beyond_its_limit_slips(direction):
+    """A growing force on one foot, off the bark (pull) or along it (shear): the claw lets go near its limit,
+    the pull-off limit being the lower one."""
+    core = make(world=worlds.WorldParams(name='wall'), physics_dt=0.001, control_dt=0.001)
+    try:
+        k = 0
+        limit = core.p.claw.pull_force if direction == 'pull' else core.p.claw.shear_force
+        unit = np.array([1.0, 0.0, 0.0]) if direction == 'pull' else np.array([0.0, 1.0, 0.0])
+        applied = {'f': 0.0, 'at_slip': None}
+
+        def push():
+            if core.gripping()[k]:
+                applied['f'] += 0.1                # 100 N/s
+                tip = core.anchor[k]
+                pb.applyExternalForce(core.robot, core.foot_link[k], (applied['f'] * unit).tolist(), tip.tolist(),
+                                      pb.WORLD_FRAME, physicsClientId=core.client)
+            elif applied['at_slip'] is None:
+                applied['at_slip'] = applied['f']
+
+        Holder(core).run(2.5 * limit / 100.0, push)
+        assert slips(core)[:1] == ['claw1'], core.grip_events
+        # it held while the force was well below its limit and let go near it (the other loads on the
+        # claw - its share of the robot's weight - are up to about 15 N)
+        assert 0.5 * limit < applied['at_slip'] < 1.5 * limit
+    finally:
+        core.close()
+
+
+def test_a_claw_not_touching_the_bark_cannot_grip():
+    core = make(world=worlds.WorldParams(name='wall'))
+    try:
+        h = Holder(core)
+        k, c = 0, core.claw_idx[0]
+        h.ref[c] = 0.8
+        h.run(0.2)
+        h.ref[c - 2] += 0.04                       # the foot a few mm off the bark
+        h.run(0.5)
+        tip = pb.getClosestPoints(core.robot, core.world.surface, 0.05, linkIndexA=core.claw_link[k],
+                                  physicsClientId=core.client)
+        gap = min(pt[8] for pt in tip)
+        assert 0.001 < gap < 0.015, gap            # near, but not touching
+        h.ref[c] = 0.0
+        h.run(0.4)
+        assert core.claws[k].state == GripState.FREE
+        assert core.switch_states()[c] == -1.0, 'no bark in the claw: it closes fully, switch trips'
+        assert all(core.gripping()[1:])
+    finally:
+        core.close()
+
+
+def test_grips_weaker_than_the_robot_slip_and_it_falls():
+    # a claw's share of the weight is about 6.4 N in shear, the upper claws' pull-off about 7 N
+    core = make(world=worlds.WorldParams(name='wall'), claw=ClawParams(shear_force=3.0, pull_force=2.0))
+    try:
+        z0 = core.base_pos[2]
+        Holder(core).run(1.0)
+        assert not any(core.gripping())
+        assert len(slips(core)) == 4
         assert core.base_pos[2] < z0 - 0.1, 'no grip left: the robot falls'
     finally:
         core.close()
@@ -108,11 +233,17 @@ def test_grip_slips_when_pulled_harder_than_its_hold_force():
 def test_opening_releases_and_closing_on_bark_grips_again():
     core = make(world=worlds.WorldParams(name='wall'))
     try:
+        h = Holder(core)
         k = 0
         c = core.claw_idx[k]
-        run(core, duty(claw1=1.0), 0.1)
+        h.ref[c] = 0.8
+        h.run(0.2)
         assert core.claws[k].state == GripState.FREE and core.grip_cid[k] is None
-        run(core, duty(claw1=-1.0), 0.3)
+        # the opening tip pushed the foot off the bark: press it back on (as a touchdown does), then close
+        h.ref[c - 2] -= 0.03
+        h.run(0.2)
+        h.ref[c] = 0.0
+        h.run(0.3)
         assert core.claws[k].state == GripState.GRIPPING, core.grip_events
         assert core.q[c] > core.p.switch_tolerance and core.switch_states()[c] == 0.0
     finally:
@@ -196,12 +327,70 @@ def test_missing_bark_patches_are_seeded_and_have_the_asked_fraction():
 
 
 def test_claw_closing_on_a_missing_patch_finds_no_support():
-    core = make(world=worlds.WorldParams(name='wall', missing_fraction=1.0))
+    core = make(world=worlds.WorldParams(name='wall'))
     try:
+        h = Holder(core)
         k, c = 0, IDX['claw1']
-        run(core, duty(claw1=1.0), 0.1)
-        run(core, duty(claw1=-1.0), 0.4)
+        h.ref[c] = 0.8
+        h.run(0.2)
+        # from now on the bark under every foot is missing: closing there catches nothing
+        core.p.world = dataclasses.replace(core.p.world, missing_fraction=1.0)
+        h.ref[c] = 0.0
+        h.run(0.4)
         assert core.claws[k].state == GripState.FREE
         assert core.switch_states()[c] == -1.0, 'no bark to close on: the claw closes fully, switch trips'
+        assert all(core.gripping()[1:])
     finally:
         core.close()
+
+
+def test_no_start_grip_on_missing_bark():
+    core = make(world=worlds.WorldParams(name='wall', missing_fraction=1.0))
+    try:
+        assert not any(core.gripping())
+    finally:
+        core.close()
+
+
+def front_gap(core) -> float:
+    """Horizontal gap from the body's front face to the surface it faces (start on the ground)."""
+    x, y = core.base_pos[0], core.base_pos[1]
+    w = core.p.world
+    if w.name == 'tree':
+        return float(np.hypot(x, y) - w.tree_radius - worlds.BODY_FRONT)
+    if w.name == 'wall':
+        return float(x - worlds.BODY_FRONT)
+    return float(-x - worlds.BODY_FRONT)   # slope: its foot is the line x = 0
+
+
+@pytest.mark.parametrize('world', [worlds.WorldParams(name='wall', start_on_ground=True, start_distance=0.1),
+                                   worlds.WorldParams(name='tree', start_on_ground=True, start_distance=0.25,
+                                                      tree_radius=0.15),
+                                   worlds.WorldParams(name='slope', slope_angle=45.0, slope_bark=True,
+                                                      start_on_ground=True, start_distance=0.05)])
+def test_start_on_the_ground_in_front_of_the_surface(world):
+    core = make(world=world)
+    try:
+        assert not any(core.gripping()), 'claws start free'
+        Holder(core).run(1.5)
+        assert not any(core.gripping())
+        assert core.base_pos[2] == pytest.approx(model.standing_height(), abs=0.01), 'standing, not fallen'
+        up = np.array(core.rot_matrix()).reshape(3, 3)[:, 2]
+        assert up[2] > np.cos(0.05), 'level'
+        fwd = np.array(core.rot_matrix()).reshape(3, 3)[:, 0]
+        assert front_gap(core) == pytest.approx(world.start_distance, abs=0.005)
+        toward = -1.0 if world.name != 'slope' else 1.0
+        assert fwd[0] * toward > 0.99, 'facing the surface'
+        for link in core.foot_link:
+            assert pb.getContactPoints(core.robot, core.world.ground, linkIndexA=link, physicsClientId=core.client)
+        for body in core.world.grippable:
+            assert not pb.getClosestPoints(core.robot, body, 0.01, physicsClientId=core.client), 'clear of it'
+    finally:
+        core.close()
+
+
+def test_start_on_the_ground_rejects_a_falling_slope_and_bad_distances():
+    with pytest.raises(ValueError, match='rise'):
+        make(world=worlds.WorldParams(name='slope', slope_angle=-20.0, start_on_ground=True))
+    with pytest.raises(ValueError, match='start_distance'):
+        make(world=worlds.WorldParams(name='wall', start_on_ground=True, start_distance=-0.1))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from kamanbare_sim.battery import Battery, BatteryParams
-from kamanbare_sim.claw import ClawGrip, ClawParams, GripState
+from kamanbare_sim.claw import ClawGrip, ClawParams, GripState, grip_load, load_ratio
 from kamanbare_sim.environment import EnvField, EnvParams
 from kamanbare_sim.sensors import MicroSwitches, Potentiometers
 
@@ -66,30 +66,56 @@ def test_switches_close_at_both_ends_and_block_only_further_drive():
 # --- claw logic ----------------------------------------------------------------------------------
 
 
-def test_claw_grips_bark_within_reach_when_closing():
-    c = ClawGrip(ClawParams(grip_angle=0.3, reach=0.01))
-    assert c.update(0.8, -1.0, 0.0) is None              # not closed far enough yet
-    assert c.update(0.25, +1.0, 0.0) is None             # opening: no grip
-    assert c.update(0.25, -1.0, 0.05) is None            # bark out of reach: closes on nothing
-    assert c.update(0.25, -1.0, None) is None            # no bark at all
+def test_claw_grips_bark_only_in_contact_when_driven_closed():
+    c = ClawGrip(ClawParams(reach=0.0005))
+    assert c.update(0.8, +1.0, 0.0) is None              # opening: no grip
+    assert c.update(0.8, 0.0, 0.0) is None               # not driven: no grip
+    assert c.update(0.6, -1.0, 0.002) is None            # a 2 mm gap: no contact, no grip
+    assert c.update(0.5, -1.0, None) is None             # no bark at all
+    assert c.update(0.01, -1.0, 0.0) is None             # shut: nothing left to grip with
     assert c.state == GripState.FREE
-    assert c.update(0.25, -1.0, 0.005) == 'grip'
+    assert c.update(0.7, -1.0, 0.0003) == 'grip'
     assert c.state == GripState.GRIPPING
 
 
-def test_claw_opening_releases_and_pulling_slips():
+def test_claw_opening_releases_and_overload_or_drag_slips():
     c = ClawGrip(ClawParams(slip_distance=0.01, rearm_angle=0.5))
-    c.update(0.2, -1.0, 0.0)
-    assert c.update(0.2, 0.0, anchor_separation=0.005) is None    # held
-    assert c.update(0.2, 1.0) == 'release'
-    c.update(0.2, -1.0, 0.0)
-    assert c.update(0.2, -1.0, anchor_separation=0.02) == 'slip'
+    c.update(0.7, -1.0, 0.0)
+    assert c.update(0.7, 0.0, anchor_separation=0.005) is None    # held
+    assert c.update(0.7, 1.0) == 'release'
+    c.update(0.7, -1.0, 0.0)
+    assert c.update(0.7, -1.0, anchor_separation=0.02) == 'slip'
     assert c.state == GripState.SLIPPED and c.slips == 1
     assert c.update(0.2, -1.0, 0.0) is None                      # no re-grip until reopened
     c.update(0.6, 1.0)
     assert c.state == GripState.FREE
+    c.update(0.7, -1.0, 0.0)
+    assert c.update(0.7, -1.0, overloaded=True) == 'slip' and c.slips == 2
     with pytest.raises(ValueError):
-        ClawGrip(ClawParams(grip_angle=0.6, rearm_angle=0.5))
+        ClawGrip(ClawParams(closed_angle=0.6, rearm_angle=0.5))
+    with pytest.raises(ValueError, match='pull_force'):
+        ClawGrip(ClawParams(pull_force=0.0))
+
+
+def test_grip_limit_is_on_the_force_vector_with_lower_pull_off():
+    p = ClawParams()
+    assert p.pull_force < p.shear_force
+    n = (1.0, 0.0, 0.0)                                          # outward normal of a wall
+    shear, pull = grip_load((0.0, 3.0, -4.0), n)                 # along the bark only
+    assert (shear, pull) == pytest.approx((5.0, 0.0))
+    shear, pull = grip_load((-7.0, 0.0, 0.0), n)                 # the bark holding the foot against a pull
+    assert (shear, pull) == pytest.approx((0.0, 7.0))
+    assert grip_load((7.0, 0.0, 0.0), n)[1] == pytest.approx(-7.0)   # a push into the bark
+    assert load_ratio(p.shear_force, 0.0, p) == pytest.approx(1.0)
+    assert load_ratio(0.0, p.pull_force, p) == pytest.approx(1.0)
+    assert load_ratio(0.0, -1000.0, p) == 0.0                    # pushing never loosens the claw
+    # the magnitude counts: a load at 0.8 of both limits at once is beyond the limit surface
+    assert load_ratio(0.8 * p.shear_force, 0.8 * p.pull_force, p) > 1.0
+    # every axis of a per-axis limit at 0.9 would hold; the vector (|f| = 1.56 limits) does not
+    f = 0.9 * p.shear_force
+    assert load_ratio(*grip_load((0.0, f, f), n), p) > 1.0
+    assert ClawParams(hold_force=30.0).shear_force == 30.0
+    assert ClawParams(hold_force=30.0).pull_force == pytest.approx(30.0 * p.pull_force / p.shear_force)
 
 
 # --- environment -----------------------------------------------------------------------------------
