@@ -2,12 +2,12 @@
 
 A claw is FREE, GRIPPING or SLIPPED:
 
-* FREE -> GRIPPING when the claw is being closed (duty < 0), is not yet shut (above
-  ``closed_angle``) and its finger tip touches grippable bark: the tip's collision sphere within
-  ``reach`` (a contact tolerance, default 0.5 mm) of the wall or trunk, on a patch that is not
-  missing. The sim then pins the tip to the bark where it touches (a point constraint, no air
-  gap) and the bark in the claw stops it at that angle: the claw's micro switch stays open.
-* GRIPPING -> FREE when the claw is driven open (duty > 0): opening releases.
+* FREE -> GRIPPING when the claw is driven closed (its motor's drive torque after gearbox friction
+  < 0), is not yet shut (above ``closed_angle``) and its finger tip touches grippable bark: the
+  tip's collision sphere within ``reach`` (a contact tolerance, 0.5 mm) of the wall or trunk, on a
+  patch that is not missing. The sim then pins the tip where it touches (a point constraint, no
+  air gap) and the bark in the claw stops it at that angle: the claw's micro switch stays open.
+* GRIPPING -> FREE when the claw is driven open: opening releases.
 * GRIPPING -> SLIPPED when the grip's force leaves its limit surface (``overloaded``) or the tip
   has been dragged more than ``slip_distance`` from its anchor: it lets go. The claw then closes
   on nothing, fully, and trips its micro switch.
@@ -24,26 +24,22 @@ bark; a push into the bark is carried by the bark and never loosens the claw). T
     (shear / shear_force)^2 + (max(pull, 0) / pull_force)^2 <= 1
 
 an ellipse in the (shear, pull-off) plane: the limit applies to the force vector as a whole (no
-per-axis allowance), pure shear holds up to ``shear_force``, a pure pull up to ``pull_force``.
+per-axis allowance), pure shear holds up to ``shear_force``, a pure pull up to ``pull_force``. The
+sim measures the force after every physics step, smoothed over ``load_filter`` (single-step solver
+impulses move no hook in bark).
 
-Default values and why (estimates; the robot: 2.62 kg, weight 25.7 N):
-
-* On a vertical wall three claws carry the whole weight in shear, 8.6 N each if shared evenly. The
-  body's centre of mass stands about 0.11 m off the bark and the front and rear feet are about
-  0.22 m apart, so the weight's moment (25.7 N x 0.11 m = 2.8 N m) pulls the upper claws off the
-  bark with about 13 N in all: with one upper leg in its swing, one claw takes that whole pull-off
-  plus its share of the weight in shear. ``pull_force`` 20 N and ``shear_force`` 30 N hold that
-  stance with a margin of about 1.4 (README, "Grip"); ``tests/test_core.py`` checks that three
-  claws at these limits hold the robot and that a stance asking more than a limit slips.
-* Real claws and spines on bark, orders of magnitude (estimates, not measurements of this robot):
-  a hooked claw or spine holds mainly in shear, dragged along the surface until an asperity catches
-  it (microspine climbers such as Spinybot, Stanford 2005, hold their weight only under shear and
-  need a tail and a preload); its pull-off straight out is a fraction of its shear hold, which is
-  why ``pull_force`` is the lower limit. Climbing robots with claws in bark or wood (RiSE, 2 to
-  4 kg, Boston Dynamics/Penn/Stanford 2008) load each foot with roughly their weight divided by
-  the feet in stance, some 5 to 15 N, and a mm-deep claw in bark is expected to hold a few tens of
-  newtons in shear before the bark gives way. The claw motor (0.59 N m stall at the 11.5 mm tip)
-  presses the tip with up to about 50 N, so the finger itself is not the weak part.
+Default values and why (the robot: 2.62 kg, weight 25.7 N; the package README, "Grip", has the
+measurements): on a vertical wall three claws carry the whole weight in shear, 8.6 N each if shared
+evenly; the centre of mass stands about 0.11 m off the bark and the front and rear feet are 0.22 m
+apart, so the weight's moment (2.8 N m) pulls the upper claws off the bark with about 13 N, all on
+one claw while the other upper leg swings. With the legs held by the motor boards the measured
+peaks while one claw lets go and its foot lifts reach 0.68 of the ellipse at 60 N shear / 40 N
+pull-off: a margin of about 1.5. Real claws and spines on bark (estimates, not measurements of this
+robot): a hooked claw holds mainly in shear, dragged along the surface until an asperity catches it,
+and pulled straight out holds a fraction of that, hence the lower pull-off limit; claw and spine
+climbers of 2 to 4 kg (RiSE) load each stance foot with some 5 to 15 N, and a mm-deep claw in firm
+bark is expected to hold a few tens of newtons in shear before the bark gives way. The claw motor
+presses the tip with up to about 50 N (0.59 N m at 12.5 mm), so the finger is not the weak part.
 """
 
 from __future__ import annotations
