@@ -52,9 +52,9 @@
     <limit lower="0" upper="1.2" effort="1" velocity="8"/>
   </joint>
   <link name="claw_1">
-    <inertial><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
-    <collision><origin xyz="-0.00979159 0 -0.00777012"/><geometry><sphere radius="0.002"/></geometry></collision>
+    <inertial><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
+    <collision><origin xyz="0.00248337 0 -0.0122508"/><geometry><sphere radius="0.002"/></geometry></collision>
   </link>
   <!-- LEG2: front right -->
   <joint name="j21" type="revolute">
@@ -93,9 +93,9 @@
     <limit lower="0" upper="1.2" effort="1" velocity="8"/>
   </joint>
   <link name="claw_2">
-    <inertial><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
-    <collision><origin xyz="-0.00979159 0 -0.00777012"/><geometry><sphere radius="0.002"/></geometry></collision>
+    <inertial><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
+    <collision><origin xyz="0.00248337 0 -0.0122508"/><geometry><sphere radius="0.002"/></geometry></collision>
   </link>
   <!-- LEG3: rear left -->
   <joint name="j31" type="revolute">
@@ -134,9 +134,9 @@
     <limit lower="0" upper="1.2" effort="1" velocity="8"/>
   </joint>
   <link name="claw_3">
-    <inertial><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
-    <collision><origin xyz="-0.00979159 0 -0.00777012"/><geometry><sphere radius="0.002"/></geometry></collision>
+    <inertial><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
+    <collision><origin xyz="0.00248337 0 -0.0122508"/><geometry><sphere radius="0.002"/></geometry></collision>
   </link>
   <!-- LEG4: rear right -->
   <joint name="j41" type="revolute">
@@ -175,8 +175,8 @@
     <limit lower="0" upper="1.2" effort="1" velocity="8"/>
   </joint>
   <link name="claw_4">
-    <inertial><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="-0.00567912 0 -0.00450667" rpy="0 0.9 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
-    <collision><origin xyz="-0.00979159 0 -0.00777012"/><geometry><sphere radius="0.002"/></geometry></collision>
+    <inertial><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><mass value="0.03"/><inertia ixx="7.75625e-07" iyy="5.65625e-07" izz="2.9e-07" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.00144035 0 -0.00710548" rpy="0 -0.2 0"/><geometry><box size="0.004 0.01 0.0145"/></geometry><material name="claw"/></visual>
+    <collision><origin xyz="0.00248337 0 -0.0122508"/><geometry><sphere radius="0.002"/></geometry></collision>
   </link>
 </robot>

@@ -35,6 +35,7 @@ except ImportError:  # the naming is defined there; keep the ROS-free modules us
     CHANNELS = tuple(n for leg in (1, 2, 3, 4) for n in (f'j{leg}1', f'j{leg}2', f'j{leg}3', f'claw{leg}'))
 
 GRAVITY = 9.81
+START_OPEN = 0.8   # rad: claw angle of a start on a wall, trunk or slope, unless the claw starts gripping
 
 
 @dataclass
@@ -109,7 +110,7 @@ class SimCore:
         pb.setGravity(0, 0, -GRAVITY, physicsClientId=c)
         pb.setTimeStep(params.physics_dt, physicsClientId=c)
         pb.setPhysicsEngineParameter(numSolverIterations=int(params.solver_iterations), physicsClientId=c)
-        self.world = worlds.build(c, params.world, model.standing_height())
+        self.world = worlds.build(c, params.world, model.standing_height(), model.pad_height())
         self.robot = pb.loadURDF(str(path), self.world.base_pos, self.world.base_orn,
                                  flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
         n = pb.getNumJoints(self.robot, physicsClientId=c)
@@ -184,6 +185,8 @@ class SimCore:
         body = self.world.surface
         c = self.client
         for k, ci in enumerate(self.claw_idx):
+            # the claw open, its tip drawn in behind the pad (it would stand out of it closed)
+            pb.resetJointState(self.robot, self.joint_ids[ci], START_OPEN, physicsClientId=c)
             j2, j3 = self.joint_ids[ci - 2], self.joint_ids[ci - 1]
             touching, nearest = [], None
             grid2 = np.linspace(self.lower[ci - 2], self.upper[ci - 2], 37)
@@ -241,9 +244,9 @@ class SimCore:
         return con
 
     def _start_grip(self, k: int):
-        """Start gripped: close the claw from shut until its tip touches the bark, and grip there."""
+        """Start gripped: close the claw from open until its tip touches the bark, and grip there."""
         ci = self.claw_idx[k]
-        for q in np.linspace(self.p.claw.closed_angle + 0.01, self.upper[ci], 119):
+        for q in np.linspace(START_OPEN, self.p.claw.closed_angle + 0.01, 120):
             pb.resetJointState(self.robot, self.joint_ids[ci], float(q), physicsClientId=self.client)
             con = self._finger_contact(k, self.p.claw.reach)
             if con is not None:
@@ -252,7 +255,7 @@ class SimCore:
                 self.claws[k].state = GripState.GRIPPING
                 self._attach(k, con)
                 return
-        pb.resetJointState(self.robot, self.joint_ids[ci], 0.0, physicsClientId=self.client)
+        pb.resetJointState(self.robot, self.joint_ids[ci], START_OPEN, physicsClientId=self.client)
 
     def _try_grip(self, k: int):
         ci = self.claw_idx[k]

@@ -45,16 +45,15 @@ COXA2_LEN, COXA2_MASS = 0.10, 0.12      # carries the jk3 motor
 CANELA_LEN, CANELA_MASS = 0.12, 0.08    # carries the claw motor
 CLAW_MASS = 0.03
 FOOT_RADIUS = 0.012                     # collision sphere at the canela tip (the foot pad)
-# The claw finger pivots at the foot centre (the claw joint) and its tip is a collision sphere: at
-# claw angle q the tip centre points CLAW_TIP_ANGLE - q from the canela's -z towards the body (-x),
-# CLAW_TIP_DIST from the pivot. Its deepest point below the pad is (CLAW_TIP_DIST + CLAW_TIP_RADIUS)
-# at q = CLAW_TIP_ANGLE (straight down): the tip stands out CLAW_PROTRUSION beyond the pad.
-# Closing (q falling) drags the tip inwards across the surface under the foot, where bark catches it;
-# fully closed (q = 0) it is tucked 2.2 mm inside the pad, so closed claws do not touch flat ground.
-CLAW_TIP_ANGLE = 0.9                    # rad
+# The claw finger pivots at the foot centre (the claw joint) and its tip is a collision sphere at
+# CLAW_TIP_DIST from the pivot: at claw angle q the tip centre points CLAW_TIP_ANGLE + q from the
+# canela's -z outwards (+x). Closing (q falling) sweeps the tip down and inwards into the surface
+# under the foot, where bark catches it; fully closed it stands out CLAW_PROTRUSION beyond the pad
+# (on hard ground the robot stands on its claw tips), open (q >= 0.8) it is drawn in 3 mm behind it.
+CLAW_TIP_ANGLE = 0.2                    # rad
 CLAW_TIP_DIST = 0.0125                  # m
 CLAW_TIP_RADIUS = 0.002                 # m
-CLAW_PROTRUSION = CLAW_TIP_DIST + CLAW_TIP_RADIUS - FOOT_RADIUS   # 2.5 mm
+CLAW_PROTRUSION = CLAW_TIP_DIST * math.cos(CLAW_TIP_ANGLE) + CLAW_TIP_RADIUS - FOOT_RADIUS   # 2.25 mm
 
 # joint limits [rad] = the course between the two micro switches
 LIMITS = {
@@ -76,7 +75,12 @@ def box_inertia(m: float, b: Box) -> tuple:
 
 
 def standing_height() -> float:
-    """Height of base_link above flat ground with every joint at 0 (foot spheres touching)."""
+    """Height of base_link above flat ground with every joint at 0 (the closed claws' tips touching)."""
+    return pad_height() + max(0.0, CLAW_PROTRUSION)
+
+
+def pad_height() -> float:
+    """Height of base_link above flat ground with every joint at 0 but the claws open (pads touching)."""
     return CANELA_LEN + FOOT_RADIUS
 
 
@@ -111,8 +115,8 @@ def _joint(name: str, parent: str, child: str, xyz, rpy, axis, key) -> str:
 
 def claw_tip(q: float = 0.0) -> tuple:
     """Claw tip centre (x, z) in the canela frame (origin at the foot centre) at claw angle ``q``."""
-    a = CLAW_TIP_ANGLE - q
-    return (-CLAW_TIP_DIST * math.sin(a), -CLAW_TIP_DIST * math.cos(a))
+    a = CLAW_TIP_ANGLE + q
+    return (CLAW_TIP_DIST * math.sin(a), -CLAW_TIP_DIST * math.cos(a))
 
 
 def _claw_link(name: str) -> str:
@@ -120,14 +124,14 @@ def _claw_link(name: str) -> str:
     a = CLAW_TIP_ANGLE
     length = CLAW_TIP_DIST + CLAW_TIP_RADIUS
     finger = Box(0.004, 0.01, length)
-    mid = (-length / 2 * math.sin(a), 0.0, -length / 2 * math.cos(a))
-    tip = (-CLAW_TIP_DIST * math.sin(a), 0.0, -CLAW_TIP_DIST * math.cos(a))
+    mid = (length / 2 * math.sin(a), 0.0, -length / 2 * math.cos(a))
+    tip = (CLAW_TIP_DIST * math.sin(a), 0.0, -CLAW_TIP_DIST * math.cos(a))
     ixx, iyy, izz = box_inertia(CLAW_MASS, finger)
     geo = f'<geometry><box size="{_f(finger.x, finger.y, finger.z)}"/></geometry>'
     return (f'  <link name="{name}">\n'
-            f'    <inertial><origin xyz="{_f(*mid)}" rpy="{_f(0, a, 0)}"/><mass value="{CLAW_MASS:.6g}"/>'
+            f'    <inertial><origin xyz="{_f(*mid)}" rpy="{_f(0, -a, 0)}"/><mass value="{CLAW_MASS:.6g}"/>'
             f'<inertia ixx="{ixx:.6g}" iyy="{iyy:.6g}" izz="{izz:.6g}" ixy="0" ixz="0" iyz="0"/></inertial>\n'
-            f'    <visual><origin xyz="{_f(*mid)}" rpy="{_f(0, a, 0)}"/>{geo}<material name="claw"/></visual>\n'
+            f'    <visual><origin xyz="{_f(*mid)}" rpy="{_f(0, -a, 0)}"/>{geo}<material name="claw"/></visual>\n'
             f'    <collision><origin xyz="{_f(*tip)}"/>'
             f'<geometry><sphere radius="{CLAW_TIP_RADIUS:.6g}"/></geometry></collision>\n'
             '  </link>\n')

@@ -112,9 +112,13 @@ def _on_ground(params: WorldParams, face_x: float, h0: float) -> tuple:
     return (face_x + params.start_distance + BODY_FRONT, 0.0, h0), (0.0, 0.0, 1.0, 0.0)
 
 
-def build(client: int, params: WorldParams, standing_height: float) -> World:
-    """Create the world's bodies in the PyBullet ``client``; returns where to put the robot."""
+def build(client: int, params: WorldParams, standing_height: float, pad_height: float | None = None) -> World:
+    """Create the world's bodies in the PyBullet ``client``; returns where to put the robot.
+
+    ``standing_height``: base above the ground standing in the zero pose (claws closed); ``pad_height``
+    the same with the claws open, for a start on a wall, trunk or slope (default: ``standing_height``)."""
     validate(params)
+    hp = (standing_height if pad_height is None else pad_height) + 0.002
     plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
     ground = pb.createMultiBody(0, plane, physicsClientId=client)
     pb.changeDynamics(ground, -1, lateralFriction=params.ground_friction, physicsClientId=client)
@@ -134,7 +138,7 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
             return World(params, ground, ground, [slope] if params.slope_bark else [], pos, (0, 0, 0, 1), (0, 0, 1))
         # 0.4 m up the slope (down it when the angle is negative), clear of the ground plane
         s_up = 0.4 if a >= 0 else -0.4
-        pos = tuple(s_up * u + h0 * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
+        pos = tuple(s_up * u + hp * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
         return World(params, ground, slope, [slope] if params.slope_bark else [], pos, orn, normal)
     if params.name == 'wall':
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(0.05, 3.0, 10.0), physicsClientId=client)
@@ -144,7 +148,7 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
         pb.changeDynamics(wall, -1, lateralFriction=params.bark_friction, physicsClientId=client)
         if params.start_on_ground:
             return World(params, ground, ground, [wall], *_on_ground(params, 0.0, h0), (0, 0, 1))
-        return World(params, ground, wall, [wall], (h0, 0, params.start_height), _quat_from_matrix(head_up),
+        return World(params, ground, wall, [wall], (hp, 0, params.start_height), _quat_from_matrix(head_up),
                      (1, 0, 0))
     r = params.tree_radius
     shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=20.0, physicsClientId=client)
@@ -154,5 +158,5 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
     pb.changeDynamics(trunk, -1, lateralFriction=params.bark_friction, physicsClientId=client)
     if params.start_on_ground:
         return World(params, ground, ground, [trunk], *_on_ground(params, r, h0), (0, 0, 1))
-    return World(params, ground, trunk, [trunk], (r + h0, 0, params.start_height), _quat_from_matrix(head_up),
+    return World(params, ground, trunk, [trunk], (r + hp, 0, params.start_height), _quat_from_matrix(head_up),
                  (1, 0, 0))

@@ -44,8 +44,16 @@ def test_joint_driven_by_constant_pwm_moves_and_stops_at_its_switch():
         assert core.w[i] > 0.5, 'positive duty lifts the foot: the joint angle rises'
         run(core, duty(j12=0.6), 1.0)
         assert core.q[i] == pytest.approx(core.upper[i], abs=0.02)
-        assert core.switch_states()[i] == 1.0
-        assert core.applied_duty[i] == 0.0, 'the closed switch cuts the drive into it'
+        # at the end of its course: whenever its switch is closed, the drive into it is cut (the braked
+        # motor then lets the lifted leg sink off the switch, and the drive resumes)
+        cut = 0
+        for _ in range(40):
+            closed = core.switch_states()[i] == 1.0
+            core.step(duty(j12=0.6))
+            if closed:
+                assert core.applied_duty[i] == 0.0, 'the closed switch cuts the drive into it'
+                cut += 1
+        assert cut > 0
         assert core.potentiometers()[i] == pytest.approx(core.upper[i], abs=0.02)
         run(core, duty(j12=-0.6), 0.1)
         assert core.switch_states()[i] == 0.0 and core.w[i] < 0, 'driving away from the switch works'
@@ -136,7 +144,9 @@ def test_without_grips_the_robot_falls_off_the_wall():
     core = make(world=worlds.WorldParams(name='wall'), start_gripped=False)
     try:
         z0 = core.base_pos[2]
-        Holder(core).run(1.0)
+        h = Holder(core)
+        h.ref[3::4] = core.q[3::4]                 # the claws stay open: nothing holds but friction
+        h.run(1.0)
         assert not any(core.gripping())
         assert core.base_pos[2] < z0 - 0.3, 'nothing holds it: it falls to the ground'
     finally:
@@ -381,8 +391,9 @@ def test_start_on_the_ground_in_front_of_the_surface(world):
         assert front_gap(core) == pytest.approx(world.start_distance, abs=0.005)
         toward = -1.0 if world.name != 'slope' else 1.0
         assert fwd[0] * toward > 0.99, 'facing the surface'
-        for link in core.foot_link:
-            assert pb.getContactPoints(core.robot, core.world.ground, linkIndexA=link, physicsClientId=core.client)
+        for pad, tip in zip(core.foot_link, core.claw_link):   # on its feet: claw tips or pads on the ground
+            assert any(pb.getContactPoints(core.robot, core.world.ground, linkIndexA=link, physicsClientId=core.client)
+                       for link in (pad, tip))
         for body in core.world.grippable:
             assert not pb.getClosestPoints(core.robot, body, 0.01, physicsClientId=core.client), 'clear of it'
     finally:
