@@ -6,6 +6,7 @@ Measured side by side in one run:
    ``stepSimulation`` (PyBullet's default joint motors on) - the floor any sim built on it pays;
 2. ``SimCore.step`` (motor/H-bridge/battery/switch/claw models, no ROS) driven by a walking-like
    duty pattern, per physics step; bare and SimCore runs alternate to share the machine's state;
+   and on the wall with four claws gripping (their force read and judged after every physics step);
 3. the ``sim`` node as its own process with all its publishing, ``real_time_factor: 0``:
    (a) lockstep, answered at every tick by a responder node in this process (what the
    actuators node does), (b) free running (``lockstep: false``); sim seconds per wall second
@@ -70,13 +71,23 @@ def walk_duty(k: int) -> np.ndarray:
     return d
 
 
-def core_step_us(ticks: int, iterations: int, physics_dt: float = PHYSICS_DT) -> float:
-    core = SimCore(URDF, SimParams(physics_dt=physics_dt, control_dt=CONTROL_DT, solver_iterations=iterations))
+def grip_duty(k: int) -> np.ndarray:
+    """On the wall: the claws kept closed (gripping), the legs' motors braked."""
+    d = np.zeros(len(CHANNELS))
+    d[3::4] = -0.3
+    return d
+
+
+def core_step_us(ticks: int, iterations: int, physics_dt: float = PHYSICS_DT, world: str = 'flat') -> float:
+    from kamanbare_sim import worlds
+    duty = walk_duty if world == 'flat' else grip_duty
+    core = SimCore(URDF, SimParams(physics_dt=physics_dt, control_dt=CONTROL_DT, solver_iterations=iterations,
+                                   world=worlds.WorldParams(name=world)))
     for k in range(40):
-        core.step(walk_duty(k))
+        core.step(duty(k))
     t = time.perf_counter()
     for k in range(ticks):
-        core.step(walk_duty(k))
+        core.step(duty(k))
     us = (time.perf_counter() - t) / (ticks * core.substeps) * 1e6
     core.close()
     return us
@@ -161,6 +172,11 @@ def main():
     row(figure='SimCore real-time factor (no ROS)', value=round(core_rtf, 2), unit='x real time',
         baseline=round(bare_rtf, 2), baseline_name='bare PyBullet', ratio=round(core_rtf / bare_rtf, 3),
         target='>= 10x', met=core_rtf >= 10)
+    wall = min(core_step_us(600, iters, world='wall') for _ in range(3))
+    print(f'SimCore on the wall, four claws gripping: {wall:.1f} us per physics step (best of 3)')
+    row(figure='sim step cost on the wall, four claws gripping (grip force measured every physics step)',
+        value=round(wall, 1), unit='us', baseline=round(c, 1), baseline_name='SimCore walking on flat ground',
+        ratio=round(c / wall, 3), target='cost <= 2x bare (ratio to bare >= 0.5)', met=wall <= 2 * b)
     c25 = core_step_us(600, iters, 0.0025)
     row(figure='SimCore real-time factor at physics_dt 2.5 ms (not the default; for comparison)',
         value=round(0.0025 / (c25 * 1e-6), 2), unit='x real time', baseline=round(core_rtf, 2),

@@ -271,9 +271,11 @@ class SimCore:
     def _attach(self, k: int, contact):
         """Pin the claw's tip to the bark where it touches: a point constraint holding the tip's contact
         point (in the foot link's centre-of-mass frame: PyBullet's constraint frame) where it is, within
-        ``reach`` of the bark, so the grip starts with no pull and no gap. The hooked tip is in the bark:
-        its own contact with that bark is off while it grips (the constraint is that contact); the foot
-        pad still rests on the bark. The claw joint is locked, so the finger is rigid on the foot."""
+        ``reach`` of the bark, so the grip starts with no pull and no gap. While it grips, the foot's
+        (pad, shin, claw) contacts with that bark are off: the constraint is the whole force between
+        foot and bark, a push onto the bark included, so the pad's compression and the hook's tension
+        cannot pull against each other inside one foot. The claw joint is locked (the finger rigid on
+        the foot)."""
         _, on_bark, normal, on_tip = contact
         c = self.client
         st = pb.getLinkState(self.robot, self.foot_link[k], computeForwardKinematics=True, physicsClientId=c)
@@ -285,7 +287,8 @@ class SimCore:
         # measured force (and lets go) instead of being clipped silently
         pb.changeConstraint(cid, maxForce=self.row_cap, physicsClientId=c)
         for body in self.world.grippable:
-            pb.setCollisionFilterPair(self.robot, body, self.claw_link[k], -1, 0, physicsClientId=c)
+            for link in (self.foot_link[k], self.claw_link[k]):
+                pb.setCollisionFilterPair(self.robot, body, link, -1, 0, physicsClientId=c)
         n = np.asarray(normal, float)
         self.grip_cid[k], self.anchor[k] = cid, np.array(on_tip, float)
         self.anchor_local[k], self.grip_normal[k] = local, tuple(n / max(np.linalg.norm(n), 1e-12))
@@ -304,7 +307,8 @@ class SimCore:
         if self.grip_cid[k] is not None:
             pb.removeConstraint(self.grip_cid[k], physicsClientId=self.client)
             for body in self.world.grippable:
-                pb.setCollisionFilterPair(self.robot, body, self.claw_link[k], -1, 1, physicsClientId=self.client)
+                for link in (self.foot_link[k], self.claw_link[k]):
+                    pb.setCollisionFilterPair(self.robot, body, link, -1, 1, physicsClientId=self.client)
         ci = self.claw_idx[k]
         pb.changeDynamics(self.robot, self.joint_ids[ci], jointLowerLimit=float(self.lower[ci]),
                           jointUpperLimit=float(self.upper[ci]), physicsClientId=self.client)
