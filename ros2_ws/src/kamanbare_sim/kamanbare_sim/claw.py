@@ -3,7 +3,8 @@
 A claw is FREE, GRIPPING or SLIPPED:
 
 * FREE -> GRIPPING when the claw is driven closed (its motor's drive torque after gearbox friction
-  < 0), is not yet shut (above ``closed_angle``) and its finger tip touches grippable bark: the
+  < 0), is not yet (nearly) shut (above ``closed_angle``, 0.1 rad: below it the tip slides along
+  the surface rather than digging in) and its finger tip touches grippable bark: the
   tip's collision sphere within ``reach`` (a contact tolerance, 0.5 mm) of the wall or trunk, on a
   patch that is not missing. The sim then pins the tip where it touches (a point constraint, no
   air gap) and the bark in the claw stops it at that angle: the claw's micro switch stays open.
@@ -63,7 +64,9 @@ class ClawParams:
     slip_distance: float = 0.008  # m: dragged this far from its anchor, the grip is lost
     load_filter: float = 0.01     # s: time constant of the first-order filter on the measured grip force
     rearm_angle: float = 0.50     # rad: after a slip, the claw must open this far to grip again
-    closed_angle: float = 0.02    # rad: at or below it the claw is shut, with nothing left to grip
+    # rad: at or below it the claw is (nearly) shut: its tip, pointing almost straight down, only slides
+    # along the surface (it moves at 0.2 + q rad to the bark) and digs into nothing, so no grip
+    closed_angle: float = 0.1
     # compatible alias of the former single limit: when > 0 it sets shear_force to this value and
     # pull_force to this value times the default pull/shear ratio (2/3), whatever those two say
     hold_force: float = 0.0

@@ -73,6 +73,7 @@ def test_claw_grips_bark_only_in_contact_when_driven_closed():
     assert c.update(0.6, -1.0, 0.002) is None            # a 2 mm gap: no contact, no grip
     assert c.update(0.5, -1.0, None) is None             # no bark at all
     assert c.update(0.01, -1.0, 0.0) is None             # shut: nothing left to grip with
+    assert c.update(0.08, -1.0, 0.0) is None             # nearly shut: the tip slides, it digs into nothing
     assert c.state == GripState.FREE
     assert c.update(0.7, -1.0, 0.0003) == 'grip'
     assert c.state == GripState.GRIPPING
