@@ -244,14 +244,13 @@ class SimCore:
         return con
 
     def _start_grip(self, k: int):
-        """Start gripped: close the claw from open until its tip touches the bark, and grip there."""
+        """Start gripped: close the claw from open until its tip touches the bark, and grip there. The
+        robot is placed with its claws in bark: the patches under the start grips count as present."""
         ci = self.claw_idx[k]
         for q in np.linspace(START_OPEN, self.p.claw.closed_angle + 0.01, 120):
             pb.resetJointState(self.robot, self.joint_ids[ci], float(q), physicsClientId=self.client)
             con = self._finger_contact(k, self.p.claw.reach)
             if con is not None:
-                if worlds.patch_missing(self.p.world, con[1]):
-                    break
                 self.claws[k].state = GripState.GRIPPING
                 self._attach(k, con)
                 return

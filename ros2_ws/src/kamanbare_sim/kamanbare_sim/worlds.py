@@ -10,6 +10,10 @@ Every world has a ground plane at z = 0 (the robot falls onto it when it loses i
 * ``tree``:  a vertical trunk (cylinder, radius ``tree_radius``, 20 m tall) on the z axis; the
   robot on its +x side, head up, base at ``start_height``.
 
+``start_on_ground`` (wall, tree, a rising slope): the robot instead stands on the ground in front
+of the surface, level, facing it, ``start_distance`` from its body's front face to the wall's
+face, the trunk's nearest line or the slope's foot line; the ground extends in front of each.
+
 Bark (wall, trunk, and a slope with ``slope_bark``) is grippable by the claws; the ground and a
 plain slope are not. ``ground_friction``
 and ``bark_friction`` are the lateral friction coefficients (the feet use the same).

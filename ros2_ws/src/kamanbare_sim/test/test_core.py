@@ -354,10 +354,10 @@ def test_claw_closing_on_a_missing_patch_finds_no_support():
         core.close()
 
 
-def test_no_start_grip_on_missing_bark():
+def test_the_start_grips_are_in_bark_even_where_patches_are_missing():
     core = make(world=worlds.WorldParams(name='wall', missing_fraction=1.0))
     try:
-        assert not any(core.gripping())
+        assert all(core.gripping()), 'the robot is placed with its claws in bark'
     finally:
         core.close()
 

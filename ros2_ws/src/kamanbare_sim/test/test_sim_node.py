@@ -194,9 +194,23 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     assert sim.stop() == 0, 'SIGINT ends the sim cleanly'
 
 
+def test_start_on_the_ground_and_grip_limits_reach_the_sim(launch, ros):
+    sim = launch(sim_cmd('lockstep:=false', 'world:=wall', 'start_on_ground:=true', 'start_distance:=0.2',
+                         'claw_shear_force:=50.0', 'claw_pull_force:=30.0', 'battery_rate:=20.0'), name='sim')
+    got = {}
+    ros.node.create_subscription(JointState, f'{NS}/ground_truth/claws', lambda m: got.setdefault('claws', m), 10)
+    ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', lambda m: got.setdefault('odom', m), 10)
+    ros.spin_until(lambda: len(got) == 2, 30.0, 'claw states and odometry')
+    assert list(got['claws'].position) == [0.0] * 4, 'on the ground: no claw grips'
+    pose = got['odom'].pose.pose.position
+    assert abs(pose.z - 0.1365) < 0.01 and abs(pose.x - (0.2 + 0.14)) < 0.01, 'standing 0.2 m in front of the wall'
+    assert sim.stop() == 0
+
+
 def test_bad_start_parameters_stop_with_a_clear_message(tmp_path):
     cases = ((['world:=moon'], 'unknown world'), ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found'),
-             (['gui:=true'], 'X display'))
+             (['gui:=true'], 'X display'),
+             (['world:=slope', 'slope_angle:=-10.0', 'start_on_ground:=true'], 'rise'))
     for params, text in cases:
         cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}']
         for x in params:
