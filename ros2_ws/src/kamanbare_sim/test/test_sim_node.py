@@ -202,8 +202,9 @@ def test_start_on_the_ground_and_grip_limits_reach_the_sim(launch, ros):
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', lambda m: got.setdefault('odom', m), 10)
     ros.spin_until(lambda: len(got) == 2, 30.0, 'claw states and odometry')
     assert list(got['claws'].position) == [0.0] * 4, 'on the ground: no claw grips'
+    # no controller holds the legs here (they fold): only where the robot stands is checked
     pose = got['odom'].pose.pose.position
-    assert abs(pose.z - 0.1365) < 0.01 and abs(pose.x - (0.2 + 0.14)) < 0.01, 'standing 0.2 m in front of the wall'
+    assert abs(pose.x - (0.2 + 0.14)) < 0.01 and abs(pose.y) < 0.01, 'on the ground 0.2 m in front of the wall'
     assert sim.stop() == 0
 
 
