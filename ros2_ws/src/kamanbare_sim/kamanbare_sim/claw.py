@@ -68,13 +68,16 @@ class ClawParams:
     # along the surface (it moves at 0.2 + q rad to the bark) and digs into nothing, so no grip
     closed_angle: float = 0.1
     # compatible alias of the former single limit: when > 0 it sets shear_force to this value and
-    # pull_force to this value times the default pull/shear ratio (2/3), whatever those two say
+    # pull_force to this value times the default pull/shear ratio (2/3), each only where that limit is
+    # left at its default (an explicit shear_force or pull_force wins)
     hold_force: float = 0.0
 
     def __post_init__(self):
         if self.hold_force > 0.0:
-            object.__setattr__(self, 'shear_force', float(self.hold_force))
-            object.__setattr__(self, 'pull_force', float(self.hold_force) * PULL_SHEAR_RATIO)
+            if self.shear_force == DEFAULT_SHEAR:
+                object.__setattr__(self, 'shear_force', float(self.hold_force))
+            if self.pull_force == DEFAULT_PULL:
+                object.__setattr__(self, 'pull_force', float(self.hold_force) * PULL_SHEAR_RATIO)
 
     def validate(self) -> None:
         for name in ('shear_force', 'pull_force'):
@@ -91,7 +94,8 @@ class ClawParams:
             raise ValueError(f'claw: slip_distance must be > 0 m, got {self.slip_distance}')
 
 
-PULL_SHEAR_RATIO = ClawParams.pull_force / ClawParams.shear_force
+DEFAULT_SHEAR, DEFAULT_PULL = ClawParams.shear_force, ClawParams.pull_force
+PULL_SHEAR_RATIO = DEFAULT_PULL / DEFAULT_SHEAR
 
 
 def grip_load(force, normal) -> tuple[float, float]:

@@ -123,7 +123,8 @@ class SimNode(Node):
                  'most force pulling a foot off the bark (along the outward normal) a claw grip holds [N]',
                  (0.1, 1000.0))
         hold = P('claw_hold_force', 0.0, 'former single claw limit, an alias: > 0 sets claw_shear_force to it '
-                 f'and claw_pull_force to {PULL_SHEAR_RATIO:.3g} times it [N]; 0 = unused', (0.0, 1000.0))
+                 f'and claw_pull_force to {PULL_SHEAR_RATIO:.3g} times it, each where left at its default [N]; '
+                 '0 = unused', (0.0, 1000.0))
         reach = P('claw_reach', ClawParams.reach,
                   'contact tolerance: claw tip to bark distance at which a closing claw grips [m]', (0.0, 0.005))
         gripped = P('start_gripped', True, 'wall/tree worlds: start with the claws gripping the bark')

@@ -117,6 +117,9 @@ def test_grip_limit_is_on_the_force_vector_with_lower_pull_off():
     assert load_ratio(*grip_load((0.0, f, f), n), p) > 1.0
     assert ClawParams(hold_force=30.0).shear_force == 30.0
     assert ClawParams(hold_force=30.0).pull_force == pytest.approx(30.0 * p.pull_force / p.shear_force)
+    both = ClawParams(hold_force=30.0, shear_force=70.0, pull_force=45.0)      # explicit limits win
+    assert (both.shear_force, both.pull_force) == (70.0, 45.0)
+    assert ClawParams(hold_force=30.0, pull_force=45.0).shear_force == 30.0
 
 
 # --- environment -----------------------------------------------------------------------------------
