@@ -1,0 +1,333 @@
+"""Fall detection from the robot's own sensors (IMU and claw sensors), without ROS.
+
+A climbing robot that has fallen must stop, say so, and stop trusting its height estimate (gait
+odometry counts steps, not drops). ``FallDetector`` decides from what the robot itself measures:
+the IMU's specific force ``f`` (accelerometer, body frame, m/s^2), its angular velocity ``w``
+(gyro, body frame, rad/s) and, when known, its orientation; and the four claw angles (claw
+potentiometers, ``joint_states``), optionally with the claws' lower end switches. The sim's ground
+truth is never used. Once it has detected a fall it stays latched (``verdict``) until ``reset``.
+
+Criteria (any one is a fall; the thresholds are ``FallParams``; g = 9.81 m/s^2). Each has a
+stricter limit while the claws show the robot *on bark* (below), where the feet are pinned and
+nothing legitimate moves fast, than on its feet (ground, or no claw evidence), where a trotting
+robot hops and rocks:
+
+1. **Free fall**: the mean specific-force *vector* over the last ``free_fall_window_s`` (0.1 s)
+   is shorter than ``free_fall_g`` (0.4 g). An accelerometer measures ``f = R^T (a + g)``: at rest
+   or moving steadily it reads 1 g whatever the attitude (so a body pitched by 90 degrees on a
+   trunk, or pitching up during a mount, reads the same), in free fall 0. Averaging the vector
+   (not its magnitude) integrates it: the mean is ``R^T (dv / T + g)`` for a body that does not
+   turn much within T, so a mean below 0.4 g needs at least 0.6 g x 0.1 s = 0.59 m/s of downward
+   speed gained within 0.1 s. Foot impacts and vibration, which make single readings swing between
+   0 and several g, cancel out in the vector mean (measured minimum of the 0.1 s mean in normal
+   runs: 0.76 g, walking on a 20 degree slope; 0.86 g or more on bark).
+2. **Tumbling**: the body's net rotation over the last ``turn_window_s`` (0.2 s), the magnitude of
+   the integrated gyro vector, exceeds ``turn_limit_bark_rad`` (0.25 rad, 14 degrees) on bark or
+   ``turn_limit_rad`` (0.6 rad, 34 degrees) on its feet. A robot that peels off the bark pivots
+   about its last claws and spins up within a fraction of a second (measured: 0.25 rad within
+   0.1 s of the onset when two front claws let go on a wall, 9 rad/s before the ground).
+   Deliberate motions are slow: a climber held by three claws turns by a few hundredths of a
+   radian in 0.2 s (measured at most 0.04 rad, turning on a trunk), and the ground-to-trunk
+   transition pitches the body by 90 degrees over seconds (0.2 s of it is well below 0.25 rad at
+   any pitch rate under 1.2 rad/s). On its feet a fast trot rocks the body by up to 0.37 rad in
+   0.2 s (measured at 0.2 m/s on flat ground) and rocking back and forth cancels in the net
+   rotation. The absolute attitude is never a criterion.
+3. **Dropping**: with the orientation known (``orientation`` given to ``update_imu``; the sim and
+   any AHRS publish it), the vertical speed gained over the last ``drop_window_s`` (0.3 s),
+   ``integral of (R f)_z - g``, is more than ``drop_speed_bark_mps`` (0.45 m/s) downward on bark,
+   ``drop_speed_mps`` (0.8 m/s) on its feet. That covers falls that are neither free nor
+   spinning: sliding down the bark with the feet rubbing, or hanging from a claw that gives way.
+   Commanded motion changes the vertical speed by at most the mission speed (up to 0.2 m/s, and
+   gently; measured at most 0.25 m/s on bark); a trot at 0.2 m/s on flat ground hops by about
+   1.5 cm and lands at 0.45 m/s, hence the higher limit on the feet (0.8 m/s is a free drop of
+   3.3 cm).
+
+Claw evidence: each claw angle is *holding* (between ``shut_max_rad`` 0.05 rad and
+``holding_max_rad`` 0.4 rad: the bark stopped the claw part-way), *shut* (at or below 0.05 rad,
+or its lower end switch closed: closed on nothing) or *open*. The robot counts as **on bark**
+once ``bark_min_claws`` (2) claws have held together for ``bark_confirm_s`` (0.3 s; a claw
+passing through the band while it opens or closes takes a few hundredths of a second), and stays
+so until ``bark_memory_s`` (0.5 s) after the last such instant (on the ground the claws are shut
+or open, never holding). On bark with fewer than ``support_min_claws`` (2) claws holding, the
+robot has lost its support (one claw is a single point: the body swings about it, and the gait
+never lifts a claw with fewer than three holding): criteria 1 and 3 then use
+``free_fall_g_unsupported`` (0.6 g) and ``drop_speed_unsupported_mps`` (0.3 m/s), criterion 2
+the bark limit. The claw state is part of every verdict's reason ("2 holding, 2 shut on
+nothing").
+
+Limits: a slow slide (under 0.45 m/s gained in 0.3 s with claws still in the holding band) is not
+a fall for this detector; the IMU's orientation is trusted for criterion 3 only; the net rotation
+is the integrated rate vector (exact for a turn about one axis, a close bound for the short
+windows used); windows need at least ``min_samples`` readings covering 80 % of their length (a
+sparse IMU stream delays a verdict rather than making one from a single reading); a gap longer
+than ``max_gap_s`` between readings or time going backwards restarts the windows.
+
+Use (the offline loop or a node, one call per sensor frame; times in seconds on one clock)::
+
+    det = FallDetector()
+    det.update_claws(t, claw_angles)                         # the 4 claw angles [rad], LEG1..LEG4
+    verdict = det.update_imu(t, accel_xyz, gyro_xyz, orientation_xyzw)   # None, or a FallVerdict
+    # or both at once: det.update(t, accel_xyz, gyro_xyz, orientation_xyzw, claws=claw_angles)
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+import math
+
+GRAVITY = 9.81
+FREE_FALL, TUMBLING, DROPPING = 'free fall', 'tumbling', 'dropping'
+HOLDING, SHUT, OPEN = 'holding', 'shut', 'open'
+
+
+@dataclass(frozen=True)
+class FallParams:
+    free_fall_g_feet: float = 0.25         # 1. mean specific force below this, on the feet [g]
+    free_fall_g_bark: float = 0.4          #    ... on bark [g]
+    free_fall_g_unsupported: float = 0.6   #    ... once no claw holds on bark [g]
+    free_fall_window_s: float = 0.1
+    turn_limit_feet_rad: float = 0.6       # 2. net rotation within the window above this, on the feet [rad]
+    turn_limit_bark_rad: float = 0.25      #    ... on bark [rad]
+    turn_window_s: float = 0.2
+    drop_speed_feet_mps: float = 0.8       # 3. downward speed gained within the window, on the feet [m/s]
+    drop_speed_bark_mps: float = 0.45      #    ... on bark
+    drop_speed_unsupported_mps: float = 0.3  # ... once no claw holds on bark
+    drop_window_s: float = 0.3
+    shut_max_rad: float = 0.05             # claw at or below: shut (on nothing)
+    holding_max_rad: float = 0.4           # claw above shut_max_rad and at or below this: holding bark
+    bark_min_claws: int = 2
+    support_min_claws: int = 2             # on bark with fewer claws holding: support lost
+    bark_confirm_s: float = 0.3
+    bark_memory_s: float = 0.5
+    min_samples: int = 3
+    max_gap_s: float = 0.1
+
+    def validate(self):
+        positive = ('free_fall_g_feet', 'free_fall_g_bark', 'free_fall_g_unsupported', 'free_fall_window_s',
+                    'turn_limit_feet_rad', 'turn_limit_bark_rad', 'turn_window_s', 'drop_speed_feet_mps',
+                    'drop_speed_bark_mps',
+                    'drop_speed_unsupported_mps', 'drop_window_s', 'holding_max_rad', 'bark_confirm_s',
+                    'bark_memory_s', 'max_gap_s')
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f'fall detector: {name} must be a finite number > 0, got {v!r}')
+        if not self.free_fall_g_feet <= self.free_fall_g_bark <= self.free_fall_g_unsupported < 1.0:
+            raise ValueError('fall detector: need free_fall_g_feet <= free_fall_g_bark <= free_fall_g_unsupported < 1')
+        if not self.drop_speed_unsupported_mps <= self.drop_speed_bark_mps <= self.drop_speed_feet_mps:
+            raise ValueError('fall detector: need drop_speed_unsupported_mps <= drop_speed_bark_mps '
+                             '<= drop_speed_feet_mps')
+        if not self.turn_limit_bark_rad <= self.turn_limit_feet_rad:
+            raise ValueError('fall detector: need turn_limit_bark_rad <= turn_limit_feet_rad')
+        if not 0.0 <= self.shut_max_rad < self.holding_max_rad:
+            raise ValueError('fall detector: need 0 <= shut_max_rad < holding_max_rad')
+        if not 1 <= self.bark_min_claws <= 4 or not 1 <= self.support_min_claws <= 4 \
+                or not 2 <= self.min_samples <= 1000:
+            raise ValueError('fall detector: bark_min_claws and support_min_claws in 1..4, min_samples in 2..1000')
+
+
+@dataclass
+class FallVerdict:
+    t: float                 # time of the reading that decided [s]
+    cause: str               # FREE_FALL, TUMBLING or DROPPING
+    reason: str              # one line for an operator, e.g. 'fall detected: free fall ...'
+    details: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {'t': round(self.t, 4), 'cause': self.cause, 'reason': self.reason, **self.details}
+
+
+def claw_state(angle: float, p: FallParams, lower_switch: bool = False) -> str:
+    """HOLDING, SHUT or OPEN for one claw angle [rad] (0 = closed) and its lower end switch."""
+    if lower_switch or angle <= p.shut_max_rad:
+        return SHUT
+    return HOLDING if angle <= p.holding_max_rad else OPEN
+
+
+def _rotate(q, v):
+    """Rotate vector v by the unit quaternion q = (x, y, z, w) (body to world)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    # t = 2 q_vec x v; v' = v + w t + q_vec x t
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
+
+
+def _finite(values, n: int):
+    try:
+        out = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        return None
+    if len(out) != n or not all(math.isfinite(v) for v in out):
+        return None
+    return out
+
+
+class FallDetector:
+    def __init__(self, params: FallParams | None = None):
+        self.p = params or FallParams()
+        self.p.validate()
+        self.reset()
+
+    def reset(self):
+        """Forget everything (the windows, the claw history and a latched verdict)."""
+        self.verdict: FallVerdict | None = None
+        self._imu = deque()        # (t, dt, fx, fy, fz, wx, wy, wz, vertical acc or None)
+        self._last_t: float | None = None
+        self.claws: tuple | None = None          # last claw states
+        self._claws_t: float | None = None
+        self._bark_since: float | None = None
+        self._bark_last: float | None = None
+        self.readings = 0
+        self.rejected = 0
+        self.figures = {'mean_g': math.nan, 'turn_rad': math.nan, 'drop_mps': math.nan}
+
+    @property
+    def fallen(self) -> bool:
+        return self.verdict is not None
+
+    # ---- claws -----------------------------------------------------------------------------
+    def update_claws(self, t: float, angles, lower_switches=None) -> None:
+        """Feed the four claw angles [rad] (LEG1..LEG4) and optionally their lower switches (truthy = closed)."""
+        a = _finite(angles, 4)
+        if a is None or not math.isfinite(float(t)):
+            self.rejected += 1
+            return
+        sw = (False,) * 4 if lower_switches is None else tuple(bool(s) for s in lower_switches)[:4]
+        sw = sw + (False,) * (4 - len(sw))
+        self.claws = tuple(claw_state(x, self.p, s) for x, s in zip(a, sw))
+        self._claws_t = t
+        if sum(c == HOLDING for c in self.claws) >= self.p.bark_min_claws:
+            if self._bark_since is None or (self._bark_last is not None and t - self._bark_last > self.p.max_gap_s):
+                self._bark_since = t
+            self._bark_last = t
+
+    def on_bark(self, t: float) -> bool:
+        """The claws have recently held the robot on bark (see the module text)."""
+        p = self.p
+        return (self._bark_since is not None and self._bark_last - self._bark_since >= p.bark_confirm_s
+                and t - self._bark_last <= p.bark_memory_s)
+
+    def unsupported(self, t: float) -> bool:
+        """On bark a moment ago, and now fewer than ``support_min_claws`` claws hold."""
+        return (self.claws is not None and sum(c == HOLDING for c in self.claws) < self.p.support_min_claws
+                and self.on_bark(t))
+
+    def claw_summary(self) -> str:
+        if self.claws is None:
+            return 'claws unknown'
+        n = {s: sum(c == s for c in self.claws) for s in (HOLDING, SHUT, OPEN)}
+        parts = [f'{n[HOLDING]} holding']
+        if n[SHUT]:
+            parts.append(f'{n[SHUT]} shut on nothing')
+        if n[OPEN]:
+            parts.append(f'{n[OPEN]} open')
+        return 'claws: ' + ', '.join(parts)
+
+    # ---- IMU -------------------------------------------------------------------------------
+    def update_imu(self, t: float, accel, gyro, orientation=None) -> FallVerdict | None:
+        """Feed one IMU reading; returns the verdict once a fall is detected (and keeps returning it).
+
+        accel: specific force (x, y, z) in the body frame [m/s^2] (1 g upwards at rest); gyro:
+        angular velocity (x, y, z) in the body frame [rad/s]; orientation: body-to-world unit
+        quaternion (x, y, z, w), or None when not measured (criterion 3 is then off).
+        """
+        f = _finite(accel, 3)
+        w = _finite(gyro, 3)
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            t = math.nan
+        if f is None or w is None or not math.isfinite(t):
+            self.rejected += 1
+            return self.verdict
+        q = _finite(orientation, 4) if orientation is not None else None
+        if q is not None:
+            norm = math.sqrt(sum(v * v for v in q))
+            q = tuple(v / norm for v in q) if 0.5 < norm < 1.5 else None
+        p = self.p
+        if self._last_t is not None:
+            if abs(t - self._last_t) < 1e-9:
+                self.rejected += 1              # a repeated stamp: nothing new
+                return self.verdict
+            if t < self._last_t or t - self._last_t > p.max_gap_s:
+                self._imu.clear()               # time jumped (backwards, or a gap): start the windows again
+                self._last_t = None
+        dt = 0.0 if self._last_t is None else t - self._last_t
+        self._last_t = t
+        vert = None if q is None else _rotate(q, f)[2] - GRAVITY
+        self._imu.append((t, dt, *f, *w, vert))
+        horizon = max(p.free_fall_window_s, p.turn_window_s, p.drop_window_s)
+        while self._imu and t - self._imu[0][0] > horizon + p.max_gap_s:
+            self._imu.popleft()
+        self.readings += 1
+        if self.verdict is not None:
+            return self.verdict
+        self._decide(t)
+        return self.verdict
+
+    def update(self, t: float, accel, gyro, orientation=None, claws=None, lower_switches=None) -> FallVerdict | None:
+        """One frame of every sensor: claws (if given) first, then the IMU."""
+        if claws is not None:
+            self.update_claws(t, claws, lower_switches)
+        return self.update_imu(t, accel, gyro, orientation)
+
+    def _window(self, t: float, length: float):
+        """Readings whose integration interval lies in the last ``length`` s, if they cover it well enough."""
+        rows = [r for r in self._imu if r[0] - r[1] >= t - length - 1e-9 and r[1] > 0.0]
+        span = sum(r[1] for r in rows)
+        if len(rows) < self.p.min_samples or span < 0.8 * length:
+            return None, 0.0
+        return rows, span
+
+    def _decide(self, t: float):
+        p = self.p
+        bark = self.on_bark(t)
+        unsupported = self.unsupported(t)
+        # 1. free fall: the vector mean of the specific force
+        rows, span = self._window(t, p.free_fall_window_s)
+        if rows:
+            mean = [sum(r[i] * r[1] for r in rows) / span for i in (2, 3, 4)]
+            mean_g = math.sqrt(sum(m * m for m in mean)) / GRAVITY
+            self.figures['mean_g'] = mean_g
+            limit = (p.free_fall_g_unsupported if unsupported else p.free_fall_g_bark if bark
+                     else p.free_fall_g_feet)
+            if mean_g < limit:
+                return self._found(t, FREE_FALL, f'free fall: mean specific force {mean_g:.2f} g over '
+                                   f'{span:.2f} s (limit {limit:g} g)', mean_g=mean_g, window_s=span)
+        # 2. tumbling: net rotation, the integrated gyro vector
+        rows, span = self._window(t, p.turn_window_s)
+        if rows:
+            turn = math.sqrt(sum(sum(r[i] * r[1] for r in rows) ** 2 for i in (5, 6, 7)))
+            self.figures['turn_rad'] = turn
+            limit = p.turn_limit_bark_rad if bark else p.turn_limit_feet_rad
+            if turn > limit:
+                return self._found(t, TUMBLING, f'tumbling: turned {math.degrees(turn):.0f} deg in {span:.2f} s '
+                                   f'(limit {math.degrees(limit):.0f} deg)', turn_rad=turn, window_s=span)
+        # 3. dropping: vertical speed gained over the window (needs the orientation)
+        rows, span = self._window(t, p.drop_window_s)
+        if rows and all(r[8] is not None for r in rows):
+            drop = -sum(r[8] * r[1] for r in rows)
+            self.figures['drop_mps'] = drop
+            limit = (p.drop_speed_unsupported_mps if unsupported else p.drop_speed_bark_mps if bark
+                     else p.drop_speed_feet_mps)
+            if drop > limit:
+                return self._found(t, DROPPING, f'dropping: {drop:.2f} m/s downward gained in {span:.2f} s '
+                                   f'(limit {limit:g} m/s)', drop_mps=drop, window_s=span)
+        return None
+
+    def _found(self, t, cause, text, **details):
+        unsupported = self.unsupported(t)
+        claws = self.claw_summary() + (', support lost' if unsupported else ', on bark' if self.on_bark(t) else '')
+        details = {k: round(v, 4) if isinstance(v, float) else v for k, v in details.items()}
+        details.update(claws=list(self.claws) if self.claws else None, unsupported=unsupported)
+        self.verdict = FallVerdict(t, cause, f'fall detected: {text}; {claws}', details)
+        return self.verdict
+
+    def snapshot(self) -> dict:
+        return {'fallen': self.fallen, 'verdict': self.verdict.as_dict() if self.verdict else None,
+                'claws': list(self.claws) if self.claws else None,
+                'on_bark': bool(self._claws_t is not None and self.on_bark(self._claws_t)),
+                'readings': self.readings, 'rejected': self.rejected,
+                **{k: (round(v, 4) if math.isfinite(v) else None) for k, v in self.figures.items()}}
