@@ -1,0 +1,114 @@
+"""Test helpers: sensor traces of the in-process closed loop, with the sim's ground truth beside them.
+
+Not a test module (no ``test_`` prefix). The loop is the offline one (``kamanbare_bringup.offline``:
+SimCore + MotorBoards + GeneralController stepped in lockstep at the control period), recording
+every tick what the robot's own sensors give (``SimCore.imu()``: what the sim node publishes on
+``imu``; the claw potentiometers and end switches) and, apart, the ground truth (base height and
+vertical speed, which claws really grip). A fall is provoked honestly: from ``open_at`` on the
+motor boards' duty of the claws in ``open_claws`` is forced to +1 (driven open), as a failed claw
+driver or a controller fault would; nothing else is touched. Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from kamanbare_actuators.boards import BoardParams, MotorBoards
+from kamanbare_bringup import offline
+from kamanbare_general_control.climbing import ClawParams, FootPathParams
+from kamanbare_general_control.controller import ControllerParams, GeneralController
+from kamanbare_general_control.legs import LegMappingParams
+from kamanbare_general_control.network import PRESETS
+from kamanbare_sim.claw import ClawParams as SimClawParams
+from kamanbare_sim.core import SimCore, SimParams
+
+CLAW_CHANNELS = (3, 7, 11, 15)        # claw1..claw4 in CHANNELS order
+HOLD_FORCE_N = 40.0                   # the claw hold force of the graph file's and offline bark scenarios
+
+
+@dataclass
+class Trace:
+    t: np.ndarray            # (K,) tick times [s]
+    accel: np.ndarray        # (K, 3) IMU specific force, body frame [m/s^2]
+    gyro: np.ndarray         # (K, 3) IMU angular velocity, body frame [rad/s]
+    orientation: np.ndarray  # (K, 4) IMU orientation xyzw
+    claws: np.ndarray        # (K, 4) claw potentiometer angles [rad]
+    switches: np.ndarray     # (K, 4) claw end switch states (-1 lower closed, 0, +1 upper)
+    height: np.ndarray       # (K,) ground truth: base height [m]
+    vz: np.ndarray           # (K,) ground truth: base vertical speed [m/s]
+    gripping: np.ndarray     # (K, 4) ground truth: claws gripping bark
+    open_at: float | None = None
+
+    def fall_onset(self, drop_m: float = 0.05, within_s: float = 0.5, speed_mps: float = 0.1) -> float | None:
+        """Ground-truth onset of the first fall, or None: the first instant the base is ``drop_m``
+        below its highest point of the preceding ``within_s`` (a drop no commanded motion makes:
+        0.1 m/s on average), taken back to the last instant before it at which the base was not
+        yet moving down faster than ``speed_mps``."""
+        n = max(1, int(round(within_s / float(self.t[1] - self.t[0]))))
+        for k in range(len(self.t)):
+            if self.height[max(0, k - n):k + 1].max() - self.height[k] > drop_m:
+                j = k
+                while j > 0 and self.vz[j] < -speed_mps:
+                    j -= 1
+                return float(self.t[j])
+        return None
+
+
+def record(scenario: str, duration: float, speed: float = 0.05, turn: float = 0.0, seed: int = 0,
+           gait: str = 'walk', open_at: float | None = None, open_claws=(0, 1, 2, 3), world: dict | None = None,
+           start_delay: float = 0.5) -> Trace:
+    """Run an offline scenario for ``duration`` s of sim time; the speed command starts at ``start_delay``."""
+    world_params, ctl_kw = offline.SCENARIOS[scenario][:2]
+    if world:
+        world_params = replace(world_params, **world)
+    ctl_kw = dict(ctl_kw)
+    foot_kw = {k: ctl_kw.pop(k) for k in list(ctl_kw) if k in FootPathParams.__dataclass_fields__}
+    claw_kw = {k: ctl_kw.pop(k) for k in list(ctl_kw) if k in ClawParams.__dataclass_fields__}
+    map_kw = {k[len('mapping_'):]: ctl_kw.pop(k) for k in list(ctl_kw) if k.startswith('mapping_')}
+    claw = SimClawParams(hold_force=HOLD_FORCE_N) if 'hold_force' in SimClawParams.__dataclass_fields__ \
+        else SimClawParams()
+    core = SimCore(str(offline.URDF), SimParams(world=world_params, seed=seed, claw=claw))
+    try:
+        boards = MotorBoards(core.lower, core.upper, BoardParams())
+        ctl = GeneralController(PRESETS['paper-tuned'], gait=gait, mapping=LegMappingParams(**map_kw),
+                                params=ControllerParams(**ctl_kw), stand=True, foot=FootPathParams(**foot_kw),
+                                claws=ClawParams(**claw_kw))
+        forced = [CLAW_CHANNELS[k] for k in open_claws]
+        dt = core.p.control_dt
+        rows = []
+        t = 0.0
+        for _ in range(int(round(duration / dt))):
+            if abs(t - start_delay) < dt / 2:
+                ctl.set_cmd_vel(speed, turn, t)
+            pots, sw = core.potentiometers(), core.switch_states()
+            orn, gyro, acc = core.imu()
+            rows.append((t, *acc, *gyro, *orn, *pots[list(CLAW_CHANNELS)], *sw[list(CLAW_CHANNELS)],
+                         core.base_pos[2], core.lin_vel[2], *core.gripping()))
+            ctl.observe(t, pots, boards.vel, sw)
+            out = ctl.update(t)
+            boards.set_references(out.names, out.positions, t)
+            duty = np.array(boards.update(t, pots, sw), dtype=float)
+            if open_at is not None and t >= open_at:
+                duty[forced] = 1.0
+            core.step(duty)
+            t += dt
+    finally:
+        core.close()
+    a = np.array(rows, dtype=float)
+    return Trace(t=a[:, 0], accel=a[:, 1:4], gyro=a[:, 4:7], orientation=a[:, 7:11], claws=a[:, 11:15],
+                 switches=a[:, 15:19], height=a[:, 19], vz=a[:, 20], gripping=a[:, 21:25] > 0.5, open_at=open_at)
+
+
+def detect(trace: Trace, detector, use_orientation: bool = True, use_claws: bool = True):
+    """Feed a trace tick by tick; returns the first verdict (or None)."""
+    for k in range(len(trace.t)):
+        t = float(trace.t[k])
+        if use_claws:
+            detector.update_claws(t, trace.claws[k], trace.switches[k] < 0)
+        verdict = detector.update_imu(t, trace.accel[k], trace.gyro[k],
+                                      trace.orientation[k] if use_orientation else None)
+        if verdict is not None:
+            return verdict
+    return None

@@ -1,0 +1,223 @@
+"""The fall detector: synthetic sensor streams, then real traces of the in-process closed loop."""
+
+import functools
+import importlib.util
+import math
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+from kamanbare_mission.fall_detect import (
+    DROPPING,
+    FREE_FALL,
+    GRAVITY,
+    HOLDING,
+    OPEN,
+    SHUT,
+    TUMBLING,
+    FallDetector,
+    FallParams,
+    claw_state,
+)
+
+_spec = importlib.util.spec_from_file_location('fall_traces', pathlib.Path(__file__).with_name('fall_traces.py'))
+ft = importlib.util.module_from_spec(_spec)
+sys.modules.setdefault('fall_traces', ft)           # its dataclass needs the module registered
+_spec.loader.exec_module(ft)
+
+DT = 0.005
+LEVEL = (0.0, 0.0, 0.0, 1.0)                                                     # body z up
+ON_WALL = (0.0, -math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4))              # pitched 90 degrees
+GRIP = (0.27, 0.27, 0.27, 0.27)
+
+
+def specific_force(q, a_world=(0.0, 0.0, 0.0)):
+    """What an ideal accelerometer reads in the body frame for orientation q and acceleration a."""
+    x, y, z, w = q
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return r.T @ (np.asarray(a_world) + np.array([0.0, 0.0, GRAVITY]))
+
+
+def feed(det, t0, t1, q=LEVEL, a_world=(0.0, 0.0, 0.0), gyro=(0.0, 0.0, 0.0), claws=None, orientation=True):
+    """Feed readings from t0 to t1 (exclusive); returns the first verdict."""
+    t = t0
+    while t < t1 - 1e-9:
+        if claws is not None:
+            det.update_claws(t, claws)
+        v = det.update_imu(t, specific_force(q, a_world), gyro, q if orientation else None)
+        if v is not None:
+            return v
+        t = round(t + DT, 9)
+    return None
+
+
+# ---- synthetic streams ---------------------------------------------------------------------------
+def test_standing_at_any_attitude_and_a_slow_90_degree_pitch_up_are_not_falls():
+    det = FallDetector()
+    assert feed(det, 0.0, 1.0, LEVEL) is None
+    assert feed(det, 1.0, 2.0, ON_WALL, claws=GRIP) is None
+    # a mount-like pitch from level to vertical in 1.5 s, about 1 rad/s
+    det = FallDetector()
+    t, rate = 0.0, (math.pi / 2) / 1.5
+    while t < 1.5:
+        ang = rate * t
+        q = (0.0, -math.sin(ang / 2), 0.0, math.cos(ang / 2))
+        det.update_claws(t, (0.27, 0.27, 0.0, 0.0))
+        assert det.update_imu(t, specific_force(q), (0.0, -rate, 0.0), q) is None
+        t = round(t + DT, 9)
+    assert not det.fallen
+
+
+def test_free_fall_is_found_within_its_window_and_latched():
+    det = FallDetector()
+    assert feed(det, 0.0, 1.0, ON_WALL, claws=GRIP) is None
+    v = feed(det, 1.0, 2.0, ON_WALL, a_world=(0.0, 0.0, -GRAVITY), claws=GRIP, orientation=False)
+    assert v is not None and v.cause == FREE_FALL
+    assert 1.0 < v.t <= 1.0 + det.p.free_fall_window_s + 2 * DT
+    assert v.reason.startswith('fall detected: free fall') and '4 holding' in v.reason
+    # latched: a calm reading later does not clear it; reset does
+    assert det.update_imu(3.0, specific_force(LEVEL), (0, 0, 0)) is v and det.fallen
+    det.reset()
+    assert not det.fallen and det.verdict is None
+
+
+def test_tumbling_needs_a_net_rotation_and_the_limit_depends_on_the_claws():
+    # rocking back and forth at 4 rad/s (a trot's stumble) is not a fall: the net rotation stays small
+    det = FallDetector()
+    t = 0.0
+    for k in range(200):
+        w = 4.0 if (k // 10) % 2 == 0 else -4.0
+        assert det.update_imu(t, specific_force(LEVEL), (w, 0.0, 0.0)) is None
+        t += DT
+    # a steady 2 rad/s turn: 0.4 rad per 0.2 s, below the on-the-feet limit (0.6), above the bark one (0.25)
+    det = FallDetector()
+    assert feed(det, 0.0, 1.0, LEVEL, gyro=(2.0, 0.0, 0.0), orientation=False) is None
+    det = FallDetector()
+    assert feed(det, 0.0, 0.5, ON_WALL, claws=GRIP) is None
+    v = feed(det, 0.5, 1.5, ON_WALL, gyro=(2.0, 0.0, 0.0), claws=GRIP, orientation=False)
+    assert v is not None and v.cause == TUMBLING and 'on bark' in v.reason
+
+
+def test_dropping_uses_the_orientation_and_lower_limits_once_support_is_lost():
+    # 0.25 g downward for 0.3 s: 0.74 m/s gained, mean specific force 0.75 g (not free fall)
+    down = (0.0, 0.0, -0.25 * GRAVITY)
+    det = FallDetector()
+    assert feed(det, 0.0, 1.0, LEVEL, a_world=down) is None          # on the feet: limit 0.8 m/s
+    det = FallDetector()
+    assert feed(det, 0.0, 1.0, ON_WALL, a_world=down, orientation=False, claws=GRIP) is None   # no orientation
+    det = FallDetector()
+    assert feed(det, 0.0, 0.5, ON_WALL, claws=GRIP) is None
+    v = feed(det, 0.5, 1.5, ON_WALL, a_world=down, claws=GRIP)
+    assert v is not None and v.cause == DROPPING and 0.45 < v.details['drop_mps'] < 0.8
+    # support lost (one claw left holding): a gentler drop, 0.12 g, is enough
+    det = FallDetector()
+    assert feed(det, 0.0, 0.5, ON_WALL, claws=GRIP) is None
+    v = feed(det, 0.5, 1.5, ON_WALL, a_world=(0.0, 0.0, -0.12 * GRAVITY), claws=(0.27, 0.8, 0.0, 0.8))
+    assert v is not None and v.cause == DROPPING and 'support lost' in v.reason
+    assert '1 holding, 1 shut on nothing, 2 open' in v.reason
+
+
+def test_claw_states_and_on_bark_evidence():
+    p = FallParams()
+    assert [claw_state(a, p) for a in (0.0, 0.05, 0.27, 0.4, 0.8)] == [SHUT, SHUT, HOLDING, HOLDING, OPEN]
+    assert claw_state(0.27, p, lower_switch=True) == SHUT
+    det = FallDetector()
+    # claws passing through the band together (a trot's diagonal pair) for less than bark_confirm_s
+    for k in range(int(0.1 / DT)):
+        det.update_claws(k * DT, (0.2, 0.2, 0.0, 0.8))
+    assert not det.on_bark(0.1)
+    for k in range(int(0.5 / DT)):
+        det.update_claws(0.2 + k * DT, GRIP)
+    assert det.on_bark(0.7) and not det.unsupported(0.7)
+    det.update_claws(0.7, (0.8, 0.0, 0.27, 0.8))
+    assert det.unsupported(0.7)
+    assert not det.on_bark(0.7 + p.bark_memory_s + 0.1)       # the memory runs out
+
+
+def test_bad_input_is_counted_never_a_crash_and_gaps_restart_the_windows():
+    det = FallDetector()
+    assert det.update_imu(0.0, (math.nan, 0, 9.8), (0, 0, 0)) is None
+    assert det.update_imu(0.0, (0, 9.8), (0, 0, 0)) is None
+    assert det.update_imu('x', (0, 0, 9.8), (0, 0, 0)) is None
+    assert det.update_imu(0.0, (0, 0, 9.8), None) is None
+    det.update_claws(0.0, (0.1, 0.2))
+    det.update_claws(0.0, ('a', 0, 0, 0))
+    assert det.rejected == 6 and det.readings == 0
+    assert det.update_imu(0.0, (0, 0, 9.8), (0, 0, 0), orientation=(0, 0, 0, 0)) is None   # bad quaternion: ignored
+    # readings 0.2 s apart never make a window: a sparse stream delays a verdict, never one from one reading
+    for k in range(10):
+        assert det.update_imu(0.2 * (k + 1), (0, 0, 0), (0, 0, 0)) is None
+    # a repeated stamp is ignored, time going backwards restarts
+    det = FallDetector()
+    feed(det, 0.0, 0.05, LEVEL, a_world=(0, 0, -GRAVITY))
+    n = det.rejected
+    det.update_imu(0.045, (0, 0, 0), (0, 0, 0))
+    assert det.rejected == n + 1
+    assert feed(det, 0.0, 0.08, LEVEL, a_world=(0, 0, -GRAVITY)) is None          # restarted: window not full yet
+
+
+def test_parameters_are_validated():
+    for bad in (dict(free_fall_g_feet=-1.0), dict(free_fall_g_bark=0.9, free_fall_g_unsupported=0.5),
+                dict(turn_window_s=math.inf), dict(drop_speed_bark_mps=1.0), dict(shut_max_rad=0.5),
+                dict(bark_min_claws=5), dict(min_samples=1), dict(turn_limit_bark_rad=1.0)):
+        with pytest.raises(ValueError):
+            FallDetector(FallParams(**bad))
+
+
+# ---- real traces of the in-process closed loop ---------------------------------------------------
+NORMAL = {
+    'walk on flat ground': ('walk', 3.0, {}),
+    'trot at 0.2 m/s on flat ground': ('walk', 3.0, dict(gait='trot', speed=0.2)),
+    'walk and turn on flat ground': ('walk', 3.0, dict(turn=0.3, seed=1)),
+    'walk up a 20 degree slope': ('slope', 3.0, {}),
+    'climb a bark wall': ('wall', 3.0, dict(seed=2)),
+    'descend a bark wall': ('wall', 3.0, dict(speed=-0.05)),
+    'stand on a bark wall': ('wall', 2.0, dict(speed=0.0)),
+    'climb a trunk and turn': ('trunk', 3.0, dict(turn=0.3)),
+    'climb a thin trunk (radius 0.15 m)': ('trunk', 3.0, dict(world=dict(tree_radius=0.15), seed=3)),
+    'climb a 45 degree bark slope': ('slope45', 3.0, {}),
+}
+OPEN_AT = 1.5
+FALLS = {
+    'wall: every claw opens': ('wall', 2.5, dict(open_claws=(0, 1, 2, 3))),
+    'wall: the front claws open (peels off backwards)': ('wall', 2.5, dict(open_claws=(0, 1))),
+    'wall: the rear claws open (hangs, then falls)': ('wall', 3.5, dict(open_claws=(2, 3))),
+    'wall: the left claws open': ('wall', 2.5, dict(open_claws=(0, 2), seed=1)),
+    'trunk: the front claws open': ('trunk', 2.5, dict(open_claws=(0, 1), seed=2)),
+    'trunk: the right claws open': ('trunk', 2.5, dict(open_claws=(1, 3), seed=3)),
+    'thin trunk: three claws open': ('trunk', 2.5, dict(open_claws=(0, 1, 3), world=dict(tree_radius=0.15))),
+    '45 degree bark slope: the front claws open': ('slope45', 2.5, dict(open_claws=(0, 1))),
+}
+
+
+@functools.lru_cache(maxsize=None)
+def _trace(table, name):
+    scenario, duration, kw = (NORMAL if table == 'normal' else FALLS)[name]
+    if table == 'falls':
+        kw = dict(kw, open_at=OPEN_AT)
+    return ft.record(scenario, duration, **kw)
+
+
+@pytest.mark.parametrize('name', list(NORMAL))
+def test_no_fall_reported_in_normal_runs(name):
+    trace = _trace('normal', name)
+    assert trace.fall_onset() is None, f'{name}: the robot really fell (ground truth): not a normal run'
+    det = FallDetector()
+    verdict = ft.detect(trace, det)
+    assert verdict is None, f'{name}: {verdict.reason} at {verdict.t:.3f} s'
+    assert det.readings == len(trace.t)
+
+
+@pytest.mark.parametrize('name', list(FALLS))
+def test_falls_are_detected_within_0_2_s_of_the_ground_truth_onset(name):
+    trace = _trace('falls', name)
+    onset = trace.fall_onset()
+    assert onset is not None and onset >= OPEN_AT, f'{name}: no fall after the claws opened (ground truth)'
+    verdict = ft.detect(trace, FallDetector())
+    assert verdict is not None, f'{name}: fall at {onset:.3f} s not detected'
+    assert OPEN_AT <= verdict.t <= onset + 0.2, (name, onset, verdict.t, verdict.reason)
+    assert verdict.reason.startswith('fall detected: ') and 'claws: ' in verdict.reason
