@@ -127,6 +127,30 @@ class FallParams:
             raise ValueError('fall detector: bark_min_claws and support_min_claws in 1..4, min_samples in 2..1000')
 
 
+# name: (description, lowest, highest) for a ROS parameter per FallParams field
+PARAM_DOC = {
+    'free_fall_g_feet': ('free fall: mean specific force below this on the feet [g]', 0.01, 0.99),
+    'free_fall_g_bark': ('free fall: ... on bark [g]', 0.01, 0.99),
+    'free_fall_g_unsupported': ('free fall: ... on bark with the support lost [g]', 0.01, 0.99),
+    'free_fall_window_s': ('free fall: averaging window [s]', 0.01, 2.0),
+    'turn_limit_feet_rad': ('tumbling: net rotation within the window above this on the feet [rad]', 0.01, 6.3),
+    'turn_limit_bark_rad': ('tumbling: ... on bark [rad]', 0.01, 6.3),
+    'turn_window_s': ('tumbling: window [s]', 0.01, 2.0),
+    'drop_speed_feet_mps': ('dropping: downward speed gained within the window on the feet [m/s]', 0.01, 20.0),
+    'drop_speed_bark_mps': ('dropping: ... on bark [m/s]', 0.01, 20.0),
+    'drop_speed_unsupported_mps': ('dropping: ... on bark with the support lost [m/s]', 0.01, 20.0),
+    'drop_window_s': ('dropping: window [s]', 0.01, 2.0),
+    'shut_max_rad': ('a claw at or below this angle is shut on nothing [rad]', 0.0, 3.2),
+    'holding_max_rad': ('a claw above shut_max_rad and at or below this holds bark [rad]', 0.001, 3.2),
+    'bark_min_claws': ('on bark: at least this many claws holding together for bark_confirm_s', 1, 4),
+    'support_min_claws': ('on bark with fewer claws holding than this: support lost', 1, 4),
+    'bark_confirm_s': ('on bark: how long bark_min_claws claws must hold together [s]', 0.005, 60.0),
+    'bark_memory_s': ('on bark until this long after the last such instant [s]', 0.005, 60.0),
+    'min_samples': ('readings a window needs', 2, 1000),
+    'max_gap_s': ('a longer gap between IMU readings restarts the windows [s]', 0.001, 10.0),
+}
+
+
 @dataclass
 class FallVerdict:
     t: float                 # time of the reading that decided [s]
@@ -275,7 +299,12 @@ class FallDetector:
 
     def _window(self, t: float, length: float):
         """Readings whose integration interval lies in the last ``length`` s, if they cover it well enough."""
-        rows = [r for r in self._imu if r[0] - r[1] >= t - length - 1e-9 and r[1] > 0.0]
+        rows = []
+        for r in reversed(self._imu):          # newest first; stop at the window's start
+            if r[0] - r[1] < t - length - 1e-9:
+                break
+            if r[1] > 0.0:
+                rows.append(r)
         span = sum(r[1] for r in rows)
         if len(rows) < self.p.min_samples or span < 0.8 * length:
             return None, 0.0

@@ -81,12 +81,14 @@ class EnvironmentalInspection(Node):
             self._publish_diagnostics()
 
     def _on_height(self, msg):
-        if math.isfinite(msg.point.z):
-            self.height = (float(msg.point.z), seconds(self))
+        # NaN is Mission Control's marker of an invalid estimate (after a fall): no height from then on
+        z = float(msg.point.z)
+        self.height = (z if math.isfinite(z) else None, seconds(self))
 
     def current_height(self, now):
-        """(height or None, valid): the last estimate, valid while fresher than height_timeout_s."""
-        if self.height is None:
+        """(height or None, valid): the last estimate, valid while fresher than height_timeout_s;
+        (None, False) while Mission Control marks it invalid."""
+        if self.height is None or self.height[0] is None:
             return None, False
         return self.height[0], now - self.height[1] <= self.height_timeout_s
 
@@ -100,16 +102,18 @@ class EnvironmentalInspection(Node):
                 self._levels[name] = level
                 self._publish_diagnostics()
         height, _ = self.current_height(now)
-        trigger = self.schedule.due(now, 0.0 if height is None else height)
+        trigger = self.schedule.due(now, height)
         if trigger:
             self.take_sample(trigger)
 
     def take_sample(self, trigger: str) -> dict:
         now = seconds(self)
         height, height_valid = self.current_height(now)
-        self.schedule.taken(now, 0.0 if height is None else height)
+        self.schedule.taken(now, height)
         self.count += 1
         stamp = self.get_clock().now().to_msg()
+        if not height_valid:
+            height = None                   # a stale or invalid estimate never tags a sample
         record = {'seq': self.count, 'stamp': now, 'trigger': trigger, 'height_m': height,
                   'height_method': 'gait odometry (mission_control)', 'height_valid': height_valid, 'faults': {}}
         for name, mtype, field, *_ in SENSORS:
@@ -127,7 +131,7 @@ class EnvironmentalInspection(Node):
             setattr(out, field, float(value))
             out.variance = float(raw.variance) if raw is not None else 0.0
             self.pubs[name].publish(out)
-        if height is not None:
+        if height is not None and height_valid:
             hp = PointStamped()
             hp.header.stamp = stamp
             hp.header.frame_id = 'tree'
@@ -153,7 +157,9 @@ class EnvironmentalInspection(Node):
                                    {'value': c.value, 'unit': c.unit, 'readings': c.readings,
                                     'rejected': c.rejected, 'range': f'[{c.min_valid:g}, {c.max_valid:g}]'}))
         height, valid = self.current_height(now)
+        invalid = self.height is not None and self.height[0] is None
         message = (f'{height:.3f} m (gait odometry of mission_control)' if valid else
+                   'height estimate marked invalid by mission_control (NaN on mission/height)' if invalid else
                    'no height estimate yet (mission/height)' if height is None else
                    f'height estimate stale (last {height:.3f} m)')
         statuses.append(status('environmental_inspection: height', OK if valid else WARN, message,

@@ -19,11 +19,13 @@ from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
-from sensor_msgs.msg import BatteryState, JointState
+from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from . import protocol
+from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
+from .fall_detect import FallDetector, FallParams
 from .odometry import GaitOdometry
 from .ros_util import LATCHED, array, declare, level_of, seconds, spin, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
@@ -102,6 +104,7 @@ class MissionControl(Node):
         self.create_timer(1.0 / self.rate_hz, self._on_tick)
         self.create_timer(1.0 / status_hz, self._publish_status)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._setup_fall_detection()
         self._publish_status()
         self.get_logger().info(f'mission control ready (low battery -> {action})')
 
@@ -111,6 +114,7 @@ class MissionControl(Node):
         self.sm.heard('actuators_control', now)
         self.joints = {n: float(x) for n, x in zip(msg.name, msg.position)}
         self.odometry.update(msg.name, msg.position)
+        self._fall_claws(msg)
 
     def _on_general(self, msg):
         self.sm.heard('general_control', seconds(self))
@@ -246,6 +250,7 @@ class MissionControl(Node):
         self._changed(before)
 
     def _changed(self, before):
+        self._apply_height_restart()
         if self.sm.state != before:
             self.get_logger().info(f'state {before} -> {self.sm.state}: {self.sm.reason}')
             self._send_velocity()
@@ -257,6 +262,7 @@ class MissionControl(Node):
     def _on_tick(self):
         if self.get_clock().now().nanoseconds == 0:
             return              # use_sim_time before the first /clock: time has not started
+        self._apply_height_restart()
         self._after(lambda now: self.sm.tick(now, self.odometry.height_m))
         if self.sm.inspection_requested:
             self.sm.inspection_requested = False
@@ -265,7 +271,8 @@ class MissionControl(Node):
         h = PointStamped()
         h.header.stamp = self.get_clock().now().to_msg()
         h.header.frame_id = 'tree'
-        h.point.z = float(self.odometry.height_m)
+        # NaN while the estimate is invalid (after a fall): the documented invalid marker
+        h.point.z = float(self.odometry.height_m) if self.sm.height_valid else math.nan
         self.pub_height.publish(h)
 
     def _send_velocity(self):
@@ -297,7 +304,8 @@ class MissionControl(Node):
                          'knee': self.joints.get(f'j{k}3'), 'claw': claw,
                          'gripping': None if claw is None else claw <= self.odometry.claw_support_max_rad}
         s.update(stamp=seconds(self), joints=self.joints, legs=legs, odometry=self.odometry.snapshot(),
-                 last_inspection=self.last_inspection, inspections=self.inspections)
+                 last_inspection=self.last_inspection, inspections=self.inspections,
+                 fall_detection=self._fall_snapshot())
         return s
 
     def _publish_status(self):
@@ -309,9 +317,84 @@ class MissionControl(Node):
             sm.state == HOLDING and sm.reason.startswith('general_control'))) else 0
         values = {'state': sm.state, 'height_m': f'{sm.height:.4f}', 'target_height_m': sm.target_height,
                   'battery_voltage': sm.battery_voltage, 'battery': sm.battery, 'velocity_mps': sm.velocity(),
-                  'faults': '; '.join(sm.faults.values()) or 'none'}
+                  'faults': '; '.join(sm.faults.values()) or 'none', 'height_valid': sm.height_valid}
         self.pub_diag.publish(array(self, [status('mission_control: mission', level, f'{sm.state}: {sm.reason}',
-                                                  values)]))
+                                                  values), self._fall_diagnostics()]))
+
+
+    # ---- fall detection (fall_detect.py): imu + the claw angles of joint_states ------------------
+    def _setup_fall_detection(self):
+        p = lambda *a, **k: declare(self, *a, **k)
+        self.fall_enabled = p('fall_detection', True, 'detect falls from imu and the claw angles in joint_states')
+        self.imu_timeout_s = p('imu_timeout_s', 1.0, 'no imu reading this long: fall detection blind (WARN) [s]',
+                               0.01, 600.0)
+        defaults = FallParams()
+        values = {name: p(f'fall.{name}', getattr(defaults, name), doc, lo, hi)
+                  for name, (doc, lo, hi) in FALL_PARAM_DOC.items()}
+        try:
+            self.fall = FallDetector(FallParams(**values))
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
+        self._imu_last = None           # node time of the last imu reading
+        self._fall_started = seconds(self)
+        self.create_subscription(Imu, 'imu', self._on_imu, qos_profile_sensor_data)
+
+    @staticmethod
+    def _stamp(msg, fallback: float) -> float:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        return t if t > 0.0 else fallback
+
+    def _fall_claws(self, msg):
+        if not self.fall_enabled:
+            return
+        index = {n: i for i, n in enumerate(msg.name)}
+        try:
+            claws = [msg.position[index[f'claw{k}']] for k in (1, 2, 3, 4)]
+        except (KeyError, IndexError):
+            return
+        self.fall.update_claws(self._stamp(msg, seconds(self)), claws)
+
+    def _on_imu(self, msg):
+        now = seconds(self)
+        self._imu_last = now
+        if not self.fall_enabled or self.fall.fallen:
+            return
+        la, av, q = msg.linear_acceleration, msg.angular_velocity, msg.orientation
+        # REP 145: orientation_covariance[0] == -1 means no orientation estimate
+        orientation = None if msg.orientation_covariance[0] == -1.0 else (q.x, q.y, q.z, q.w)
+        verdict = self.fall.update_imu(self._stamp(msg, now), (la.x, la.y, la.z), (av.x, av.y, av.z), orientation)
+        if verdict is not None:
+            self.get_logger().error(f'{verdict.reason} (height estimate {self.odometry.height_m:.3f} m now invalid)')
+            self._after(lambda t: self.sm.on_fall(verdict.reason, t, verdict.as_dict()))
+
+    def _apply_height_restart(self):
+        """A reset with a height restarts the estimate there, and the fall detector afresh."""
+        if self.sm.height_restart is not None:
+            h, self.sm.height_restart = self.sm.height_restart, None
+            self.odometry.restart(h)
+            self.fall.reset()
+            self.get_logger().info(f'height estimate restarted at {h:g} m')
+
+    def _fall_snapshot(self) -> dict:
+        s = self.fall.snapshot()
+        s.update(enabled=self.fall_enabled,
+                 imu_age_s=None if self._imu_last is None else round(seconds(self) - self._imu_last, 3))
+        return s
+
+    def _fall_diagnostics(self):
+        now = seconds(self)
+        since = self._imu_last if self._imu_last is not None else self._fall_started
+        values = {k: v for k, v in self.fall.snapshot().items() if k != 'verdict'}
+        if not self.fall_enabled:
+            level, message = 0, 'off (fall_detection false)'
+        elif self.fall.fallen:
+            level, message = 2, self.fall.verdict.reason
+        elif now - since > max(self.imu_timeout_s, self.sm.config.startup_grace_s if self._imu_last is None
+                               else 0.0):
+            level, message = 1, f'no imu reading for {now - since:.1f} s: falls cannot be detected'
+        else:
+            level, message = 0, 'no fall'
+        return status('mission_control: fall detection', level, message, values)
 
 
 def main(args=None):

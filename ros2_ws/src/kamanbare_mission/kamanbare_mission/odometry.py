@@ -88,6 +88,10 @@ class GaitOdometry:
         self._prev = legs
         return self.height_m
 
+    def restart(self, height_m: float):
+        """Start the estimate again at ``height_m`` (e.g. after a fall, from the operator's word)."""
+        self.initial_height_m, self.distance_m, self._prev = float(height_m), 0.0, None
+
     def snapshot(self) -> dict:
         return {'height_m': self.height_m, 'distance_m': self.distance_m, 'strides': list(self.strides),
                 'method': 'gait odometry (foot kinematics over supporting legs)'}

@@ -84,7 +84,9 @@ COMMANDS: dict[str, Command] = {
     'hold': Command('mission', {}, 'stop the mission where it is, claws closed'),
     'inspect': Command('mission', {}, 'take an environmental sample now (robot standing)'),
     'stop': Command('mission', {}, 'stand still, all claws closed; allowed in every state'),
-    'reset': Command('mission', {}, 'leave the fault state once its cause is gone'),
+    'reset': Command('mission', {'height': Arg('number', min=0.0, max=MAX_HEIGHT_M)},
+                     'leave the fault state once its cause is gone; height [m]: restart the height estimate '
+                     'there (needed after a fall)'),
     'set_gait': Command('mission', {'gait': Arg('enum', required=True, choices=GAITS),
                                     'speed': Arg('number', min=0.0, max=MAX_SPEED_MPS, min_exclusive=True)},
                         'choose the gait and the climbing speed [m/s]'),

@@ -109,15 +109,22 @@ class SamplingSchedule:
     _last_t: float | None = None
     _last_h: float | None = None
 
-    def due(self, now: float, height: float) -> str | None:
+    def due(self, now: float, height: float | None) -> str | None:
+        """Why a sample is due now ('height', 'period') or None; height None: no valid estimate
+        (only the period counts)."""
         if self._last_t is None:
             self._last_t, self._last_h = now, height
             return None
-        if self.every_m > 0 and abs(height - self._last_h) >= self.every_m:
+        if self._last_h is None:
+            self._last_h = height
+        if (self.every_m > 0 and height is not None and self._last_h is not None
+                and abs(height - self._last_h) >= self.every_m):
             return 'height'
         if self.every_s > 0 and now - self._last_t >= self.every_s:
             return 'period'
         return None
 
-    def taken(self, now: float, height: float):
-        self._last_t, self._last_h = now, height
+    def taken(self, now: float, height: float | None):
+        self._last_t = now
+        if height is not None:
+            self._last_h = height

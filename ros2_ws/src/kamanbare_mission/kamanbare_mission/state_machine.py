@@ -13,11 +13,15 @@ Rules (README.md of this package has the table):
   the state it came from when the sample (or its failure) arrives.
 * ``stop`` is accepted in every state: velocity zero (General Control stands with every claw
   closed); -> idle, or stays in fault.
-* ``reset`` leaves fault for idle once no fault cause persists.
+* ``reset`` leaves fault for idle once no fault cause persists. ``reset(height=h)`` also restarts
+  the height estimate at h; after a fall it is needed (the estimate is invalid until then).
 * Safety: battery critical -> fault. Battery low -> ``low_battery_action``: 'descend' (default:
   get down to the ground while there is energy to do it) or 'hold'; climb_to refused while low.
   General Control ERROR report -> fault; WARN report (support point not found, obstacle) while
   moving -> holding. Silence of a monitored source beyond silence_timeout_s -> fault.
+* Fall detected (``on_fall``, from the robot's own IMU and claw sensors) -> fault with the reason;
+  the height estimate is marked invalid (``height_valid`` False, ``height_m`` None in the
+  snapshot) until a ``reset`` gives the robot's height.
 """
 
 from __future__ import annotations
@@ -83,6 +87,10 @@ class MissionStateMachine:
     _inspect_return: str = IDLE
     _inspect_deadline: float = 0.0
     inspection_requested: bool = False   # the node reads and clears this to start the sample
+    height_valid: bool = True
+    height_invalid_reason: str | None = None
+    fall: dict | None = None            # the fall verdict (time, cause, reason), once one is reported
+    height_restart: float | None = None  # the node reads and clears this: restart the height estimate there
 
     def __post_init__(self):
         if self.speed is None:
@@ -185,7 +193,7 @@ class MissionStateMachine:
         self._go(IDLE, 'stop command')
         return self._accept('standing still, all claws closed')
 
-    def _cmd_reset(self) -> Outcome:
+    def _cmd_reset(self, height: float | None = None) -> Outcome:
         if self.state != FAULT:
             return self._refuse(f'not in fault ({self.state})')
         persisting = [f'{c} silent' for c in sorted(self._silent)]
@@ -193,7 +201,15 @@ class MissionStateMachine:
             persisting.append('battery critical')
         if persisting:
             return self._refuse('fault cause persists: ' + ', '.join(persisting))
+        if height is None and not self.height_valid:
+            return self._refuse(f'the height estimate is invalid ({self.height_invalid_reason}): reset with the '
+                                "robot's height, e.g. args {\"height\": 0} when it is on the ground")
         self.faults.clear()
+        if height is not None:
+            self.height, self.height_restart = float(height), float(height)
+            self.height_valid, self.height_invalid_reason, self.fall = True, None, None
+            self._go(IDLE, f'reset command, height estimate restarted at {height:g} m')
+            return self._accept(f'fault cleared; height estimate restarted at {height:g} m')
         self._go(IDLE, 'reset command')
         return self._accept('fault cleared')
 
@@ -276,6 +292,16 @@ class MissionStateMachine:
         elif self.state in MOVING:
             self._go(IDLE, reason + ': on the ground')
 
+    def on_fall(self, reason: str, now: float, verdict: dict | None = None):
+        """A fall detected from the robot's own sensors: fault, motion stops, the height estimate is invalid."""
+        self.now = now
+        self.inspection_requested = False
+        if self.height_valid:
+            self.height_valid = False
+            self.height_invalid_reason = reason
+        self.fall = {'t': round(now, 3), 'reason': reason, **(verdict or {})}
+        self._fault('fall', reason)
+
     def inspection_done(self, ok: bool, message: str, now: float):
         self.now = now
         if self.state == INSPECTING:
@@ -286,7 +312,7 @@ class MissionStateMachine:
         self.now = now
         if self._started is None:
             self._started = now
-        if height is not None:
+        if height is not None and self.height_valid:
             self.height = height
         c = self.config
         for source in c.monitored:
@@ -315,7 +341,9 @@ class MissionStateMachine:
     def snapshot(self) -> dict:
         return {
             'state': self.state, 'reason': self.reason, 'target_height_m': self.target_height,
-            'height_m': self.height, 'velocity_mps': self.velocity(), 'gait': self.gait, 'speed_mps': self.speed,
+            'height_m': self.height if self.height_valid else None, 'height_valid': self.height_valid,
+            'height_invalid_reason': self.height_invalid_reason, 'height_last_valid_m': self.height,
+            'fall': self.fall, 'velocity_mps': self.velocity(), 'gait': self.gait, 'speed_mps': self.speed,
             'battery': {'status': self.battery, 'voltage': self.battery_voltage, 'fraction': self.battery_fraction},
             'faults': dict(self.faults), 'silent': sorted(self._silent), 'last_report': self.last_report,
             'heard_age_s': {s: (None if s not in self._heard else round(self.now - self._heard[s], 3))

@@ -87,4 +87,13 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     res = ros.call(client, Trigger.Request())
     rec = json.loads(res.message)
     assert res.success and abs(rec['temperature_c'] - 22.0) < 0.5 and 'temperature' not in rec['faults']
+    # an estimate marked invalid (NaN on mission/height, mission_control after a fall) never tags a sample
+    climb['v'], climb['z'] = 0.0, float('nan')
+    ros.spin_until(lambda: 'marked invalid' in diags.get('environmental_inspection: height', (0, ''))[1], 10,
+                   'invalid height in diagnostics')
+    n_tags = len(tags)
+    rec = json.loads(ros.call(client, Trigger.Request()).message)
+    assert rec['height_m'] is None and rec['height_valid'] is False and rec['temperature_c'] is not None
+    ros.spin_for(0.3)
+    assert len(tags) == n_tags
     assert proc.stop() == 0

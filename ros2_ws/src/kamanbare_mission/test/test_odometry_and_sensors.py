@@ -121,3 +121,24 @@ def test_sampling_schedule():
     off = SamplingSchedule(every_m=0.0, every_s=0.0)
     off.due(0.0, 0.0)
     assert off.due(1e6, 1e3) is None
+
+
+def test_schedule_without_a_valid_height_samples_by_period_only():
+    s = SamplingSchedule(every_m=0.1, every_s=10.0)
+    assert s.due(0.0, 0.3) is None
+    assert s.due(1.0, None) is None                # invalid height: never a height trigger
+    assert s.due(10.5, None) == 'period'
+    s.taken(10.5, None)
+    assert s.due(11.0, 0.35) is None               # the last valid height (0.3) still counts ...
+    assert s.due(11.5, 0.45) == 'height'           # ... and a valid one resumes the height trigger
+    s2 = SamplingSchedule(every_m=0.1, every_s=10.0)
+    s2.due(0.0, None)
+    assert s2.due(1.0, 0.5) is None and s2.due(2.0, 0.65) == 'height'
+
+
+def test_odometry_restart():
+    from kamanbare_mission.odometry import GaitOdometry
+    o = GaitOdometry(initial_height_m=0.2)
+    o.distance_m = 0.3
+    o.restart(0.0)
+    assert o.height_m == 0.0 and o.distance_m == 0.0

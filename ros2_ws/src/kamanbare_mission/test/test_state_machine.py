@@ -178,3 +178,35 @@ def test_gait_applied_is_the_truth_whatever_the_state():
     m.command('climb_to', {'height': 1.0}, 0.0)
     m.gait_applied('trot', 0.04)
     assert m.gait == 'trot' and m.velocity() == 0.04
+
+
+def test_a_fall_faults_stops_motion_and_invalidates_the_height_until_a_reset_gives_it():
+    m = machine()
+    alive(m, 0.0)
+    assert m.command('climb_to', {'height': 1.0}, 0.1).ok
+    m.tick(0.5, 0.29)
+    assert m.snapshot()['height_valid'] is True and m.snapshot()['height_m'] == 0.29
+    m.on_fall('fall detected: free fall 0.12 s; claws: 0 holding', 0.6, {'cause': 'free fall'})
+    assert m.state == FAULT and m.velocity() == 0.0 and m.reason.startswith('fall detected: free fall')
+    s = m.snapshot()
+    assert s['height_valid'] is False and s['height_m'] is None and s['height_last_valid_m'] == 0.29
+    assert 'free fall' in s['height_invalid_reason'] and s['fall']['cause'] == 'free fall'
+    assert 'fall' in s['faults']
+    alive(m, 0.7)
+    m.tick(0.7, 0.35)                  # the odometry keeps counting steps: not taken as the height
+    assert m.snapshot()['height_m'] is None and m.height == 0.29
+    for name, args in (('climb_to', {'height': 2.0}), ('descend', {}), ('inspect', {})):
+        assert not m.command(name, args, 0.8).ok and m.state == FAULT
+    out = m.command('reset', {}, 0.9)
+    assert not out.ok and 'height estimate is invalid' in out.message and '"height": 0' in out.message
+    assert m.command('stop', {}, 0.95).ok and m.state == FAULT
+    out = m.command('reset', {'height': 0.0}, 1.0)
+    assert out.ok and m.state == IDLE and m.height_restart == 0.0
+    s = m.snapshot()
+    assert s['height_valid'] is True and s['height_m'] == 0.0 and s['fall'] is None and not s['faults']
+
+
+def test_reset_with_a_height_restarts_the_estimate_after_any_fault():
+    m = machine()
+    m.on_report(2, 'gave up', 0.2)
+    assert m.command('reset', {'height': 0.5}, 0.3).ok and m.height == 0.5 and m.height_restart == 0.5
