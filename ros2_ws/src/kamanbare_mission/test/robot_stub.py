@@ -13,7 +13,7 @@ import threading
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import BatteryState, Illuminance, JointState, RelativeHumidity, Temperature
+from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
 CHANNELS = tuple(n for k in (1, 2, 3, 4) for n in (f'j{k}1', f'j{k}2', f'j{k}3', f'claw{k}'))
@@ -21,12 +21,15 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class FakeRobot:
-    """Actuators + General Control stand-in: joint_states whose gait follows cmd_vel, cpg/output, battery.
+    """Actuators + General Control + sim IMU stand-in: joint_states whose gait follows cmd_vel, cpg/output,
+    battery, imu.
 
     Each leg sweeps its hip from +A to -A with its claw closed (stance) while cmd_vel.linear.x > 0
     (the reverse for < 0), then opens its claw for two messages and jumps back (swing). With the
     legs a quarter sweep apart, three or four grip at any time; the body's advance per message is
-    about v*dt, which is what Mission Control's gait odometry must recover.
+    about v*dt, which is what Mission Control's gait odometry must recover. The IMU reads 1 g upwards
+    (the body level, standing or walking steadily) with the sim's noise; ``falling`` True makes it read
+    free fall (0 g).
     """
 
     def __init__(self, node, rate=50.0, reach=0.14, amp=0.3):
@@ -35,6 +38,9 @@ class FakeRobot:
         self.pub_cpg = node.create_publisher(JointState, 'cpg/output', 10)
         self.pub_batt = node.create_publisher(BatteryState, 'battery', 10)
         self.pub_diag = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_imu = node.create_publisher(Imu, 'imu', 10)
+        self.falling = False
+        self.rnd = random.Random(7)
         node.create_subscription(Twist, 'cmd_vel', self._on_cmd, 50)
         self.cmd: list = []               # (monotonic ns, linear.x)
         self.v = 0.0
@@ -79,6 +85,15 @@ class FakeRobot:
         cpg.name = ['LEG1', 'LEG2', 'LEG3', 'LEG4']
         cpg.position = [float(t) for t in self.theta]
         self.pub_cpg.publish(cpg)
+        imu = Imu()
+        imu.header.stamp = js.header.stamp
+        imu.header.frame_id = 'imu_link'
+        imu.orientation.w = 1.0
+        n = self.rnd.gauss
+        imu.linear_acceleration.x, imu.linear_acceleration.y = n(0, 0.02), n(0, 0.02)
+        imu.linear_acceleration.z = (0.0 if self.falling else 9.81) + n(0, 0.02)
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = n(0, 0.002), n(0, 0.002), 0.0
+        self.pub_imu.publish(imu)
 
     def _battery(self):
         if self.alive:

@@ -2,9 +2,11 @@
 
 import importlib.util
 import json
+import math
 import pathlib
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rosgraph_msgs.msg import Clock
@@ -121,6 +123,46 @@ def test_reports_battery_silence_and_services(launch, ros):
     assert s['silent']
     res = ros.call(reset, Trigger.Request())
     assert not res.success and 'persists' in res.message
+    assert proc.stop() == 0
+
+
+
+def test_a_fall_seen_by_the_imu_faults_with_the_reason_and_invalidates_the_height(launch, ros):
+    proc, robot, status, command, wait_state, pub, replies = start(launch, ros)
+    heights, diags = [], {}
+    ros.node.create_subscription(PointStamped, 'mission/height', lambda m: heights.append(m.point.z), 10)
+
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name.startswith('mission_control'):
+                diags[s.name] = (s.level[0], s.message)
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    command('climb_to', height=5.0)
+    ros.spin_until(lambda: (status.last['height_m'] or 0) > 0.1, 10, 'some height')
+    assert status.last['height_valid'] is True and status.last['fall_detection']['fallen'] is False
+    ros.spin_until(lambda: diags.get('mission_control: fall detection', (9,))[0] == 0, 5, 'fall detection OK')
+    robot.falling = True                                   # the IMU reads free fall
+    s = wait_state('fault', 5, 'fall detected')
+    assert s['reason'].startswith('fall detected: free fall') and 'claws: ' in s['reason'], s['reason']
+    assert s['height_valid'] is False and s['height_m'] is None and s['height_last_valid_m'] > 0.1
+    assert s['height_invalid_reason'] == s['reason'] and s['fall']['cause'] == 'free fall'
+    assert s['fall_detection']['fallen'] and 'fall' in s['faults']
+    ros.spin_for(0.3)
+    assert robot.v == 0.0                                  # motion stops
+    ros.spin_until(lambda: heights and math.isnan(heights[-1]), 5, 'the invalid marker (NaN) on mission/height')
+    ros.spin_until(lambda: diags.get('mission_control: fall detection', (0,))[0] == 2
+                   and diags.get('mission_control: mission', (0,))[0] == 2, 5, 'ERROR on /diagnostics')
+    assert diags['mission_control: fall detection'][1].startswith('fall detected: free fall')
+    rep = command('climb_to', height=5.0)
+    assert rep['error']['code'] == 'refused' and 'reset first' in rep['error']['message']
+    rep = command('reset')
+    assert rep['error']['code'] == 'refused' and 'height estimate is invalid' in rep['error']['message']
+    robot.falling = False                                  # back on the ground: the operator says so
+    rep = command('reset', height=0.0)
+    assert rep['result']['accepted'] and rep['result']['state'] == 'idle', rep
+    s = wait_state('idle')
+    assert s['height_valid'] is True and abs(s['height_m']) < 0.02 and not s['fall_detection']['fallen']
+    ros.spin_until(lambda: math.isfinite(heights[-1]) and abs(heights[-1]) < 0.02, 5, 'a valid height again')
     assert proc.stop() == 0
 
 
