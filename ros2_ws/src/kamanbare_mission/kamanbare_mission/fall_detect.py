@@ -13,14 +13,16 @@ nothing legitimate moves fast, than on its feet (ground, or no claw evidence), w
 robot hops and rocks:
 
 1. **Free fall**: the mean specific-force *vector* over the last ``free_fall_window_s`` (0.1 s)
-   is shorter than ``free_fall_g`` (0.4 g). An accelerometer measures ``f = R^T (a + g)``: at rest
-   or moving steadily it reads 1 g whatever the attitude (so a body pitched by 90 degrees on a
-   trunk, or pitching up during a mount, reads the same), in free fall 0. Averaging the vector
-   (not its magnitude) integrates it: the mean is ``R^T (dv / T + g)`` for a body that does not
-   turn much within T, so a mean below 0.4 g needs at least 0.6 g x 0.1 s = 0.59 m/s of downward
-   speed gained within 0.1 s. Foot impacts and vibration, which make single readings swing between
-   0 and several g, cancel out in the vector mean (measured minimum of the 0.1 s mean in normal
-   runs: 0.76 g, walking on a 20 degree slope; 0.86 g or more on bark).
+   is shorter than ``free_fall_g_bark`` (0.4 g) on bark, ``free_fall_g_feet`` (0.25 g) on the
+   feet. An accelerometer measures ``f = R^T (a + g)``: at rest or moving steadily it reads 1 g
+   whatever the attitude (so a body pitched by 90 degrees on a trunk, or pitching up during a
+   mount, reads the same), in free fall 0. Averaging the vector (not its magnitude) integrates it:
+   the mean is ``R^T (dv / T + g)`` for a body that does not turn much within T, so a mean below
+   0.4 g needs at least 0.6 g x 0.1 s = 0.59 m/s of downward speed gained within 0.1 s. Foot
+   impacts and vibration, which make single readings swing between 0 and several g, cancel out in
+   the vector mean (measured minimum of the 0.1 s mean in normal runs: 0.76 g on bark and walking
+   up a 20 degree slope; 0.43 g trotting at 0.2 m/s on flat ground, whose hops have short flight
+   phases, hence the lower limit on the feet).
 2. **Tumbling**: the body's net rotation over the last ``turn_window_s`` (0.2 s), the magnitude of
    the integrated gyro vector, exceeds ``turn_limit_bark_rad`` (0.25 rad, 14 degrees) on bark or
    ``turn_limit_rad`` (0.6 rad, 34 degrees) on its feet. A robot that peels off the bark pivots

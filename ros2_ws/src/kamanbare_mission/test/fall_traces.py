@@ -42,18 +42,50 @@ class Trace:
     open_at: float | None = None
 
     def fall_onset(self, drop_m: float = 0.05, within_s: float = 0.5, speed_mps: float = 0.1) -> float | None:
-        """Ground-truth onset of the first fall, or None: the first instant the base is ``drop_m``
-        below its highest point of the preceding ``within_s`` (a drop no commanded motion makes:
-        0.1 m/s on average), taken back to the last instant before it at which the base was not
-        yet moving down faster than ``speed_mps``."""
+        """Ground-truth onset of the first fall, or None. A fall is a drop of the base by more than
+        ``drop_m`` below its highest point of the preceding ``within_s`` (0.1 m/s on average: no
+        commanded motion does that); its onset is the first instant after that highest point at
+        which the base moves down faster than ``speed_mps``."""
         n = max(1, int(round(within_s / float(self.t[1] - self.t[0]))))
         for k in range(len(self.t)):
-            if self.height[max(0, k - n):k + 1].max() - self.height[k] > drop_m:
-                j = k
-                while j > 0 and self.vz[j] < -speed_mps:
-                    j -= 1
+            i0 = max(0, k - n)
+            segment = self.height[i0:k + 1]
+            if segment.max() - self.height[k] > drop_m:
+                j = i0 + int(np.argmax(segment))
+                while j < k and self.vz[j] >= -speed_mps:
+                    j += 1
                 return float(self.t[j])
         return None
+
+# name: (offline scenario, duration [s], record() arguments)
+NORMAL = {
+    'walk on flat ground': ('walk', 3.0, {}),
+    'trot at 0.2 m/s on flat ground': ('walk', 3.0, dict(gait='trot', speed=0.2)),
+    'walk and turn on flat ground': ('walk', 3.0, dict(turn=0.3, seed=1)),
+    'walk up a 20 degree slope': ('slope', 3.0, {}),
+    'climb a bark wall': ('wall', 3.0, dict(seed=2)),
+    'descend a bark wall': ('wall', 3.0, dict(speed=-0.05)),
+    'stand on a bark wall': ('wall', 2.0, dict(speed=0.0)),
+    'climb a trunk and turn': ('trunk', 3.0, dict(turn=0.3)),
+    'climb a thin trunk (radius 0.15 m)': ('trunk', 3.0, dict(world=dict(tree_radius=0.15), seed=3)),
+    'climb a 45 degree bark slope': ('slope45', 3.0, {}),
+}
+OPEN_AT = 1.5                 # s: when the claws are driven open in FALLS
+FALLS = {
+    'wall: every claw opens': ('wall', 2.5, dict(open_claws=(0, 1, 2, 3))),
+    'wall: the front claws open (peels off backwards)': ('wall', 2.5, dict(open_claws=(0, 1))),
+    'wall: the rear claws open (hangs, then falls)': ('wall', 3.5, dict(open_claws=(2, 3))),
+    'wall: the left claws open': ('wall', 2.5, dict(open_claws=(0, 2), seed=1)),
+    'trunk: the front claws open': ('trunk', 2.5, dict(open_claws=(0, 1), seed=2)),
+    'trunk: the right claws open': ('trunk', 2.5, dict(open_claws=(1, 3), seed=3)),
+    'thin trunk: three claws open': ('trunk', 2.5, dict(open_claws=(0, 1, 3), world=dict(tree_radius=0.15))),
+    '45 degree bark slope: the front claws open': ('slope45', 2.5, dict(open_claws=(0, 1))),
+}
+# falls of the gait itself (no claw forced open), which depend on the controller of the day
+GAIT_FALLS = {
+    'wall at 0.2 m/s': ('wall', 3.0, dict(speed=0.2)),
+    'trunk at 0.2 m/s': ('trunk', 3.0, dict(speed=0.2)),
+}
 
 
 def record(scenario: str, duration: float, speed: float = 0.05, turn: float = 0.0, seed: int = 0,
@@ -112,3 +144,29 @@ def detect(trace: Trace, detector, use_orientation: bool = True, use_claws: bool
         if verdict is not None:
             return verdict
     return None
+
+
+def scenario_trace(table: str, name: str) -> Trace:
+    """The trace of one named scenario: table 'normal', 'falls' (claws opened at OPEN_AT) or 'gait'."""
+    scenario, duration, kw = {'normal': NORMAL, 'falls': FALLS, 'gait': GAIT_FALLS}[table][name]
+    if table == 'falls':
+        kw = dict(kw, open_at=OPEN_AT)
+    return record(scenario, duration, **kw)
+
+
+def main():
+    """Print each scenario's ground-truth fall onset and the detector's verdict (the README's figures)."""
+    from kamanbare_mission.fall_detect import FallDetector
+    print(f'{"table":7s} {"scenario":50s} {"onset [s]":>9s} {"verdict [s]":>11s} {"latency [s]":>11s}  reason')
+    for table, names in (('falls', FALLS), ('gait', GAIT_FALLS), ('normal', NORMAL)):
+        for name in names:
+            trace = scenario_trace(table, name)
+            onset, verdict = trace.fall_onset(), detect(trace, FallDetector())
+            fmt = lambda v: '-' if v is None else f'{v:.3f}'
+            latency = None if onset is None or verdict is None else verdict.t - onset
+            print(f'{table:7s} {name:50s} {fmt(onset):>9s} {fmt(verdict and verdict.t):>11s} {fmt(latency):>11s}  '
+                  f'{verdict.reason if verdict else "no fall detected"}')
+
+
+if __name__ == '__main__':
+    main()

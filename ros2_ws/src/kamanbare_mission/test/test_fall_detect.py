@@ -169,37 +169,12 @@ def test_parameters_are_validated():
 
 
 # ---- real traces of the in-process closed loop ---------------------------------------------------
-NORMAL = {
-    'walk on flat ground': ('walk', 3.0, {}),
-    'trot at 0.2 m/s on flat ground': ('walk', 3.0, dict(gait='trot', speed=0.2)),
-    'walk and turn on flat ground': ('walk', 3.0, dict(turn=0.3, seed=1)),
-    'walk up a 20 degree slope': ('slope', 3.0, {}),
-    'climb a bark wall': ('wall', 3.0, dict(seed=2)),
-    'descend a bark wall': ('wall', 3.0, dict(speed=-0.05)),
-    'stand on a bark wall': ('wall', 2.0, dict(speed=0.0)),
-    'climb a trunk and turn': ('trunk', 3.0, dict(turn=0.3)),
-    'climb a thin trunk (radius 0.15 m)': ('trunk', 3.0, dict(world=dict(tree_radius=0.15), seed=3)),
-    'climb a 45 degree bark slope': ('slope45', 3.0, {}),
-}
-OPEN_AT = 1.5
-FALLS = {
-    'wall: every claw opens': ('wall', 2.5, dict(open_claws=(0, 1, 2, 3))),
-    'wall: the front claws open (peels off backwards)': ('wall', 2.5, dict(open_claws=(0, 1))),
-    'wall: the rear claws open (hangs, then falls)': ('wall', 3.5, dict(open_claws=(2, 3))),
-    'wall: the left claws open': ('wall', 2.5, dict(open_claws=(0, 2), seed=1)),
-    'trunk: the front claws open': ('trunk', 2.5, dict(open_claws=(0, 1), seed=2)),
-    'trunk: the right claws open': ('trunk', 2.5, dict(open_claws=(1, 3), seed=3)),
-    'thin trunk: three claws open': ('trunk', 2.5, dict(open_claws=(0, 1, 3), world=dict(tree_radius=0.15))),
-    '45 degree bark slope: the front claws open': ('slope45', 2.5, dict(open_claws=(0, 1))),
-}
+NORMAL, FALLS, OPEN_AT = ft.NORMAL, ft.FALLS, ft.OPEN_AT
 
 
 @functools.lru_cache(maxsize=None)
 def _trace(table, name):
-    scenario, duration, kw = (NORMAL if table == 'normal' else FALLS)[name]
-    if table == 'falls':
-        kw = dict(kw, open_at=OPEN_AT)
-    return ft.record(scenario, duration, **kw)
+    return ft.scenario_trace(table, name)
 
 
 @pytest.mark.parametrize('name', list(NORMAL))
