@@ -140,3 +140,12 @@ def test_parse_batch_object_or_array_each_validated():
     bad = p.parse_batch('[{"id": 1,', allowed=p.MISSION_COMMANDS)
     assert len(bad) == 1 and bad[0].code == p.PARSE_ERROR
     assert p.parse_batch('[' + ','.join(['{"id": 1, "command": "stop"}'] * 2000) + ']')[0].code == p.INVALID_REQUEST
+
+
+def test_reset_takes_an_optional_height():
+    from kamanbare_mission.protocol import validate_args
+    assert validate_args('reset', {}) == {}
+    assert validate_args('reset', {'height': 0}) == {'height': 0.0}
+    for bad in ({'height': -0.1}, {'height': 'low'}, {'height': 101}):
+        with pytest.raises(ValueError):
+            validate_args('reset', bad)
