@@ -59,10 +59,14 @@ nothing").
 
 Limits: a slow slide (under 0.45 m/s gained in 0.3 s with claws still in the holding band) is not
 a fall for this detector; the IMU's orientation is trusted for criterion 3 only; the net rotation
-is the integrated rate vector (exact for a turn about one axis, a close bound for the short
-windows used); windows need at least ``min_samples`` readings covering 80 % of their length (a
-sparse IMU stream delays a verdict rather than making one from a single reading); a gap longer
-than ``max_gap_s`` between readings or time going backwards restarts the windows.
+is the mean rate vector times the window (exact for a turn about one axis, a close bound for the
+short windows used). Every reading stands for its own sampling period (the shortest interval
+seen): a window's figures are means over the readings received. A window needs at least
+``min_samples`` readings spanning 80 % of its length, and no more than 1 - ``completeness``
+(10 %) of its expected readings lost: single readings of a vibrating body swing by several g, and
+only a complete window averages them out, so a lossy IMU stream delays a verdict rather than
+making a false one. A gap longer than ``max_gap_s`` or time going backwards restarts the windows;
+``lost`` counts the readings missing from the stream.
 
 Use (the offline loop or a node, one call per sensor frame; times in seconds on one clock)::
 
@@ -103,6 +107,7 @@ class FallParams:
     bark_confirm_s: float = 0.3
     bark_memory_s: float = 0.5
     min_samples: int = 3
+    completeness: float = 0.9             # a window with fewer of its expected readings makes no verdict
     max_gap_s: float = 0.1
 
     def validate(self):
@@ -124,6 +129,8 @@ class FallParams:
             raise ValueError('fall detector: need turn_limit_bark_rad <= turn_limit_feet_rad')
         if not 0.0 <= self.shut_max_rad < self.holding_max_rad:
             raise ValueError('fall detector: need 0 <= shut_max_rad < holding_max_rad')
+        if not 0.0 <= self.completeness <= 1.0:
+            raise ValueError('fall detector: completeness in [0, 1]')
         if not 1 <= self.bark_min_claws <= 4 or not 1 <= self.support_min_claws <= 4 \
                 or not 2 <= self.min_samples <= 1000:
             raise ValueError('fall detector: bark_min_claws and support_min_claws in 1..4, min_samples in 2..1000')
@@ -149,6 +156,8 @@ PARAM_DOC = {
     'bark_confirm_s': ('on bark: how long bark_min_claws claws must hold together [s]', 0.005, 60.0),
     'bark_memory_s': ('on bark until this long after the last such instant [s]', 0.005, 60.0),
     'min_samples': ('readings a window needs', 2, 1000),
+    'completeness': ('a window with a smaller fraction of its expected readings (others lost) makes no verdict',
+                     0.0, 1.0),
     'max_gap_s': ('a longer gap between IMU readings restarts the windows [s]', 0.001, 10.0),
 }
 
@@ -207,6 +216,8 @@ class FallDetector:
         self._bark_last: float | None = None
         self.readings = 0
         self.rejected = 0
+        self.lost = 0              # readings missing from the stream (gaps of whole sampling periods)
+        self._period = math.inf    # shortest interval seen: the sampling period
         self.figures = {'mean_g': math.nan, 'turn_rad': math.nan, 'drop_mps': math.nan}
 
     @property
@@ -282,6 +293,9 @@ class FallDetector:
                 self._last_t = None
         dt = 0.0 if self._last_t is None else t - self._last_t
         self._last_t = t
+        if dt > 0.0:
+            self._period = min(self._period, dt)
+            self.lost += max(0, round(dt / self._period) - 1)
         vert = None if q is None else _rotate(q, f)[2] - GRAVITY
         self._imu.append((t, dt, *f, *w, vert))
         horizon = max(p.free_fall_window_s, p.turn_window_s, p.drop_window_s)
@@ -300,52 +314,65 @@ class FallDetector:
         return self.update_imu(t, accel, gyro, orientation)
 
     def _window(self, t: float, length: float):
-        """Readings whose integration interval lies in the last ``length`` s, if they cover it well enough."""
+        """The readings of the last ``length`` s, if they span at least 80 % of it.
+
+        Each reading stands for its own sampling period only: the window's figures are means over
+        the readings received, never a reading stretched over a gap left by lost ones (a best-effort
+        IMU stream drops readings under load, and one vibration spike weighted by a gap would look
+        like a fall).
+        """
         rows = []
+        period = math.inf
         for r in reversed(self._imu):          # newest first; stop at the window's start
-            if r[0] - r[1] < t - length - 1e-9:
+            if r[0] <= t - length + 1e-9:
                 break
+            rows.append(r)
             if r[1] > 0.0:
-                rows.append(r)
-        span = sum(r[1] for r in rows)
-        if len(rows) < self.p.min_samples or span < 0.8 * length:
-            return None, 0.0
-        return rows, span
+                period = min(period, r[1])
+        if len(rows) < self.p.min_samples or not math.isfinite(period):
+            return None
+        span = t - rows[-1][0] + period
+        if span < 0.8 * length or len(rows) * period < self.p.completeness * span:
+            return None
+        return rows
+
+    @staticmethod
+    def _mean(rows, i: int) -> float:
+        return sum(r[i] for r in rows) / len(rows)
 
     def _decide(self, t: float):
         p = self.p
         bark = self.on_bark(t)
         unsupported = self.unsupported(t)
         # 1. free fall: the vector mean of the specific force
-        rows, span = self._window(t, p.free_fall_window_s)
+        rows = self._window(t, p.free_fall_window_s)
         if rows:
-            mean = [sum(r[i] * r[1] for r in rows) / span for i in (2, 3, 4)]
-            mean_g = math.sqrt(sum(m * m for m in mean)) / GRAVITY
+            mean_g = math.sqrt(sum(self._mean(rows, i) ** 2 for i in (2, 3, 4))) / GRAVITY
             self.figures['mean_g'] = mean_g
             limit = (p.free_fall_g_unsupported if unsupported else p.free_fall_g_bark if bark
                      else p.free_fall_g_feet)
             if mean_g < limit:
                 return self._found(t, FREE_FALL, f'free fall: mean specific force {mean_g:.2f} g over '
-                                   f'{span:.2f} s (limit {limit:g} g)', mean_g=mean_g, window_s=span)
-        # 2. tumbling: net rotation, the integrated gyro vector
-        rows, span = self._window(t, p.turn_window_s)
+                                   f'{p.free_fall_window_s:.2f} s (limit {limit:g} g)', mean_g=mean_g)
+        # 2. tumbling: net rotation, the integrated gyro vector (mean rate vector x window)
+        rows = self._window(t, p.turn_window_s)
         if rows:
-            turn = math.sqrt(sum(sum(r[i] * r[1] for r in rows) ** 2 for i in (5, 6, 7)))
+            turn = math.sqrt(sum(self._mean(rows, i) ** 2 for i in (5, 6, 7))) * p.turn_window_s
             self.figures['turn_rad'] = turn
             limit = p.turn_limit_bark_rad if bark else p.turn_limit_feet_rad
             if turn > limit:
-                return self._found(t, TUMBLING, f'tumbling: turned {math.degrees(turn):.0f} deg in {span:.2f} s '
-                                   f'(limit {math.degrees(limit):.0f} deg)', turn_rad=turn, window_s=span)
+                return self._found(t, TUMBLING, f'tumbling: turned {math.degrees(turn):.0f} deg in '
+                                   f'{p.turn_window_s:.2f} s (limit {math.degrees(limit):.0f} deg)', turn_rad=turn)
         # 3. dropping: vertical speed gained over the window (needs the orientation)
-        rows, span = self._window(t, p.drop_window_s)
+        rows = self._window(t, p.drop_window_s)
         if rows and all(r[8] is not None for r in rows):
-            drop = -sum(r[8] * r[1] for r in rows)
+            drop = -self._mean(rows, 8) * p.drop_window_s
             self.figures['drop_mps'] = drop
             limit = (p.drop_speed_unsupported_mps if unsupported else p.drop_speed_bark_mps if bark
                      else p.drop_speed_feet_mps)
             if drop > limit:
-                return self._found(t, DROPPING, f'dropping: {drop:.2f} m/s downward gained in {span:.2f} s '
-                                   f'(limit {limit:g} m/s)', drop_mps=drop, window_s=span)
+                return self._found(t, DROPPING, f'dropping: {drop:.2f} m/s downward gained in '
+                                   f'{p.drop_window_s:.2f} s (limit {limit:g} m/s)', drop_mps=drop)
         return None
 
     def _found(self, t, cause, text, **details):
@@ -360,5 +387,5 @@ class FallDetector:
         return {'fallen': self.fallen, 'verdict': self.verdict.as_dict() if self.verdict else None,
                 'claws': list(self.claws) if self.claws else None,
                 'on_bark': bool(self._claws_t is not None and self.on_bark(self._claws_t)),
-                'readings': self.readings, 'rejected': self.rejected,
+                'readings': self.readings, 'rejected': self.rejected, 'lost': self.lost,
                 **{k: (round(v, 4) if math.isfinite(v) else None) for k, v in self.figures.items()}}

@@ -337,7 +337,11 @@ class MissionControl(Node):
             raise SystemExit(str(e)) from None
         self._imu_last = None           # node time of the last imu reading
         self._fall_started = seconds(self)
-        self.create_subscription(Imu, 'imu', self._on_imu, qos_profile_sensor_data)
+        # sensor QoS (best effort, so any IMU driver connects) with a deep queue: a busy executor must not
+        # lose readings, since a window missing some makes no verdict (fall_detect.py)
+        imu_qos = QoSProfile(depth=200, reliability=qos_profile_sensor_data.reliability,
+                             durability=qos_profile_sensor_data.durability, history=qos_profile_sensor_data.history)
+        self.create_subscription(Imu, 'imu', self._on_imu, imu_qos)
 
     @staticmethod
     def _stamp(msg, fallback: float) -> float:

@@ -160,6 +160,34 @@ def test_bad_input_is_counted_never_a_crash_and_gaps_restart_the_windows():
     assert feed(det, 0.0, 0.08, LEVEL, a_world=(0, 0, -GRAVITY)) is None          # restarted: window not full yet
 
 
+
+def test_lost_readings_of_a_vibrating_body_never_make_a_fall():
+    """A body held still on the wall, its velocity jittering by 0.04 m/s between readings (as the sim's
+    contact solver makes it on bark): single readings swing by about 1 g. Lost readings must not turn
+    that into a fall."""
+    rng = np.random.default_rng(5)
+    v = rng.normal(0.0, 0.04, (2001, 3))
+    acc = np.diff(v, axis=0) / DT                            # what the sim's IMU differentiates
+    for keep_every in (0, 7, 3):                             # none lost, one in 7 lost, one in 3 lost
+        det = FallDetector()
+        for k in range(2000):
+            t = round(k * DT, 9)
+            det.update_claws(t, GRIP)
+            if keep_every and k % keep_every == 1:
+                continue
+            assert det.update_imu(t, specific_force(ON_WALL, acc[k]), (0.0, 0.0, 0.0), ON_WALL) is None, keep_every
+        assert det.lost == (0 if not keep_every else pytest.approx(2000 / keep_every, abs=2))
+    # a stream losing one reading in three never has a complete window: a free fall makes no verdict ...
+    det = FallDetector()
+    for k in range(200):
+        det.update_claws(k * DT, GRIP)
+        if k % 3:
+            f = specific_force(ON_WALL, (0, 0, -GRAVITY if k >= 100 else 0.0))
+            assert det.update_imu(k * DT, f, (0, 0, 0), ON_WALL) is None
+    # ... until the stream is complete again
+    v = feed(det, 1.0, 1.2, ON_WALL, a_world=(0, 0, -GRAVITY), claws=GRIP)
+    assert v is not None and v.t <= 1.0 + det.p.free_fall_window_s + 2 * DT
+
 def test_parameters_are_validated():
     for bad in (dict(free_fall_g_feet=-1.0), dict(free_fall_g_bark=0.9, free_fall_g_unsupported=0.5),
                 dict(turn_window_s=math.inf), dict(drop_speed_bark_mps=1.0), dict(shut_max_rad=0.5),
