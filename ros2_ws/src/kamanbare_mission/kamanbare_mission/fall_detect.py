@@ -24,16 +24,17 @@ robot hops and rocks:
    up a 20 degree slope; 0.43 g trotting at 0.2 m/s on flat ground, whose hops have short flight
    phases, hence the lower limit on the feet).
 2. **Tumbling**: the body's net rotation over the last ``turn_window_s`` (0.2 s), the magnitude of
-   the integrated gyro vector, exceeds ``turn_limit_bark_rad`` (0.25 rad, 14 degrees) on bark or
-   ``turn_limit_rad`` (0.6 rad, 34 degrees) on its feet. A robot that peels off the bark pivots
-   about its last claws and spins up within a fraction of a second (measured: 0.25 rad within
-   0.1 s of the onset when two front claws let go on a wall, 9 rad/s before the ground).
-   Deliberate motions are slow: a climber held by three claws turns by a few hundredths of a
-   radian in 0.2 s (measured at most 0.04 rad, turning on a trunk), and the ground-to-trunk
-   transition pitches the body by 90 degrees over seconds (0.2 s of it is well below 0.25 rad at
-   any pitch rate under 1.2 rad/s). On its feet a fast trot rocks the body by up to 0.37 rad in
-   0.2 s (measured at 0.2 m/s on flat ground) and rocking back and forth cancels in the net
-   rotation. The absolute attitude is never a criterion.
+   the integrated gyro vector, exceeds ``turn_limit_bark_rad`` (0.35 rad, 20 degrees) on bark,
+   ``turn_limit_unsupported_rad`` (0.25 rad) once the support is lost, ``turn_limit_feet_rad``
+   (0.6 rad, 34 degrees) on its feet. A robot that peels off the bark pivots about its last claws
+   and spins up within a fraction of a second (measured: 0.25 rad within 0.1 s of the onset when
+   two front claws let go on a wall, 9 rad/s before the ground). Deliberate motions are slow: a
+   climber held by three claws turns by a few hundredths of a radian in 0.2 s (measured at most
+   0.04 rad, turning on a trunk), and the ground-to-trunk transition, front claws on the bark and
+   rear feet on the ground, pitches the body by 90 degrees over a second or more (0.35 rad in
+   0.2 s is a pitch rate of 1.75 rad/s, 90 degrees in 0.9 s). On its feet a fast trot rocks the
+   body by up to 0.37 rad in 0.2 s (measured at 0.2 m/s on flat ground) and rocking back and forth
+   cancels in the net rotation. The absolute attitude is never a criterion.
 3. **Dropping**: with the orientation known (``orientation`` given to ``update_imu``; the sim and
    any AHRS publish it), the vertical speed gained over the last ``drop_window_s`` (0.3 s),
    ``integral of (R f)_z - g``, is more than ``drop_speed_bark_mps`` (0.45 m/s) downward on bark,
@@ -52,10 +53,10 @@ passing through the band while it opens or closes takes a few hundredths of a se
 so until ``bark_memory_s`` (0.5 s) after the last such instant (on the ground the claws are shut
 or open, never holding). On bark with fewer than ``support_min_claws`` (2) claws holding, the
 robot has lost its support (one claw is a single point: the body swings about it, and the gait
-never lifts a claw with fewer than three holding): criteria 1 and 3 then use
-``free_fall_g_unsupported`` (0.6 g) and ``drop_speed_unsupported_mps`` (0.3 m/s), criterion 2
-the bark limit. The claw state is part of every verdict's reason ("2 holding, 2 shut on
-nothing").
+never lifts a claw with fewer than three holding): the criteria then use
+``free_fall_g_unsupported`` (0.6 g), ``turn_limit_unsupported_rad`` (0.25 rad) and
+``drop_speed_unsupported_mps`` (0.3 m/s). The claw state is part of every verdict's reason
+("2 holding, 2 shut on nothing").
 
 Limits: a slow slide (under 0.45 m/s gained in 0.3 s with claws still in the holding band) is not
 a fall for this detector; the IMU's orientation is trusted for criterion 3 only; the net rotation
@@ -94,7 +95,8 @@ class FallParams:
     free_fall_g_unsupported: float = 0.6   #    ... once no claw holds on bark [g]
     free_fall_window_s: float = 0.1
     turn_limit_feet_rad: float = 0.6       # 2. net rotation within the window above this, on the feet [rad]
-    turn_limit_bark_rad: float = 0.25      #    ... on bark [rad]
+    turn_limit_bark_rad: float = 0.35      #    ... on bark [rad]
+    turn_limit_unsupported_rad: float = 0.25  # ... once fewer than support_min_claws hold on bark [rad]
     turn_window_s: float = 0.2
     drop_speed_feet_mps: float = 0.8       # 3. downward speed gained within the window, on the feet [m/s]
     drop_speed_bark_mps: float = 0.45      #    ... on bark
@@ -112,7 +114,8 @@ class FallParams:
 
     def validate(self):
         positive = ('free_fall_g_feet', 'free_fall_g_bark', 'free_fall_g_unsupported', 'free_fall_window_s',
-                    'turn_limit_feet_rad', 'turn_limit_bark_rad', 'turn_window_s', 'drop_speed_feet_mps',
+                    'turn_limit_feet_rad', 'turn_limit_bark_rad', 'turn_limit_unsupported_rad', 'turn_window_s',
+                    'drop_speed_feet_mps',
                     'drop_speed_bark_mps',
                     'drop_speed_unsupported_mps', 'drop_window_s', 'holding_max_rad', 'bark_confirm_s',
                     'bark_memory_s', 'max_gap_s')
@@ -125,8 +128,9 @@ class FallParams:
         if not self.drop_speed_unsupported_mps <= self.drop_speed_bark_mps <= self.drop_speed_feet_mps:
             raise ValueError('fall detector: need drop_speed_unsupported_mps <= drop_speed_bark_mps '
                              '<= drop_speed_feet_mps')
-        if not self.turn_limit_bark_rad <= self.turn_limit_feet_rad:
-            raise ValueError('fall detector: need turn_limit_bark_rad <= turn_limit_feet_rad')
+        if not self.turn_limit_unsupported_rad <= self.turn_limit_bark_rad <= self.turn_limit_feet_rad:
+            raise ValueError('fall detector: need turn_limit_unsupported_rad <= turn_limit_bark_rad '
+                             '<= turn_limit_feet_rad')
         if not 0.0 <= self.shut_max_rad < self.holding_max_rad:
             raise ValueError('fall detector: need 0 <= shut_max_rad < holding_max_rad')
         if not 0.0 <= self.completeness <= 1.0:
@@ -144,6 +148,7 @@ PARAM_DOC = {
     'free_fall_window_s': ('free fall: averaging window [s]', 0.01, 2.0),
     'turn_limit_feet_rad': ('tumbling: net rotation within the window above this on the feet [rad]', 0.01, 6.3),
     'turn_limit_bark_rad': ('tumbling: ... on bark [rad]', 0.01, 6.3),
+    'turn_limit_unsupported_rad': ('tumbling: ... on bark with the support lost [rad]', 0.01, 6.3),
     'turn_window_s': ('tumbling: window [s]', 0.01, 2.0),
     'drop_speed_feet_mps': ('dropping: downward speed gained within the window on the feet [m/s]', 0.01, 20.0),
     'drop_speed_bark_mps': ('dropping: ... on bark [m/s]', 0.01, 20.0),
@@ -359,7 +364,8 @@ class FallDetector:
         if rows:
             turn = math.sqrt(sum(self._mean(rows, i) ** 2 for i in (5, 6, 7))) * p.turn_window_s
             self.figures['turn_rad'] = turn
-            limit = p.turn_limit_bark_rad if bark else p.turn_limit_feet_rad
+            limit = (p.turn_limit_unsupported_rad if unsupported else p.turn_limit_bark_rad if bark
+                     else p.turn_limit_feet_rad)
             if turn > limit:
                 return self._found(t, TUMBLING, f'tumbling: turned {math.degrees(turn):.0f} deg in '
                                    f'{p.turn_window_s:.2f} s (limit {math.degrees(limit):.0f} deg)', turn_rad=turn)

@@ -69,6 +69,10 @@ NORMAL = {
     'climb a trunk and turn': ('trunk', 3.0, dict(turn=0.3)),
     'climb a thin trunk (radius 0.15 m)': ('trunk', 3.0, dict(world=dict(tree_radius=0.15), seed=3)),
     'climb a 45 degree bark slope': ('slope45', 3.0, {}),
+    'climb a bark wall at 0.15 m/s': ('wall', 3.0, dict(speed=0.15, seed=4)),
+    'descend a trunk at 0.1 m/s': ('trunk', 3.0, dict(speed=-0.1)),
+    'climb a wide trunk (radius 1 m) turning at 0.1 m/s': ('trunk', 3.0, dict(speed=0.1, turn=-0.3,
+                                                                          world=dict(tree_radius=1.0))),
 }
 OPEN_AT = 1.5                 # s: when the claws are driven open in FALLS
 FALLS = {

@@ -60,10 +60,10 @@ def test_standing_at_any_attitude_and_a_slow_90_degree_pitch_up_are_not_falls():
     det = FallDetector()
     assert feed(det, 0.0, 1.0, LEVEL) is None
     assert feed(det, 1.0, 2.0, ON_WALL, claws=GRIP) is None
-    # a mount-like pitch from level to vertical in 1.5 s, about 1 rad/s
+    # a mount-like pitch from level to vertical in 1 s (1.6 rad/s), front claws holding, rear ones shut
     det = FallDetector()
-    t, rate = 0.0, (math.pi / 2) / 1.5
-    while t < 1.5:
+    t, rate = 0.0, (math.pi / 2) / 1.0
+    while t < 1.0:
         ang = rate * t
         q = (0.0, -math.sin(ang / 2), 0.0, math.cos(ang / 2))
         det.update_claws(t, (0.27, 0.27, 0.0, 0.0))
@@ -93,7 +93,7 @@ def test_tumbling_needs_a_net_rotation_and_the_limit_depends_on_the_claws():
         w = 4.0 if (k // 10) % 2 == 0 else -4.0
         assert det.update_imu(t, specific_force(LEVEL), (w, 0.0, 0.0)) is None
         t += DT
-    # a steady 2 rad/s turn: 0.4 rad per 0.2 s, below the on-the-feet limit (0.6), above the bark one (0.25)
+    # a steady 2 rad/s turn: 0.4 rad per 0.2 s, below the on-the-feet limit (0.6), above the bark one (0.35)
     det = FallDetector()
     assert feed(det, 0.0, 1.0, LEVEL, gyro=(2.0, 0.0, 0.0), orientation=False) is None
     det = FallDetector()
