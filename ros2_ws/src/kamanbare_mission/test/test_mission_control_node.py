@@ -170,8 +170,15 @@ def test_never_heard_is_a_fault_after_the_grace(launch, ros):
     proc = launch(executable('kamanbare_mission', 'mission_control') +
                   ['--ros-args', '-p', 'startup_grace_s:=1.0', '-p', 'silence_timeout_s:=0.5'])
     status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    diags = {}
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                 lambda m: diags.update({x.name: (x.level[0], x.message) for x in m.status}), 10)
     ros.spin_until(lambda: status.last and status.last['state'] == 'fault', 15, 'fault from silence')
     assert 'never heard' in status.last['reason']
+    # no imu either: fall detection is blind, and says so (WARN), without a fall
+    ros.spin_until(lambda: diags.get('mission_control: fall detection', (0,))[0] == 1, 10, 'fall detection WARN')
+    assert 'falls cannot be detected' in diags['mission_control: fall detection'][1]
+    assert status.last['fall_detection']['fallen'] is False and status.last['height_valid'] is True
     assert proc.stop() == 0
 
 
