@@ -61,8 +61,9 @@ never lifts a claw with fewer than three holding): the criteria then use
 Limits: a slow slide (under 0.45 m/s gained in 0.3 s with claws still in the holding band) is not
 a fall for this detector; the IMU's orientation is trusted for criterion 3 only; the net rotation
 is the mean rate vector times the window (exact for a turn about one axis, a close bound for the
-short windows used). Every reading stands for its own sampling period (the shortest interval
-seen): a window's figures are means over the readings received. A window needs at least
+short windows used). Every reading stands for its own sampling period (the median of the
+recent intervals; a longer interval holds lost readings): a window's figures are means over the
+readings received. A window needs at least
 ``min_samples`` readings spanning 80 % of its length, and no more than 1 - ``completeness``
 (10 %) of its expected readings lost: single readings of a vibrating body swing by several g, and
 only a complete window averages them out, so a lossy IMU stream delays a verdict rather than
@@ -213,7 +214,7 @@ class FallDetector:
     def reset(self):
         """Forget everything (the windows, the claw history and a latched verdict)."""
         self.verdict: FallVerdict | None = None
-        self._imu = deque()        # (t, dt, fx, fy, fz, wx, wy, wz, vertical acc or None)
+        self._imu = deque()        # (t, dt, fx, fy, fz, wx, wy, wz, vertical acc or None, lost before it)
         self._last_t: float | None = None
         self.claws: tuple | None = None          # last claw states
         self._claws_t: float | None = None
@@ -222,7 +223,8 @@ class FallDetector:
         self.readings = 0
         self.rejected = 0
         self.lost = 0              # readings missing from the stream (gaps of whole sampling periods)
-        self._period = math.inf    # shortest interval seen: the sampling period
+        self._dts = deque(maxlen=64)   # recent intervals between readings: their median is the sampling period
+        self.period = math.inf
         self.figures = {'mean_g': math.nan, 'turn_rad': math.nan, 'drop_mps': math.nan}
 
     @property
@@ -233,7 +235,11 @@ class FallDetector:
     def update_claws(self, t: float, angles, lower_switches=None) -> None:
         """Feed the four claw angles [rad] (LEG1..LEG4) and optionally their lower switches (truthy = closed)."""
         a = _finite(angles, 4)
-        if a is None or not math.isfinite(float(t)):
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            t = math.nan
+        if a is None or not math.isfinite(t):
             self.rejected += 1
             return
         sw = (False,) * 4 if lower_switches is None else tuple(bool(s) for s in lower_switches)[:4]
@@ -298,11 +304,15 @@ class FallDetector:
                 self._last_t = None
         dt = 0.0 if self._last_t is None else t - self._last_t
         self._last_t = t
+        lost = 0
         if dt > 0.0:
-            self._period = min(self._period, dt)
-            self.lost += max(0, round(dt / self._period) - 1)
+            self._dts.append(dt)
+            ordered = sorted(self._dts)
+            self.period = ordered[len(ordered) // 2]
+            lost = max(0, round(dt / self.period) - 1)
+            self.lost += lost
         vert = None if q is None else _rotate(q, f)[2] - GRAVITY
-        self._imu.append((t, dt, *f, *w, vert))
+        self._imu.append((t, dt, *f, *w, vert, lost))
         horizon = max(p.free_fall_window_s, p.turn_window_s, p.drop_window_s)
         while self._imu and t - self._imu[0][0] > horizon + p.max_gap_s:
             self._imu.popleft()
@@ -327,17 +337,16 @@ class FallDetector:
         like a fall).
         """
         rows = []
-        period = math.inf
+        period = self.period
         for r in reversed(self._imu):          # newest first; stop at the window's start
             if r[0] <= t - length + 1e-9:
                 break
             rows.append(r)
-            if r[1] > 0.0:
-                period = min(period, r[1])
         if len(rows) < self.p.min_samples or not math.isfinite(period):
             return None
         span = t - rows[-1][0] + period
-        if span < 0.8 * length or len(rows) * period < self.p.completeness * span:
+        lost = sum(r[9] for r in rows[:-1])    # the gaps between the window's readings
+        if span < 0.8 * length or len(rows) < self.p.completeness * (len(rows) + lost):
             return None
         return rows
 

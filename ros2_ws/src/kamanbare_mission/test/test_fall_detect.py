@@ -146,7 +146,8 @@ def test_bad_input_is_counted_never_a_crash_and_gaps_restart_the_windows():
     assert det.update_imu(0.0, (0, 0, 9.8), None) is None
     det.update_claws(0.0, (0.1, 0.2))
     det.update_claws(0.0, ('a', 0, 0, 0))
-    assert det.rejected == 6 and det.readings == 0
+    det.update_claws('soon', GRIP)
+    assert det.rejected == 7 and det.readings == 0
     assert det.update_imu(0.0, (0, 0, 9.8), (0, 0, 0), orientation=(0, 0, 0, 0)) is None   # bad quaternion: ignored
     # readings 0.2 s apart never make a window: a sparse stream delays a verdict, never one from one reading
     for k in range(10):
@@ -168,25 +169,49 @@ def test_lost_readings_of_a_vibrating_body_never_make_a_fall():
     rng = np.random.default_rng(5)
     v = rng.normal(0.0, 0.04, (2001, 3))
     acc = np.diff(v, axis=0) / DT                            # what the sim's IMU differentiates
-    for keep_every in (0, 7, 3):                             # none lost, one in 7 lost, one in 3 lost
+    patterns = {'none lost': np.zeros(2000, bool), 'one in 7 lost': np.arange(2000) % 7 == 1,
+                'a random third lost': rng.random(2000) < 1 / 3,
+                'bursts of 2 to 7 lost': np.zeros(2000, bool)}
+    for start in rng.integers(0, 2000, 50):
+        patterns['bursts of 2 to 7 lost'][start:start + rng.integers(2, 8)] = True
+    for name, lost in patterns.items():
         det = FallDetector()
         for k in range(2000):
             t = round(k * DT, 9)
             det.update_claws(t, GRIP)
-            if keep_every and k % keep_every == 1:
+            if lost[k]:
                 continue
-            assert det.update_imu(t, specific_force(ON_WALL, acc[k]), (0.0, 0.0, 0.0), ON_WALL) is None, keep_every
-        assert det.lost == (0 if not keep_every else pytest.approx(2000 / keep_every, abs=2))
-    # a stream losing one reading in three never has a complete window: a free fall makes no verdict ...
+            assert det.update_imu(t, specific_force(ON_WALL, acc[k]), (0.0, 0.0, 0.0), ON_WALL) is None, name
+        assert abs(det.lost - lost[1:].sum()) <= max(2, 0.02 * lost.sum()), name      # counted from the stamps
+    # a stream losing a third of its readings never has a complete window: a free fall makes no verdict ...
     det = FallDetector()
     for k in range(200):
         det.update_claws(k * DT, GRIP)
-        if k % 3:
+        if not patterns['a random third lost'][k]:
             f = specific_force(ON_WALL, (0, 0, -GRAVITY if k >= 100 else 0.0))
             assert det.update_imu(k * DT, f, (0, 0, 0), ON_WALL) is None
     # ... until the stream is complete again
     v = feed(det, 1.0, 1.2, ON_WALL, a_world=(0, 0, -GRAVITY), claws=GRIP)
     assert v is not None and v.t <= 1.0 + det.p.free_fall_window_s + 2 * DT
+
+
+def test_jittery_stamps_still_make_complete_windows():
+    """An IMU whose stamps jitter (+-1.5 ms around 5 ms, some readings 1 ms apart): its windows count
+    as complete, nothing counts as lost, and a free fall is found as with exact stamps."""
+    rng = np.random.default_rng(2)
+    det = FallDetector()
+    t, k = 0.0, 0
+    while t < 1.2:
+        det.update_claws(t, GRIP)
+        a_world = (0.0, 0.0, -GRAVITY) if t >= 1.0 else (0.0, 0.0, 0.0)
+        v = det.update_imu(t, specific_force(ON_WALL, a_world), (0.0, 0.0, 0.0), ON_WALL)
+        if v is not None:
+            break
+        k += 1
+        t += 0.001 if k % 17 == 0 else DT + rng.uniform(-0.0015, 0.0015)
+    assert v is not None and v.cause in (FREE_FALL, DROPPING) and 1.0 < v.t <= 1.0 + 0.1 + 2 * DT
+    assert det.lost <= 2
+
 
 def test_parameters_are_validated():
     for bad in (dict(free_fall_g_feet=-1.0), dict(free_fall_g_bark=0.9, free_fall_g_unsupported=0.5),
