@@ -1,45 +1,64 @@
-"""Climbing: the foot-path leg mapping and the claw coordination (ROS-free).
+"""Climbing: the foot-path leg mapping, rigid-body stance motion and the claw coordination (ROS-free).
 
 Foot path (``leg_mapping: foot``)
 ---------------------------------
-On bark every stance foot is pinned by its claw, so the body can only move if all stance feet move
-alike in the body frame. The paper's mapping (hip = H, a smooth oscillation that differs from leg
-to leg) makes gripped feet pull against each other: in the sim all four claws slip within half a
-second of the first step. The foot mapping keeps the CPG as the rhythm and the phase source and
-gives every leg the same stance motion: a straight line along the body axis at one speed.
+On bark every stance foot is pinned by its claw, so the body can only move if all stance feet
+move as one rigid body seen from the body frame. The paper's mapping (hip = H, a smooth
+oscillation that differs from leg to leg) makes gripped feet pull against each other: in the sim
+all four claws slip within half a second of the first step. The foot mapping keeps the CPG as the
+rhythm and the phase source and moves every stance foot with one rigid-body motion of the body.
 
-Leg phase: psi_k = (tau - t_up_k) / T modulo 1, where t_up_k is the last upward zero crossing of H_k
-in CPG time tau (tau stops while the CPG is held) and T the period; the swing is the
-``1 - duty_factor`` part of the cycle centred on that crossing (the hip's fastest forward motion, as
-in the paper mapping). With theta the phase from touchdown (0) through stance (to duty_factor)
-and swing (to 1), the foot centre in the hip frame (x forward, y outward, z along the body
-normal) is:
+Body motion: a twist (v, w) in ``base_link`` (x forward, y left, z the body normal, REP 103): v the
+linear velocity of the body origin, w the angular velocity. A world-fixed stance foot at p (body
+frame) moves in the body frame by ``M(ds)^-1 p``, M the screw displacement of the twist over ds
+seconds of CPG time (exact, not linearised). From a velocity command (linear.x, angular.z):
 
-    stance:  x = S/2 - S * theta / duty,                      z = -depth
-    swing:   x = -S/2 + S * (u - sin(2 pi u) / (2 pi)),       z = -depth + lift * sin(pi u)
-             with u = (theta - duty) / (1 - duty)
-    y = lateral (constant)
+* flat surface (wall, slope, ground): v = (vx, 0, 0), w = (0, 0, wz): the robot turns about the
+  surface normal;
+* trunk (``surface_radius`` R > 0): angular.z moves the robot around the trunk: a rotation about
+  the trunk axis (parallel to body x, ``R + depth + foot_radius`` below the body origin) at rate wz,
+  so that combined with vx the path is a helix around the trunk; positive wz goes to the robot's
+  left.
 
-S = stride * gain_k (gain_k from cmd_vel: its sign walks backwards, its asymmetry turns) and the
-joint angles come from ``kinematics.inverse``.
+Leg phase (CPG time): the CPG integrates in its own time; Tr and Ta scaled together by s only slow
+the same orbit down, so the network's *base time* sigma (CPG time divided by s) runs the same
+limit cycle at any speed. psi_k = (sigma - sigma_up_k) / T_base modulo 1, sigma_up_k the last upward
+zero crossing of H_k in base time and T_base the base period: continuous across speed changes,
+and frozen while the CPG is held (a hold or a stand never changes the gait's timing). The swing is
+the ``1 - duty_factor`` part of the cycle centred on that crossing.
+
+Swing: from the lift-off point to the touchdown target ``M(T_stance / 2) n_k``, n_k the leg's
+neutral point (``lateral`` outward from the hip, at the depth of its last stance) carried half a
+stance ahead by the body's motion, plus any support-search offset; along
+``u - sin(2 pi u) / (2 pi)`` with a ``lift * sin(pi u)`` rise, on its own clock.
 
 Claw coordination (``surface: bark``)
 -------------------------------------
 Each leg is in one of: STANCE (claw closed), SWING (claw open), TOUCHDOWN (claw closing, waiting
-for the grip), RETRY (no support point: the claw closed fully and tripped its switch; the leg
-reopens and reaches again), FAILED. The CPG is held (its time tau stops, every leg waits) while:
+for the grip), RETRY (reopened to reach for a support point again), FAILED.
 
-* a leg is due to lift off but fewer than ``min_grips`` other claws grip (a claw is never opened
-  then);
-* a leg has touched down and its claw has neither gripped nor tripped its switch yet;
-* a leg is retrying: search pattern, try n = 1, 2, ...: reach ``search_step`` further along the
-  stride direction on odd tries and ``search_step`` deeper into the surface on even tries, reopen,
-  close again.
+The safety invariant, enforced in ``ClawCoordinator._may_open`` only: a claw is opened only when
+at least ``min_grips`` *other* claws grip, by the coordinator's own sensor judgement, and a leg
+commanded to open counts as not gripping from that instant (its grip flag is cleared in the same
+call). With four legs and ``min_grips`` 3 at most one claw is ever off the bark.
 
-After ``max_tries`` failed tries the robot stops: every claw closed, the CPG held, a report
-(``support point not found on LEGk after N tries``) for /diagnostics. A claw grips when it is
-commanded closed, its angle stays above ``grip_detect`` rad, its speed is below
-``grip_speed`` rad/s and its end switch is open; it found nothing when its lower switch closes.
+A claw grips when it is commanded closed, its angle stays above ``grip_detect`` rad, within
+``grip_still`` rad of where it stopped, for ``settle_time``, with its lower end switch open. A
+gripping claw that closes further than ``slip_angle`` below the angle it gripped at, or trips its
+switch, has let go (a slip): detected within a few control periods (the claw motor closes an
+empty claw at several rad/s), counted, reported and regripped where it is.
+
+The CPG is held (base time stops, every leg waits) while a leg is due to lift off but fewer than
+``min_grips`` other claws grip, while a touchdown claw has neither gripped nor tripped, and while a
+leg retries. A hold longer than ``stall_time`` while the robot is commanded to move is a stall: it
+is reported once with its reason (``stall`` in the status) until the gait moves again.
+
+Support-point search: a touchdown claw that closes fully (switch tripped: no support point) or
+times out reopens and reaches again with the next offset of ``SEARCH_PATTERN`` (further along the
+motion, outward, inward, deeper, diagonals, back), in units of ``search_step`` (default 0.03 m,
+one bark patch) and ``search_depth``; offsets the leg cannot reach are skipped. After
+``max_tries`` failed tries the robot stops: every claw closed, the CPG held, and a report that
+names the leg and says how many claws still grip.
 """
 
 from __future__ import annotations
@@ -52,6 +71,13 @@ import numpy as np
 
 from .kinematics import LegGeometry, inverse
 
+LEG_X = np.array([1.0, 1.0, -1.0, -1.0])      # LEG1 FL, LEG2 FR, LEG3 RL, LEG4 RR: front (+1) or rear
+LEG_SIDE = np.array([1.0, -1.0, 1.0, -1.0])   # left (+1) or right (-1)
+
+# support search: (along the motion, outward, deeper) in units of search_step, search_step, search_depth
+SEARCH_PATTERN = ((1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (-1, 0, 0),
+                  (2, 0, 0), (1, 0, 1), (-1, 1, 0), (-1, -1, 0))
+
 
 class LegState(enum.IntEnum):
     STANCE = 0
@@ -63,11 +89,29 @@ class LegState(enum.IntEnum):
 
 @dataclass
 class FootPathParams:
-    stride: float = 0.05       # m, stance sweep at gain 1
+    stride: float = 0.08       # m: stance stride the gait period is chosen for
+    max_stride: float = 0.10   # m: the longest stance stride (leg reach); faster commands are capped
     lateral: float = 0.14      # m, foot centre outward from the hip (the URDF's zero pose)
     depth: float = 0.12        # m, stance foot centre below the hip (the URDF's zero pose)
     lift: float = 0.035        # m, swing lift at mid-swing
-    duty_factor: float = 0.75
+    press: float = 0.004       # m: a touchdown aims this far into the surface, so the foot lands on it
+    standoff_rate: float = 0.01  # m/s: how fast the supporting feet restore the body's standoff
+    duty_factor: float = 0.85  # fraction of a cycle in stance
+    surface_radius: float = 0.0  # m: 0 = flat surface (wall, slope, ground); > 0 a trunk of this radius
+    min_period: float = 1.0    # s: shortest gait period (the claws need time to close and confirm)
+    max_period: float = 6.0    # s: longest gait period (slow commands shorten the stride instead)
+
+    def validate(self):
+        for name in ('stride', 'max_stride', 'lateral', 'depth', 'lift', 'min_period', 'max_period'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'{name} must be a finite value >= 0, got {v}')
+        if not 0.5 <= self.duty_factor < 1.0:
+            raise ValueError(f'duty_factor must be in [0.5, 1), got {self.duty_factor}')
+        if not (math.isfinite(self.surface_radius) and self.surface_radius >= 0.0):
+            raise ValueError(f'surface_radius must be >= 0 m (0: flat), got {self.surface_radius}')
+        if not 0.0 < self.min_period <= self.max_period:
+            raise ValueError(f'need 0 < min_period <= max_period, got {self.min_period}, {self.max_period}')
 
 
 @dataclass
@@ -77,15 +121,90 @@ class ClawParams:
     grip_detect: float = 0.1    # rad: a gripping claw stops on the bark above this angle
     grip_speed: float = 2.0     # rad/s: faster than this the claw is still closing
     grip_still: float = 0.03    # rad: how far a gripping claw may wander (noise) while settling
-    settle_time: float = 0.15   # s the claw must look gripped before the grip counts
-    close_timeout: float = 1.5  # s to wait for a closing claw to grip or trip
-    reopen_time: float = 0.4    # s a retrying claw stays open
-    search_step: float = 0.01   # m
-    max_tries: int = 3
+    settle_time: float = 0.06   # s the claw must look gripped before the grip counts
+    slip_angle: float = 0.06    # rad: a gripping claw closing this far past its grip angle let go
+    close_timeout: float = 1.0  # s to wait for a closing claw to grip or trip
+    reopen_time: float = 0.25   # s a retrying claw stays open
+    search_step: float = 0.03   # m: support search offset (one bark patch)
+    search_depth: float = 0.008  # m: support search, reaching deeper into the surface
+    max_tries: int = 6          # search tries before the robot stops and reports
+    stall_time: float = 3.0     # s: a longer hold while commanded to move is reported as a stall
+
+    def validate(self):
+        if not 0 <= self.min_grips <= 3:
+            raise ValueError(f'min_grips must be 0..3, got {self.min_grips}')
+        if not 1 <= self.max_tries <= len(SEARCH_PATTERN):
+            raise ValueError(f'max_tries must be 1..{len(SEARCH_PATTERN)} (the search pattern), got {self.max_tries}')
+        for name in ('claw_open', 'grip_detect', 'grip_speed', 'grip_still', 'settle_time', 'slip_angle',
+                     'close_timeout', 'reopen_time', 'search_step', 'search_depth', 'stall_time'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'{name} must be a finite value >= 0, got {v}')
+
+
+# --- rigid-body motion -------------------------------------------------------------------------
+def _rotation(axis_angle) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    a = np.asarray(axis_angle, float)
+    th = float(np.linalg.norm(a))
+    if th < 1e-12:
+        return np.eye(3)
+    k = a / th
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+
+
+def screw(v, w, s: float):
+    """Body displacement after moving with twist (v, w) for s seconds: (R, c, d) such that a point
+    fixed to the body at p (old body frame) is then at ``R (p - c) + c + d`` (old body frame)."""
+    v, w = np.asarray(v, float), np.asarray(w, float)
+    w2 = float(w @ w)
+    if w2 < 1e-18:
+        return np.eye(3), np.zeros(3), v * s
+    c = np.cross(w, v) / w2
+    d = (w @ v) / w2 * w * s
+    return _rotation(w * s), c, d
+
+
+def move_body(p, v, w, s):
+    """Where body-fixed points p (..., 3) are after the body moved with (v, w) for s [old body frame]."""
+    R, c, d = screw(v, w, s)
+    return (np.asarray(p, float) - c) @ R.T + c + d
+
+
+def move_world_point(p, v, w, s):
+    """Body-frame coordinates of world-fixed points p (..., 3) after the body moved with (v, w) for s."""
+    R, c, d = screw(v, w, s)
+    return (np.asarray(p, float) - c - d) @ R + c
+
+
+def hip_to_body(feet_hip, g: LegGeometry) -> np.ndarray:
+    """(4, 3) foot positions from the hip frames (x forward, y outward, z normal) to base_link."""
+    f = np.asarray(feet_hip, float)
+    return np.column_stack([LEG_X * g.hip_x + f[:, 0], LEG_SIDE * (g.hip_y + f[:, 1]), f[:, 2]])
+
+
+def body_to_hip(feet_body, g: LegGeometry) -> np.ndarray:
+    f = np.asarray(feet_body, float)
+    return np.column_stack([f[:, 0] - LEG_X * g.hip_x, LEG_SIDE * f[:, 1] - g.hip_y, f[:, 2]])
+
+
+def command_twist(vx: float, wz: float, p: FootPathParams, g: LegGeometry):
+    """Body twist (v, w) for a velocity command on the surface (see the module docstring)."""
+    if p.surface_radius > 0.0:
+        zc = p.surface_radius + p.depth + g.foot_radius      # trunk axis below the body origin
+        return np.array([vx, wz * zc, 0.0]), np.array([-wz, 0.0, 0.0])
+    return np.array([vx, 0.0, 0.0]), np.array([0.0, 0.0, wz])
+
+
+def foot_speed(v, w, points) -> float:
+    """Fastest speed at which the body moves over any of the body-frame points [m/s]."""
+    pts = np.asarray(points, float)
+    return float(np.max(np.linalg.norm(np.asarray(v, float) + np.cross(w, pts), axis=1)))
 
 
 def foot_path(theta, stride, p: FootPathParams):
-    """Foot centre (x, y, z) in the hip frame at phase theta (0 = touchdown), arrays allowed."""
+    """Foot centre (x, y, z) in the hip frame at phase theta (0 = touchdown) for a straight stride."""
     theta = np.mod(np.asarray(theta, float), 1.0)
     duty = p.duty_factor
     stance = theta < duty
@@ -97,12 +216,12 @@ def foot_path(theta, stride, p: FootPathParams):
 
 
 class FootTracker:
-    """Foot positions moved incrementally, so that every stance foot moves with the same velocity.
+    """Foot positions (hip frames) moved incrementally: every stance foot by the same rigid motion.
 
-    Stance: ``x -= S * dtheta / duty`` with y and z held where the foot touched down: gripped feet
-    never pull against each other, whatever posture the robot started in or the stride changes to.
-    Swing: from the lift-off point to the touchdown target (S/2 ahead, at the lateral offset and
-    depth of the last stance, plus any search offsets) along the swing curve of ``foot_path``.
+    Stance: the foot is world-fixed, so in the body frame it moves by the inverse of the body's
+    displacement (``move_world_point``); nothing forces a posture on gripped feet. Swing: from the
+    lift-off point to the touchdown target along the swing curve, the target fixed at lift-off
+    (``set_target``) and movable by a support search.
     """
 
     def __init__(self, p: FootPathParams, g: LegGeometry | None = None):
@@ -110,47 +229,101 @@ class FootTracker:
         self.g = g or LegGeometry()
         self.feet = None          # (4, 3) hip-frame foot centres
         self.liftoff = np.zeros((4, 3))
+        self.target = np.zeros((4, 3))
+        self.neutrals = None      # (4, 3) hip-frame neutral points
+        self.origin = np.zeros((4, 3))  # where a support search started (world-fixed, hip frame)
+        self._searching = np.zeros(4, bool)
+        self._swinging = np.zeros(4, bool)
+        self._gripped = np.zeros(4, bool)
 
     def capture(self, feet) -> None:
+        """Start from measured feet: they also set each leg's neutral point (beside the hip, at the
+        outward reach and depth the foot stood at: on a trunk, where the surface is)."""
         self.feet = np.array(feet, dtype=float).reshape(4, 3)
+        self.target = self.feet.copy()
+        self.liftoff = self.feet.copy()
+        self.neutrals = self.feet.copy()
+        self.neutrals[:, 0] = 0.0
 
-    def update(self, swing_u, stride, swinging, dphase, extra_x=None, extra_depth=None) -> np.ndarray:
-        """New foot positions from each leg's swing progress (0..1), per-leg strides, swing flags and
-        the stance advance ``dphase`` (cycles, the same for every leg: CPG time elapsed / period)."""
-        p = self.p
-        swing_u = np.asarray(swing_u, float)
-        stride = np.asarray(stride, float)
+    def neutral(self, k: int) -> np.ndarray:
+        """Leg k's neutral foot point (hip frame)."""
+        if self.neutrals is None:
+            return np.array([0.0, self.p.lateral, -self.p.depth])
+        return self.neutrals[k].copy()
+
+    def touchdown_target(self, k: int, v, w, stance_time: float) -> np.ndarray:
+        """Hip-frame target: the neutral point carried half a stance ahead by the body's motion."""
+        n_body = hip_to_body(np.tile(self.neutral(k), (4, 1)), self.g)[k]
+        ahead = move_body(n_body, v, w, stance_time / 2.0)
+        return body_to_hip(np.tile(ahead, (4, 1)), self.g)[k]
+
+    def update(self, swing_u, swinging, v, w, ds: float, stance_time: float, offsets=None,
+               retry=None, gripped=None, dt: float = 0.0, measured=None) -> np.ndarray:
+        """New foot positions: swings from ``swing_u`` (0..1); stance feet by the body's motion with
+        twist (v, w) over ``ds`` s of CPG time; ``offsets`` (4, 3) hip-frame touchdown offsets;
+        ``retry`` legs reach again from where their claw found nothing (search offsets from there).
+        A touchdown aims ``press`` into the surface so that the foot lands on it; when its claw
+        grips (``gripped`` turns true) its reference becomes where the foot really is
+        (``measured``, hip frame), so a gripped foot is never strained against its anchor. The
+        supporting feet then bring the body back to its standoff: their common depth error to the
+        neutral points is corrected at ``standoff_rate`` (one translation along the body normal for
+        every stance foot: a rigid motion)."""
         if self.feet is None:
-            self.capture(np.column_stack(foot_path(np.zeros(4), stride, p)))
-        duty = p.duty_factor
-        ex = np.zeros(4) if extra_x is None else np.asarray(extra_x, float)
-        ed = np.zeros(4) if extra_depth is None else np.asarray(extra_depth, float)
+            self.capture(np.column_stack(foot_path(np.zeros(4), 0.0, self.p)))
+        swing_u = np.asarray(swing_u, float)
+        off = np.zeros((4, 3)) if offsets is None else np.asarray(offsets, float)
+        retry = np.zeros(4, bool) if retry is None else np.asarray(retry, bool)
+        stance = ~np.asarray(swinging, bool)
+        if gripped is not None:
+            g = np.asarray(gripped, bool)
+            if measured is not None:
+                new = stance & g & ~self._gripped
+                self.feet[new] = np.asarray(measured, float)[new]
+            self._gripped = g.copy()
+            sup = stance & g
+            if dt > 0.0 and sup.sum() >= 3 and self.neutrals is not None:
+                err = float(np.mean(self.neutrals[sup, 2] - self.feet[sup, 2]))
+                step = self.p.standoff_rate * dt
+                self.feet[stance, 2] += float(np.clip(err, -step, step))
+        if ds > 0.0:
+            moved = body_to_hip(move_world_point(hip_to_body(self.feet, self.g), v, w, ds), self.g)
+            self.feet[stance] = moved[stance]
+            self.origin = body_to_hip(move_world_point(hip_to_body(self.origin, self.g), v, w, ds), self.g)
         for k in range(4):
-            if swinging[k]:
-                if not self._was_swinging(k):
-                    self.liftoff[k] = self.feet[k]
-                u = float(np.clip(swing_u[k], 0.0, 1.0))
-                # touch down stride/2 ahead, at the lateral offset and depth the foot had in its last
-                # stance: along a wall or a trunk the surface is the same one stride further on
-                target = np.array([stride[k] / 2.0 + ex[k], self.liftoff[k, 1], self.liftoff[k, 2] - ed[k]])
-                w = u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)
-                pos = self.liftoff[k] + (target - self.liftoff[k]) * w
-                pos[2] += p.lift * math.sin(math.pi * u)
-                self.feet[k] = pos
-            else:
-                self.feet[k, 0] -= stride[k] * dphase / duty
+            if not swinging[k]:
+                continue
+            if not self._swinging[k]:
+                self.liftoff[k] = self.feet[k]
+                if retry[k]:
+                    if not self._searching[k]:
+                        self.origin[k], self._searching[k] = self.feet[k], True
+                    self.target[k] = self.origin[k]
+                else:
+                    self._searching[k] = False
+                    self.target[k] = self.touchdown_target(k, v, w, stance_time)
+            u = float(np.clip(swing_u[k], 0.0, 1.0))
+            goal = self.target[k] + off[k]
+            goal[2] -= self.p.press
+            s = u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)
+            pos = self.liftoff[k] + (goal - self.liftoff[k]) * s
+            pos[2] += self.p.lift * math.sin(math.pi * u)
+            self.feet[k] = pos
         self._swinging = np.array(swinging, dtype=bool)
         return self.feet.copy()
 
-    def _was_swinging(self, k: int) -> bool:
-        return bool(getattr(self, '_swinging', np.zeros(4, bool))[k])
+    def reachable(self, k: int, point) -> bool:
+        try:
+            inverse(*(np.array([float(x)]) for x in point), self.g)
+        except ValueError:
+            return False
+        return True
 
     def joint_angles(self):
         return inverse(self.feet[:, 0], self.feet[:, 1], self.feet[:, 2], self.g)
 
 
 class ClawCoordinator:
-    """Per-leg claw states and the decision whether the CPG may advance."""
+    """Per-leg claw states, the claw-safety invariant and the decision whether the CPG may advance."""
 
     def __init__(self, p: ClawParams | None = None):
         self.p = p or ClawParams()
@@ -160,150 +333,187 @@ class ClawCoordinator:
         self.tries = [0] * 4
         self.failed_leg = None
         self.report = ''
-        self.search_x = np.zeros(4)
-        self.search_depth = np.zeros(4)
+        self.search = np.zeros((4, 3))  # (along the motion, outward, deeper) offsets [m]
         self.claw_cmd = np.zeros(4)     # rad per leg
         self.gripping = [False] * 4
         self._grip_angle = [0.0] * 4
-        self._held_once = [False] * 4
+        self._held_angle = [None] * 4   # angle at which a confirmed grip stopped
         self._lost = [False] * 4
         self.slips = 0
+        self.last_slip = ''
         self.due = np.zeros(4, bool)
         self._in_window = np.zeros(4, bool)
         self.swing_u = np.zeros(4)
         self.waits = 0
         self.no_support_events = 0
+        self.hold_reason = ''
+        self.waiting_grip = [False] * 4
+        self.min_gripping_seen = 4
+        self.reach_check = None         # callable(k, search offset) -> bool, set by the controller
 
+    # -- sensing --------------------------------------------------------------------------------
     def observe(self, t: float, claw_angle, claw_speed, claw_switch):
-        """Update grip estimates from the claw potentiometers, speeds and lower switches.
-
-        A claw counts as gripping once, commanded closed with its switch open, it has stayed above
-        ``grip_detect`` and within ``grip_still`` rad of where it stopped for ``settle_time``
-        (the speed estimate of a noisy potentiometer is too rough to judge "stopped" alone)."""
+        """Update grip judgements from the claw potentiometers, speeds and lower switches."""
         p = self.p
         for k in range(4):
             closed_cmd = self.claw_cmd[k] < 1e-6
             a = float(claw_angle[k])
-            looks = (closed_cmd and a > p.grip_detect and abs(claw_speed[k]) < p.grip_speed
-                     and claw_switch[k] > -0.5)
-            if looks and self.grip_since[k] is not None and abs(a - self._grip_angle[k]) > p.grip_still:
-                looks_still = False
+            tripped = claw_switch[k] < -0.5
+            held = self._held_angle[k]
+            if held is not None:
+                # a confirmed grip: it holds while the claw stays where the bark stopped it
+                if closed_cmd and not tripped and a > p.grip_detect and a > held - p.slip_angle:
+                    continue
+                if closed_cmd and self.state[k] == LegState.STANCE:
+                    self._lost[k] = True   # closed on past the bark or tripped: it let go
+                self._clear(k)
+                continue
+            looks = closed_cmd and a > p.grip_detect and abs(claw_speed[k]) < p.grip_speed and not tripped
+            if looks and self.grip_since[k] is not None and abs(a - self._grip_angle[k]) <= p.grip_still:
+                if t - self.grip_since[k] >= p.settle_time:
+                    self.gripping[k] = True
+                    self._held_angle[k] = a
+            elif looks:
+                self.grip_since[k], self._grip_angle[k] = t, a
             else:
-                looks_still = looks
-            if looks_still:
-                if self.grip_since[k] is None:
-                    self.grip_since[k] = t
-                    self._grip_angle[k] = a
-                self.gripping[k] = t - self.grip_since[k] >= p.settle_time
-                if self.gripping[k]:
-                    self._held_once[k] = True
-            else:
-                if (self._held_once[k] and self.state[k] == LegState.STANCE
-                        and (claw_switch[k] < -0.5 or a <= p.grip_detect)):
-                    # it was gripping and has now closed further than bark allows: it let go.
-                    # Noise or a jolt (a speed spike, a small wander) is not evidence of that: a
-                    # claw reopened on a false alarm would let go for real.
-                    self._lost[k] = True
-                self._held_once[k] = False
                 self.grip_since[k] = None
-                self.gripping[k] = False
-                if looks:
-                    self.grip_since[k] = t
-                    self._grip_angle[k] = a
+
+    def _clear(self, k: int):
+        self.gripping[k] = False
+        self._held_angle[k] = None
+        self.grip_since[k] = None
+
+    def n_gripping(self, exclude: int | None = None) -> int:
+        return sum(1 for j in range(4) if j != exclude and self.gripping[j])
+
+    # -- the invariant, in one place -------------------------------------------------------------
+    def _may_open(self, k: int, gated: bool) -> bool:
+        """Open leg k's claw if that leaves at least min_grips claws gripping; the leg then counts as
+        not gripping from this instant (so a second leg asking in the same tick sees it)."""
+        if gated and self.n_gripping(exclude=k) < self.p.min_grips:
+            return False
+        self._clear(k)
+        self.claw_cmd[k] = self.p.claw_open
+        return True
 
     def step(self, t: float, dt: float, in_swing_window, swing_time: float, claw_switch, gated: bool = True):
         """Advance the leg states by one control period ``dt``.
 
         ``in_swing_window[k]``: leg k's CPG phase is in its swing part; entering it makes a lift-off
         due (latched until done). A swing, once started, runs for ``swing_time`` seconds on its own
-        clock (``self.swing_u`` goes 0 -> 1), so a held CPG never freezes a foot in the air; then
-        the leg touches down. ``gated``: bark with sensors; otherwise lift-off and touchdown follow
-        the phase with no waiting. Returns True when the CPG may advance (stance feet move)."""
+        clock (``self.swing_u`` 0 -> 1), so a held CPG never freezes a foot in the air; then the leg
+        touches down. ``gated``: bark with sensors; otherwise lift-off and touchdown follow the
+        phase with no waiting. Returns True when the CPG may advance (stance feet move)."""
         p = self.p
-        hold = False
+        hold = []
+        self.waiting_grip = [False] * 4
         entering = np.asarray(in_swing_window, bool) & ~self._in_window
         self._in_window = np.asarray(in_swing_window, bool).copy()
         self.due |= entering
         for k in range(4):
             s = self.state[k]
             if s == LegState.FAILED:
-                hold = True
+                hold.append(self.report)
             elif s == LegState.STANCE:
                 if gated and self._lost[k]:
-                    # a gripping claw let go (slipped): reopen and grip again, the gait waits
+                    # a gripping claw let go (slipped): reopen and grip again where it is, the gait waits
                     self._lost[k] = False
                     self.slips += 1
-                    self._enter(k, LegState.RETRY, t)
-                    hold = True
+                    self.last_slip = f'LEG{k + 1} lost its grip at t={t:.2f} s: regripping'
+                    self.tries[k] = 0
+                    self.search[k] = 0.0
+                    self._open(k, LegState.RETRY, t, gated)
+                    hold.append(f'LEG{k + 1} regripping after a slip')
                 elif self.due[k]:
-                    others = sum(self.gripping[j] for j in range(4) if j != k)
-                    if not gated or others >= p.min_grips:
+                    if self._may_open(k, gated):
                         self.due[k] = False
                         self.swing_u[k] = 0.0
                         self._enter(k, LegState.SWING, t)
                     else:
-                        hold = True  # never open a claw with too few others gripping: the gait waits
+                        hold.append(f'LEG{k + 1} waits to lift off: {self.n_gripping(k)} other claws grip, '
+                                    f'{p.min_grips} needed')
                         self.waits += 1
             elif s == LegState.SWING:
                 self.swing_u[k] = min(1.0, self.swing_u[k] + dt / max(swing_time, 1e-3))
                 if self.swing_u[k] >= 1.0:
-                    if gated:
-                        self._enter(k, LegState.TOUCHDOWN, t)
-                        hold = True
-                    else:
-                        self._enter(k, LegState.STANCE, t)
+                    self._close(k, t, LegState.TOUCHDOWN if gated else LegState.STANCE)
             elif s == LegState.TOUCHDOWN:
+                # the foot is on the bark, its claw closing: it moves with the stance feet and the gait
+                # goes on (the invariant keeps the next claw shut until this one grips)
                 if self.gripping[k]:
                     self.tries[k] = 0
-                    self.search_x[k] = self.search_depth[k] = 0.0
+                    self.search[k] = 0.0
                     self._enter(k, LegState.STANCE, t)
                 else:
-                    hold = True
+                    self.waiting_grip[k] = True
                     if claw_switch[k] < -0.5 or t - self.since[k] > p.close_timeout:
                         self.no_support_events += 1
-                        self.tries[k] += 1
-                        if self.tries[k] > p.max_tries:
+                        if not self._search(k):
                             self._fail(k, t)
+                            hold.append(self.report)
                         else:
-                            self._search(k)
-                            self._enter(k, LegState.RETRY, t)
+                            self._open(k, LegState.RETRY, t, gated)
+                            hold.append(f'LEG{k + 1} searching for a support point (try {self.tries[k]}/{p.max_tries})')
             elif s == LegState.RETRY:
-                hold = True
-                if t - self.since[k] > p.reopen_time:
-                    self._enter(k, LegState.TOUCHDOWN, t)
-        for k in range(4):
-            self.claw_cmd[k] = p.claw_open if self.state[k] in (LegState.SWING, LegState.RETRY) else 0.0
+                hold.append(f'LEG{k + 1} searching for a support point (try {self.tries[k]}/{p.max_tries})'
+                            if self.tries[k] else f'LEG{k + 1} regripping after a slip')
+                self.swing_u[k] = min(1.0, self.swing_u[k] + dt / max(p.reopen_time, 1e-3))
+                if self.swing_u[k] >= 1.0:
+                    self._close(k, t)
+        self.hold_reason = hold[0] if hold else ''
+        self.min_gripping_seen = min(self.min_gripping_seen, self.n_gripping())
         return not hold
+
+    def _open(self, k: int, state: LegState, t: float, gated: bool):
+        # reopening a leg that already lost its grip (or never had one) leaves the others as they are
+        self._clear(k)
+        self.claw_cmd[k] = self.p.claw_open
+        self.swing_u[k] = 0.0
+        self._enter(k, state, t)
+
+    def _close(self, k: int, t: float, state: LegState = LegState.TOUCHDOWN):
+        self.claw_cmd[k] = 0.0
+        self._enter(k, state, t)
 
     @property
     def swinging(self) -> np.ndarray:
-        """Legs whose foot is off its stance path: in swing, closing at touchdown, or retrying."""
-        return np.array([s in (LegState.SWING, LegState.TOUCHDOWN, LegState.RETRY) for s in self.state])
+        """Legs whose foot is off the surface, moving to a target: in swing or reaching again."""
+        return np.array([s in (LegState.SWING, LegState.RETRY) for s in self.state])
 
-    def _search(self, k: int):
-        n = self.tries[k]
-        if n % 2 == 1:
-            self.search_x[k] += self.p.search_step
-        else:
-            self.search_depth[k] += self.p.search_step
+    def _search(self, k: int) -> bool:
+        """Next reachable offset of the search pattern; False when the tries are used up."""
+        p = self.p
+        while self.tries[k] < p.max_tries:
+            a, o, d = SEARCH_PATTERN[self.tries[k]]
+            self.tries[k] += 1
+            off = np.array([a * p.search_step, o * p.search_step, d * p.search_depth])
+            if self.reach_check is None or self.reach_check(k, off):
+                self.search[k] = off
+                return True
+        return False
 
     def _fail(self, k: int, t: float):
         self.failed_leg = k
-        self.report = f'support point not found on LEG{k + 1} after {self.p.max_tries} tries: stopped, claws closed'
         for j in range(4):
             self._enter(j, LegState.FAILED, t)
+            self.claw_cmd[j] = 0.0
+        n = self.n_gripping(exclude=k)
+        secure = 'the robot is held' if n >= 3 else 'NOT SECURE: fewer than three claws hold the robot'
+        self.report = (f'support point not found on LEG{k + 1} after {self.tries[k]} tries: stopped, claws closed, '
+                       f'{n} claws gripping ({secure})')
 
     def _enter(self, k: int, state: LegState, t: float):
         self.state[k] = state
         self.since[k] = t
 
     def reset(self):
+        check = self.reach_check
         self.__init__(self.p)
+        self.reach_check = check
 
 
-def leg_phases(tau: float, t_up, period: float, duty: float) -> np.ndarray:
-    """theta per leg (0 = touchdown) from CPG time tau and each leg's last upward H crossing."""
-    psi = np.mod((tau - np.asarray(t_up, float)) / period, 1.0)
+def leg_phases(sigma: float, sigma_up, period: float, duty: float) -> np.ndarray:
+    """theta per leg (0 = touchdown) from base time sigma, each leg's last upward H crossing and the
+    base period."""
+    psi = np.mod((sigma - np.asarray(sigma_up, float)) / period, 1.0)
     return np.mod(psi - (1.0 - duty) / 2.0, 1.0)
-
-

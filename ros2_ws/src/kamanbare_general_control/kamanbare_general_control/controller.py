@@ -7,7 +7,9 @@ in-process loop) call the same object, so both behave alike.
 
 Time: each update integrates the CPG over the elapsed time in steps no longer than
 ``integration_step``. Time going backwards resets the CPG to the gait's phase pattern; a gap longer
-than ``max_catchup`` is skipped (not integrated) and counted.
+than ``max_catchup`` is skipped (not integrated) and counted. The gait's period and leg phases are
+timed in the CPG's own base time (``sigma``: CPG time divided by the speed's time scale), which
+stops while the CPG is held or the robot stands, so holds and stands never change the gait's timing.
 """
 
 from __future__ import annotations
@@ -18,10 +20,20 @@ import math
 import numpy as np
 
 from . import theory
-from .climbing import ClawCoordinator, ClawParams, FootPathParams, FootTracker, leg_phases
+from .climbing import (
+    ClawCoordinator,
+    ClawParams,
+    FootPathParams,
+    FootTracker,
+    LegState,
+    command_twist,
+    foot_speed,
+    hip_to_body,
+    leg_phases,
+)
 from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
-from .locomotion import LocomotionParams, command_to_gait
+from .locomotion import Gait, LocomotionParams, command_to_gait
 from .network import CpgConfig, QuadrupedCpg, cycle_period, gait_phases, start_state
 from .robot_names import CHANNELS
 
@@ -37,6 +49,7 @@ class ControllerParams:
     surface: str = 'ground'           # 'ground': claws follow the phase; 'bark': claws grip, coordinated
     feedback: bool = True             # closed loop: claw sensors gate the CPG, stretch reflex on feed_i
     stretch_gain: float = 0.5         # feed_i per rad of hip tracking error (closed loop)
+    speed_compensation: bool = True   # foot mapping: stance speed raised by the measured holds
 
     def validate(self):
         if self.leg_mapping not in ('paper', 'foot'):
@@ -77,9 +90,19 @@ class GeneralController:
         self.p = params or ControllerParams()
         self.p.validate()
         self.foot = foot or FootPathParams()
+        self.foot.validate()
         self.geometry = geometry or LegGeometry()
         self.claws = ClawCoordinator(claws)
+        self.claws.p.validate()
         self.tracker = FootTracker(self.foot, self.geometry)
+        self.claws.reach_check = self._search_reachable
+        self.twist_target = np.zeros(6)   # foot mapping: body twist (v, w) the command asks for
+        self.twist_now = np.zeros(6)      # the same, filtered (gain_filter)
+        self.sigma = 0.0                  # the CPG's base time (CPG time / time scale)
+        self.advance = 1.0                # fraction of recent time the gait advanced (foot mapping)
+        self.hold_start = None
+        self.stall = ''                   # why the gait has not moved for stall_time (while commanded to)
+        self.stalls = 0
         self.base_feed = np.zeros(8) if feed is None else np.asarray(feed, float)
         self.tau = 0.0                    # CPG time: stops while the CPG is held
         self.held = False                 # held by the claw coordination this tick
@@ -108,9 +131,9 @@ class GeneralController:
             self.cpg.set_feed(feed)
         self.reset()
         try:
-            self.omega = 2.0 * math.pi / cycle_period(config, gait, method=method)
+            self.omega_base = 2.0 * math.pi / cycle_period(config, gait, method=method)
         except RuntimeError:
-            self.omega = 2.0 * math.pi / self._period_guess()
+            self.omega_base = 2.0 * math.pi / self._period_guess()
         self.t = None
         self._last_h1 = None
         self._crossings: list = []
@@ -139,8 +162,16 @@ class GeneralController:
         self._apply_time_scale(self.time_scale)
         if old.tr + old.ta != config.tr + config.ta:
             # the period scales with Tr and Ta together; the crossing tracker refines the rest
-            self.omega *= (old.tr + old.ta) / (config.tr + config.ta)
+            self.omega_base *= (old.tr + old.ta) / (config.tr + config.ta)
             self._crossings.clear()
+
+    def set_foot(self, foot: FootPathParams) -> None:
+        """New foot-path parameters, applied live (the current command is re-planned with them)."""
+        foot.validate()
+        self.foot = foot
+        self.tracker.p = foot
+        if self.last_cmd_time is not None:
+            self.set_cmd_vel(*self.cmd, self.last_cmd_time)
 
     def set_gait(self, gait: str) -> None:
         self.cpg.set_gait(gait)
@@ -154,7 +185,6 @@ class GeneralController:
     def _apply_time_scale(self, scale: float) -> None:
         c = self.base_config
         self.cpg.set_config(c.with_(tr=c.tr * scale, ta=c.ta * scale))
-        self.omega *= self.time_scale / scale
         self.time_scale = scale
 
     def reset(self) -> None:
@@ -172,11 +202,11 @@ class GeneralController:
         self._init_crossings()
 
     def _init_crossings(self):
-        """Each leg's last upward H crossing in CPG time, as the gait's phase pattern places it."""
-        period = getattr(self, 'omega', None)
-        period = 2.0 * math.pi / period if period else self._period_guess()
+        """Each leg's last upward H crossing in base time, as the gait's phase pattern places it."""
+        omega = getattr(self, 'omega_base', None)
+        period = 2.0 * math.pi / omega if omega else self._period_guess()
         lags = np.array(gait_phases(self.cpg.gait))
-        self.t_up = self.tau - lags * period
+        self.sigma_up = getattr(self, 'sigma', 0.0) - lags * period
         self._h_prev = self.cpg.h.copy()
 
     # -- sensors (closed loop) ------------------------------------------------------------------
@@ -197,6 +227,8 @@ class GeneralController:
         self.last_cmd_time = t if t is not None else self.t
         self.cmd = (v, w)
         self.cmd_timed_out = False
+        if self.p.leg_mapping == 'foot':
+            gait = self._foot_gait(v, w)
         if gait.standing:
             self.standing = True
             return
@@ -207,6 +239,24 @@ class GeneralController:
         if gait.time_scale != self.time_scale:
             self._apply_time_scale(gait.time_scale)
         self.hip_target = gait.hip_gain
+
+    def _neutral_body(self) -> np.ndarray:
+        return hip_to_body(np.array([self.tracker.neutral(k) for k in range(4)]), self.geometry)
+
+    def _foot_gait(self, v: float, w: float) -> Gait:
+        """Foot mapping: the body twist for (v, w) and the gait period for its stride.
+
+        The fastest stance foot speed s sets the period ``T = stride / (s * duty)`` within
+        [min_period, max_period] (Tr and Ta scaled at their ratio), so a normal command keeps the
+        stride at ``stride``; slow commands shorten the stride at the longest period."""
+        f = self.foot
+        lin, ang = command_twist(v, w, f, self.geometry)
+        s = foot_speed(lin, ang, self._neutral_body())
+        if s < self.loco.stand_speed:
+            return Gait(True, self.time_scale, np.zeros(4))
+        period = float(np.clip(f.stride / (s * f.duty_factor), f.min_period, f.max_period))
+        self.twist_target = np.concatenate([lin, ang])
+        return Gait(False, period / self.base_period, np.full(4, self.mapping.hip_gain))
 
     # -- the loop --------------------------------------------------------------------------------
     def update(self, t: float) -> Output | None:
@@ -234,7 +284,24 @@ class GeneralController:
                 elif self.held:
                     self.hold_time += dt
         self.t = t
-        return self._references(t)
+        out = self._references(t)
+        self._watch_stall(t)
+        return out
+
+    def _watch_stall(self, t: float) -> None:
+        """A hold longer than ``stall_time`` while commanded to move is a stall, reported once."""
+        moving = self.running and not self.standing
+        if not (self.held and moving):
+            if self.stall:
+                self._event('info', f'gait moving again after a stall ({self.stall})')
+            self.hold_start, self.stall = None, ''
+            return
+        if self.hold_start is None:
+            self.hold_start = t
+        elif not self.stall and t - self.hold_start > self.claws.p.stall_time:
+            self.stall = self.claws.hold_reason or 'held'
+            self.stalls += 1
+            self._event('warn', f'gait stalled for {t - self.hold_start:.1f} s: {self.stall}')
 
     def _frozen(self) -> bool:
         """The CPG does not advance: standing, or held by the claw coordination."""
@@ -257,11 +324,14 @@ class GeneralController:
         for _ in range(n):
             self.cpg.step(dt / n)
         self.tau += dt
+        ds = dt / self.time_scale
+        self.sigma += ds
         h = self.cpg.h
         up = (self._h_prev < 0.0) & (h >= 0.0)
         if np.any(up):
             frac = -self._h_prev[up] / (h[up] - self._h_prev[up])
-            self.t_up[up] = self.tau - dt * (1.0 - frac)
+            self.sigma_up[up] = self.sigma - ds * (1.0 - frac)
+        self._track_period(self.sigma, float(h[0]))
         self._h_prev = h.copy()
         if not np.all(np.isfinite(self.cpg.u)):
             self._event('error', 'CPG state diverged: resetting to the phase pattern')
@@ -280,21 +350,21 @@ class GeneralController:
         dy = (self.cpg.u > 0.0) * du
         return dy[0::2] - dy[1::2]
 
-    def _track_period(self, t: float, h1: float) -> None:
+    def _track_period(self, sigma: float, h1: float) -> None:
+        """The base period from H1's upward crossings in base time (holds and stands excluded)."""
         if self._last_h1 is not None and self._last_h1[1] < 0.0 <= h1 and h1 != self._last_h1[1]:
-            t0, x0 = self._last_h1
-            self._crossings.append(t0 + (t - t0) * (-x0) / (h1 - x0))
+            s0, x0 = self._last_h1
+            self._crossings.append(s0 + (sigma - s0) * (-x0) / (h1 - x0))
             self._crossings = self._crossings[-4:]
             if len(self._crossings) >= 3:
                 period = float(np.mean(np.diff(self._crossings)))
                 if period > 0.0:
-                    self.omega = 2.0 * math.pi / period
-        self._last_h1 = (t, h1)
+                    self.omega_base = 2.0 * math.pi / period
+        self._last_h1 = (sigma, h1)
 
     def _references(self, t: float) -> Output:
         h = self.cpg.h
         hdot = self.rates()
-        self._track_period(t, float(h[0]))
         if self.p.leg_mapping == 'foot':
             return self._foot_references(t, h, hdot)
         names, pos, lift = joint_references(h, hdot, self.omega, self.mapping, self.hip_now)
@@ -306,8 +376,9 @@ class GeneralController:
         return Output(names, pos, h, hdot, lift)
 
     def _foot_references(self, t: float, h, hdot) -> Output:
-        duty = self.foot.duty_factor
-        theta = leg_phases(self.tau, self.t_up, self.period, duty)
+        f = self.foot
+        duty = f.duty_factor
+        theta = leg_phases(self.sigma, self.sigma_up, self.base_period, duty)
         if self.tracker.feet is None:
             if self.sensors is None:
                 return None  # the foot path starts from the measured posture: wait for the first frame
@@ -320,14 +391,24 @@ class GeneralController:
         window = theta >= duty
         if self.standing:
             window = np.zeros(4, bool)  # no new lift-offs; swings under way finish
-        may_advance = self.claws.step(t, dt, window, (1.0 - duty) * self.period, sw, gated=gated)
+        period = self.period
+        slips = self.claws.slips
+        may_advance = self.claws.step(t, dt, window, (1.0 - duty) * period, sw, gated=gated)
+        if self.claws.slips > slips:
+            self._event('warn', self.claws.last_slip)
         self.held = gated and not may_advance and self.running
-        extra_x = self.claws.search_x * np.sign(self.hip_now) if gated else None
-        extra_d = self.claws.search_depth if gated else None
-        dphase = (self.tau - self._tau_feet) / self.period
+        ds = self.tau - self._tau_feet
         self._tau_feet = self.tau
+        if dt > 0.0 and not self.standing and self.running:
+            # the fraction of time the gait advances (CPG time / controller time), over about a period
+            k = min(1.0, dt / max(period, 1e-3))
+            self.advance += (min(1.0, ds / dt) - self.advance) * k
+        self.twist_now += (self._twist_goal() - self.twist_now) * min(1.0, dt / self.p.gain_filter)
+        lin, ang = self._scaled_twist(period)
         swinging = self.claws.swinging
-        self.tracker.update(self.claws.swing_u, self.foot.stride * self.hip_now, swinging, dphase, extra_x, extra_d)
+        retry = np.array([st == LegState.RETRY for st in self.claws.state])
+        self.tracker.update(self.claws.swing_u, swinging, lin, ang, ds, duty * period, self._search_offsets(lin, ang),
+                            retry, self.claws.gripping, dt, self._measured_feet())
         try:
             q1, q2, q3 = self.tracker.joint_angles()
         except ValueError as exc:
@@ -339,9 +420,67 @@ class GeneralController:
         self._last_pos = pos
         return Output(self._names, pos, h, hdot, swinging.astype(float))
 
+    def _measured_feet(self) -> np.ndarray:
+        """Foot centres (hip frames) from the joint potentiometers."""
+        q = self.sensors[1]
+        return np.column_stack(forward(q[0::4], q[1::4], q[2::4], self.geometry))
+
+    def _twist_goal(self) -> np.ndarray:
+        return np.zeros(6) if self.standing else self.twist_target
+
+    def _scaled_twist(self, period: float):
+        """The twist stance feet follow while the gait advances: the command's, raised by the
+        measured advance fraction so that holds do not slow the robot down (``speed_compensation``),
+        and capped so that no stance foot travels more than ``max_stride`` in a stance."""
+        lin, ang = self.twist_now[:3], self.twist_now[3:]
+        s = foot_speed(lin, ang, self._neutral_body())
+        if s <= 0.0:
+            return lin, ang
+        gain = 1.0 / max(self.advance, 0.5) if self.p.speed_compensation else 1.0
+        cap = self.foot.max_stride / (s * self.foot.duty_factor * period)
+        g = min(gain, cap)
+        return lin * g, ang * g
+
+    def _search_offsets(self, lin, ang) -> np.ndarray:
+        """Hip-frame touchdown offsets from the support search (along the motion, outward, deeper)."""
+        off = np.zeros((4, 3))
+        srch = self.claws.search
+        if not np.any(srch):
+            return off
+        body = self._neutral_body()
+        for k in range(4):
+            if not np.any(srch[k]):
+                continue
+            u = lin + np.cross(ang, body[k])
+            n = float(np.linalg.norm(u[:2]))
+            along = (u[:2] / n) if n > 1e-9 else np.array([1.0, 0.0])
+            side = 1.0 if k in (0, 2) else -1.0
+            off[k] = [srch[k, 0] * along[0], srch[k, 0] * along[1] * side + srch[k, 1], -srch[k, 2]]
+        return off
+
+    def _search_reachable(self, k: int, search) -> bool:
+        lin, ang = self._scaled_twist(self.period)
+        self.claws.search[k], keep = search, self.claws.search[k].copy()
+        try:
+            point = self.tracker.feet[k] + self._search_offsets(lin, ang)[k]
+        finally:
+            self.claws.search[k] = keep
+        return self.tracker.reachable(k, point)
+
+    @property
+    def base_period(self) -> float:
+        """The gait period in base time (at time scale 1)."""
+        return 2.0 * math.pi / self.omega_base
+
+    @property
+    def omega(self) -> float:
+        """The gait's angular frequency in CPG (controller) time [rad/s]."""
+        return self.omega_base / self.time_scale
+
     @property
     def period(self) -> float:
-        return 2.0 * math.pi / self.omega
+        """The gait period in CPG time [s] (holds excluded)."""
+        return self.base_period * self.time_scale
 
     def status(self) -> dict:
         c = self.cpg.config
@@ -356,6 +495,9 @@ class GeneralController:
                 'cpg_held': str(self.held), 'held_time_s': f'{self.hold_time:.2f}',
                 'claw_states': ' '.join(s.name for s in self.claws.state),
                 'gripping': ' '.join(str(int(g)) for g in self.claws.gripping),
-                'no_support_events': str(self.claws.no_support_events), 'support_report': self.claws.report}
+                'no_support_events': str(self.claws.no_support_events), 'support_report': self.claws.report,
+                'slips': str(self.claws.slips), 'last_slip': self.claws.last_slip,
+                'hold_reason': self.claws.hold_reason, 'stall': self.stall, 'stalls': str(self.stalls),
+                'min_gripping': str(self.claws.min_gripping_seen), 'advance_fraction': f'{self.advance:.3f}'}
 
 

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 from . import theory
-from .climbing import ClawParams, FootPathParams
+from .climbing import SEARCH_PATTERN, ClawParams, FootPathParams
 from .controller import ControllerParams, GeneralController
 from .legs import LegMappingParams
 from .locomotion import LocomotionParams
@@ -68,7 +68,7 @@ FLOAT_PARAMS = {
     'hip_gain': (1.0, 'hip reference J*1 = hip_gain * H [rad per unit H]', (-5.0, 5.0)),
     'duty_factor': (0.85, 'paper mapping: fraction of a cycle each foot is commanded on the surface',
                     (0.5, 0.95)),
-    'foot_duty_factor': (0.75, 'foot mapping: fraction of a cycle in stance', (0.5, 0.95)),
+    'foot_duty_factor': (0.85, 'foot mapping: fraction of a cycle in stance', (0.5, 0.95)),
     'j2_stance': (0.0, 'joint 2 reference in stance [rad]', (-1.5, 1.5)),
     'j2_lift': (0.35, 'joint 2 lift added at mid-swing [rad]', (-1.5, 1.5)),
     'j3_stance': (0.0, 'joint 3 reference in stance [rad]', (-1.5, 1.5)),
@@ -82,13 +82,27 @@ FLOAT_PARAMS = {
                         (0.0, 60.0)),
     'stand_transition': (0.5, 'time to blend into the standing posture [s]', (0.0, 5.0)),
     'stretch_gain': (0.5, 'closed loop: feed_i per rad of hip tracking error (stretch reflex)', (0.0, 10.0)),
-    'stride': (0.05, 'foot mapping: stance sweep at speed ratio 1 [m]', (0.0, 0.15)),
+    'stride': (0.08, 'foot mapping: stance stride the gait period is chosen for [m]', (0.01, 0.15)),
+    'max_stride': (0.10, 'foot mapping: longest stance stride (leg reach) [m]', (0.01, 0.15)),
+    'min_period': (1.0, 'foot mapping: shortest gait period [s] (claws need time to close and confirm)', (0.3, 10.0)),
+    'max_period': (6.0, 'foot mapping: longest gait period [s]', (0.5, 30.0)),
+    'surface_radius': (0.0, 'foot mapping: 0 = flat surface (wall, slope); > 0 the trunk radius [m] '
+                       '(angular.z then moves the robot around the trunk)', (0.0, 5.0)),
     'foot_lift': (0.035, 'foot mapping: swing lift [m]', (0.0, 0.1)),
-    'search_step': (0.01, 'support search: extra reach per retry [m]', (0.0, 0.05)),
+    'press': (0.004, 'foot mapping: a touchdown aims this far into the surface [m]', (0.0, 0.03)),
+    'standoff_rate': (0.01, 'foot mapping: rate at which supporting feet restore the body standoff [m/s]',
+                      (0.0, 0.1)),
+    'search_step': (0.03, 'support search: offset per try along the surface [m] (about one bark patch)',
+                    (0.005, 0.06)),
+    'search_depth': (0.008, 'support search: reach deeper into the surface [m]', (0.0, 0.03)),
+    'settle_time': (0.06, 'bark: time a claw must look gripped before the grip counts [s]', (0.01, 1.0)),
+    'slip_angle': (0.06, 'bark: a gripping claw closing this far past its grip angle has let go [rad]',
+                   (0.01, 0.5)),
+    'stall_time': (3.0, 'bark: a hold longer than this while commanded to move is reported [s]', (0.5, 60.0)),
 }
 INT_PARAMS = {
     'min_grips': (3, 'bark: other claws that must grip before a claw opens', (0, 3)),
-    'max_tries': (3, 'bark: touchdown retries before the robot stops and reports', (0, 20)),
+    'max_tries': (6, 'bark: support search tries before the robot stops and reports', (1, len(SEARCH_PATTERN))),
 }
 MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
 
@@ -113,6 +127,9 @@ class GeneralControl(Node):
         self.declare_parameter('surface', 'ground', ParameterDescriptor(
             description="'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
             type=ParameterType.PARAMETER_STRING, additional_constraints='one of ground, bark'))
+        self.declare_parameter('speed_compensation', True, ParameterDescriptor(
+            description='foot mapping: raise the stance speed by the measured hold fraction so that the '
+                        'measured speed follows cmd_vel', type=ParameterType.PARAMETER_BOOL))
         self.declare_parameter('feedback', True, ParameterDescriptor(
             description='closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i',
             type=ParameterType.PARAMETER_BOOL))
@@ -211,6 +228,8 @@ class GeneralControl(Node):
             if gait not in GAITS:
                 raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
             self._controller_params(changes)
+            self._foot_from(changes)
+            self._claws_from(changes)
             step = float(self._value(changes, 'integration_step'))
             if step > 0.5 * min(config.tr, config.ta):
                 raise ValueError(f'integration_step {step:g} s is too long for Tr {config.tr:g} s / Ta '
@@ -228,8 +247,7 @@ class GeneralControl(Node):
         self.ctl.set_mapping(mapping)
         self.ctl.loco = self._loco_from(changes)
         self.ctl.p = self._controller_params(changes)
-        self.ctl.foot.stride, self.ctl.foot.lift = float(self._value(changes, 'stride')), float(
-            self._value(changes, 'foot_lift'))
+        self.ctl.set_foot(self._foot_from(changes))
         self.ctl.claws.p = self._claws_from(changes)
         return SetParametersResult(successful=True)
 
@@ -239,19 +257,27 @@ class GeneralControl(Node):
                              cmd_vel_timeout=v('cmd_vel_timeout'), stand_transition=v('stand_transition'),
                              leg_mapping=str(self._value(changes, 'leg_mapping')),
                              surface=str(self._value(changes, 'surface')),
-                             feedback=bool(self._value(changes, 'feedback')), stretch_gain=v('stretch_gain'))
+                             feedback=bool(self._value(changes, 'feedback')), stretch_gain=v('stretch_gain'),
+                             speed_compensation=bool(self._value(changes, 'speed_compensation')))
         p.validate()
         return p
 
     def _foot_from(self, changes) -> FootPathParams:
         v = lambda n: float(self._value(changes, n))  # noqa: E731
-        return FootPathParams(stride=v('stride'), lift=v('foot_lift'), duty_factor=v('foot_duty_factor'))
+        p = FootPathParams(stride=v('stride'), max_stride=v('max_stride'), lift=v('foot_lift'),
+                           duty_factor=v('foot_duty_factor'), surface_radius=v('surface_radius'),
+                           min_period=v('min_period'), max_period=v('max_period'), press=v('press'),
+                           standoff_rate=v('standoff_rate'))
+        p.validate()
+        return p
 
     def _claws_from(self, changes) -> ClawParams:
-        return ClawParams(min_grips=int(self._value(changes, 'min_grips')),
-                          max_tries=int(self._value(changes, 'max_tries')),
-                          search_step=float(self._value(changes, 'search_step')),
-                          claw_open=float(self._value(changes, 'claw_open')))
+        v = lambda n: float(self._value(changes, n))  # noqa: E731
+        p = ClawParams(min_grips=int(self._value(changes, 'min_grips')),
+                       max_tries=int(self._value(changes, 'max_tries')), search_step=v('search_step'), search_depth=v('search_depth'), claw_open=v('claw_open'),
+                       settle_time=v('settle_time'), slip_angle=v('slip_angle'), stall_time=v('stall_time'))
+        p.validate()
+        return p
 
     # -- sensors --------------------------------------------------------------------------------
     def _on_switches(self, msg: JointState):
@@ -338,6 +364,8 @@ class GeneralControl(Node):
             status.level, status.message = DiagnosticStatus.WARN, 'CPG stopped (outputs held)'
         elif ctl.cmd_timed_out:
             status.level, status.message = DiagnosticStatus.WARN, 'cmd_vel timed out: standing still'
+        elif ctl.stall:
+            status.level, status.message = DiagnosticStatus.WARN, f'gait stalled: {ctl.stall}'
         elif ctl.standing:
             status.level, status.message = DiagnosticStatus.OK, 'standing, claws closed'
         else:
@@ -359,6 +387,8 @@ class GeneralControl(Node):
                           KeyValue(key='gripping', value=' '.join(str(int(g)) for g in ctl.claws.gripping)),
                           KeyValue(key='no_support_events', value=str(ctl.claws.no_support_events)),
                           KeyValue(key='slips', value=str(ctl.claws.slips)),
+                          KeyValue(key='last_slip', value=ctl.claws.last_slip),
+                          KeyValue(key='hold_reason', value=ctl.claws.hold_reason),
                           KeyValue(key='tries', value=' '.join(str(n) for n in ctl.claws.tries))]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()

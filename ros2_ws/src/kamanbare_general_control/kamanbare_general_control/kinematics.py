@@ -30,6 +30,8 @@ class LegGeometry:
     a2: float = 0.10    # coxa2: jk2 to jk3 [m]
     a3: float = 0.12    # canela: jk3 to the foot centre [m]
     foot_radius: float = 0.012
+    hip_x: float = 0.11  # hips at (+-hip_x, +-hip_y, 0) in base_link
+    hip_y: float = 0.08
 
     @property
     def stand_height(self) -> float:
@@ -63,7 +65,7 @@ def inverse(x, y, z, g: LegGeometry = LegGeometry()):
 
 
 def geometry_from_urdf(urdf_xml: str, leg: int = 1) -> LegGeometry:
-    """Read a1, a2, a3 from the joint origins of leg ``leg`` and the foot sphere radius."""
+    """Read a1, a2, a3 and the hip position from the joint origins of leg ``leg``, and the foot radius."""
     root = ET.fromstring(urdf_xml)
     joints = {j.get('name'): j for j in root.iter('joint')}
 
@@ -75,10 +77,11 @@ def geometry_from_urdf(urdf_xml: str, leg: int = 1) -> LegGeometry:
         o = joints[name].find('origin')
         return -float(o.get('xyz').split()[2])
 
+    hip = [float(v) for v in joints[f'j{leg}1'].find('origin').get('xyz').split()]
     radius = LegGeometry.foot_radius
     for link in root.iter('link'):
         if link.get('name') == f'canela_{leg}':
             for s in link.iter('sphere'):
                 radius = float(s.get('radius'))
     return LegGeometry(a1=origin_x(f'j{leg}2'), a2=origin_x(f'j{leg}3'), a3=claw_drop(f'claw{leg}'),
-                       foot_radius=radius)
+                       foot_radius=radius, hip_x=abs(hip[0]), hip_y=abs(hip[1]))
