@@ -274,7 +274,8 @@ class GeneralControl(Node):
     def _claws_from(self, changes) -> ClawParams:
         v = lambda n: float(self._value(changes, n))  # noqa: E731
         p = ClawParams(min_grips=int(self._value(changes, 'min_grips')),
-                       max_tries=int(self._value(changes, 'max_tries')), search_step=v('search_step'), search_depth=v('search_depth'), claw_open=v('claw_open'),
+                       max_tries=int(self._value(changes, 'max_tries')), search_step=v('search_step'),
+                       search_depth=v('search_depth'), claw_open=v('claw_open'),
                        settle_time=v('settle_time'), slip_angle=v('slip_angle'), stall_time=v('stall_time'))
         p.validate()
         return p
