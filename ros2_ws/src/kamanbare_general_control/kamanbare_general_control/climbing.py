@@ -34,8 +34,10 @@ stance ahead by the body's motion, plus any support-search offset; along
 
 Claw coordination (``surface: bark``)
 -------------------------------------
-Each leg is in one of: STANCE (claw closed), SWING (claw open), TOUCHDOWN (claw closing, waiting
-for the grip), RETRY (reopened to reach for a support point again), FAILED.
+Each leg is in one of: STANCE (claw closed), SWING (claw open), REACH (the swing is over: the foot,
+claw still open, goes on into the surface at ``reach_speed`` until it is blocked by it, as the leg's
+own joint sensors show, or ``reach_depth`` further), TOUCHDOWN (claw closing, waiting for the grip),
+RETRY (reopened to reach for a support point again), FAILED.
 
 The safety invariant, enforced in ``ClawCoordinator._may_open`` only: a claw is opened only when
 at least ``min_grips`` *other* claws grip, by the coordinator's own sensor judgement, and a leg
@@ -85,6 +87,7 @@ class LegState(enum.IntEnum):
     TOUCHDOWN = 2
     RETRY = 3
     FAILED = 4
+    REACH = 5
 
 
 @dataclass
@@ -94,7 +97,7 @@ class FootPathParams:
     lateral: float = 0.14      # m, foot centre outward from the hip (the URDF's zero pose)
     depth: float = 0.12        # m, stance foot centre below the hip (the URDF's zero pose)
     lift: float = 0.035        # m, swing lift at mid-swing
-    press: float = 0.004       # m: a touchdown aims this far into the surface, so the foot lands on it
+    press: float = 0.003       # m: a swing aims this far into the surface (a reach then finds it)
     standoff_rate: float = 0.01  # m/s: how fast the supporting feet restore the body's standoff
     duty_factor: float = 0.85  # fraction of a cycle in stance
     surface_radius: float = 0.0  # m: 0 = flat surface (wall, slope, ground); > 0 a trunk of this radius
@@ -129,6 +132,10 @@ class ClawParams:
     search_depth: float = 0.008  # m: support search, reaching deeper into the surface
     max_tries: int = 6          # search tries before the robot stops and reports
     stall_time: float = 3.0     # s: a longer hold while commanded to move is reported as a stall
+    reach_speed: float = 0.04   # m/s: a landed foot goes on into the surface this fast until it is blocked
+    reach_depth: float = 0.03   # m: the furthest it goes on before the claw closes all the same
+    contact_frames: int = 3     # successive sensor frames a foot must be blocked to count as on the surface
+    reach_settle: float = 0.08  # s a landed foot holds still before it is judged (the swing's lag dies out)
 
     def validate(self):
         if not 0 <= self.min_grips <= 3:
@@ -136,7 +143,8 @@ class ClawParams:
         if not 1 <= self.max_tries <= len(SEARCH_PATTERN):
             raise ValueError(f'max_tries must be 1..{len(SEARCH_PATTERN)} (the search pattern), got {self.max_tries}')
         for name in ('claw_open', 'grip_detect', 'grip_speed', 'grip_still', 'settle_time', 'slip_angle',
-                     'close_timeout', 'reopen_time', 'search_step', 'search_depth', 'stall_time'):
+                     'close_timeout', 'reopen_time', 'search_step', 'search_depth', 'stall_time', 'reach_speed',
+                     'reach_depth', 'reach_settle'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'{name} must be a finite value >= 0, got {v}')
@@ -203,6 +211,22 @@ def foot_speed(v, w, points) -> float:
     return float(np.max(np.linalg.norm(np.asarray(v, float) + np.cross(w, pts), axis=1)))
 
 
+def surface_offsets(measured_body, neutral_body, support, limit: float = 0.03) -> np.ndarray:
+    """How far the surface lies off each leg's neutral depth (body frame z; negative: deeper).
+
+    The claws that grip hold their feet on the surface, so the measured gripped feet show where it
+    is: their depth minus their neutral depth, fitted by a plane ``e = a + b x + c y`` through them
+    (the body's standoff, pitch and roll against the surface), evaluated at every leg's neutral
+    point. With fewer than three gripping feet the surface is taken as it was (0)."""
+    idx = [j for j in range(4) if support[j]]
+    if len(idx) < 3:
+        return np.zeros(4)
+    m, n = np.asarray(measured_body, float), np.asarray(neutral_body, float)
+    A = np.column_stack([np.ones(len(idx)), n[idx, 0], n[idx, 1]])
+    coef, *_ = np.linalg.lstsq(A, m[idx, 2] - n[idx, 2], rcond=None)
+    return np.clip(coef[0] + coef[1] * n[:, 0] + coef[2] * n[:, 1], -limit, limit)
+
+
 def foot_path(theta, stride, p: FootPathParams):
     """Foot centre (x, y, z) in the hip frame at phase theta (0 = touchdown) for a straight stride."""
     theta = np.mod(np.asarray(theta, float), 1.0)
@@ -235,6 +259,7 @@ class FootTracker:
         self._searching = np.zeros(4, bool)
         self._swinging = np.zeros(4, bool)
         self._gripped = np.zeros(4, bool)
+        self._aim = np.zeros((4, 3))      # where each swing aimed (hip frame, at lift-off time)
 
     def capture(self, feet) -> None:
         """Start from measured feet: they also set each leg's neutral point (beside the hip, at the
@@ -258,7 +283,7 @@ class FootTracker:
         return body_to_hip(np.tile(ahead, (4, 1)), self.g)[k]
 
     def update(self, swing_u, swinging, v, w, ds: float, stance_time: float, offsets=None,
-               retry=None, gripped=None, dt: float = 0.0, measured=None) -> np.ndarray:
+               retry=None, gripped=None, dt: float = 0.0, measured=None, surface=None) -> np.ndarray:
         """New foot positions: swings from ``swing_u`` (0..1); stance feet by the body's motion with
         twist (v, w) over ``ds`` s of CPG time; ``offsets`` (4, 3) hip-frame touchdown offsets;
         ``retry`` legs reach again from where their claw found nothing (search offsets from there).
@@ -267,7 +292,8 @@ class FootTracker:
         (``measured``, hip frame), so a gripped foot is never strained against its anchor. The
         supporting feet then bring the body back to its standoff: their common depth error to the
         neutral points is corrected at ``standoff_rate`` (one translation along the body normal for
-        every stance foot: a rigid motion)."""
+        every stance foot: a rigid motion). ``surface`` (4,): where the surface lies off each leg's
+        neutral depth (``surface_offsets``); swings aim there."""
         if self.feet is None:
             self.capture(np.column_stack(foot_path(np.zeros(4), 0.0, self.p)))
         swing_u = np.asarray(swing_u, float)
@@ -296,7 +322,10 @@ class FootTracker:
                 self.liftoff[k] = self.feet[k]
                 if retry[k]:
                     if not self._searching[k]:
-                        self.origin[k], self._searching[k] = self.feet[k], True
+                        # search from where the foot landed, at the depth its swing aimed for (the reach
+                        # that follows each try finds the surface again)
+                        self.origin[k] = [self.feet[k, 0], self.feet[k, 1], self._aim[k, 2]]
+                        self._searching[k] = True
                     self.target[k] = self.origin[k]
                 else:
                     self._searching[k] = False
@@ -304,6 +333,9 @@ class FootTracker:
             u = float(np.clip(swing_u[k], 0.0, 1.0))
             goal = self.target[k] + off[k]
             goal[2] -= self.p.press
+            if surface is not None and not retry[k]:
+                goal[2] += surface[k]
+            self._aim[k] = goal
             s = u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)
             pos = self.liftoff[k] + (goal - self.liftoff[k]) * s
             pos[2] += self.p.lift * math.sin(math.pi * u)
@@ -348,6 +380,8 @@ class ClawCoordinator:
         self.no_support_events = 0
         self.hold_reason = ''
         self.waiting_grip = [False] * 4
+        self.reached = np.zeros(4)      # how far a landed foot went on into the surface [m]
+        self.blocked = np.zeros(4, int)  # successive frames a reaching foot was blocked by the surface
         self.min_gripping_seen = 4
         self.reach_check = None         # callable(k, search offset) -> bool, set by the controller
 
@@ -396,14 +430,17 @@ class ClawCoordinator:
         self.claw_cmd[k] = self.p.claw_open
         return True
 
-    def step(self, t: float, dt: float, in_swing_window, swing_time: float, claw_switch, gated: bool = True):
+    def step(self, t: float, dt: float, in_swing_window, swing_time: float, claw_switch, gated: bool = True,
+             contact=None):
         """Advance the leg states by one control period ``dt``.
 
         ``in_swing_window[k]``: leg k's CPG phase is in its swing part; entering it makes a lift-off
         due (latched until done). A swing, once started, runs for ``swing_time`` seconds on its own
         clock (``self.swing_u`` 0 -> 1), so a held CPG never freezes a foot in the air; then the leg
         touches down. ``gated``: bark with sensors; otherwise lift-off and touchdown follow the
-        phase with no waiting. Returns True when the CPG may advance (stance feet move)."""
+        phase with no waiting. ``contact[k]``: leg k's foot is blocked by the surface (its joint
+        sensors lag its reference into the surface); None: always. Returns True when the CPG may
+        advance (stance feet move)."""
         p = self.p
         hold = []
         self.waiting_grip = [False] * 4
@@ -436,7 +473,23 @@ class ClawCoordinator:
             elif s == LegState.SWING:
                 self.swing_u[k] = min(1.0, self.swing_u[k] + dt / max(swing_time, 1e-3))
                 if self.swing_u[k] >= 1.0:
-                    self._close(k, t, LegState.TOUCHDOWN if gated else LegState.STANCE)
+                    if gated:
+                        self.reached[k], self.blocked[k] = 0.0, 0
+                        self._enter(k, LegState.REACH, t)
+                    else:
+                        self._close(k, t, LegState.STANCE)
+            elif s == LegState.REACH:
+                # on the surface or still above it: close the claw once the foot is pressed on it
+                # first it waits ``reach_settle`` for the swing's own tracking lag to die out, so that
+                # only the surface can hold the foot back; then it goes on into the surface
+                self.waiting_grip[k] = True
+                settled = t - self.since[k] >= p.reach_settle
+                if settled:
+                    self.blocked[k] = self.blocked[k] + 1 if contact is None or contact[k] else 0
+                    if self.blocked[k] < p.contact_frames:
+                        self.reached[k] += p.reach_speed * dt
+                if self.blocked[k] >= p.contact_frames or self.reached[k] >= p.reach_depth:
+                    self._close(k, t)
             elif s == LegState.TOUCHDOWN:
                 # the foot is on the bark, its claw closing: it moves with the stance feet and the gait
                 # goes on (the invariant keeps the next claw shut until this one grips)
@@ -459,7 +512,8 @@ class ClawCoordinator:
                             if self.tries[k] else f'LEG{k + 1} regripping after a slip')
                 self.swing_u[k] = min(1.0, self.swing_u[k] + dt / max(p.reopen_time, 1e-3))
                 if self.swing_u[k] >= 1.0:
-                    self._close(k, t)
+                    self.reached[k], self.blocked[k] = 0.0, 0
+                    self._enter(k, LegState.REACH, t)
         self.hold_reason = hold[0] if hold else ''
         self.min_gripping_seen = min(self.min_gripping_seen, self.n_gripping())
         return not hold

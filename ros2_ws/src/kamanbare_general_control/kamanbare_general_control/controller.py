@@ -30,6 +30,7 @@ from .climbing import (
     foot_speed,
     hip_to_body,
     leg_phases,
+    surface_offsets,
 )
 from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
@@ -50,6 +51,7 @@ class ControllerParams:
     feedback: bool = True             # closed loop: claw sensors gate the CPG, stretch reflex on feed_i
     stretch_gain: float = 0.5         # feed_i per rad of hip tracking error (closed loop)
     speed_compensation: bool = True   # foot mapping: stance speed raised by the measured holds
+    contact_depth: float = 0.004      # m: a landed foot this far short of its reference into the surface is on it
 
     def validate(self):
         if self.leg_mapping not in ('paper', 'foot'):
@@ -101,6 +103,8 @@ class GeneralController:
         self.sigma = 0.0                  # the CPG's base time (CPG time / time scale)
         self.advance = 1.0                # fraction of recent time the gait advanced (foot mapping)
         self.hold_start = None
+        self._reaching = np.zeros(4, bool)
+        self._reach_z = np.zeros(4)
         self.stall = ''                   # why the gait has not moved for stall_time (while commanded to)
         self.stalls = 0
         self.base_feed = np.zeros(8) if feed is None else np.asarray(feed, float)
@@ -393,7 +397,8 @@ class GeneralController:
             window = np.zeros(4, bool)  # no new lift-offs; swings under way finish
         period = self.period
         slips = self.claws.slips
-        may_advance = self.claws.step(t, dt, window, (1.0 - duty) * period, sw, gated=gated)
+        may_advance = self.claws.step(t, dt, window, (1.0 - duty) * period, sw, gated=gated,
+                                      contact=self._blocked())
         if self.claws.slips > slips:
             self._event('warn', self.claws.last_slip)
         self.held = gated and not may_advance and self.running
@@ -407,8 +412,14 @@ class GeneralController:
         lin, ang = self._scaled_twist(period)
         swinging = self.claws.swinging
         retry = np.array([st == LegState.RETRY for st in self.claws.state])
+        measured = self._measured_feet()
+        reaching = np.array([st == LegState.REACH for st in self.claws.state])
+        start = reaching & ~self._reaching
+        self._reach_z[start] = self.tracker.feet[start, 2]
+        self._reaching = reaching
+        self.tracker.feet[reaching, 2] = self._reach_z[reaching] - self.claws.reached[reaching]
         self.tracker.update(self.claws.swing_u, swinging, lin, ang, ds, duty * period, self._search_offsets(lin, ang),
-                            retry, self.claws.gripping, dt, self._measured_feet())
+                            retry, self.claws.gripping, dt, measured, self._surface(measured) if gated else None)
         try:
             q1, q2, q3 = self.tracker.joint_angles()
         except ValueError as exc:
@@ -419,6 +430,18 @@ class GeneralController:
         self._last_hip_ref = pos[0::4].copy()
         self._last_pos = pos
         return Output(self._names, pos, h, hdot, swinging.astype(float))
+
+    def _blocked(self) -> np.ndarray:
+        """Feet the surface stops, from the joint sensors: a landed foot (its swing's own lag died out)
+        that is more than ``contact_depth`` short of its reference into the surface is held back by it."""
+        if self.sensors is None or self.tracker.feet is None:
+            return np.zeros(4, bool)
+        lag = self._measured_feet()[:, 2] - self.tracker.feet[:, 2]
+        return self._reaching & (lag > self.p.contact_depth)
+
+    def _surface(self, measured) -> np.ndarray:
+        """Where the surface lies off each leg's neutral depth, from the measured gripped feet."""
+        return surface_offsets(hip_to_body(measured, self.geometry), self._neutral_body(), self.claws.gripping)
 
     def _measured_feet(self) -> np.ndarray:
         """Foot centres (hip frames) from the joint potentiometers."""
