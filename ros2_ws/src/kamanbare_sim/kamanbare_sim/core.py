@@ -35,6 +35,7 @@ except ImportError:  # the naming is defined there; keep the ROS-free modules us
     CHANNELS = tuple(n for leg in (1, 2, 3, 4) for n in (f'j{leg}1', f'j{leg}2', f'j{leg}3', f'claw{leg}'))
 
 GRAVITY = 9.81
+START_OPEN = 0.8   # rad: claw angle of a start on a wall, trunk or slope, unless the claw starts gripping
 
 
 @dataclass
@@ -109,7 +110,7 @@ class SimCore:
         pb.setGravity(0, 0, -GRAVITY, physicsClientId=c)
         pb.setTimeStep(params.physics_dt, physicsClientId=c)
         pb.setPhysicsEngineParameter(numSolverIterations=int(params.solver_iterations), physicsClientId=c)
-        self.world = worlds.build(c, params.world, model.standing_height())
+        self.world = worlds.build(c, params.world, model.standing_height(), model.pad_height())
         self.robot = pb.loadURDF(str(path), self.world.base_pos, self.world.base_orn,
                                  flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
         n = pb.getNumJoints(self.robot, physicsClientId=c)
@@ -184,6 +185,8 @@ class SimCore:
         body = self.world.surface
         c = self.client
         for k, ci in enumerate(self.claw_idx):
+            # the claw open, its tip drawn in behind the pad (it would stand out of it closed)
+            pb.resetJointState(self.robot, self.joint_ids[ci], START_OPEN, physicsClientId=c)
             j2, j3 = self.joint_ids[ci - 2], self.joint_ids[ci - 1]
             touching, nearest = [], None
             grid2 = np.linspace(self.lower[ci - 2], self.upper[ci - 2], 37)
@@ -241,9 +244,9 @@ class SimCore:
         return con
 
     def _start_grip(self, k: int):
-        """Start gripped: close the claw from shut until its tip touches the bark, and grip there."""
+        """Start gripped: close the claw from open until its tip touches the bark, and grip there."""
         ci = self.claw_idx[k]
-        for q in np.linspace(self.p.claw.closed_angle + 0.01, self.upper[ci], 119):
+        for q in np.linspace(START_OPEN, self.p.claw.closed_angle + 0.01, 120):
             pb.resetJointState(self.robot, self.joint_ids[ci], float(q), physicsClientId=self.client)
             con = self._finger_contact(k, self.p.claw.reach)
             if con is not None:
@@ -252,7 +255,7 @@ class SimCore:
                 self.claws[k].state = GripState.GRIPPING
                 self._attach(k, con)
                 return
-        pb.resetJointState(self.robot, self.joint_ids[ci], 0.0, physicsClientId=self.client)
+        pb.resetJointState(self.robot, self.joint_ids[ci], START_OPEN, physicsClientId=self.client)
 
     def _try_grip(self, k: int):
         ci = self.claw_idx[k]
@@ -268,9 +271,11 @@ class SimCore:
     def _attach(self, k: int, contact):
         """Pin the claw's tip to the bark where it touches: a point constraint holding the tip's contact
         point (in the foot link's centre-of-mass frame: PyBullet's constraint frame) where it is, within
-        ``reach`` of the bark, so the grip starts with no pull and no gap. The hooked tip is in the bark:
-        its own contact with that bark is off while it grips (the constraint is that contact); the foot
-        pad still rests on the bark. The claw joint is locked, so the finger is rigid on the foot."""
+        ``reach`` of the bark, so the grip starts with no pull and no gap. While it grips, the foot's
+        (pad, shin, claw) contacts with that bark are off: the constraint is the whole force between
+        foot and bark, a push onto the bark included, so the pad's compression and the hook's tension
+        cannot pull against each other inside one foot. The claw joint is locked (the finger rigid on
+        the foot)."""
         _, on_bark, normal, on_tip = contact
         c = self.client
         st = pb.getLinkState(self.robot, self.foot_link[k], computeForwardKinematics=True, physicsClientId=c)
@@ -282,7 +287,8 @@ class SimCore:
         # measured force (and lets go) instead of being clipped silently
         pb.changeConstraint(cid, maxForce=self.row_cap, physicsClientId=c)
         for body in self.world.grippable:
-            pb.setCollisionFilterPair(self.robot, body, self.claw_link[k], -1, 0, physicsClientId=c)
+            for link in (self.foot_link[k], self.claw_link[k]):
+                pb.setCollisionFilterPair(self.robot, body, link, -1, 0, physicsClientId=c)
         n = np.asarray(normal, float)
         self.grip_cid[k], self.anchor[k] = cid, np.array(on_tip, float)
         self.anchor_local[k], self.grip_normal[k] = local, tuple(n / max(np.linalg.norm(n), 1e-12))
@@ -301,7 +307,8 @@ class SimCore:
         if self.grip_cid[k] is not None:
             pb.removeConstraint(self.grip_cid[k], physicsClientId=self.client)
             for body in self.world.grippable:
-                pb.setCollisionFilterPair(self.robot, body, self.claw_link[k], -1, 1, physicsClientId=self.client)
+                for link in (self.foot_link[k], self.claw_link[k]):
+                    pb.setCollisionFilterPair(self.robot, body, link, -1, 1, physicsClientId=self.client)
         ci = self.claw_idx[k]
         pb.changeDynamics(self.robot, self.joint_ids[ci], jointLowerLimit=float(self.lower[ci]),
                           jointUpperLimit=float(self.upper[ci]), physicsClientId=self.client)
