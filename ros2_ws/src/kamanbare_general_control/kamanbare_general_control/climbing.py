@@ -97,7 +97,7 @@ class FootPathParams:
     lateral: float = 0.14      # m, foot centre outward from the hip (the URDF's zero pose)
     depth: float = 0.12        # m, stance foot centre below the hip (the URDF's zero pose)
     lift: float = 0.035        # m, swing lift at mid-swing
-    press: float = 0.003       # m: a swing aims this far into the surface (a reach then finds it)
+    press: float = -0.005      # m: a swing aims this far into the surface (negative: short of it; a reach finds it)
     standoff_rate: float = 0.01  # m/s: how fast the supporting feet restore the body's standoff
     duty_factor: float = 0.85  # fraction of a cycle in stance
     surface_radius: float = 0.0  # m: 0 = flat surface (wall, slope, ground); > 0 a trunk of this radius
@@ -132,10 +132,10 @@ class ClawParams:
     search_depth: float = 0.008  # m: support search, reaching deeper into the surface
     max_tries: int = 6          # search tries before the robot stops and reports
     stall_time: float = 3.0     # s: a longer hold while commanded to move is reported as a stall
-    reach_speed: float = 0.04   # m/s: a landed foot goes on into the surface this fast until it is blocked
-    reach_depth: float = 0.03   # m: the furthest it goes on before the claw closes all the same
+    reach_speed: float = 0.03   # m/s: a landed foot goes on into the surface this fast until it is blocked
+    reach_depth: float = 0.025  # m: the furthest it goes on before the claw closes all the same
     contact_frames: int = 3     # successive sensor frames a foot must be blocked to count as on the surface
-    reach_settle: float = 0.08  # s a landed foot holds still before it is judged (the swing's lag dies out)
+    reach_settle: float = 0.06  # s a landed foot holds still before it is judged (the swing's lag dies out)
 
     def validate(self):
         if not 0 <= self.min_grips <= 3:

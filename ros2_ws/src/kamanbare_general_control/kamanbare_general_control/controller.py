@@ -51,7 +51,8 @@ class ControllerParams:
     feedback: bool = True             # closed loop: claw sensors gate the CPG, stretch reflex on feed_i
     stretch_gain: float = 0.5         # feed_i per rad of hip tracking error (closed loop)
     speed_compensation: bool = True   # foot mapping: stance speed raised by the measured holds
-    contact_depth: float = 0.004      # m: a landed foot this far short of its reference into the surface is on it
+    strain_limit: float = 0.003       # m: a gripped foot this far off its reference is being pushed or pulled
+    contact_depth: float = 0.003      # m: a landed foot this far short of its reference into the surface is on it
 
     def validate(self):
         if self.leg_mapping not in ('paper', 'foot'):
@@ -419,7 +420,7 @@ class GeneralController:
         self._reaching = reaching
         self.tracker.feet[reaching, 2] = self._reach_z[reaching] - self.claws.reached[reaching]
         self.tracker.update(self.claws.swing_u, swinging, lin, ang, ds, duty * period, self._search_offsets(lin, ang),
-                            retry, self.claws.gripping, dt, measured, self._surface(measured) if gated else None)
+                            retry, self.claws.gripping, dt, measured)
         try:
             q1, q2, q3 = self.tracker.joint_angles()
         except ValueError as exc:
@@ -437,7 +438,12 @@ class GeneralController:
         if self.sensors is None or self.tracker.feet is None:
             return np.zeros(4, bool)
         lag = self._measured_feet()[:, 2] - self.tracker.feet[:, 2]
-        return self._reaching & (lag > self.p.contact_depth)
+        blocked = self._reaching & (lag > self.p.contact_depth)
+        # a reaching foot that pushes the body off the surface strains the gripped feet: their legs
+        # lag their references; that too says the foot is on the surface (and must push no further)
+        strained = any(self.claws.gripping[j] and not self._reaching[j] and abs(lag[j]) > self.p.strain_limit
+                       for j in range(4))
+        return blocked | (self._reaching & strained)
 
     def _surface(self, measured) -> np.ndarray:
         """Where the surface lies off each leg's neutral depth, from the measured gripped feet."""
