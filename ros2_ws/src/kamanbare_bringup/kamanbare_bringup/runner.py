@@ -9,6 +9,11 @@ properly) and writes the run folder: ``bag/``, ``summary.json``, the plots, ``lo
 A second Ctrl-C skips the report. A crashed node is reported and restarted where its restart
 policy says so.
 
+``--offline`` runs the same scenario in process instead (:func:`run_offline`,
+:func:`kamanbare_bringup.offline.run_plan`): no ROS graph, the same mission driver and summary keys.
+``--set NAME=VALUE`` values are checked against their declaration in the graph file (type, range,
+use by the scenario) in both modes; ``--list`` shows them.
+
 ROS_DOMAIN_ID: the one in the environment if set; otherwise a free one is reserved for the run
 (domain_coordinator; printed, so another shell can join with ``export ROS_DOMAIN_ID=<n>``).
 ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST (the graph stays on this machine).
@@ -19,6 +24,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import os
 import pathlib
 import signal
@@ -55,6 +61,9 @@ def parse_args(argv=None):
                                                          '(into --out, default the bag\'s parent folder)')
     ap.add_argument('--after-mission', type=float, default=1.0, metavar='S',
                     help='sim seconds to keep running (and recording) after the mission ends (default 1)')
+    ap.add_argument('--offline', action='store_true',
+                    help='run the scenario in process (sim, motor boards, General Control, Mission Control logic), '
+                         'no ROS graph: deterministic for a seed, the same summary.json')
     ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
     return ap.parse_args(argv)
 
@@ -274,22 +283,18 @@ def run(args) -> int:
         print(f'[run] wrote {out}/summary.json and the plots')
         return 0
     graph, overrides = build_plan(args)
+    if args.offline and not args.list:
+        return run_offline(args, graph, overrides)
     if args.list:
-        for name, sc in graph.get('scenarios', {}).items():
-            mark = ' (default)' if name == graph.get('default_scenario') else ''
-            print(f'{name}{mark}: {sc.get("description", "")}')
-            settable = {**(sc.get('arguments') or {}), **(sc.get('values') or {})}
-            print('    ' + ', '.join(f'{k}={v}' for k, v in settable.items())
-                  + f'; {sc.get("duration", 0):g} s of sim time at most')
-        defaults = graph.get('arguments') or {}
-        print('arguments (--set NAME=VALUE): ' + ', '.join(f'{k}={v}' for k, v in defaults.items()))
+        print(list_text(graph, args.scenario, overrides))
         return 0
     out = (args.out or pathlib.Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
     if (out / 'bag').exists():
         print(f'[run] error: {out}/bag exists already; choose another --out', file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
+    check_sim_parameters(plan)
+    out.mkdir(parents=True, exist_ok=True)
     duration = plan.duration if args.duration is None else args.duration
     children = []
     for spec in plan.nodes:
@@ -351,6 +356,11 @@ def run(args) -> int:
                 say(f'[run] error: not ready after {args.ready_timeout:g} s: {", ".join(missing) or "mission/command"}')
                 break
         if outcome['ready']:
+            missing = undeclared_parameters(mon, plan)
+            if missing:
+                say(f'[run] error: {missing}')
+                outcome['ready'], outcome['ended_by'], outcome['code'] = False, missing, 2
+        if outcome['ready']:
             say(f'[run] every node is ready ({time.monotonic() - t_wall0:.1f} s); mission of {len(plan.mission)} '
                 'step(s) starts')
             port_file = out / 'communication.port'
@@ -411,23 +421,16 @@ def run(args) -> int:
             domain_cm.__exit__(None, None, None)
     cpu = dict(sup.cpu_report(), runner=round(time.process_time(), 2))
     say('[run] CPU seconds per process: ' + ', '.join(f'{k} {v:.1f}' for k, v in cpu.items()))
-    summary_extra = {
-        'scenario': plan.scenario, 'description': plan.description, 'namespace': plan.namespace,
-        'ros_domain_id': domain, 'arguments': plan.arguments, 'values': plan.values,
-        'ended_by': outcome['ended_by'], 'all_ready': outcome['ready'],
-        'ready_after_s': {n: round(t - t_wall0, 2) for n, t in mon.ready.items()},
-        'wall_time_s': round(time.monotonic() - t_wall0, 2),
-        'mission_sim_time_s': None if t_mission is None or sim_end is None else round(sim_end - t_mission, 3),
-        'mission_wall_time_s': None if wall_mission is None or wall_end is None else round(wall_end - wall_mission, 2),
-        'mission_steps': driver.results if driver else [],
-        'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
-        'processes': {'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
-                      'restarts': {c.name: c.restarts for c in children if c.restarts}},
-    }
-    if summary_extra['mission_sim_time_s'] and summary_extra['mission_wall_time_s']:
-        summary_extra['real_time_factor'] = round(summary_extra['mission_sim_time_s']
-                                                  / summary_extra['mission_wall_time_s'], 3)
+    summary_extra = summary_facts(
+        plan, ros_domain_id=domain, ended_by=outcome['ended_by'], all_ready=outcome['ready'],
+        ready_after_s={n: round(t - t_wall0, 2) for n, t in mon.ready.items()},
+        wall_time_s=time.monotonic() - t_wall0,
+        mission_sim_time_s=None if t_mission is None or sim_end is None else sim_end - t_mission,
+        mission_wall_time_s=None if wall_mission is None or wall_end is None else wall_end - wall_mission,
+        driver=driver, processes={'events': sup.events, 'stopped': stopped, 'cpu_s': cpu,
+                                  'restarts': {c.name: c.restarts for c in children if c.restarts}})
     code = 0 if outcome['ready'] and sup.failed is None and summary_extra['mission_ok'] is not False else 1
+    code = outcome.get('code', code)
     if stop['count'] > 1:
         say('[run] second signal: no report')
         return 130
@@ -446,6 +449,134 @@ def run(args) -> int:
         (out / 'summary.json').write_text(json.dumps(summary_extra, indent=1, default=str))
         say(f'[run] no bag recorded; wrote {out}/summary.json')
     return code
+
+
+def check_sim_parameters(plan: gr.Plan):
+    """Every sim parameter of the plan is one this sim has (the same check as --offline's): ROS would
+    silently ignore a parameter the node does not declare."""
+    from .offline import OfflineError, sim_target
+    if any(n.name == 'sim' for n in plan.nodes):
+        for name in plan.node('sim').parameters:
+            try:
+                sim_target(name)
+            except OfflineError as e:
+                raise gr.GraphError(str(e)) from None
+
+
+def undeclared_parameters(mon, plan: gr.Plan, timeout: float = 10.0) -> str:
+    """Ask each running node (its list_parameters service) whether it declares every parameter the
+    graph passes it: ROS ignores the others silently. '' when all are there (or a node cannot be
+    asked in time: then nothing is claimed)."""
+    from rcl_interfaces.srv import ListParameters
+    missing = []
+    for spec in plan.nodes:
+        wanted = set(spec.parameters) - {'use_sim_time'}
+        if spec.role != 'node' or not wanted:
+            continue
+        client = mon.node.create_client(ListParameters, f'{spec.namespace.rstrip("/")}/{spec.name}/list_parameters')
+        try:
+            deadline = time.monotonic() + timeout
+            while not client.service_is_ready() and time.monotonic() < deadline:
+                mon.spin_once(0.05)
+            if not client.service_is_ready():
+                continue
+            future = client.call_async(ListParameters.Request())
+            while not future.done() and time.monotonic() < deadline:
+                mon.spin_once(0.05)
+            if not future.done() or future.result() is None:
+                continue
+            have = set(future.result().result.names)
+            absent = sorted(wanted - have)
+            if absent:
+                missing.append(f'{spec.name} does not declare {", ".join(absent)}')
+        finally:
+            mon.node.destroy_client(client)
+    return ('parameters the nodes would ignore: ' + '; '.join(missing)) if missing else ''
+
+
+def list_text(graph: dict, scenario: str | None = None, overrides: dict | None = None) -> str:
+    """``--list``: the scenarios, and every --set name with its default and meaning; with
+    ``--scenario``, the values that scenario uses as it would run them (``--set`` applied)."""
+    lines = []
+    if scenario:
+        plan = gr.resolve(graph, scenario, {k: v for k, v in (overrides or {}).items()}, resolve_files=False)
+        lines.append(f'{plan.scenario}: {plan.description}; {plan.duration:g} s of sim time at most '
+                     '(--duration; both modes)')
+        lines.append('  --set NAME=VALUE (here with this scenario\'s values):')
+        for name, (spec, value) in plan.settable.items():
+            shown = 'not set' if value is None else gr.format_param(value)
+            lines.append(f'    {name} = {shown}: {spec.describe()}')
+        return '\n'.join(lines)
+    lines.append('scenarios (--scenario NAME; --list --scenario NAME shows the values it uses):')
+    for name, sc in graph.get('scenarios', {}).items():
+        mark = ' (default)' if name == graph.get('default_scenario') else ''
+        own = {**(sc.get('arguments') or {}), **(sc.get('values') or {})}
+        lines.append(f'  {name}{mark}: {sc.get("description", "")}; {sc.get("duration", 0):g} s of sim time at most'
+                     + (f'; sets {", ".join(f"{k}={gr.format_param(v)}" for k, v in own.items())}' if own else ''))
+    lines.append('--set NAME=VALUE (graph and --offline runs alike):')
+    for name, spec in gr.value_specs(graph).items():
+        users = [s for s, sc in graph.get('scenarios', {}).items() if name in (graph.get('arguments') or {})
+                 or name in gr.used_values(graph, sc)]
+        lines.append(f'  {name}: {spec.describe()}'
+                     + ('' if len(users) == len(graph.get('scenarios', {})) else f' [{", ".join(users)}]'))
+    return '\n'.join(lines)
+
+
+def summary_facts(plan: gr.Plan, *, ros_domain_id, ended_by, all_ready, ready_after_s, wall_time_s,
+                  mission_sim_time_s, mission_wall_time_s, driver, processes, mode='graph') -> dict:
+    """What only the run knows, for summary.json (the same keys in the graph and the offline run)."""
+    facts = {
+        'mode': mode, 'scenario': plan.scenario, 'description': plan.description, 'namespace': plan.namespace,
+        'ros_domain_id': ros_domain_id, 'arguments': plan.arguments, 'values': plan.values,
+        'ended_by': ended_by, 'all_ready': all_ready, 'ready_after_s': ready_after_s,
+        'wall_time_s': round(wall_time_s, 2),
+        'mission_sim_time_s': None if mission_sim_time_s is None else round(mission_sim_time_s, 3),
+        'mission_wall_time_s': None if mission_wall_time_s is None else round(mission_wall_time_s, 2),
+        'mission_steps': driver.results if driver else [],
+        'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
+        'processes': processes, 'real_time_factor': None,
+    }
+    if facts['mission_sim_time_s'] and facts['mission_wall_time_s']:
+        facts['real_time_factor'] = round(facts['mission_sim_time_s'] / facts['mission_wall_time_s'], 3)
+    return facts
+
+
+def run_offline(args, graph, overrides) -> int:
+    """``--offline``: the scenario in process (kamanbare_bringup.offline.run_plan), no ROS graph; the
+    same summary.json keys and the plots the recording allows."""
+    from . import offline
+    from .report import write_report
+    out = (args.out or pathlib.Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S-offline')).resolve()
+    plan = gr.resolve(graph, args.scenario, overrides, run_dir=out, namespace=args.namespace)
+    if args.gui or args.real_time:
+        raise gr.GraphError('--offline runs as fast as it can, headless: drop --gui / --real-time')
+    if args.duration is not None and not (args.duration >= 0 and math.isfinite(args.duration)):
+        raise gr.GraphError(f'--duration {args.duration:g}: expected sim seconds >= 0')
+    say = print
+
+    def progress(m):
+        if not args.quiet:
+            say(m if m.startswith('[') else f'[run] {m}')
+    say(f'[run] scenario {plan.scenario} offline (in process, no ROS graph): {plan.description}')
+    say(f'[run] run folder {out}; world {plan.arguments.get("world")}')
+    cpu0 = time.process_time()
+    try:
+        rec, facts = offline.run_plan(plan, args.duration, args.after_mission, log=progress)
+    except offline.OfflineError as e:
+        raise gr.GraphError(str(e)) from None
+    driver = facts['driver']
+    sim_s = facts['sim_end'] - facts['mission_start']
+    summary = summary_facts(
+        plan, ros_domain_id=None, ended_by=facts['ended_by'], all_ready=True, ready_after_s={},
+        wall_time_s=facts['wall_time_s'], mission_sim_time_s=sim_s, mission_wall_time_s=facts['wall_time_s'],
+        driver=driver, mode='offline',
+        processes={'events': [], 'stopped': {}, 'cpu_s': {'offline': round(time.process_time() - cpu0, 2)},
+                   'restarts': {}})
+    say(f'[run] stopping ({facts["ended_by"]})')
+    out.mkdir(parents=True, exist_ok=True)
+    write_report(rec, out, summary, bag=None, log=say)
+    say(f'[run] wrote {out}: summary.json, ' + ', '.join(sorted(p.name for p in out.glob('*.png'))))
+    return 0 if summary['mission_ok'] is not False else 1
 
 
 def main(argv=None) -> int:
