@@ -163,8 +163,9 @@ scenarios:
     duration: 300.0
     arguments: {world: tree}
     nodes:
-      # on bark: foot-path mapping and sensor-gated claws (README, Climbing)
-      general_control: {leg_mapping: foot, surface: bark}
+      # on bark: foot-path mapping and sensor-gated claws (README, Climbing); the trunk's radius
+      # makes angular.z go around the trunk and shapes the posture to it
+      general_control: {leg_mapping: foot, surface: bark, surface_radius: '{tree_radius}'}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'

@@ -54,7 +54,8 @@ SCENARIOS = {
     'slope45': (worlds.WorldParams(name='slope', slope_angle=45.0, slope_bark=True),
                 dict(leg_mapping='foot', surface='bark')),
     'wall': (worlds.WorldParams(name='wall'), dict(leg_mapping='foot', surface='bark')),
-    'trunk': (worlds.WorldParams(name='tree', tree_radius=0.25), dict(leg_mapping='foot', surface='bark')),
+    'trunk': (worlds.WorldParams(name='tree', tree_radius=0.25),
+              dict(leg_mapping='foot', surface='bark', surface_radius=0.25)),
 }
 
 

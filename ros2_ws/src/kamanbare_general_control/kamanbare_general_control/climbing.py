@@ -99,6 +99,7 @@ class FootPathParams:
     lift: float = 0.035        # m, swing lift at mid-swing
     press: float = -0.005      # m: a swing aims this far into the surface (negative: short of it; a reach finds it)
     standoff_rate: float = 0.01  # m/s: how fast the supporting feet restore the body's standoff
+    hug: float = 0.08          # m: body origin this far above the surface at its centre line; 0: as started
     duty_factor: float = 0.85  # fraction of a cycle in stance
     surface_radius: float = 0.0  # m: 0 = flat surface (wall, slope, ground); > 0 a trunk of this radius
     min_period: float = 1.0    # s: shortest gait period (the claws need time to close and confirm)
@@ -200,7 +201,7 @@ def body_to_hip(feet_body, g: LegGeometry) -> np.ndarray:
 def command_twist(vx: float, wz: float, p: FootPathParams, g: LegGeometry):
     """Body twist (v, w) for a velocity command on the surface (see the module docstring)."""
     if p.surface_radius > 0.0:
-        zc = p.surface_radius + p.depth + g.foot_radius      # trunk axis below the body origin
+        zc = p.surface_radius + (p.hug or p.depth) + g.foot_radius      # trunk axis below the body origin
         return np.array([vx, wz * zc, 0.0]), np.array([-wz, 0.0, 0.0])
     return np.array([vx, 0.0, 0.0]), np.array([0.0, 0.0, wz])
 
@@ -269,6 +270,19 @@ class FootTracker:
         self.liftoff = self.feet.copy()
         self.neutrals = self.feet.copy()
         self.neutrals[:, 0] = 0.0
+        if self.p.hug > 0.0:
+            self.neutrals[:, 2] = self._hug_depth(hip_to_body(self.neutrals, self.g)[:, 1])
+
+    def _hug_depth(self, y_body) -> np.ndarray:
+        """Neutral foot depths with the body ``hug`` above the surface at its centre line: on a flat
+        surface all alike, on a trunk (``surface_radius``) on the trunk's circle at each foot's side."""
+        p = self.p
+        if p.surface_radius <= 0.0:
+            return np.full(len(y_body), -p.hug)
+        rf = p.surface_radius + self.g.foot_radius          # foot centres ride on this circle
+        d = rf + p.hug                                       # the trunk axis below the body origin
+        y = np.clip(np.abs(np.asarray(y_body, float)), 0.0, 0.95 * rf)
+        return -d + np.sqrt(rf * rf - y * y)
 
     def neutral(self, k: int) -> np.ndarray:
         """Leg k's neutral foot point (hip frame)."""
