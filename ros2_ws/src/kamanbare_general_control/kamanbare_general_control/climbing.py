@@ -99,6 +99,7 @@ class FootPathParams:
     lift: float = 0.035        # m, swing lift at mid-swing
     press: float = -0.005      # m: a swing aims this far into the surface (negative: short of it; a reach finds it)
     standoff_rate: float = 0.01  # m/s: how fast the supporting feet restore the body's standoff
+    strain_relief: float = 0.5  # s: time constant with which gripped feet's references give way to strain
     hug: float = 0.08          # m: body origin this far above the surface at its centre line; 0: as started
     duty_factor: float = 0.85  # fraction of a cycle in stance
     surface_radius: float = 0.0  # m: 0 = flat surface (wall, slope, ground); > 0 a trunk of this radius
@@ -228,6 +229,29 @@ def surface_offsets(measured_body, neutral_body, support, limit: float = 0.03) -
     return np.clip(coef[0] + coef[1] * n[:, 0] + coef[2] * n[:, 1], -limit, limit)
 
 
+def strain(refs_body, measured_body, support) -> np.ndarray:
+    """The part of the supporting feet's tracking errors that no rigid motion of the body explains.
+
+    Gripped feet cannot move on the bark, so whatever their legs' references ask beyond one rigid
+    motion of the body is strain: forces between the claws. In the surface plane (x, y) the rigid
+    part is the best-fitting rotation and translation (2D Procrustes); along the normal a plane
+    ``a + b x + c y``. Returns (4, 3) residuals, measured minus explained (zero for other legs)."""
+    idx = [j for j in range(4) if support[j]]
+    out = np.zeros((4, 3))
+    if len(idx) < 3:
+        return out
+    P, Q = np.asarray(refs_body, float)[idx], np.asarray(measured_body, float)[idx]
+    pc, qc = P[:, :2].mean(axis=0), Q[:, :2].mean(axis=0)
+    a, b = P[:, :2] - pc, Q[:, :2] - qc
+    th = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a * b)))
+    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    out[idx, :2] = b - a @ R.T
+    A = np.column_stack([np.ones(len(idx)), P[:, 0], P[:, 1]])
+    coef, *_ = np.linalg.lstsq(A, Q[:, 2] - P[:, 2], rcond=None)
+    out[idx, 2] = (Q[:, 2] - P[:, 2]) - A @ coef
+    return out
+
+
 def foot_path(theta, stride, p: FootPathParams):
     """Foot centre (x, y, z) in the hip frame at phase theta (0 = touchdown) for a straight stride."""
     theta = np.mod(np.asarray(theta, float), 1.0)
@@ -321,6 +345,11 @@ class FootTracker:
                 self.feet[new] = np.asarray(measured, float)[new]
             self._gripped = g.copy()
             sup = stance & g
+            if measured is not None and dt > 0.0 and self.p.strain_relief > 0.0:
+                # let the references of gripped feet give way to the strain (never to the rigid motion)
+                e = strain(hip_to_body(self.feet, self.g), hip_to_body(measured, self.g), sup)
+                k = min(1.0, dt / self.p.strain_relief)
+                self.feet = body_to_hip(hip_to_body(self.feet, self.g) + k * e, self.g)
             if dt > 0.0 and sup.sum() >= 3 and self.neutrals is not None:
                 err = float(np.mean(self.neutrals[sup, 2] - self.feet[sup, 2]))
                 step = self.p.standoff_rate * dt
