@@ -19,7 +19,7 @@ def test_climbs_the_wall_as_a_process_graph(launch, ros):
     ros_args = ['--ros-args', '-r', f'__ns:={NS}']
     procs = [
         launch(executable('kamanbare_sim', 'sim') + ros_args + [
-            '-p', 'world:=wall', '-p', 'claw_hold_force:=40.0', '-p', 'real_time_factor:=0.0',
+            '-p', 'world:=wall', '-p', 'real_time_factor:=0.0',
             '-p', 'lockstep_timeout:=2.0'], name='sim'),
         launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + ['-p', 'use_sim_time:=true'],
                name='actuators_control'),

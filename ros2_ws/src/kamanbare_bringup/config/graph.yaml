@@ -128,7 +128,8 @@ values:
   start_on_ground: {default: null, type: bool, help: 'start on the ground in front of the trunk or wall'}
   start_distance: {default: null, type: float, min: 0.0, max: 5.0,
                    help: 'start on the ground: distance from the trunk or wall [m]'}
-  claw_hold_force: {default: 15.0, min: 0.0, max: 1000.0, help: 'most force a claw grip holds [N]'}
+  claw_hold_force: {default: null, type: float, min: 0.0, max: 1000.0,
+                    help: 'former single grip limit [N]: sets the shear limit and 2/3 of it as pull-off limit'}
   claw_shear_force: {default: null, type: float, min: 0.0, max: 1000.0,
                      help: 'most force a claw grip holds along the bark [N]'}
   claw_pull_force: {default: null, type: float, min: 0.0, max: 1000.0,
@@ -172,8 +173,7 @@ scenarios:
       inspect_every_m: '{inspect_every}'
       speed: '{speed}'
       timeout_per_m: 150.0    # sim seconds allowed per metre of climbing (descent: descend_timeout_per_m, 1000)
-    # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
-    values: {height: 0.3, inspect_every: 0.1, claw_hold_force: 40.0}
+    values: {height: 0.3, inspect_every: 0.1}
 
   wall:
     description: climb the vertical bark wall to a target height, inspect at intervals, descend
@@ -188,8 +188,7 @@ scenarios:
       inspect_every_m: '{inspect_every}'
       speed: '{speed}'
       timeout_per_m: 150.0
-    # three claws must hold the robot on bark: 40 N per claw (the sim's default 15 N slips)
-    values: {height: 0.3, inspect_every: 0.1, claw_hold_force: 40.0}
+    values: {height: 0.3, inspect_every: 0.1}
 
   slope:
     description: walk up a 20 degree slope, sample, stop
@@ -219,7 +218,7 @@ scenarios:
       inspect_every_m: '{inspect_every}'
       speed: '{speed}'
       timeout_per_m: 150.0
-    values: {height: 0.15, inspect_every: 0.05, slope_angle: 45.0, slope_bark: true, claw_hold_force: 40.0}
+    values: {height: 0.15, inspect_every: 0.05, slope_angle: 45.0, slope_bark: true}
 
   idle:
     description: start the graph and stand still (no mission) until --duration or Ctrl-C

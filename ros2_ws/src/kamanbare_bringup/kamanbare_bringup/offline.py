@@ -83,7 +83,7 @@ class Run:
 
 
 def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, turn: float = 0.0,
-        feedback: bool = True, seed: int = 0, missing: float = 0.0, hold_force: float = 40.0,
+        feedback: bool = True, seed: int = 0, missing: float = 0.0, hold_force: float = 0.0,
         start_delay: float = 0.5, record_every: int = 4, controller: dict | None = None,
         sim: dict | None = None) -> Run:
     """Run a scenario; the speed command starts after ``start_delay`` s of standing."""
