@@ -114,7 +114,7 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
                 ctl.set_cmd_vel(speed, turn, t)
             pots = core.potentiometers()
             sw = core.switch_states()
-            ctl.observe(t, pots, boards.vel, sw)
+            ctl.observe(t, pots, boards.vel, sw, boards.duty)
             out = ctl.update(t)
             boards.set_references(out.names, out.positions, t)
             core.step(boards.update(t, pots, sw))
@@ -556,7 +556,7 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
             t = core.t
             pots = core.potentiometers()
             sw = core.switch_states()
-            ctl.observe(t, pots, boards.vel, sw)
+            ctl.observe(t, pots, boards.vel, sw, boards.duty)
             mc.now = t
             mc.joint_states(pots)
             if k % env_every == 0:

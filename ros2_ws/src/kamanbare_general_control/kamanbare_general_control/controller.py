@@ -51,6 +51,9 @@ class ControllerParams:
     feedback: bool = True             # closed loop: claw sensors gate the CPG, stretch reflex on feed_i
     stretch_gain: float = 0.5         # feed_i per rad of hip tracking error (closed loop)
     speed_compensation: bool = True   # foot mapping: stance speed raised by the measured holds
+    # PWM duty: an elevation motor working this much harder holds a foot on the surface (0: off; on a
+    # trunk the swing's own drive transients read as contact)
+    contact_drive: float = 0.0
     strain_limit: float = 0.003       # m: a gripped foot this far off its reference is being pushed or pulled
     contact_depth: float = 0.003      # m: a landed foot this far short of its reference into the surface is on it
 
@@ -106,6 +109,9 @@ class GeneralController:
         self.hold_start = None
         self._reaching = np.zeros(4, bool)
         self._reach_z = np.zeros(4)
+        self.efforts = None               # the motors' drive (PWM duty), when the host provides it
+        self._reach_drive = np.zeros(4)
+        self._reach_drive_set = np.zeros(4, bool)
         self.stall = ''                   # why the gait has not moved for stall_time (while commanded to)
         self.stalls = 0
         self.base_feed = np.zeros(8) if feed is None else np.asarray(feed, float)
@@ -215,13 +221,18 @@ class GeneralController:
         self._h_prev = self.cpg.h.copy()
 
     # -- sensors (closed loop) ------------------------------------------------------------------
-    def observe(self, t: float, positions, velocities, switches) -> None:
-        """Joint sensor frame in CHANNELS order (potentiometer angles, speeds, end switches)."""
+    def observe(self, t: float, positions, velocities, switches, efforts=None) -> None:
+        """Joint sensor frame in CHANNELS order (potentiometer angles, speeds, end switches) and, when
+        known, each motor's drive (the boards' PWM duty, ``joint_states`` effort): the load a leg feels."""
         pos = np.asarray(positions, float)
         vel = np.asarray(velocities, float)
         sw = np.asarray(switches, float)
         if pos.shape != (16,) or vel.shape != (16,) or sw.shape != (16,):
             raise ValueError('sensor frame must have 16 positions, velocities and switch states')
+        if efforts is not None:
+            eff = np.asarray(efforts, float)
+            if eff.shape == (16,) and np.all(np.isfinite(eff)):
+                self.efforts = eff
         self.sensors = (t, pos, vel, sw)
         self.claws.observe(t, pos[3::4], vel[3::4], sw[3::4])
 
@@ -439,6 +450,17 @@ class GeneralController:
             return np.zeros(4, bool)
         lag = self._measured_feet()[:, 2] - self.tracker.feet[:, 2]
         blocked = self._reaching & (lag > self.p.contact_depth)
+        if self.efforts is not None and self.p.contact_drive > 0.0:
+            # the elevation motor's drive grows as the surface holds the foot back: a load cell's view
+            # (its drive once the swing's own transient has died out is the reference)
+            drive = self.efforts[1::4]
+            t = self.sensors[0]
+            settled = self._reaching & np.array([t - self.claws.since[k] >= self.claws.p.reach_settle
+                                                 for k in range(4)])
+            start = settled & ~self._reach_drive_set
+            self._reach_drive[start] = drive[start]
+            self._reach_drive_set = settled
+            blocked |= settled & ~start & (np.abs(drive - self._reach_drive) > self.p.contact_drive)
         # a reaching foot that pushes the body off the surface strains the gripped feet: their legs
         # lag their references; that too says the foot is on the surface (and must push no further)
         strained = any(self.claws.gripping[j] and not self._reaching[j] and abs(lag[j]) > self.p.strain_limit

@@ -292,9 +292,10 @@ class GeneralControl(Node):
             return
         pos = np.asarray(msg.position, float)[idx]
         vel = np.asarray(msg.velocity, float)[idx] if len(msg.velocity) == len(CHANNELS) else np.zeros(16)
+        eff = np.asarray(msg.effort, float)[idx] if len(msg.effort) == len(CHANNELS) else None
         if np.all(np.isfinite(pos)):
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            self.ctl.observe(t, pos, vel, self._switches)
+            self.ctl.observe(t, pos, vel, self._switches, eff)
 
     def _log_events(self):
         for ev in self.ctl.take_events():

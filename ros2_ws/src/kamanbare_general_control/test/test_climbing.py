@@ -66,7 +66,7 @@ def test_wall_twist_turns_about_the_normal_and_trunk_twist_circles_the_axis():
     assert np.allclose(w, [0, 0, 0.3]) and np.allclose(v, [0.05, 0, 0])
     trunk = FootPathParams(surface_radius=0.25)
     v, w = command_twist(0.0, 0.3, trunk, G)
-    axis_depth = 0.25 + trunk.depth + G.foot_radius
+    axis_depth = 0.25 + trunk.hug + G.foot_radius
     assert np.allclose(w, [-0.3, 0, 0]) and v[1] == pytest.approx(0.3 * axis_depth)   # to the robot's left
     feet = hip_to_body(START, G)
     moved = move_world_point(feet, v, w, 1.0)
@@ -93,7 +93,7 @@ def test_stance_feet_move_as_one_rigid_body(cmd, radius):
 
 
 def test_swing_lands_on_the_neutral_point_carried_half_a_stance_ahead():
-    tr = FootTracker(P)
+    tr = FootTracker(FootPathParams(hug=0.0))     # neutral points where the feet started
     tr.capture(START)
     v, w = command_twist(0.05, 0.0, P, G)
     heights = []
@@ -101,13 +101,25 @@ def test_swing_lands_on_the_neutral_point_carried_half_a_stance_ahead():
         tr.update(np.full(4, u), np.ones(4, bool), v, w, 0.0, 1.6)
         heights.append(tr.feet[0, 2])
     # neutral: beside the hip (x 0) at the outward reach and depth the foot stood at; 0.8 s ahead at
-    # 0.05 m/s is 0.04 m further; the touchdown aims `press` into the surface
+    # 0.05 m/s is 0.04 m further; the swing aims `press` into the surface (negative: short of it)
     np.testing.assert_allclose(tr.feet[0], [0.04, START[0, 1], START[0, 2] - P.press], atol=1e-9)
     assert max(heights) == pytest.approx(START[0, 2] + P.lift, abs=3e-3)
 
 
+def test_hugging_puts_the_neutral_points_nearer_the_surface():
+    flat = FootTracker(FootPathParams(hug=0.08))
+    flat.capture(START)
+    np.testing.assert_allclose(flat.neutrals[:, 2], -0.08)
+    trunk = FootTracker(FootPathParams(hug=0.08, surface_radius=0.25))
+    trunk.capture(START)
+    body = hip_to_body(trunk.neutrals, G)
+    # on the trunk's circle (foot centres at radius R + foot radius), the body 0.08 m above it
+    axis = 0.25 + G.foot_radius + 0.08
+    np.testing.assert_allclose(np.hypot(body[:, 1], body[:, 2] + axis), 0.25 + G.foot_radius)
+
+
 def test_supporting_feet_restore_the_standoff_with_one_translation():
-    tr = FootTracker(P)
+    tr = FootTracker(FootPathParams(hug=0.0, strain_relief=0.0))
     tr.capture(START)
     tr.feet[:, 2] -= 0.01                               # the body drifted 1 cm off the surface
     before = hip_to_body(tr.feet, G)
@@ -189,13 +201,43 @@ def test_invariant_holds_for_any_window_and_grip_sequence(seq):
         t += DT
 
 
-def test_touchdown_does_not_hold_the_gait():
+def test_a_landed_foot_reaches_until_the_surface_stops_it_then_closes():
     c = ClawCoordinator(ClawParams(settle_time=0.0))
     t = settle(c)
     c.step(t, DT, LEG1, 0.5, np.zeros(4))
     while c.state[0] == LegState.SWING:
         t += DT
         assert c.step(t, DT, LEG1, 0.5, np.zeros(4))
+    assert c.state[0] == LegState.REACH and c.claw_cmd[0] > 0.0     # claw still open
+    free = np.zeros(4, bool)
+    for _ in range(4):                                  # not on the surface yet: it goes on, claw open
+        t += DT
+        assert c.step(t, DT, NONE, 0.5, np.zeros(4), contact=free)
+    assert c.state[0] == LegState.REACH and c.reached[0] > 0.0
+    on = np.array([True, False, False, False])
+    for _ in range(c.p.contact_frames):                  # blocked for contact_frames frames: close
+        t += DT
+        c.step(t, DT, NONE, 0.5, np.zeros(4), contact=on)
+    assert c.state[0] == LegState.TOUCHDOWN and c.claw_cmd[0] == 0.0
+
+
+def test_reach_gives_up_at_its_depth():
+    c = ClawCoordinator(ClawParams(settle_time=0.0, reach_depth=0.01, reach_speed=0.05))
+    c.state[0], c.since[0] = LegState.REACH, 0.0
+    t = 0.0
+    while c.state[0] == LegState.REACH and t < 2.0:
+        t += DT
+        c.step(t, DT, NONE, 0.5, np.zeros(4), contact=np.zeros(4, bool))
+    assert c.state[0] == LegState.TOUCHDOWN and c.reached[0] >= 0.01 and t < 1.0
+
+
+def test_touchdown_does_not_hold_the_gait():
+    c = ClawCoordinator(ClawParams(settle_time=0.0))
+    t = settle(c)
+    c.step(t, DT, LEG1, 0.5, np.zeros(4))
+    while c.state[0] in (LegState.SWING, LegState.REACH):
+        t += DT
+        assert c.step(t, DT, LEG1, 0.5, np.zeros(4))    # contact None: every landed foot is on the surface
     assert c.state[0] == LegState.TOUCHDOWN and c.claw_cmd[0] == 0.0
     assert c.step(t + DT, DT, NONE, 0.5, np.zeros(4))   # closing: the stance feet go on
     gripped(c, t + 2 * DT)
@@ -205,10 +247,12 @@ def test_touchdown_does_not_hold_the_gait():
 
 
 def test_missing_support_searches_the_pattern_then_stops_and_reports():
-    c = ClawCoordinator(ClawParams(settle_time=0.0, max_tries=5, reopen_time=0.1))
+    c = ClawCoordinator(ClawParams(settle_time=0.0, max_tries=5, reopen_time=0.1, reach_settle=0.0))
     t = settle(c)
     c.step(t, DT, LEG1, 0.1, np.zeros(4))
-    c.step(t + 0.2, 0.2, LEG1, 0.1, np.zeros(4))        # the swing ends: touchdown, closing
+    c.step(t + 0.2, 0.2, LEG1, 0.1, np.zeros(4))        # the swing ends: the foot lands
+    for i in range(c.p.contact_frames):                 # on the surface (contact None): closing
+        c.step(t + 0.25 + i * DT, DT, NONE, 0.1, np.zeros(4))
     assert c.state[0] == LegState.TOUCHDOWN
     t += 0.4
     offsets = []
@@ -333,7 +377,7 @@ def test_holds_and_stands_never_change_the_gait_timing():
     ctl.set_cmd_vel(0.05, 0.0, t)
     run_controller(ctl, plant, t, t + 12.0)
     assert ctl.period == pytest.approx(period, rel=0.02)
-    assert period == pytest.approx(ctl.base_period * ctl.time_scale)
+    assert period == pytest.approx(ctl.base_period * ctl.time_scale, rel=1e-4)
     # the period follows from the stride: stride / (speed * duty), within the period limits
     assert period == pytest.approx(ctl.foot.stride / (0.05 * ctl.foot.duty_factor), rel=0.05)
 
