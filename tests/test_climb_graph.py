@@ -21,11 +21,11 @@ def test_climbs_the_wall_as_a_process_graph(launch, ros):
         launch(executable('kamanbare_sim', 'sim') + ros_args + [
             '-p', 'world:=wall', '-p', 'claw_hold_force:=40.0', '-p', 'real_time_factor:=0.0',
             '-p', 'lockstep_timeout:=2.0'], name='sim'),
-        launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + ['-p', 'use_sim_time:=true'],
-               name='actuators_control'),
+        launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + [
+            '-p', 'use_sim_time:=true', '-p', 'lockstep:=true'], name='actuators_control'),
         launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
             '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'leg_mapping:=foot',
-            '-p', 'surface:=bark'], name='general_control'),
+            '-p', 'surface:=bark', '-p', 'lockstep:=true'], name='general_control'),
     ]
     odom, refs, support = [], [], []
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', odom.append, qos_profile_sensor_data)

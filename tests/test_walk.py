@@ -1,7 +1,8 @@
 """The first closed loop: sim, actuators_control and general_control as separate processes walk.
 
-The sim runs flat ground in lockstep as fast as it can; the test commands a forward walk on
-cmd_vel and judges from ground truth (ground_truth/odom) and from joint_states.
+The sim runs flat ground in lockstep through the chain (sim frame -> general_control -> actuators_control
+-> sim) as fast as it can; the test commands a forward walk on cmd_vel and judges from ground truth
+(ground_truth/odom) and from joint_states.
 
 Documented bounds (README, "The robot walks"): in 20 s of sim time at 0.1 m/s commanded the body
 moves forward at least 0.8 m, drifts sideways less than 0.25 m, never tilts more than 0.35 rad,
@@ -31,10 +32,11 @@ def start_graph(launch, world='flat', extra_sim=()):
     sim = launch(executable('kamanbare_sim', 'sim') + ros_args + [
         '-p', f'world:={world}', '-p', 'lockstep:=true', '-p', 'real_time_factor:=0.0',
         '-p', 'lockstep_timeout:=2.0', *extra_sim], name='sim')
-    act = launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + ['-p', 'use_sim_time:=true'],
-                 name='actuators_control')
+    act = launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + [
+        '-p', 'use_sim_time:=true', '-p', 'lockstep:=true'], name='actuators_control')
     gc = launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
-        '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true'], name='general_control')
+        '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'lockstep:=true'],
+        name='general_control')
     return sim, act, gc
 
 

@@ -5,24 +5,35 @@ takes one 16-channel PWM frame per control tick (lockstep), so a single node ans
 potentiometer frame with one complete command keeps the loop deterministic. The ROS-free board
 logic (``boards.py``) is the same per channel either way.
 
-Subscribes ``hardware/potentiometers`` and ``hardware/switches`` (from the sim or the real boards),
-``joint_references`` (from general_control) and the transient-local ``robot_description`` (joint
-limits; or the ``urdf_path`` parameter). For every potentiometer frame it publishes
-``motor_commands`` (JointState, effort = PWM duty, stamped with the frame's stamp) and
-``joint_states`` (position = potentiometer angle, velocity = estimate, effort = commanded duty).
-``/diagnostics``: one status per board (``actuators_control: LEG1 board`` ...). Service ``enable``
+Subscribes the sensor frame ``hardware/frame`` (position = potentiometers, effort = end switches;
+from the sim), or, until such a frame arrives, ``hardware/potentiometers`` and ``hardware/switches``
+(separate sensor topics, e.g. of real boards or a replay); ``joint_references`` (from
+general_control) and the transient-local ``robot_description`` (joint limits; or the ``urdf_path``
+parameter). For every sensor frame it publishes ``joint_states`` (position = potentiometer angle,
+velocity = estimate, effort = commanded duty) and then ``motor_commands`` (JointState, effort = PWM
+duty), both stamped with the frame's stamp. ``/diagnostics``: one status per board
+(``actuators_control: LEG1 board`` ...) and ``actuators_control: lockstep``. Service ``enable``
 (std_srvs/SetBool).
+
+``lockstep: true``: a frame is answered only once the joint_references for its tick have arrived
+(references are due every 1/``reference_rate`` s of frame time); before the first reference no
+frame is answered (the sim holds its start), later a frame waits at most ``lockstep_timeout``
+wall seconds, then is answered with the references there are (the boards' watchdog applies) and
+the wait is reported. A frame offered again with the same stamp gets the same answer.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -34,6 +45,7 @@ from .boards import INDEX, KINDS, BoardParams, Gains, MotorBoards, default_gains
 from .urdf_limits import channel_limits
 
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
+TICK_TOLERANCE_NS = 100_000   # as general_control: a reference is due this close to its period
 
 
 def _desc(text, lo, hi):
@@ -58,6 +70,17 @@ class ActuatorsControl(Node):
         self.declare_parameter('vel_filter', bp.vel_filter, _desc('velocity estimate time constant [s]', 0.0, 1.0))
         self.declare_parameter('tracking_warn', bp.tracking_warn,
                                _desc('tracking error reported as WARN [rad]', 0.001, 3.0))
+        self.declare_parameter('lockstep', False, ParameterDescriptor(
+            description='answer a sensor frame only with the joint_references of its tick', read_only=True,
+            type=ParameterType.PARAMETER_BOOL))
+        self.declare_parameter('lockstep_timeout', 0.5, ParameterDescriptor(
+            description='lockstep: longest wait for a tick\'s joint_references [wall s] once they have started',
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=3600.0, step=0.0)]))
+        self.declare_parameter('reference_rate', 200.0, ParameterDescriptor(
+            description="lockstep: general_control's control_rate (a reference is due every 1/rate s)",
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=2000.0, step=0.0)]))
         self.declare_parameter('urdf_path', '', ParameterDescriptor(
             description='URDF with the joint limits; empty: use the robot_description topic',
             type=ParameterType.PARAMETER_STRING, read_only=True))
@@ -67,13 +90,29 @@ class ActuatorsControl(Node):
         self.pending_refs = None
         self.frames = 0
         self.limits_problem = 'waiting for robot_description'
+        self.lockstep = bool(self.get_parameter('lockstep').value)
+        self.lock_timeout = float(self.get_parameter('lockstep_timeout').value)
+        self.ref_period_ns = int(round(1e9 / float(self.get_parameter('reference_rate').value)))
+        self.frame_seen = False          # hardware/frame arrives: the separate sensor topics are not used
+        self.pending = None              # lockstep: (stamp ns, positions, switches) waiting for references
+        self.pending_since = 0.0
+        self.refs_ns = None              # stamp of the last joint_references
+        self.answered_ns = None          # lockstep: the last frame answered, and its answer
+        self.answer = None
+        self.lock_timeouts = 0
+        self._lock_reported = 0
 
         self.pub_cmd = self.create_publisher(JointState, 'motor_commands', 10)
         self.pub_js = self.create_publisher(JointState, 'joint_states', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
         self.create_subscription(JointState, 'hardware/potentiometers', self._on_pots, 10)
         self.create_subscription(JointState, 'hardware/switches', self._on_switches, 10)
-        self.create_subscription(JointState, 'joint_references', self._on_refs, 10)
+        self.create_subscription(JointState, 'joint_references', self._on_refs, reliable)
+        if self.lockstep:
+            self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(min(0.05, self.lock_timeout / 2), self._check_wait, clock=self.steady)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(String, 'robot_description', self._on_description, latched)
         self.create_service(SetBool, 'enable', self._on_enable)
@@ -140,7 +179,18 @@ class ActuatorsControl(Node):
         return response
 
     # -- data ------------------------------------------------------------------------------------
+    @staticmethod
+    def _ordered(names, values):
+        out = np.full(len(CHANNELS), np.nan)
+        for name, value in zip(names, values):
+            i = INDEX.get(name)
+            if i is not None:
+                out[i] = value
+        return out
+
     def _on_switches(self, msg: JointState):
+        if self.frame_seen:
+            return
         for name, value in zip(msg.name, msg.position):
             i = INDEX.get(name)
             if i is not None:
@@ -149,19 +199,85 @@ class ActuatorsControl(Node):
     def _on_refs(self, msg: JointState):
         if self.boards is None:
             return
-        t = self.last_t if self.last_t is not None else msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.lockstep:
+            t = stamp * 1e-9          # the tick the references are for (the next frame answered)
+        else:
+            t = self.last_t if self.last_t is not None else stamp * 1e-9
         problems = self.boards.set_references(msg.name, msg.position, t)
         if problems:
             self.get_logger().warn('joint_references: ' + '; '.join(problems[:3]),
                                    throttle_duration_sec=1.0)
+        if self.refs_ns is None or stamp > self.refs_ns:
+            self.refs_ns = stamp
+        self._try_answer()
 
     def _on_pots(self, msg: JointState):
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        pos = np.full(len(CHANNELS), np.nan)
-        for name, value in zip(msg.name, msg.position):
-            i = INDEX.get(name)
-            if i is not None:
-                pos[i] = value
+        if self.frame_seen:
+            return
+        self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), None)
+
+    def _on_frame(self, msg: JointState):
+        self.frame_seen = True
+        sw = self._ordered(msg.name, msg.effort)
+        self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), np.where(np.isfinite(sw), sw, 0.0))
+
+    def _frame(self, stamp, pos, switches):
+        if switches is not None:
+            self.switches = switches
+        if not self.lockstep:
+            self._answer(stamp, pos)
+            return
+        t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if self.answered_ns is not None and t_ns <= self.answered_ns:
+            if t_ns == self.answered_ns and self.answer is not None:
+                for pub, m in zip((self.pub_js, self.pub_cmd), self.answer):
+                    pub.publish(m)        # the same frame offered again: the same answer
+            return
+        if self.pending is not None:
+            p_stamp = self.pending[0]
+            if p_stamp.sec * 1_000_000_000 + p_stamp.nanosec == t_ns:
+                self.pending = (stamp, pos, self.switches.copy())     # the same tick again: keep waiting
+                return
+            self._answer_pending(timed_out=True)   # a newer frame: the older one cannot wait longer
+        self.pending = (stamp, pos, self.switches.copy())
+        self.pending_since = time.monotonic()
+        self._try_answer()
+
+    def _refs_ready(self, t_ns: int) -> bool:
+        return self.refs_ns is not None and (self.refs_ns >= t_ns
+                                             or t_ns < self.refs_ns + self.ref_period_ns - TICK_TOLERANCE_NS)
+
+    def _try_answer(self):
+        if self.pending is None or self.boards is None:
+            return
+        stamp = self.pending[0]
+        if self._refs_ready(stamp.sec * 1_000_000_000 + stamp.nanosec):
+            self._answer_pending(timed_out=False)
+
+    def _check_wait(self):
+        # before the first reference (and the joint limits) there is no timeout: the sim holds its start
+        if (self.pending is not None and self.boards is not None and self.refs_ns is not None
+                and time.monotonic() - self.pending_since >= self.lock_timeout):
+            self._answer_pending(timed_out=True)
+
+    def _answer_pending(self, timed_out: bool):
+        stamp, pos, switches = self.pending
+        self.pending = None
+        if timed_out:
+            self.lock_timeouts += 1
+            self.get_logger().warn(
+                f'lockstep: no joint_references for t={stamp.sec + stamp.nanosec * 1e-9:.3f} s within '
+                f'{self.lock_timeout:g} s; answered with the last ones ({self.lock_timeouts} so far)',
+                throttle_duration_sec=1.0)
+        self.switches = switches
+        self.answered_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        self.answer = self._answer(stamp, pos)
+        if timed_out:
+            self._publish_diagnostics()
+
+    def _answer(self, stamp, pos):
+        t = stamp.sec + stamp.nanosec * 1e-9
         duty = np.zeros(len(CHANNELS))
         vel = np.zeros(len(CHANNELS))
         if self.boards is not None and np.all(np.isfinite(pos)):
@@ -175,18 +291,20 @@ class ActuatorsControl(Node):
                                     throttle_duration_sec=1.0)
         self.last_t = t
         self.frames += 1
-        cmd = JointState()
-        cmd.header.stamp = msg.header.stamp
-        cmd.name = list(CHANNELS)
-        cmd.effort = [float(x) for x in duty]
-        self.pub_cmd.publish(cmd)
         js = JointState()
-        js.header.stamp = msg.header.stamp
+        js.header.stamp = stamp
         js.name = list(CHANNELS)
         js.position = [float(x) if np.isfinite(x) else 0.0 for x in pos]
         js.velocity = [float(x) for x in vel]
         js.effort = [float(x) for x in duty]
+        cmd = JointState()
+        cmd.header.stamp = stamp
+        cmd.name = list(CHANNELS)
+        cmd.effort = js.effort
+        # joint_states first: general_control's next tick waits for them, the sim for the command
         self.pub_js.publish(js)
+        self.pub_cmd.publish(cmd)
+        return js, cmd
 
     def _publish_diagnostics(self):
         arr = DiagnosticArray()
@@ -201,6 +319,17 @@ class ActuatorsControl(Node):
                     level=LEVELS[level], name=f'{self.get_name()}: {LEGS[k]} board',
                     hardware_id=f'motor_board_{k + 1}', message=message,
                     values=[KeyValue(key=a, value=b) for a, b in values.items()]))
+        if self.lockstep:
+            late = self.lock_timeouts > self._lock_reported
+            self._lock_reported = self.lock_timeouts
+            waiting = self.refs_ns is None
+            arr.status.append(DiagnosticStatus(
+                level=DiagnosticStatus.WARN if late else DiagnosticStatus.OK, name=f'{self.get_name()}: lockstep',
+                hardware_id='kamanbare',
+                message=(f'{self.lock_timeouts} frames answered without their joint_references' if late
+                         else 'waiting for the first joint_references' if waiting else 'running'),
+                values=[KeyValue(key='frames', value=str(self.frames)),
+                        KeyValue(key='timeouts', value=str(self.lock_timeouts))]))
         self.pub_diag.publish(arr)
 
 

@@ -27,9 +27,13 @@ nodes:
     parameters:
       world: '{world}'
       gui: '{gui}'
+      # lockstep through the chain: the sim's frame -> general_control's references -> actuators_control's
+      # command -> the sim steps (docs/interfaces.md, "Lockstep and the message budget")
       lockstep: true
-      lockstep_timeout: 2.0
+      lockstep_timeout: 2.0   # longer than the controllers' own waits, so theirs report first
       real_time_factor: '{real_time_factor}'
+      sensor_topics_rate: 20.0  # hardware/potentiometers, hardware/switches, imu for users; controllers read hardware/frame
+      clock_rate: 100.0         # /clock for the sim-time nodes' timers; the controllers tick on frame stamps
     restart: never            # a restarted sim would start the world and the clock again
     required: true            # without it the run ends
     ready: {topic: /clock, type: rosgraph_msgs/msg/Clock}
@@ -38,6 +42,10 @@ nodes:
     package: kamanbare_actuators
     executable: actuators_control
     params_files: [kamanbare_actuators/config/actuators_control.yaml]
+    parameters:
+      lockstep: true          # answer each frame with the references of its tick
+      lockstep_timeout: 1.0
+      reference_rate: 200.0   # general_control's control_rate
     restart: on-failure
     max_restarts: 3
     ready: {topic: joint_states, type: sensor_msgs/msg/JointState}
@@ -48,6 +56,10 @@ nodes:
     params_files: [kamanbare_general_control/config/general_control.yaml]
     parameters:
       stand_until_cmd_vel: true
+      lockstep: true          # one control tick per sensor frame
+      lockstep_timeout: 0.5
+      output_rate: 50.0       # cpg/output, cpg/state (plots, users); joint_references every tick
+      diagnostics_period: 0.25  # Mission Control hears general_control by its /diagnostics
     restart: on-failure
     max_restarts: 3
     ready: {topic: cpg/output, type: sensor_msgs/msg/JointState}
@@ -62,10 +74,6 @@ nodes:
   - name: mission_control
     package: kamanbare_mission
     executable: mission_control
-    parameters:
-      # general_control is not part of the sim's lockstep (the sim waits only for actuators_control),
-      # so on a loaded machine sim time can run ahead of it; 1 s (the default) then faulted runs
-      silence_timeout_s: 3.0
     restart: on-failure
     max_restarts: 3
     ready: {topic: mission/status, type: std_msgs/msg/String}

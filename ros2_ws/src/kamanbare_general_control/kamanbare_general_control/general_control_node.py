@@ -4,10 +4,20 @@ Integrates the paper's Matsuoka network on ROS time (``use_sim_time`` aware: wit
 CPG advances exactly as far as /clock does) at ``control_rate`` and publishes, under the node's
 namespace:
 
-* ``cpg/output`` (sensor_msgs/JointState): names LEG1..LEG4, position = H_k, velocity = dH_k/dt;
-* ``cpg/state`` (std_msgs/Float64MultiArray): u1..u8 then v1..v8, labelled in the layout;
-* ``joint_references`` (sensor_msgs/JointState): the 16 channels j11..claw4 (see ``legs``);
-* ``/diagnostics``: the CPG's status once a second (REP 107).
+* ``joint_references`` (sensor_msgs/JointState): the 16 channels j11..claw4 (see ``legs``), every
+  control tick;
+* ``cpg/output`` (sensor_msgs/JointState): names LEG1..LEG4, position = H_k, velocity = dH_k/dt,
+  and ``cpg/state`` (std_msgs/Float64MultiArray): u1..u8 then v1..v8, at ``output_rate``;
+* ``/diagnostics``: the CPG's status every ``diagnostics_period`` of ROS time (REP 107).
+
+Two ways to tick. ``lockstep: false`` (default): a timer at ``control_rate`` on ROS time; joint
+sensors from ``joint_states``, end switches from ``hardware/frame`` or ``hardware/switches``.
+``lockstep: true``: each sensor frame of the sim (``hardware/frame``, stamped t_k) is one tick at
+t_k: the controller observes the frame's potentiometers and switches with the velocity estimate
+of ``joint_states`` of the previous tick (waiting for it, at most ``lockstep_timeout`` wall
+seconds, then going on and reporting it), and publishes the references for t_k, which
+actuators_control answers before the sim steps. Ticks then depend only on the frames, never on
+timing; a frame offered again with the same stamp is answered with the same references.
 
 Services (std_srvs/Trigger): ``cpg/start``, ``cpg/stop`` (hold the current outputs),
 ``cpg/reset`` (back to the chosen gait's phase pattern). Every CPG and mapping parameter is a
@@ -18,13 +28,16 @@ the outputs stay continuous; an invalid value is refused with the reason.
 from __future__ import annotations
 
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
@@ -40,6 +53,7 @@ from .node_main import spin_node
 from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
+TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stamps are whole microseconds)
 CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
 _ORDER_CACHE: dict = {}
 
@@ -138,8 +152,19 @@ class GeneralControl(Node):
                         'is skipped and reported', type=ParameterType.PARAMETER_DOUBLE,
             floating_point_range=_range(0.005, 10.0)))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
-            description='period of the /diagnostics status [s]', type=ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=_range(0.1, 60.0), read_only=True))
+            description='period of the /diagnostics status [s of ROS time]; Mission Control hears '
+                        'general_control by it', type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=_range(0.05, 60.0), read_only=True))
+        self.declare_parameter('output_rate', 0.0, ParameterDescriptor(
+            description='cpg/output and cpg/state rate [Hz of ROS time]; 0 = every control tick',
+            type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(0.0, 2000.0), read_only=True))
+        self.declare_parameter('lockstep', False, ParameterDescriptor(
+            description='tick on the sim\'s sensor frames (hardware/frame) instead of a timer', read_only=True,
+            type=ParameterType.PARAMETER_BOOL))
+        self.declare_parameter('lockstep_timeout', 0.5, ParameterDescriptor(
+            description='lockstep: longest wait for the previous tick\'s joint_states [wall s], then the '
+                        'tick goes on with the last one and the wait is reported',
+            type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(0.001, 3600.0), read_only=True))
 
         method = self.get_parameter('integration_method').value
         if method not in METHODS:
@@ -157,24 +182,50 @@ class GeneralControl(Node):
         self._switches = np.zeros(16)
         self._reported = ''
         self._log_events()
+        rate = self.get_parameter('control_rate').value
+        self.lockstep = bool(self.get_parameter('lockstep').value)
+        self.lock_timeout = float(self.get_parameter('lockstep_timeout').value)
+        self.period_ns = int(round(1e9 / rate))
+        out_rate = float(self.get_parameter('output_rate').value)
+        self.output_period_ns = int(round(1e9 / out_rate)) if out_rate > 0 else 0
+        self.next_output_ns = None
+        self.next_tick_ns = None          # lockstep: stamp from which the next frame is a control tick
+        self.pending = None               # lockstep: a frame waiting for the previous tick's joint_states
+        self.pending_since = 0.0
+        self.last_frame_ns = None         # lockstep: the last frame taken
+        self.last_refs = None             # lockstep: the references published for it
+        self.js_ns = None                 # stamp of the last joint_states
+        self._vel = np.zeros(16)          # velocity estimate of the last joint_states (CHANNELS order)
+        self.frames = self.lock_waits = self.lock_timeouts = 0
+        self._lock_reported = 0
+        self._frame_time = None
 
         self.pub_output = self.create_publisher(JointState, 'cpg/output', 10)
         self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 10)
         self.pub_refs = self.create_publisher(JointState, 'joint_references', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos_profile_sensor_data)
-        self.create_subscription(JointState, 'hardware/switches', self._on_switches, qos_profile_sensor_data)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        if self.lockstep:
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states_lockstep, reliable)
+            self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
+            self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(min(0.05, self.lock_timeout / 2), self._check_wait, clock=self.steady)
+        else:
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos_profile_sensor_data)
+            self.create_subscription(JointState, 'hardware/switches', self._on_switches, qos_profile_sensor_data)
+            self.create_subscription(JointState, 'hardware/frame', self._on_frame_switches, qos_profile_sensor_data)
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        rate = self.get_parameter('control_rate').value
-        self.create_timer(1.0 / rate, self._tick)
+        if not self.lockstep:
+            self.create_timer(1.0 / rate, self._tick)
         self.create_timer(self.get_parameter('diagnostics_period').value, self._publish_diagnostics)
+        clock = ('sensor frames (lockstep)' if self.lockstep
+                 else 'sim time' if self.get_parameter('use_sim_time').value else 'system time')
         self.get_logger().info(
-            f'CPG {config} gait {gait}, {method} at {rate:g} Hz on '
-            f'{"sim" if self.get_parameter("use_sim_time").value else "system"} time; '
+            f'CPG {config} gait {gait}, {method} at {rate:g} Hz on {clock}; '
             f'{"running" if self.ctl.running else "stopped (call cpg/start)"}')
 
     # -- parameters ---------------------------------------------------------------------------
@@ -269,14 +320,88 @@ class GeneralControl(Node):
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             self.ctl.observe(t, pos, vel, self._switches)
 
+    def _on_frame_switches(self, msg: JointState):
+        idx = channel_order(msg.name)
+        if idx is not None and len(msg.effort) == len(CHANNELS):
+            self._switches = np.asarray(msg.effort, float)[idx]
+
+    # -- lockstep: one tick per sensor frame ----------------------------------------------------
+    def _on_joint_states_lockstep(self, msg: JointState):
+        idx = channel_order(msg.name)
+        if idx is None or len(msg.velocity) != len(CHANNELS):
+            return
+        vel = np.asarray(msg.velocity, float)[idx]
+        if np.all(np.isfinite(vel)):
+            self._vel = vel
+            self.js_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self._try_frame()
+
+    def _on_frame(self, msg: JointState):
+        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.last_frame_ns is not None and t_ns <= self.last_frame_ns:
+            if t_ns == self.last_frame_ns and self.last_refs is not None:
+                self.pub_refs.publish(self.last_refs)     # the same frame offered again: the same answer
+            return
+        idx = channel_order(msg.name)
+        if idx is None or len(msg.position) != len(CHANNELS) or len(msg.effort) != len(CHANNELS):
+            self.get_logger().error('hardware/frame: not the 16 channels with position and effort: ignored',
+                                    throttle_duration_sec=1.0)
+            return
+        pos = np.asarray(msg.position, float)[idx]
+        sw = np.asarray(msg.effort, float)[idx]
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(sw))):
+            self.get_logger().error('hardware/frame: not finite: ignored', throttle_duration_sec=1.0)
+            return
+        if self.pending is not None and self.pending[0] == t_ns:
+            return                              # the same frame offered again while it waits
+        if self.pending is not None:
+            self._take_frame(timed_out=True)    # a newer frame: the older one's tick cannot wait longer
+        self.pending = (t_ns, pos, sw)
+        self.pending_since = time.monotonic()
+        self._try_frame()
+
+    def _try_frame(self):
+        """Take the pending frame once the previous tick's joint_states (its velocity estimate) is in."""
+        if self.pending is None:
+            return
+        if self.last_frame_ns is None or (self.js_ns is not None and self.js_ns >= self.last_frame_ns):
+            self._take_frame(timed_out=False)
+
+    def _check_wait(self):
+        if self.pending is not None and time.monotonic() - self.pending_since >= self.lock_timeout:
+            self._take_frame(timed_out=True)
+
+    def _take_frame(self, timed_out: bool):
+        t_ns, pos, sw = self.pending
+        self.pending = None
+        if timed_out:
+            self.lock_timeouts += 1
+            self.get_logger().warn(
+                f'lockstep: no joint_states for the tick before t={t_ns * 1e-9:.3f} s within '
+                f'{self.lock_timeout:g} s; going on with the last velocity estimate '
+                f'({self.lock_timeouts} so far)', throttle_duration_sec=1.0)
+        self.frames += 1
+        t = t_ns * 1e-9
+        self._switches = sw
+        self.last_frame_ns = t_ns
+        self._frame_time = t
+        self.ctl.observe(t, pos, self._vel, sw)
+        if self.next_tick_ns is None or t_ns >= self.next_tick_ns - TICK_TOLERANCE_NS:
+            self.next_tick_ns = t_ns + self.period_ns
+            self.last_refs = self._publish_tick(t_ns)
+        if timed_out and self.lock_timeouts > self._lock_reported:
+            self._publish_diagnostics()
+
     def _log_events(self):
         for ev in self.ctl.take_events():
             getattr(self.get_logger(), ev.level)(ev.text)
 
     # -- trajectory reference ---------------------------------------------------------------------
     def _on_cmd_vel(self, msg: Twist):
+        # lockstep: on the time of the last tick taken (the command applies from the next one)
+        t = self._frame_time if self.lockstep and self._frame_time is not None else self._now_s()
         try:
-            self.ctl.set_cmd_vel(msg.linear.x, msg.angular.z, self._now_s())
+            self.ctl.set_cmd_vel(msg.linear.x, msg.angular.z, t)
         except ValueError as exc:
             self.get_logger().warn(f'cmd_vel ignored: {exc}', throttle_duration_sec=1.0)
 
@@ -306,28 +431,36 @@ class GeneralControl(Node):
 
     # -- control loop ---------------------------------------------------------------------------
     def _tick(self):
-        now = self.get_clock().now()
-        out = self.ctl.update(now.nanoseconds * 1e-9)
+        self._publish_tick(self.get_clock().now().nanoseconds)
+
+    def _publish_tick(self, t_ns: int):
+        """Update the controller to t_ns and publish its references (and, when due, the CPG outputs)."""
+        out = self.ctl.update(t_ns * 1e-9)
         self._log_events()
-        stamp = now.to_msg()
+        if out is None:
+            return None      # the foot mapping waits for its first joint sensor frame
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        refs = JointState()
+        refs.header.stamp.sec, refs.header.stamp.nanosec = sec, nsec
+        refs.name = list(out.names)
+        refs.position = out.positions.tolist()
+        self.pub_refs.publish(refs)
+        nxt = self.next_output_ns
+        if nxt is not None and nxt - self.output_period_ns - TICK_TOLERANCE_NS <= t_ns < nxt - TICK_TOLERANCE_NS:
+            return refs      # not yet due (a clock that jumped back publishes at once)
+        self.next_output_ns = t_ns + self.output_period_ns
         msg = JointState()
-        msg.header.stamp = stamp
+        msg.header.stamp = refs.header.stamp
         msg.header.frame_id = 'base_link'
         msg.name = list(LEGS)
         msg.position = out.h.tolist()
         msg.velocity = out.hdot.tolist()
         self.pub_output.publish(msg)
-
         st = Float64MultiArray()
         st.layout.dim = [MultiArrayDimension(label='u1..u8,v1..v8', size=16, stride=16)]
         st.data = np.concatenate([self.ctl.cpg.u, self.ctl.cpg.v]).tolist()
         self.pub_state.publish(st)
-
-        refs = JointState()
-        refs.header.stamp = stamp
-        refs.name = list(out.names)
-        refs.position = out.positions.tolist()
-        self.pub_refs.publish(refs)
+        return refs
 
     def _publish_diagnostics(self):
         status = DiagnosticStatus()
@@ -342,7 +475,15 @@ class GeneralControl(Node):
             status.level, status.message = DiagnosticStatus.OK, 'standing, claws closed'
         else:
             status.level, status.message = DiagnosticStatus.OK, f'CPG running, {ctl.cpg.gait}'
-        status.values = [KeyValue(key=k, value=v) for k, v in ctl.status().items()]
+        values = dict(ctl.status())
+        if self.lockstep:
+            values.update(lockstep_frames=str(self.frames), lockstep_timeouts=str(self.lock_timeouts))
+            if self.lock_timeouts > self._lock_reported:
+                status.level = DiagnosticStatus.WARN
+                status.message = (f'lockstep: {self.lock_timeouts} ticks went on without the previous '
+                                  "tick's joint_states")
+            self._lock_reported = self.lock_timeouts
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         support = DiagnosticStatus(name=f'{self.get_name()}: support', hardware_id='kamanbare')
         report = ctl.claws.report
         if report:

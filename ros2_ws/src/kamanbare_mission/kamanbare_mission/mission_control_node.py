@@ -89,8 +89,8 @@ class MissionControl(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
         self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
-        self.create_subscription(JointState, 'cpg/output', self._on_general, qos_profile_sensor_data)
-        self.create_subscription(JointState, 'joint_references', self._on_general, qos_profile_sensor_data)
+        # general_control is heard by its /diagnostics (a few per second), actuators_control by its
+        # joint_states (taken for the odometry anyway) and /diagnostics
         self.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
@@ -111,9 +111,6 @@ class MissionControl(Node):
         self.sm.heard('actuators_control', now)
         self.joints = {n: float(x) for n, x in zip(msg.name, msg.position)}
         self.odometry.update(msg.name, msg.position)
-
-    def _on_general(self, msg):
-        self.sm.heard('general_control', seconds(self))
 
     def _on_battery(self, msg):
         self._after(lambda now: self.sm.on_battery(float(msg.voltage), float(msg.percentage), now))

@@ -21,7 +21,8 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class FakeRobot:
-    """Actuators + General Control stand-in: joint_states whose gait follows cmd_vel, cpg/output, battery.
+    """Actuators + General Control stand-in: joint_states whose gait follows cmd_vel, cpg/output, battery,
+    and General Control's heartbeat on /diagnostics (10 Hz).
 
     Each leg sweeps its hip from +A to -A with its claw closed (stance) while cmd_vel.linear.x > 0
     (the reverse for < 0), then opens its claw for two messages and jumps back (swing). With the
@@ -44,6 +45,7 @@ class FakeRobot:
         self.voltage = 12.4
         self.timer = node.create_timer(self.dt, self._tick)
         self.battery_timer = node.create_timer(0.2, self._battery)
+        self.heartbeat_timer = node.create_timer(0.1, self._heartbeat)
 
     def _on_cmd(self, msg):
         self.v = msg.linear.x
@@ -79,6 +81,10 @@ class FakeRobot:
         cpg.name = ['LEG1', 'LEG2', 'LEG3', 'LEG4']
         cpg.position = [float(t) for t in self.theta]
         self.pub_cpg.publish(cpg)
+
+    def _heartbeat(self):
+        if self.alive:
+            self.report(0, 'CPG running, walk', name='general_control: cpg')
 
     def _battery(self):
         if self.alive:

@@ -115,7 +115,7 @@ def test_reports_battery_silence_and_services(launch, ros):
     rep = command('climb_to', height=5.0)
     assert rep['error']['code'] == 'refused' and 'battery' in rep['error']['message']
     wait_state('idle', 20, 'on the ground')
-    # silence of the actuators (joint_states) and general control (cpg/output): fault, reported
+    # silence of the actuators (joint_states) and general control (its /diagnostics): fault, reported
     robot.alive = False
     s = wait_state('fault', 5, 'silent')
     assert s['silent']

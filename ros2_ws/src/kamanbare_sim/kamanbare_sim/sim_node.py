@@ -4,7 +4,10 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 
 * in  ``motor_commands`` (sensor_msgs/JointState): ``effort`` = PWM duty in [-1, 1] per channel
   by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
-* out ``/clock``, ``hardware/potentiometers``, ``hardware/switches``, ``imu`` every control period;
+* out ``hardware/frame`` every control period: the tick's sensor frame (sensor_msgs/JointState,
+  the 16 channels; ``position`` = potentiometer readings, ``effort`` = end-switch states);
+  ``/clock`` at ``clock_rate``; ``hardware/potentiometers``, ``hardware/switches`` and ``imu`` at
+  ``sensor_topics_rate`` (for users and tools; the controllers read the frame);
   ``ground_truth/odom`` at ``ground_truth_rate``; ``battery`` and ``ground_truth/claws`` at
   ``battery_rate``; ``env/*`` at ``env_rate``; ``/diagnostics`` every ``diagnostics_period``
   (wall clock) and at once after a lockstep timeout or a rejected command; ``robot_description``
@@ -12,7 +15,7 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 
 Lockstep: tick k has sim time t_k. Until the first valid command arrives the sim holds t = 0
 (``wait_for_first_command``), offering that frame again every 0.5 s, so start-up order and
-discovery time do not change the run. The sim publishes the sensors stamped t_k, then advances to
+discovery time do not change the run. The sim publishes the frame stamped t_k, then advances to
 t_k+1 only when a valid command with ``header.stamp >= t_k`` has arrived. If none arrives within
 ``lockstep_timeout`` seconds (wall clock) it advances anyway with every duty at 0 (a motor board
 whose host went quiet stops its motors), counts the timeout and reports it (log + /diagnostics
@@ -126,6 +129,11 @@ class SimNode(Node):
         self.env_every = self._every(P('env_rate', 2.0, 'environment sensors rate [Hz]', (0.1, 1000.0)), control)
         self.odom_every = self._every(P('ground_truth_rate', 50.0, 'ground_truth/odom rate [Hz]', (0.1, 1000.0)),
                                       control)
+        self.sensor_every = self._every(P('sensor_topics_rate', 20.0,
+                                          'hardware/potentiometers, hardware/switches and imu rate [Hz] (the '
+                                          'controllers read hardware/frame, every tick)', (0.1, 10000.0)), control)
+        self.clock_every = self._every(P('clock_rate', 1000.0, '/clock rate [Hz] (at most one per control tick)',
+                                         (0.1, 10000.0)), control)
         self.diag_period = P('diagnostics_period', 1.0, '/diagnostics period [wall s]', (0.05, 60.0))
         self.add_on_set_parameters_callback(self._on_params)
 
@@ -152,6 +160,7 @@ class SimNode(Node):
             return self.create_publisher(t, topic, qos, event_callbacks=quiet)
 
         self.pub_clock = pub(Clock, '/clock')
+        self.pub_frame = pub(JointState, 'hardware/frame')
         self.pub_pots = pub(JointState, 'hardware/potentiometers')
         self.pub_sw = pub(JointState, 'hardware/switches')
         self.pub_imu = pub(Imu, 'imu')
@@ -272,8 +281,9 @@ class SimNode(Node):
                 # no controller yet: hold t=0 and offer its frame again for late joiners (same messages)
                 if now - self.last_republish >= 0.5:
                     self.last_republish = now
-                    for pub, msg in ((self.pub_clock, self.m_clock), (self.pub_sw, self.m_sw),
-                                     (self.pub_pots, self.m_pots), (self.pub_imu, self.m_imu)):
+                    for pub, msg in ((self.pub_clock, self.m_clock), (self.pub_frame, self.m_frame),
+                                     (self.pub_sw, self.m_sw), (self.pub_pots, self.m_pots),
+                                     (self.pub_imu, self.m_imu)):
                         pub.publish(msg)
                 return False
             elif now - self.tick_wall >= self.timeout:
@@ -302,6 +312,7 @@ class SimNode(Node):
     def _make_messages(self):
         """Message objects reused at every tick (only their fields change)."""
         self.m_clock = Clock()
+        self.m_frame = JointState(name=list(CHANNELS))
         self.m_pots = JointState(name=list(CHANNELS))
         self.m_sw = JointState(name=list(CHANNELS))
         self.m_imu = Imu()
@@ -317,17 +328,27 @@ class SimNode(Node):
     def _publish_tick(self):
         c = self.core
         st = _stamp(c.t)
-        self.m_clock.clock = st
-        self.pub_clock.publish(self.m_clock)
-        # switches before potentiometers: a controller answering the potentiometer frame then
-        # already has the same tick's switch states
+        first = c.ticks == 0
+        if first or c.ticks % self.clock_every == 0:
+            self.m_clock.clock = st
+            self.pub_clock.publish(self.m_clock)
+        pots = c.potentiometers().tolist()
+        switches = c.switch_states().tolist()
+        fr = self.m_frame
+        fr.header.stamp = st
+        fr.position = pots
+        fr.effort = switches
+        self.pub_frame.publish(fr)
+        if not (first or c.ticks % self.sensor_every == 0):
+            self._publish_odom(st)
+            return
         sw = self.m_sw
         sw.header.stamp = st
-        sw.position = c.switch_states().tolist()
+        sw.position = switches
         self.pub_sw.publish(sw)
         js = self.m_pots
         js.header.stamp = st
-        js.position = c.potentiometers().tolist()
+        js.position = pots
         self.pub_pots.publish(js)
         orn, gyro, acc = c.imu()
         imu = self.m_imu
@@ -338,6 +359,10 @@ class SimNode(Node):
         av.x, av.y, av.z = (float(v) for v in gyro)
         la.x, la.y, la.z = (float(v) for v in acc)
         self.pub_imu.publish(imu)
+        self._publish_odom(st)
+
+    def _publish_odom(self, st):
+        c = self.core
         if c.ticks % self.odom_every == 0:
             od = self.m_odom
             od.header.stamp = st
