@@ -23,6 +23,8 @@ setup(
             'bag = kamanbare_bringup.cli:main',
             'kamanbare-bag = kamanbare_bringup.cli:main',
             'kamanbare-run = kamanbare_bringup.runner:main',
+            'composed = kamanbare_bringup.composed:main',
+            'kamanbare-composed = kamanbare_bringup.composed:main',
         ],
     },
 )

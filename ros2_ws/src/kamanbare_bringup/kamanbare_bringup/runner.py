@@ -56,6 +56,8 @@ def parse_args(argv=None):
     ap.add_argument('--after-mission', type=float, default=1.0, metavar='S',
                     help='sim seconds to keep running (and recording) after the mission ends (default 1)')
     ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
+    ap.add_argument('--composed', action='store_true', help='every node but the recorder in one process with one '
+                                                            'executor (kamanbare_bringup.composed)')
     return ap.parse_args(argv)
 
 
@@ -298,6 +300,9 @@ def run(args) -> int:
         exe = gr.executable_path(spec.package, spec.executable)
         children.append(Child(spec.name, spec.command(exe), role=spec.role, policy=spec.restart,
                               required=spec.required, ready_log=spec.ready.get('log')))
+    if args.composed:
+        from .composed import composed_child
+        children = [c for c in children if c.role == 'recorder'] + [composed_child(plan, overrides, args.graph, out)]
     (out / 'commands.txt').write_text(''.join(' '.join(c.cmd) + '\n' for c in children))
 
     domain, domain_cm, how = choose_domain(os.environ)

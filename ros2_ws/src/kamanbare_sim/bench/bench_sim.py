@@ -116,7 +116,7 @@ def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int]:
         state['clock'] = m.clock.sec + m.clock.nanosec * 1e-9
         state['ticks'] += 1
 
-    node.create_subscription(JointState, '/bench/hardware/potentiometers', on_pots, 10)
+    node.create_subscription(JointState, '/bench/hardware/frame', on_pots, 10)
     node.create_subscription(Clock, '/clock', on_clock, 10)
     try:
         deadline = time.monotonic() + 60
@@ -177,6 +177,11 @@ def main():
             row(figure=f'sim node real-time factor, {what}', value=round(rtf, 2), unit='x real time',
                 baseline=round(bare_rtf, 2), baseline_name='bare PyBullet (physics only)',
                 ratio=round(rtf / bare_rtf, 3), target='>= 10x', met=rtf >= 10)
+            if lockstep:
+                cost = bare_rtf / rtf      # wall time per tick of the node over bare PyBullet's 5 steps
+                row(figure='sim node step (lockstep, wall time per tick) / bare PyBullet step', value=round(cost, 3),
+                    unit='x bare', baseline=round(bare_rtf, 2), baseline_name='bare PyBullet real-time factor',
+                    ratio=round(1 / cost, 3), target='<= 1.1x bare', met=cost <= 1.1)
 
     print('load average after the run: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
 

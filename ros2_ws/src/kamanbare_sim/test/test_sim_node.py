@@ -44,8 +44,7 @@ class Probe:
         self.diags = []
         self.duty = None
         self.override = None          # a raw JointState to send instead of the duty (bad input)
-        n.create_subscription(JointState, f'{NS}/hardware/potentiometers', self._on_pots, 10)
-        n.create_subscription(JointState, f'{NS}/hardware/switches', lambda m: setattr(self, 'switches', m), 10)
+        n.create_subscription(JointState, f'{NS}/hardware/frame', self._on_pots, 10)
         n.create_subscription(Clock, '/clock', self._on_clock, 10)
         n.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diags.extend(m.status), 10)
 
@@ -54,7 +53,8 @@ class Probe:
         self.clocks += 1
 
     def _on_pots(self, m):
-        self.pots = m
+        """The tick's sensor frame: position = potentiometers, effort = end switches."""
+        self.pots = self.switches = m
         if self.override is not None:
             msg = self.override
             msg.header.stamp = m.header.stamp
@@ -72,7 +72,7 @@ class Probe:
         return self.pots.position[list(self.pots.name).index(name)]
 
     def switch(self, name):
-        return self.switches.position[list(self.switches.name).index(name)]
+        return self.switches.effort[list(self.switches.name).index(name)]
 
     def drive(self, ticks, timeout=30.0, **duty):
         self.duty = duty
@@ -92,6 +92,12 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     p = Probe(ros)
     ros.spin_until(lambda: p.pots is not None, 30.0, 'first potentiometer reading')
     p.drive(5)                                               # lockstep engaged
+    frames, pots = {}, {}
+    key = lambda m: m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec  # noqa: E731
+    ros.node.create_subscription(JointState, f'{NS}/hardware/frame', lambda m: frames.setdefault(key(m), m), 100)
+    ros.node.create_subscription(JointState, f'{NS}/hardware/potentiometers', lambda m: pots.setdefault(key(m), m),
+                                 100)
+    ros.spin_for(0.5)
     q0, t0, c0 = p.pot('j21'), p.clock, p.clocks
     wall = time.monotonic()
     p.drive(120, j21=0.5)
@@ -100,6 +106,14 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     assert time.monotonic() - wall < 20.0
     assert p.clock - t0 >= 119 * 0.005 - 1e-9
     assert p.clocks - c0 >= 119
+    # one frame per tick; the separate potentiometer topic at sensor_topics_rate (20 Hz: every 10th
+    # tick), the same readings as that tick's frame
+    ticks = sorted(k for k in frames if k > int(t0 * 1e9))
+    assert len(ticks) >= 119 and all(b - a == 5_000_000 for a, b in zip(ticks, ticks[1:]))
+    shared = [k for k in ticks if k in pots]
+    assert 10 <= len(shared) <= 14 and all(k % 50_000_000 == 0 for k in shared), [k * 1e-9 for k in shared]
+    assert all(list(pots[k].position) == list(frames[k].position) for k in shared)
+    assert len(frames[ticks[0]].effort) == 16
     q1 = p.pot('j21')
     p.drive(120, j21=-0.5)
     ros.spin_until(lambda: p.pot('j21') < q1 - 0.2, 5.0, 'j21 moving back')
