@@ -102,8 +102,9 @@ class ActuatorsControl(Node):
         self.lock_timeouts = 0
         self._lock_reported = 0
 
-        self.pub_cmd = self.create_publisher(JointState, 'motor_commands', 10)
-        self.pub_js = self.create_publisher(JointState, 'joint_states', 10)
+        # depth 100 on the per-tick topics: a slow reader (a recorder) must not be overrun
+        self.pub_cmd = self.create_publisher(JointState, 'motor_commands', 100)
+        self.pub_js = self.create_publisher(JointState, 'joint_states', 100)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)

@@ -1,8 +1,15 @@
-"""Closed-loop speed: sim, actuators_control and general_control as processes, walking in lockstep
-as fast as they can, against the same loop in one process without ROS (kamanbare_bringup.offline).
+"""Closed-loop speed: sim, actuators_control and general_control walking in lockstep through the
+chain, as fast as they can, against the same loop in one process without ROS
+(kamanbare_bringup.offline), all measured in this run.
 
-Figures: the graph's real-time factor (sim seconds per wall second, from /clock), its CPU use per
-process, and the in-process loop's real-time factor. Target: the graph at >= 1.5x real time.
+* three processes, with the graph file's parameters (lockstep, message rates) of the walk scenario;
+* the same three nodes composed in one process (kamanbare_bringup.composed --only ...), once per
+  executor: rclpy's SingleThreadedExecutor and the experimental EventsExecutor (a run that does
+  not advance within the deadline is reported as hung, not as a figure);
+* baseline: the in-process loop's real-time factor.
+
+Figures: real-time factor (sim seconds per wall second from /clock, after the start-up), CPU cores
+per process. Target: the three processes at >= 0.8 of the in-process loop.
 Prints 'BENCH {json}' rows for scripts/bench.
 """
 
@@ -14,12 +21,9 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[4]
-INSTALL = ROOT / 'ros2_ws' / 'install'
-WALL_SECONDS = 20.0
-
-
-def exe(pkg, name):
-    return [str(INSTALL / pkg / 'lib' / pkg / name)]
+sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_bringup'))
+WALL_SECONDS = 15.0
+CORE = ('sim', 'actuators_control', 'general_control')
 
 
 def cpu_seconds(pid):
@@ -28,68 +32,119 @@ def cpu_seconds(pid):
     return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def graph_rtf():
+def child_env():
+    env = dict(os.environ)
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    return env
+
+
+def commands(composed_executor=None):
+    """{name: command} of the walk scenario's three core nodes, or one composed process."""
+    from kamanbare_bringup import graph as gr
+    overrides = {'record': False, 'comm_port': 0}
+    plan = gr.resolve(gr.load_graph(), 'walk', overrides)
+    if composed_executor:
+        return {f'composed ({composed_executor})': [
+            str(gr.executable_path('kamanbare_bringup', 'composed')), '--scenario', 'walk', '--only', ','.join(CORE),
+            '--executor', composed_executor, '--set', 'record=false', '--set', 'comm_port=0']}
+    return {n.name: n.command(gr.executable_path(n.package, n.executable)) for n in plan.nodes if n.name in CORE}
+
+
+def graph_rtf(cmds, deadline_s=90.0):
+    """(real-time factor, {process: CPU cores}) of the walking loop, or (None, reason)."""
+    from geometry_msgs.msg import Twist
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from rosgraph_msgs.msg import Clock
-    env = dict(os.environ)
-    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
-    env['ROS_DOMAIN_ID'] = str(100 + os.getpid() % 100)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
-    args = ['--ros-args', '-r', '__ns:=/kamanbare']
-    procs = {
-        'sim': subprocess.Popen(exe('kamanbare_sim', 'sim') + args + ['-p', 'real_time_factor:=0.0'], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
-        'actuators_control': subprocess.Popen(exe('kamanbare_actuators', 'actuators_control') + args + [
-            '-p', 'use_sim_time:=true'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
-        'general_control': subprocess.Popen(exe('kamanbare_general_control', 'general_control') + args + [
-            '-p', 'use_sim_time:=true'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
-    }
-    rclpy.init()
-    node = rclpy.create_node('bench_clock')
+    env = child_env()
+    procs = {k: subprocess.Popen(c, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for k, c in cmds.items()}
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('bench_clock', context=ctx)
     last = {}
     node.create_subscription(Clock, '/clock', lambda m: last.update(t=m.clock.sec + m.clock.nanosec * 1e-9),
                              qos_profile_sensor_data)
+    cmd = node.create_publisher(Twist, '/kamanbare/cmd_vel', 10)
+
+    def spin(sec):
+        rclpy.spin_once(node, timeout_sec=sec)
     try:
-        deadline = time.monotonic() + 60
-        while 't' not in last or last['t'] < 3.0:  # past start-up (general_control's first references)
-            rclpy.spin_once(node, timeout_sec=0.1)
+        deadline = time.monotonic() + deadline_s
+        while cmd.get_subscription_count() == 0 or 't' not in last:
+            spin(0.05)
             if time.monotonic() > deadline:
-                raise RuntimeError('the graph did not start')
+                return None, 'did not start'
+        go = Twist()
+        go.linear.x = 0.1
+        cmd.publish(go)
+        t_go = last['t']
+        while last['t'] < t_go + 2.0:           # past the start (standing up, the first strides)
+            spin(0.1)
+            if time.monotonic() > deadline:
+                return None, f'hung: sim time stuck at {last["t"]:.3f} s'
         cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
         t0, w0 = last['t'], time.monotonic()
         while time.monotonic() - w0 < WALL_SECONDS:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            spin(0.1)
         t1, w1 = last['t'], time.monotonic()
+        if t1 <= t0:
+            return None, 'hung: sim time stopped advancing'
         cpu = {k: (cpu_seconds(p.pid) - cpu0[k]) / (w1 - w0) for k, p in procs.items()}
         return (t1 - t0) / (w1 - w0), cpu
     finally:
         for p in procs.values():
-            p.terminate()
+            p.send_signal(2)
         for p in procs.values():
             try:
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
         node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown(context=ctx)
+
+
+def row(**kw):
+    print('BENCH ' + json.dumps(kw), flush=True)
 
 
 def main():
-    sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_bringup'))
+    from domain_coordinator import domain_id
+
     from kamanbare_bringup import offline
-    r = offline.run('walk', duration=10.0)
+    print('load average before: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()) + f' ({os.cpu_count()} cores)')
+    r = offline.run('walk', duration=10.0, speed=0.1)
     offline_rtf = r.duration / r.wall_time
-    rtf, cpu = graph_rtf()
-    print('graph CPU (cores) per process: ' + ', '.join(f'{k} {v:.2f}' for k, v in cpu.items()))
-    print('BENCH ' + json.dumps(dict(
-        figure='closed loop (3 processes, lockstep) real-time factor', value=round(rtf, 2), unit='x',
-        baseline=round(offline_rtf, 2), baseline_name='same loop in one process, no ROS',
-        ratio=round(rtf / offline_rtf, 2), target='>= 1.5x real time', met=rtf >= 1.5)))
-    print('BENCH ' + json.dumps(dict(
-        figure='closed loop CPU, all 3 processes', value=round(sum(cpu.values()), 2), unit='cores', baseline=None,
-        baseline_name='', ratio=None, target='', met=None)))
+    results = {}
+    with domain_id() as dom:
+        os.environ['ROS_DOMAIN_ID'] = str(dom)
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        results['processes'] = graph_rtf(commands())
+        for ex in ('single', 'events'):
+            results[ex] = graph_rtf(commands(ex), deadline_s=60.0)
+    print('load average after: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
+    print(f'in-process loop (no ROS): {offline_rtf:.2f}x real time')
+    for what, (rtf, cpu) in results.items():
+        if rtf is None:
+            print(f'{what}: {cpu}')
+        else:
+            print(f'{what}: {rtf:.2f}x real time; CPU (cores) ' + ', '.join(f'{k} {v:.2f}' for k, v in cpu.items()))
+    rtf, cpu = results['processes']
+    if rtf is not None:
+        row(figure='closed loop, 3 processes in lockstep through the chain, real-time factor', value=round(rtf, 2),
+            unit='x', baseline=round(offline_rtf, 2), baseline_name='same loop in one process, no ROS',
+            ratio=round(rtf / offline_rtf, 2), target='ratio >= 0.8', met=rtf / offline_rtf >= 0.8)
+        row(figure='closed loop CPU, all 3 processes', value=round(sum(cpu.values()), 2), unit='cores',
+            baseline=None, baseline_name=', '.join(f'{k} {v:.2f}' for k, v in cpu.items()), ratio=None, target='',
+            met=None)
+    for ex in ('single', 'events'):
+        rtf, cpu = results[ex]
+        row(figure=f'closed loop, 3 nodes composed in one process, {ex} executor, real-time factor',
+            value=None if rtf is None else round(rtf, 2), unit='x' if rtf is not None else cpu,
+            baseline=round(offline_rtf, 2), baseline_name='same loop in one process, no ROS',
+            ratio=None if rtf is None else round(rtf / offline_rtf, 2), target='', met=None)
 
 
 if __name__ == '__main__':

@@ -7,6 +7,8 @@
   figure: its real-time factor over the mission, from summary.json (mission sim time over the
   mission's wall time). Ratio full / core (1.0 = the four extra
   processes cost nothing).
+* the default scenario (trunk) for the same sim time as processes and composed (``--composed``);
+  figures: their real-time factors against real time, and CPU per process;
 * start-up: wall seconds from the runner's start to every node ready; stop: SIGTERM to every
   process gone (from the runner's own "stopped in" line); the report from the bag: wall seconds.
 
@@ -56,10 +58,12 @@ def core_graph_rtf(tmp) -> float:
     ros = ['--ros-args', '-r', f'__ns:={NS}']
     procs = []
     for cmd in (exe('kamanbare_sim', 'sim') + ros + ['-p', 'lockstep:=true', '-p', 'real_time_factor:=0.0',
-                                                    '-p', 'lockstep_timeout:=2.0'],
-                exe('kamanbare_actuators', 'actuators_control') + ros + ['-p', 'use_sim_time:=true'],
-                exe('kamanbare_general_control', 'general_control') + ros + ['-p', 'use_sim_time:=true',
-                                                                             '-p', 'stand_until_cmd_vel:=true']):
+                                                    '-p', 'lockstep_timeout:=2.0', '-p', 'clock_rate:=100.0'],
+                exe('kamanbare_actuators', 'actuators_control') + ros + ['-p', 'use_sim_time:=true',
+                                                                         '-p', 'lockstep:=true'],
+                exe('kamanbare_general_control', 'general_control') + ros + [
+                    '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'lockstep:=true',
+                    '-p', 'output_rate:=50.0', '-p', 'diagnostics_period:=0.25']):
         procs.append(subprocess.Popen(cmd, stdout=open(os.path.join(tmp, f'core{len(procs)}.log'), 'wb'),
                                       stderr=subprocess.STDOUT, env=env()))
     rclpy.init()
@@ -97,13 +101,14 @@ def core_graph_rtf(tmp) -> float:
                 p.wait()
 
 
-def full_graph(tmp) -> dict:
-    out = pathlib.Path(tmp) / 'run'
+def full_graph(tmp, scenario='walk', extra=(), tag='run') -> dict:
+    out = pathlib.Path(tmp) / tag
     t0 = time.monotonic()
-    log = open(os.path.join(tmp, 'runner.log'), 'w+')
-    p = subprocess.Popen([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', 'walk', '--duration',
-                          f'{SIM_SECONDS:g}', '--set', 'comm_port=0', '--set', 'distance=10', '--out', str(out),
-                          '--quiet'], stdout=log, stderr=subprocess.STDOUT, env=env())
+    log = open(os.path.join(tmp, f'{tag}.log'), 'w+')
+    values = ['--set', 'distance=10'] if scenario == 'walk' else []
+    p = subprocess.Popen([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', scenario, '--duration',
+                          f'{SIM_SECONDS:g}', '--set', 'comm_port=0', *values, '--out', str(out),
+                          '--quiet', *extra], stdout=log, stderr=subprocess.STDOUT, env=env())
     ready = stopping = stopped = None
     while p.poll() is None:
         time.sleep(0.1)
@@ -119,7 +124,8 @@ def full_graph(tmp) -> dict:
     text = log.read()
     m = re.search(r'all processes stopped in ([\d.]+) s', text)
     summary = json.loads((out / 'summary.json').read_text())
-    return {'ready_s': summary['wall_time_s'] if ready is None else ready - t0,
+    return {'cpu': summary['processes']['cpu_s'], 'wall': summary.get('mission_wall_time_s'),
+            'ready_s': summary['wall_time_s'] if ready is None else ready - t0,
             'rtf': summary.get('real_time_factor') or summary['mission_sim_time_s'] / (stopping - ready),
             'stop_s': float(m.group(1)) if m else None,
             'report_s': time.monotonic() - stopped if stopped else None}
@@ -129,10 +135,24 @@ def main():
     if 'ROS_DOMAIN_ID' not in os.environ:
         os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
     with tempfile.TemporaryDirectory() as tmp:
+        print('load average at the start: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
         core = core_graph_rtf(tmp)
         full = full_graph(tmp)
+        default = full_graph(tmp, 'trunk', tag='trunk')
+        composed = full_graph(tmp, 'trunk', ['--composed'], tag='trunk-composed')
     load = os.getloadavg()[0]
     print(f'load average at the end: {load:.1f} on {os.cpu_count()} cores (other work skews the figures)')
+    for name, r in (('walk', full), ('trunk (default)', default), ('trunk, composed', composed)):
+        wall = r['wall'] or 1.0
+        print(f'{name}: {r["rtf"]:.2f}x real time; CPU cores per process over the run: '
+              + ', '.join(f'{k} {v / wall:.2f}' for k, v in r['cpu'].items()))
+    row(figure=f'full default graph (trunk, {SIM_SECONDS:g} s, 7 processes, recording) real-time factor',
+        value=round(default['rtf'], 3), unit='sim s / wall s', baseline=1.0, baseline_name='real time',
+        ratio=round(default['rtf'], 3), target='>= 2x', met=default['rtf'] >= 2.0)
+    row(figure=f'composed mode (trunk, {SIM_SECONDS:g} s, one process + recorder) real-time factor',
+        value=round(composed['rtf'], 3), unit='sim s / wall s', baseline=round(default['rtf'], 3),
+        baseline_name='the same graph as processes', ratio=round(composed['rtf'] / default['rtf'], 3),
+        target='>= 3x real time', met=composed['rtf'] >= 3.0)
     row(figure='full graph (7 processes, recording) real-time factor, walk, lockstep', value=round(full['rtf'], 3),
         unit='sim s / wall s', baseline=round(core, 3), baseline_name='sim + actuators + general_control alone',
         ratio=round(full['rtf'] / core, 3), target='>= 0.5 of the core graph', met=full['rtf'] / core >= 0.5)

@@ -8,8 +8,9 @@ runs every callback, driven by the sim's loop (a callback, then the sim's next t
 due); the communication node's TCP server runs its asyncio loop in the main thread, which also
 takes SIGINT/SIGTERM.
 
-Executors (``--executor``): ``single`` (rclpy's SingleThreadedExecutor, the default) or
-``events`` (rclpy.experimental's EventsExecutor). Parameters: each node gets the ``ros__parameters``
+Executors (``--executor``): ``events`` (rclpy.experimental's EventsExecutor, the default: the
+fastest measured, and it ran the whole graph and its tests without hanging) or ``single``
+(rclpy's SingleThreadedExecutor). Parameters: each node gets the ``ros__parameters``
 of its parameter files (sections ``/**``, ``<name>`` or ``<namespace>/<name>``) and the graph's
 parameters, written to one parameter file keyed by each node's full name.
 """
@@ -38,6 +39,7 @@ NODE_CLASSES = {
     ('kamanbare_mission', 'communication'): ('kamanbare_mission.communication_node', 'Communication'),
 }
 EXECUTORS = ('single', 'events')
+DEFAULT_EXECUTOR = 'events'     # measured: see the README's benchmarks (bench_closed_loop)
 READY_LINE = 'nodes in one process'
 
 
@@ -75,12 +77,16 @@ def component_nodes(plan: gr.Plan) -> list:
     return nodes
 
 
-def composed_child(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor: str = 'single'):
-    """The runner's child process that runs the plan's nodes composed (scripts/run --composed)."""
+def composed_child(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor: str = DEFAULT_EXECUTOR):
+    """The runner's child process that runs the plan's nodes composed (scripts/run --composed).
+
+    With a recorder in the plan the nodes wait 3 s after they are created (``--hold``), so the
+    recorder subscribes to their topics before the first tick."""
     from .runner_procs import Child
     component_nodes(plan)      # a node without a component class is an error before anything starts
+    hold = 3.0 if any(n.role == 'recorder' for n in plan.nodes) else 0.0
     cmd = [str(gr.executable_path('kamanbare_bringup', 'composed')), '--scenario', plan.scenario,
-           '--namespace', plan.namespace, '--run-dir', str(run_dir), '--executor', executor]
+           '--namespace', plan.namespace, '--run-dir', str(run_dir), '--executor', executor, '--hold', f'{hold:g}']
     if graph_path:
         cmd += ['--graph', str(graph_path)]
     for k, v in overrides.items():
@@ -132,8 +138,13 @@ def main(argv=None) -> int:
     ap.add_argument('--graph', help='graph file (default: the installed config/graph.yaml)')
     ap.add_argument('--namespace', help="robot namespace (default: the graph file's)")
     ap.add_argument('--run-dir', default='.', help='the {run} placeholder (port file, ...)')
-    ap.add_argument('--executor', choices=EXECUTORS, default='single')
+    ap.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR)
     ap.add_argument('--only', help='comma-separated node names to run (default: every node but the recorder)')
+    ap.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
+                    help="a node's parameter over the graph file's (e.g. general_control.output_rate=0.0)")
+    ap.add_argument('--hold', type=float, default=0.0, metavar='S',
+                    help='wall seconds between creating the nodes and the first callback (lets a recorder '
+                         'subscribe before the first tick)')
     args = ap.parse_args(argv)
     try:
         overrides = {}
@@ -151,6 +162,16 @@ def main(argv=None) -> int:
             if unknown:
                 raise gr.GraphError(f'--only: no such node {unknown}; have {[n.name for n in nodes]}')
             nodes = [n for n in nodes if n.name in wanted]
+        by_spec = {n.name: n for n in nodes}
+        for item in args.param:
+            target, sep, value = item.partition('=')
+            node_name, dot, pname = target.partition('.')
+            if not (sep and dot and pname) or node_name not in by_spec:
+                raise gr.GraphError(f'--param {item}: expected NODE.NAME=VALUE with NODE one of {sorted(by_spec)}')
+            if pname == 'use_sim_time':
+                by_spec[node_name].use_sim_time = bool(gr.parse_value(value))
+            else:
+                by_spec[node_name].parameters[pname] = gr.parse_value(value)
     except gr.GraphError as e:
         print(f'[composed] error: {e}', file=sys.stderr)
         return 2
@@ -184,6 +205,8 @@ def main(argv=None) -> int:
                                   daemon=True)
         print(f'[composed] {len(created)} {READY_LINE} ({", ".join(by_name)}), {args.executor} executor',
               flush=True)
+        if args.hold > 0:
+            stop.wait(args.hold)
         thread.start()
         if comm is not None:
             import asyncio

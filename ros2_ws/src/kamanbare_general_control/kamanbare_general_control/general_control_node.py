@@ -200,9 +200,10 @@ class GeneralControl(Node):
         self._lock_reported = 0
         self._frame_time = None
 
-        self.pub_output = self.create_publisher(JointState, 'cpg/output', 10)
-        self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 10)
-        self.pub_refs = self.create_publisher(JointState, 'joint_references', 10)
+        # depth 100 on the per-tick topics: a slow reader (a recorder) must not be overrun
+        self.pub_output = self.create_publisher(JointState, 'cpg/output', 100)
+        self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 100)
+        self.pub_refs = self.create_publisher(JointState, 'joint_references', 100)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

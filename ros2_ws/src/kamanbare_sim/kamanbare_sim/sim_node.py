@@ -149,7 +149,9 @@ class SimNode(Node):
         self.core = SimCore(path, params)   # raises with a clear message on a bad URDF/world
         self.control_dt = control
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # depth 100: a reliable writer keeps only its last `depth` messages for a slow reader (a
+        # recorder taking messages in batches); at several times real time 10 were overrun
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         # no QoS-event handlers on the publishers: each would be one more waitable in every
