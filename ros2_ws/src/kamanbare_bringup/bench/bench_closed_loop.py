@@ -68,8 +68,12 @@ def graph_rtf(cmds, deadline_s=90.0):
                              qos_profile_sensor_data)
     cmd = node.create_publisher(Twist, '/kamanbare/cmd_vel', 10)
 
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
     def spin(sec):
-        rclpy.spin_once(node, timeout_sec=sec)
+        ex.spin_once(timeout_sec=sec)
     try:
         deadline = time.monotonic() + deadline_s
         while cmd.get_subscription_count() == 0 or 't' not in last:
@@ -102,6 +106,7 @@ def graph_rtf(cmds, deadline_s=90.0):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
 
@@ -115,7 +120,9 @@ def main():
 
     from kamanbare_bringup import offline
     print('load average before: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()) + f' ({os.cpu_count()} cores)')
+    cpu0 = time.process_time()
     r = offline.run('walk', duration=10.0, speed=0.1)
+    offline_cpu = (time.process_time() - cpu0) / r.duration      # CPU seconds per sim second
     offline_rtf = r.duration / r.wall_time
     results = {}
     with domain_id() as dom:
@@ -125,12 +132,13 @@ def main():
         for ex in ('single', 'events'):
             results[ex] = graph_rtf(commands(ex), deadline_s=60.0)
     print('load average after: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
-    print(f'in-process loop (no ROS): {offline_rtf:.2f}x real time')
+    print(f'in-process loop (no ROS): {offline_rtf:.2f}x real time, {offline_cpu:.3f} CPU s per sim s')
     for what, (rtf, cpu) in results.items():
         if rtf is None:
             print(f'{what}: {cpu}')
         else:
-            print(f'{what}: {rtf:.2f}x real time; CPU (cores) ' + ', '.join(f'{k} {v:.2f}' for k, v in cpu.items()))
+            print(f'{what}: {rtf:.2f}x real time, {sum(cpu.values()) / rtf:.3f} CPU s per sim s; CPU (cores) '
+                  + ', '.join(f'{k} {v:.2f}' for k, v in cpu.items()))
     rtf, cpu = results['processes']
     if rtf is not None:
         row(figure='closed loop, 3 processes in lockstep through the chain, real-time factor', value=round(rtf, 2),
@@ -139,8 +147,19 @@ def main():
         row(figure='closed loop CPU, all 3 processes', value=round(sum(cpu.values()), 2), unit='cores',
             baseline=None, baseline_name=', '.join(f'{k} {v:.2f}' for k, v in cpu.items()), ratio=None, target='',
             met=None)
+        # on a loaded machine the real-time factors say how much CPU each got; CPU per sim second does not
+        per = sum(cpu.values()) / rtf
+        row(figure='closed loop, 3 processes: CPU seconds per sim second', value=round(per, 3), unit='CPU s',
+            baseline=round(offline_cpu, 3), baseline_name='same loop in one process, no ROS',
+            ratio=round(offline_cpu / per, 2), target='ratio >= 0.8', met=offline_cpu / per >= 0.8)
     for ex in ('single', 'events'):
         rtf, cpu = results[ex]
+        if rtf is not None:
+            per = sum(cpu.values()) / rtf
+            row(figure=f'closed loop, 3 nodes composed, {ex} executor: CPU seconds per sim second',
+                value=round(per, 3), unit='CPU s', baseline=round(offline_cpu, 3),
+                baseline_name='same loop in one process, no ROS', ratio=round(offline_cpu / per, 2), target='',
+                met=None)
         row(figure=f'closed loop, 3 nodes composed in one process, {ex} executor, real-time factor',
             value=None if rtf is None else round(rtf, 2), unit='x' if rtf is not None else cpu,
             baseline=round(offline_rtf, 2), baseline_name='same loop in one process, no ROS',

@@ -95,13 +95,8 @@ def composed_child(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor
 
 
 def make_executor(kind: str, context=None):
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    if kind == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor(context=context)
-    raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r}')
+    from kamanbare_general_control.node_main import make_executor as make
+    return make(kind, context)
 
 
 def spin_with_sim(executor, sim, stop: threading.Event, log=print, failed=None):

@@ -2,11 +2,27 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
+
+EXECUTORS = ('single', 'events')
+
+
+def make_executor(kind: str | None = None, context=None):
+    """rclpy's SingleThreadedExecutor ('single') or the experimental EventsExecutor ('events');
+    default: $KAMANBARE_EXECUTOR, else 'single'. ValueError for another name."""
+    kind = kind or os.environ.get('KAMANBARE_EXECUTOR', '') or 'single'
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r} (KAMANBARE_EXECUTOR)')
 
 
 def spin_node(factory, args=None, name: str = 'node') -> int:
@@ -20,7 +36,9 @@ def spin_node(factory, args=None, name: str = 'node') -> int:
     node = None
     try:
         node = factory()
-        rclpy.spin(node)
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RCLError, RuntimeError):

@@ -43,7 +43,7 @@ import rclpy
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -58,6 +58,7 @@ from .core import CHANNELS, SimCore, SimParams, parse_command
 from .environment import EnvParams
 
 OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
+LOCKSTEP_WAIT = 0.02     # s: executor wait per spin while a lockstep tick waits (not paced)
 
 
 def find_urdf(explicit: str = '') -> pathlib.Path:
@@ -246,7 +247,14 @@ class SimNode(Node):
 
     # --- the loop -----------------------------------------------------------------------------
     def wait_time(self) -> float:
-        """How long the executor may block before ``poll`` has something to decide."""
+        """How long the executor may block before ``poll`` has something to decide.
+
+        Not paced, the answer is a constant (0.02 s in lockstep, 0 free running): rclpy's
+        SingleThreadedExecutor rebuilds its wait set whenever spin_once gets another timeout,
+        which cost more than a tick's work; the wall-clock deadlines (timeout, offering the start
+        frame again) are then checked every 20 ms at the latest, which is precise enough for them."""
+        if self.rtf <= 0:
+            return LOCKSTEP_WAIT if self.lockstep else 0.0
         now = time.monotonic()
         waits = [self.diag_period]
         if self.lockstep and self.pending is None and self._holding_start():
@@ -489,7 +497,8 @@ def main(args=None):
         except (FileNotFoundError, ValueError, RuntimeError) as exc:
             print(f'[sim] cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
-        executor = SingleThreadedExecutor()
+        from kamanbare_general_control.node_main import make_executor
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok():
             if node.needs_spin():
