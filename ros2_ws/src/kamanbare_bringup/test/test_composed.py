@@ -85,3 +85,20 @@ def test_unknown_node_or_parameter_is_a_clear_error():
                        (['--scenario', 'moon'], 'unknown scenario')):
         r = subprocess.run(base + args, capture_output=True, text=True, env=child_env(), timeout=60)
         assert r.returncode == 2 and text in r.stderr, (args, r.returncode, r.stderr[-500:])
+
+
+def test_runner_composed_runs_the_walk_mission_in_one_process(tmp_path):
+    """scripts/run --composed: one 'composed' child (plus the recorder) instead of six node processes."""
+    import json
+    out = tmp_path / 'run'
+    r = subprocess.run([sys.executable, '-m', 'kamanbare_bringup.runner', '--composed', '--scenario', 'walk',
+                        '--set', 'distance=0.2', '--set', 'comm_port=0', '--no-record', '--quiet', '--out', str(out)],
+                       capture_output=True, text=True, env=child_env(), timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['all_ready'] and summary['mission_ok'], summary.get('ended_by')
+    assert set(summary['processes']['cpu_s']) == {'composed', 'runner'}
+    commands = (out / 'commands.txt').read_text().splitlines()
+    assert len(commands) == 1 and '--scenario walk' in commands[0] and '--set record=false' in commands[0]
+    log = (out / 'logs' / 'composed.log').read_text()
+    assert '6 nodes in one process' in log, log[-2000:]

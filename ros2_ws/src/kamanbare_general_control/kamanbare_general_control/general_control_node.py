@@ -27,6 +27,7 @@ the outputs stay continuous; an invalid value is refused with the reason.
 
 from __future__ import annotations
 
+from collections import deque
 import sys
 import time
 
@@ -190,7 +191,7 @@ class GeneralControl(Node):
         self.output_period_ns = int(round(1e9 / out_rate)) if out_rate > 0 else 0
         self.next_output_ns = None
         self.next_tick_ns = None          # lockstep: stamp from which the next frame is a control tick
-        self.pending = None               # lockstep: a frame waiting for the previous tick's joint_states
+        self.pending = deque()            # lockstep: frames waiting for the previous tick's joint_states
         self.pending_since = 0.0
         self.last_frame_ns = None         # lockstep: the last frame taken
         self.last_refs = None             # lockstep: the references published for it
@@ -353,28 +354,29 @@ class GeneralControl(Node):
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(sw))):
             self.get_logger().error('hardware/frame: not finite: ignored', throttle_duration_sec=1.0)
             return
-        if self.pending is not None and self.pending[0] == t_ns:
+        if any(f[0] >= t_ns for f in self.pending):
             return                              # the same frame offered again while it waits
-        if self.pending is not None:
-            self._take_frame(timed_out=True)    # a newer frame: the older one's tick cannot wait longer
-        self.pending = (t_ns, pos, sw)
-        self.pending_since = time.monotonic()
+        if not self.pending:
+            self.pending_since = time.monotonic()
+        # frames are taken in order; below the sim's rate (control_rate lower) more than one can wait
+        self.pending.append((t_ns, pos, sw))
         self._try_frame()
 
     def _try_frame(self):
-        """Take the pending frame once the previous tick's joint_states (its velocity estimate) is in."""
-        if self.pending is None:
-            return
-        if self.last_frame_ns is None or (self.js_ns is not None and self.js_ns >= self.last_frame_ns):
+        """Take waiting frames, oldest first, each once the joint_states of the frame before it
+        (the boards' velocity estimate) are in."""
+        while self.pending and (self.last_frame_ns is None
+                                or (self.js_ns is not None and self.js_ns >= self.last_frame_ns)):
             self._take_frame(timed_out=False)
 
     def _check_wait(self):
-        if self.pending is not None and time.monotonic() - self.pending_since >= self.lock_timeout:
+        if self.pending and time.monotonic() - self.pending_since >= self.lock_timeout:
             self._take_frame(timed_out=True)
+            self._try_frame()
 
     def _take_frame(self, timed_out: bool):
-        t_ns, pos, sw = self.pending
-        self.pending = None
+        t_ns, pos, sw = self.pending.popleft()
+        self.pending_since = time.monotonic()
         if timed_out:
             self.lock_timeouts += 1
             self.get_logger().warn(

@@ -183,3 +183,46 @@ def test_cmd_vel_stand_walk_faster_and_backwards(node, ros):
     pub.publish(bad)
     ros.spin_for(0.3)
     assert proc.proc.poll() is None
+
+
+def test_lockstep_one_tick_per_frame_at_the_control_rate(launch, ros):
+    """lockstep: the test plays the sim (frames) and actuators_control (joint_states)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from kamanbare_general_control.robot_names import CHANNELS
+    launch(executable('kamanbare_general_control', 'general_control') + [
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'lockstep:=true', '-p', 'control_rate:=100.0',
+        '-p', 'lockstep_timeout:=1.0', '-p', 'diagnostics_period:=0.2'], name='general_control')
+    frames = ros.node.create_publisher(JointState, f'{NS}/hardware/frame', 10)
+    states = ros.node.create_publisher(JointState, f'{NS}/joint_states', 10)
+    refs, diags = [], []
+    ros.node.create_subscription(JointState, f'{NS}/joint_references', refs.append, 50)
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.extend(m.status), 50)
+    ros.spin_until(lambda: frames.get_subscription_count() and states.get_subscription_count(), 30, 'general_control')
+    ros.spin_for(0.5)
+
+    def msg(ms, velocity=False):
+        m = JointState()
+        m.header.stamp = Time(sec=1 + ms // 1000, nanosec=(ms % 1000) * 1_000_000)
+        m.name = list(CHANNELS)
+        if velocity:
+            m.position, m.velocity = [0.0] * 16, [0.0] * 16
+        else:
+            m.position, m.effort = [0.0] * 16, [0.0] * 16
+        return m
+    stamp_ms = lambda m: (m.header.stamp.sec - 1) * 1000 + m.header.stamp.nanosec // 1_000_000  # noqa: E731
+    frames.publish(msg(0))
+    ros.spin_until(lambda: refs, 10, 'the references for the first frame')
+    frames.publish(msg(0))                                   # offered again: the same answer
+    ros.spin_until(lambda: len(refs) == 2, 10, 'the same references again')
+    assert stamp_ms(refs[1]) == 0 and list(refs[1].position) == list(refs[0].position)
+    for ms in (5, 10, 15, 20):                               # 100 Hz: a tick every second 5 ms frame
+        states.publish(msg(ms - 5, velocity=True))
+        frames.publish(msg(ms))
+    ros.spin_until(lambda: refs and stamp_ms(refs[-1]) == 20, 10, 'the references for t = 20 ms')
+    assert [stamp_ms(m) for m in refs] == [0, 0, 10, 20]
+    assert not any(s.name.endswith('cpg') and s.level == b'\x01' for s in diags)
+    frames.publish(msg(30))                  # no joint_states for 20 ms: waits, then goes on and says so
+    ros.spin_until(lambda: stamp_ms(refs[-1]) == 30, 10, 'the tick after the wait')
+    ros.spin_until(lambda: any(s.name.endswith('cpg') and s.level == b'\x01' and 'lockstep' in s.message
+                               for s in diags), 10, 'the lockstep WARN on /diagnostics')
