@@ -51,10 +51,10 @@ def bare_step_us(steps: int, iterations: int) -> float:
                 physicsClientId=c)
     for _ in range(200):
         pb.stepSimulation(physicsClientId=c)
-    t = time.perf_counter()
+    t = time.process_time()
     for _ in range(steps):
         pb.stepSimulation(physicsClientId=c)
-    us = (time.perf_counter() - t) / steps * 1e6
+    us = (time.process_time() - t) / steps * 1e6
     pb.disconnect(c)
     return us
 
@@ -74,15 +74,21 @@ def core_step_us(ticks: int, iterations: int, physics_dt: float = PHYSICS_DT) ->
     core = SimCore(URDF, SimParams(physics_dt=physics_dt, control_dt=CONTROL_DT, solver_iterations=iterations))
     for k in range(40):
         core.step(walk_duty(k))
-    t = time.perf_counter()
+    t = time.process_time()
     for k in range(ticks):
         core.step(walk_duty(k))
-    us = (time.perf_counter() - t) / (ticks * core.substeps) * 1e6
+    us = (time.process_time() - t) / (ticks * core.substeps) * 1e6
     core.close()
     return us
 
 
-def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int]:
+def cpu_seconds(pid):
+    with open(f'/proc/{pid}/stat') as fh:
+        f = fh.read().rsplit(')', 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int, float]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
@@ -124,10 +130,11 @@ def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int]:
             ex.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 raise RuntimeError('the sim node published no /clock within 60 s')
-        t0, w0 = state['clock'], time.monotonic()
+        t0, w0, c0 = state['clock'], time.monotonic(), cpu_seconds(proc.pid)
         while time.monotonic() - w0 < seconds:
             ex.spin_once(timeout_sec=0.05)
         rtf = (state['clock'] - t0) / (time.monotonic() - w0)
+        cpu_per_sim_s = (cpu_seconds(proc.pid) - c0) / (state['clock'] - t0)
     finally:
         proc.send_signal(2)
         try:
@@ -138,7 +145,7 @@ def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int]:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    return rtf, proc.returncode
+    return rtf, proc.returncode, cpu_per_sim_s
 
 
 def main():
@@ -171,16 +178,21 @@ def main():
         os.environ['ROS_DOMAIN_ID'] = str(dom)
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         for lockstep in (True, False):
-            rtf, rc = node_rtf(lockstep, 8.0)
+            rtf, rc, cpu_per_sim_s = node_rtf(lockstep, 8.0)
             what = 'lockstep, answered every tick by a responder node' if lockstep else 'free running (lockstep off)'
             print(f'sim node ({what}): {rtf:.2f}x real time, exit code {rc}')
             row(figure=f'sim node real-time factor, {what}', value=round(rtf, 2), unit='x real time',
                 baseline=round(bare_rtf, 2), baseline_name='bare PyBullet (physics only)',
                 ratio=round(rtf / bare_rtf, 3), target='>= 10x', met=rtf >= 10)
             if lockstep:
-                cost = bare_rtf / rtf      # wall time per tick of the node over bare PyBullet's 5 steps
-                row(figure='sim node step (lockstep, wall time per tick) / bare PyBullet step', value=round(cost, 3),
-                    unit='x bare', baseline=round(bare_rtf, 2), baseline_name='bare PyBullet real-time factor',
+                # the node's own CPU per tick (physics, models, publishing, executor) over bare PyBullet's
+                # CPU for the same 5 physics steps; CPU, not wall time: the responder and other work on
+                # the machine do not count
+                bare_cpu = b * 1e-6 / PHYSICS_DT
+                cost = cpu_per_sim_s / bare_cpu
+                print(f'sim node CPU: {cpu_per_sim_s:.3f} s per sim s; bare PyBullet {bare_cpu:.3f} s per sim s')
+                row(figure='sim node step (lockstep, its CPU per tick) / bare PyBullet step', value=round(cost, 3),
+                    unit='x bare', baseline=round(bare_cpu, 3), baseline_name='bare PyBullet CPU s per sim s',
                     ratio=round(1 / cost, 3), target='<= 1.1x bare', met=cost <= 1.1)
 
     print('load average after the run: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
