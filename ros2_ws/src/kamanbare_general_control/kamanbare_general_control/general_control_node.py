@@ -152,7 +152,7 @@ class GeneralControl(Node):
             description='longest ROS-time gap integrated in one tick [s]; a longer gap (a paused clock) '
                         'is skipped and reported', type=ParameterType.PARAMETER_DOUBLE,
             floating_point_range=_range(0.005, 10.0)))
-        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
+        self.declare_parameter('diagnostics_period', 0.25, ParameterDescriptor(
             description='period of the /diagnostics status [s of ROS time]; Mission Control hears '
                         'general_control by it', type=ParameterType.PARAMETER_DOUBLE,
             floating_point_range=_range(0.05, 60.0), read_only=True))
