@@ -85,10 +85,11 @@ def test_lockstep_trajectory_is_the_same_under_cpu_load(launch, ros):
     finally:
         for b in busy:
             b.stop()
-    common = sorted(set(quiet) & set(loaded))
+    # every pose after the start (the one at t = 0 is published before the probe may be matched)
     every = int(round(0.02 * 1e9))             # ground_truth/odom at 50 Hz
-    assert len(quiet) == len(loaded) == len(common) == int(SIM_SECONDS * 1e9) // every + 1, \
-        (len(quiet), len(loaded), len(common))
+    want = list(range(every, int(SIM_SECONDS * 1e9) + 1, every))
+    assert all(t in quiet and t in loaded for t in want), (len(quiet), len(loaded))
+    common = want
     differ = [t for t in common if quiet[t] != loaded[t]]
     assert not differ, f'{len(differ)} of {len(common)} poses differ, first at t={differ[0] * 1e-9:.3f} s: ' \
                        f'{quiet[differ[0]]} vs {loaded[differ[0]]}'
