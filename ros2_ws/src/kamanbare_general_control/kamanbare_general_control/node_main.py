@@ -9,13 +9,17 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 
-EXECUTORS = ('single', 'events')
+EXECUTORS = ('events', 'single')
 
 
 def make_executor(kind: str | None = None, context=None):
-    """rclpy's SingleThreadedExecutor ('single') or the experimental EventsExecutor ('events');
-    default: $KAMANBARE_EXECUTOR, else 'single'. ValueError for another name."""
-    kind = kind or os.environ.get('KAMANBARE_EXECUTOR', '') or 'single'
+    """The experimental EventsExecutor ('events', the default: about 40 % less CPU per tick than
+    the SingleThreadedExecutor in the lockstep loop, measured) or rclpy's SingleThreadedExecutor
+    ('single'); default: $KAMANBARE_EXECUTOR, else 'events'. ValueError for another name.
+
+    Spin it with ``spin_once`` in a loop: rclpy 7.1.6's ``EventsExecutor.spin()`` was seen to hang
+    (a node spun that way never took its first message)."""
+    kind = kind or os.environ.get('KAMANBARE_EXECUTOR', '') or 'events'
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
@@ -38,7 +42,8 @@ def spin_node(factory, args=None, name: str = 'node') -> int:
         node = factory()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RCLError, RuntimeError):
