@@ -43,8 +43,17 @@ HIP_Y = 0.08
 COXA1_LEN, COXA1_MASS = 0.04, 0.10      # carries the jk2 motor
 COXA2_LEN, COXA2_MASS = 0.10, 0.12      # carries the jk3 motor
 CANELA_LEN, CANELA_MASS = 0.12, 0.08    # carries the claw motor
-CLAW_LEN, CLAW_MASS = 0.025, 0.03
-FOOT_RADIUS = 0.012                     # collision sphere at the canela tip
+CLAW_MASS = 0.03
+FOOT_RADIUS = 0.012                     # collision sphere at the canela tip (the foot pad)
+# The claw finger pivots at the foot centre (the claw joint) and its tip is a collision sphere at
+# CLAW_TIP_DIST from the pivot: at claw angle q the tip centre points CLAW_TIP_ANGLE + q from the
+# canela's -z outwards (+x). Closing (q falling) sweeps the tip down and inwards into the surface
+# under the foot, where bark catches it; fully closed it stands out CLAW_PROTRUSION beyond the pad
+# (on hard ground the robot stands on its claw tips), open (q >= 0.8) it is drawn in 3 mm behind it.
+CLAW_TIP_ANGLE = 0.2                    # rad
+CLAW_TIP_DIST = 0.0125                  # m
+CLAW_TIP_RADIUS = 0.002                 # m
+CLAW_PROTRUSION = CLAW_TIP_DIST * math.cos(CLAW_TIP_ANGLE) + CLAW_TIP_RADIUS - FOOT_RADIUS   # 2.25 mm
 
 # joint limits [rad] = the course between the two micro switches
 LIMITS = {
@@ -66,7 +75,12 @@ def box_inertia(m: float, b: Box) -> tuple:
 
 
 def standing_height() -> float:
-    """Height of base_link above flat ground with every joint at 0 (foot spheres touching)."""
+    """Height of base_link above flat ground with every joint at 0 (the closed claws' tips touching)."""
+    return pad_height() + max(0.0, CLAW_PROTRUSION)
+
+
+def pad_height() -> float:
+    """Height of base_link above flat ground with every joint at 0 but the claws open (pads touching)."""
     return CANELA_LEN + FOOT_RADIUS
 
 
@@ -97,6 +111,30 @@ def _joint(name: str, parent: str, child: str, xyz, rpy, axis, key) -> str:
             f'    <limit lower="{lo:.6g}" upper="{hi:.6g}" effort="{EFFORT[key]:.6g}"'
             f' velocity="{VELOCITY[key]:.6g}"/>\n'
             f'  </joint>\n')
+
+
+def claw_tip(q: float = 0.0) -> tuple:
+    """Claw tip centre (x, z) in the canela frame (origin at the foot centre) at claw angle ``q``."""
+    a = CLAW_TIP_ANGLE + q
+    return (CLAW_TIP_DIST * math.sin(a), -CLAW_TIP_DIST * math.cos(a))
+
+
+def _claw_link(name: str) -> str:
+    """The claw finger: a box from the pivot to the tip (inertia, visual) and a collision sphere at its tip."""
+    a = CLAW_TIP_ANGLE
+    length = CLAW_TIP_DIST + CLAW_TIP_RADIUS
+    finger = Box(0.004, 0.01, length)
+    mid = (length / 2 * math.sin(a), 0.0, -length / 2 * math.cos(a))
+    tip = (CLAW_TIP_DIST * math.sin(a), 0.0, -CLAW_TIP_DIST * math.cos(a))
+    ixx, iyy, izz = box_inertia(CLAW_MASS, finger)
+    geo = f'<geometry><box size="{_f(finger.x, finger.y, finger.z)}"/></geometry>'
+    return (f'  <link name="{name}">\n'
+            f'    <inertial><origin xyz="{_f(*mid)}" rpy="{_f(0, -a, 0)}"/><mass value="{CLAW_MASS:.6g}"/>'
+            f'<inertia ixx="{ixx:.6g}" iyy="{iyy:.6g}" izz="{izz:.6g}" ixy="0" ixz="0" iyz="0"/></inertial>\n'
+            f'    <visual><origin xyz="{_f(*mid)}" rpy="{_f(0, -a, 0)}"/>{geo}<material name="claw"/></visual>\n'
+            f'    <collision><origin xyz="{_f(*tip)}"/>'
+            f'<geometry><sphere radius="{CLAW_TIP_RADIUS:.6g}"/></geometry></collision>\n'
+            '  </link>\n')
 
 
 def urdf_xml() -> str:
@@ -130,9 +168,7 @@ def urdf_xml() -> str:
         out.append(_box_link(ca, CANELA_MASS, Box(0.018, 0.018, CANELA_LEN), (0, 0, -CANELA_LEN / 2), 'leg',
                              extra=foot))
         out.append(_joint(f'claw{leg}', ca, cl, (0, 0, -CANELA_LEN), (0, 0, 0), (0, -1, 0), 'claw'))
-        # the claw finger is visual + inertial only: gripping is the claw logic's constraint
-        out.append(_box_link(cl, CLAW_MASS, Box(0.006, 0.02, CLAW_LEN), (0.004, 0, -CLAW_LEN / 2 + 0.006),
-                             'claw', collide=False))
+        out.append(_claw_link(cl))
     out.append('</robot>\n')
     return ''.join(out)
 

@@ -6,8 +6,9 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
   by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
 * out ``hardware/frame`` every control period: the tick's sensor frame (sensor_msgs/JointState,
   the 16 channels; ``position`` = potentiometer readings, ``effort`` = end-switch states);
-  ``/clock`` at ``clock_rate``; ``hardware/potentiometers``, ``hardware/switches`` and ``imu`` at
-  ``sensor_topics_rate`` (for users and tools; the controllers read the frame);
+  ``/clock`` at ``clock_rate``; ``hardware/potentiometers`` and ``hardware/switches`` at
+  ``sensor_topics_rate`` (for users and tools; the controllers read the frame); ``imu`` at
+  ``imu_rate`` (default every tick);
   ``ground_truth/odom`` at ``ground_truth_rate``; ``battery`` and ``ground_truth/claws`` at
   ``battery_rate``; ``env/*`` at ``env_rate``; ``/diagnostics`` every ``diagnostics_period``
   (wall clock) and at once after a lockstep timeout or a rejected command; ``robot_description``
@@ -53,7 +54,7 @@ from std_msgs.msg import String
 
 from . import worlds
 from .battery import BatteryParams
-from .claw import ClawParams
+from .claw import PULL_SHEAR_RATIO, ClawParams
 from .core import CHANNELS, SimCore, SimParams, parse_command
 from .environment import EnvParams
 
@@ -121,9 +122,21 @@ class SimNode(Node):
         adc_bits = P('adc_bits', 12, 'potentiometer ADC resolution [bits]', (4, 16))
         charge = P('battery_charge', 1.0, 'initial state of charge 0..1', (0.0, 1.0))
         capacity = P('battery_capacity', 2.2, 'battery capacity [Ah]', (0.001, 100.0))
-        hold = P('claw_hold_force', 15.0, 'most force a claw grip holds [N]', (0.0, 1000.0))
-        reach = P('claw_reach', 0.015, 'foot-to-bark distance within which a claw grips [m]', (0.0, 0.1))
+        shear = P('claw_shear_force', ClawParams.shear_force,
+                  'most force along the bark (shear) a claw grip holds before it slips [N]', (0.1, 1000.0))
+        pull = P('claw_pull_force', ClawParams.pull_force,
+                 'most force pulling a foot off the bark (along the outward normal) a claw grip holds [N]',
+                 (0.1, 1000.0))
+        hold = P('claw_hold_force', 0.0, 'former single claw limit, an alias: > 0 sets claw_shear_force to it '
+                 f'and claw_pull_force to {PULL_SHEAR_RATIO:.3g} times it, each where left at its default [N]; '
+                 '0 = unused', (0.0, 1000.0))
+        reach = P('claw_reach', ClawParams.reach,
+                  'contact tolerance: claw tip to bark distance at which a closing claw grips [m]', (0.0, 0.005))
         gripped = P('start_gripped', True, 'wall/tree worlds: start with the claws gripping the bark')
+        on_ground = P('start_on_ground', False,
+                      'wall/tree/slope worlds: start standing on the ground in front of the surface, claws free')
+        distance = P('start_distance', 0.10,
+                     'start_on_ground: gap from the body front face to the wall/trunk/slope foot [m]', (0.0, 10.0))
         hour = P('start_hour', 10.0, 'time of day at sim time 0 [h]', (0.0, 24.0))
         self.battery_every = self._every(P('battery_rate', 10.0, 'battery and claw state rate [Hz]', (0.1, 1000.0)),
                                          control)
@@ -131,8 +144,10 @@ class SimNode(Node):
         self.odom_every = self._every(P('ground_truth_rate', 50.0, 'ground_truth/odom rate [Hz]', (0.1, 1000.0)),
                                       control)
         self.sensor_every = self._every(P('sensor_topics_rate', 20.0,
-                                          'hardware/potentiometers, hardware/switches and imu rate [Hz] (the '
+                                          'hardware/potentiometers and hardware/switches rate [Hz] (the '
                                           'controllers read hardware/frame, every tick)', (0.1, 10000.0)), control)
+        self.imu_every = self._every(P('imu_rate', 1000.0, 'imu rate [Hz] (at most once per control tick; '
+                                       "Mission Control's fall detection averages it)", (0.1, 10000.0)), control)
         self.clock_every = self._every(P('clock_rate', 1000.0, '/clock rate [Hz] (at most one per control tick)',
                                          (0.1, 10000.0)), control)
         self.diag_period = P('diagnostics_period', 1.0, '/diagnostics period [wall s]', (0.05, 60.0))
@@ -143,9 +158,11 @@ class SimNode(Node):
                            world=worlds.WorldParams(name=world, slope_angle=slope, slope_bark=slope_bark,
                                                     tree_radius=radius,
                                                     start_height=height, ground_friction=gf, bark_friction=bf,
-                                                    missing_fraction=missing, patch_seed=patch_seed),
+                                                    missing_fraction=missing, patch_seed=patch_seed,
+                                                    start_on_ground=on_ground, start_distance=distance),
                            battery=BatteryParams(capacity_ah=capacity), battery_charge=charge,
-                           claw=ClawParams(hold_force=hold, reach=reach), env=EnvParams(start_hour=hour),
+                           claw=ClawParams(shear_force=shear, pull_force=pull, hold_force=hold, reach=reach),
+                           env=EnvParams(start_hour=hour),
                            pot_noise=pot_noise, adc_bits=adc_bits, start_gripped=gripped)
         self.core = SimCore(path, params)   # raises with a clear message on a bad URDF/world
         self.control_dt = control
@@ -349,17 +366,18 @@ class SimNode(Node):
         fr.position = pots
         fr.effort = switches
         self.pub_frame.publish(fr)
-        if not (first or c.ticks % self.sensor_every == 0):
+        if first or c.ticks % self.sensor_every == 0:
+            sw = self.m_sw
+            sw.header.stamp = st
+            sw.position = switches
+            self.pub_sw.publish(sw)
+            js = self.m_pots
+            js.header.stamp = st
+            js.position = pots
+            self.pub_pots.publish(js)
+        if not (first or c.ticks % self.imu_every == 0):
             self._publish_odom(st)
             return
-        sw = self.m_sw
-        sw.header.stamp = st
-        sw.position = switches
-        self.pub_sw.publish(sw)
-        js = self.m_pots
-        js.header.stamp = st
-        js.position = pots
-        self.pub_pots.publish(js)
         orn, gyro, acc = c.imu()
         imu = self.m_imu
         imu.header.stamp = st

@@ -10,6 +10,10 @@ Every world has a ground plane at z = 0 (the robot falls onto it when it loses i
 * ``tree``:  a vertical trunk (cylinder, radius ``tree_radius``, 20 m tall) on the z axis; the
   robot on its +x side, head up, base at ``start_height``.
 
+``start_on_ground`` (wall, tree, a rising slope): the robot instead stands on the ground in front
+of the surface, level, facing it, ``start_distance`` from its body's front face to the wall's
+face, the trunk's nearest line or the slope's foot line; the ground extends in front of each.
+
 Bark (wall, trunk, and a slope with ``slope_bark``) is grippable by the claws; the ground and a
 plain slope are not. ``ground_friction``
 and ``bark_friction`` are the lateral friction coefficients (the feet use the same).
@@ -38,6 +42,8 @@ class WorldParams:
     missing_fraction: float = 0.0  # wall, tree: fraction of bark patches a claw cannot grip
     patch_size: float = 0.03       # m, side of a bark patch
     patch_seed: int = 0            # which patches are missing
+    start_on_ground: bool = False  # wall, tree, slope: start standing on the ground in front of the surface
+    start_distance: float = 0.10   # m: start_on_ground: gap from the body's front face to the surface
 
 
 def patch_missing(params: WorldParams, point) -> bool:
@@ -93,11 +99,30 @@ def validate(params: WorldParams) -> None:
         raise ValueError(f'missing_fraction {params.missing_fraction} outside 0..1')
     if not params.patch_size > 0.0:
         raise ValueError(f'patch_size must be > 0 m, got {params.patch_size}')
+    if not (math.isfinite(params.start_distance) and 0.0 <= params.start_distance <= 10.0):
+        raise ValueError(f'start_distance {params.start_distance} m outside 0..10')
+    if params.start_on_ground and params.name == 'slope' and params.slope_angle <= 0.0:
+        raise ValueError('start_on_ground on a slope needs it to rise (slope_angle > 0): a falling slope '
+                         'has no ground in front of it')
 
 
-def build(client: int, params: WorldParams, standing_height: float) -> World:
-    """Create the world's bodies in the PyBullet ``client``; returns where to put the robot."""
+# with every joint at 0 the body box is the robot's foremost part: its front face is BODY_FRONT ahead
+# of the base, the front feet's centres 0.03 m behind that face (hips at +-0.11 m, legs straight out)
+BODY_FRONT = 0.14
+
+
+def _on_ground(params: WorldParams, face_x: float, h0: float) -> tuple:
+    """Base pose standing on the ground, level, facing -x towards a surface whose face is at x = face_x."""
+    return (face_x + params.start_distance + BODY_FRONT, 0.0, h0), (0.0, 0.0, 1.0, 0.0)
+
+
+def build(client: int, params: WorldParams, standing_height: float, pad_height: float | None = None) -> World:
+    """Create the world's bodies in the PyBullet ``client``; returns where to put the robot.
+
+    ``standing_height``: base above the ground standing in the zero pose (claws closed); ``pad_height``
+    the same with the claws open, for a start on a wall, trunk or slope (default: ``standing_height``)."""
     validate(params)
+    hp = (standing_height if pad_height is None else pad_height) + 0.002
     plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
     ground = pb.createMultiBody(0, plane, physicsClientId=client)
     pb.changeDynamics(ground, -1, lateralFriction=params.ground_friction, physicsClientId=client)
@@ -112,9 +137,12 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
         friction = params.bark_friction if params.slope_bark else params.ground_friction
         pb.changeDynamics(slope, -1, lateralFriction=friction, physicsClientId=client)
         normal = (-math.sin(a), 0.0, math.cos(a))
+        if params.start_on_ground:   # on the ground below the slope's foot (x < 0), facing uphill (+x)
+            pos = (-(params.start_distance + BODY_FRONT), 0.0, h0)
+            return World(params, ground, ground, [slope] if params.slope_bark else [], pos, (0, 0, 0, 1), (0, 0, 1))
         # 0.4 m up the slope (down it when the angle is negative), clear of the ground plane
         s_up = 0.4 if a >= 0 else -0.4
-        pos = tuple(s_up * u + h0 * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
+        pos = tuple(s_up * u + hp * n for u, n in zip((math.cos(a), 0.0, math.sin(a)), normal))
         return World(params, ground, slope, [slope] if params.slope_bark else [], pos, orn, normal)
     if params.name == 'wall':
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(0.05, 3.0, 10.0), physicsClientId=client)
@@ -122,7 +150,9 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
                                    physicsClientId=client)
         wall = pb.createMultiBody(0, shape, vis, basePosition=(-0.05, 0, 10.0), physicsClientId=client)
         pb.changeDynamics(wall, -1, lateralFriction=params.bark_friction, physicsClientId=client)
-        return World(params, ground, wall, [wall], (h0, 0, params.start_height), _quat_from_matrix(head_up),
+        if params.start_on_ground:
+            return World(params, ground, ground, [wall], *_on_ground(params, 0.0, h0), (0, 0, 1))
+        return World(params, ground, wall, [wall], (hp, 0, params.start_height), _quat_from_matrix(head_up),
                      (1, 0, 0))
     r = params.tree_radius
     shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=20.0, physicsClientId=client)
@@ -130,5 +160,7 @@ def build(client: int, params: WorldParams, standing_height: float) -> World:
                                physicsClientId=client)
     trunk = pb.createMultiBody(0, shape, vis, basePosition=(0, 0, 10.0), physicsClientId=client)
     pb.changeDynamics(trunk, -1, lateralFriction=params.bark_friction, physicsClientId=client)
-    return World(params, ground, trunk, [trunk], (r + h0, 0, params.start_height), _quat_from_matrix(head_up),
+    if params.start_on_ground:
+        return World(params, ground, ground, [trunk], *_on_ground(params, r, h0), (0, 0, 1))
+    return World(params, ground, trunk, [trunk], (r + hp, 0, params.start_height), _quat_from_matrix(head_up),
                  (1, 0, 0))
