@@ -3,7 +3,7 @@ processes competing for the cores, gives the same ground-truth trajectory, bit f
 
 sim, actuators_control and general_control run as separate processes in lockstep (sim frame ->
 general_control's references for the tick -> actuators_control's command for the tick -> the sim
-steps), climbing the bark wall at the nominal speed from the start (no command from outside the
+steps), walking on flat ground at the nominal speed from the start (no command from outside the
 chain, so nothing arrives at a time that depends on the machine). The lockstep timeouts are far
 longer than any wait the load can cause: no tick is ever skipped, and the test checks that none
 was. The competing load is two busy-looping processes the test starts before and ends after its
@@ -48,7 +48,7 @@ def one_run(launch, ros, tag):
             ros.node.create_subscription(JointState, f'{NS}/hardware/frame', frames.append, reliable),
             ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)]
     procs = [launch(executable('kamanbare_sim', 'sim') + ros_args + [
-        '-p', 'world:=wall', '-p', 'claw_hold_force:=40.0', '-p', 'real_time_factor:=0.0',
+        '-p', 'world:=flat', '-p', 'real_time_factor:=0.0',
         '-p', 'lockstep_timeout:=60.0', '-p', 'diagnostics_period:=0.5'], name=f'sim-{tag}')]
     # the sim holds t = 0 (offering its frame again) until the controllers answer: the probe is
     # matched before the run starts, so it sees the whole trajectory
@@ -60,7 +60,7 @@ def one_run(launch, ros, tag):
             name=f'actuators_control-{tag}'),
         launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
             '-p', 'use_sim_time:=true', '-p', 'lockstep:=true', '-p', 'lockstep_timeout:=30.0',
-            '-p', 'leg_mapping:=foot', '-p', 'surface:=bark', '-p', 'output_rate:=20.0'],
+            '-p', 'output_rate:=20.0'],
             name=f'general_control-{tag}'),
     ]
     end_ns = int(SIM_SECONDS * 1e9)
@@ -93,7 +93,7 @@ def test_lockstep_trajectory_is_the_same_under_cpu_load(launch, ros):
     differ = [t for t in common if quiet[t] != loaded[t]]
     assert not differ, f'{len(differ)} of {len(common)} poses differ, first at t={differ[0] * 1e-9:.3f} s: ' \
                        f'{quiet[differ[0]]} vs {loaded[differ[0]]}'
-    moved = quiet[common[-1]][2] - quiet[common[0]][2]
-    assert moved > 0.02, f'the robot climbed only {moved:.3f} m: not a run that shows anything'
+    moved = quiet[common[-1]][0] - quiet[common[0]][0]
+    assert moved > 0.05, f'the robot walked only {moved:.3f} m: not a run that shows anything'
     for d in (quiet_diag, loaded_diag):
         assert d and all(v == 0 for v in d.values()), d     # no lockstep timeout, no skipped gap

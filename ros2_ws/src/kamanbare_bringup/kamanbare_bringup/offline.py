@@ -197,7 +197,8 @@ def _fields(cls) -> dict:
 
 # sim node parameters that configure only the node (its clock, pacing, publication rates)
 SIM_NODE_ONLY = {'lockstep', 'lockstep_timeout', 'wait_for_first_command', 'real_time_factor', 'urdf_path',
-                 'battery_rate', 'env_rate', 'ground_truth_rate', 'diagnostics_period', 'gui'}
+                 'battery_rate', 'env_rate', 'ground_truth_rate', 'diagnostics_period', 'gui',
+                 'sensor_topics_rate', 'clock_rate', 'imu_rate'}
 # sim node parameters whose SimParams field has another name: name -> (part, field)
 SIM_RENAMED = {'world': ('world', 'name'), 'control_period': ('sim', 'control_dt'),
                'battery_capacity': ('battery', 'capacity_ah'), 'start_hour': ('env', 'start_hour')}
@@ -264,7 +265,7 @@ def controller_from(params: dict) -> GeneralController:
     v = {k: d[0] for k, d in {**FLOAT_PARAMS, **INT_PARAMS}.items()}
     v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
              integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
-             control_rate=200.0, diagnostics_period=1.0)
+             control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5, output_rate=0.0)
     unknown = sorted(set(params) - set(v))
     if unknown:
         raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')

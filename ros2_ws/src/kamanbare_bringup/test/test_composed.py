@@ -1,6 +1,6 @@
 """Composed mode: the nodes in one process with one executor behave as the separate processes.
 
-The wall climb's three core nodes (the graph file's parameters, walking from the start, lockstep
+The walk scenario's three core nodes (the graph file's parameters, walking from the start, lockstep
 timeouts far above any wait) run once as three processes and once composed per executor; the
 ground-truth trajectory, seen from this test's own process (so the composed nodes' topics are
 visible from outside), is the same bit for bit.
@@ -30,7 +30,7 @@ def stamp_ns(m):
 
 
 def process_commands():
-    plan = gr.resolve(gr.load_graph(), 'wall', {'record': False, 'comm_port': 0})
+    plan = gr.resolve(gr.load_graph(), 'walk', {'record': False, 'comm_port': 0})
     cmds = []
     for n in plan.nodes:
         if n.name in CORE:
@@ -40,7 +40,7 @@ def process_commands():
 
 
 def composed_command(executor):
-    cmd = executable('kamanbare_bringup', 'composed') + ['--scenario', 'wall', '--only', ','.join(CORE),
+    cmd = executable('kamanbare_bringup', 'composed') + ['--scenario', 'walk', '--only', ','.join(CORE),
                                                          '--executor', executor, '--hold', '3', '--set',
                                                          'record=false', '--set', 'comm_port=0']
     for node, params in PARAMS.items():
