@@ -65,6 +65,8 @@ def parse_args(argv=None):
                     help='run the scenario in process (sim, motor boards, General Control, Mission Control logic), '
                          'no ROS graph: deterministic for a seed, the same summary.json')
     ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
+    ap.add_argument('--composed', action='store_true', help='every node but the recorder in one process with one '
+                                                            'executor (kamanbare_bringup.composed)')
     return ap.parse_args(argv)
 
 
@@ -303,6 +305,9 @@ def run(args) -> int:
         exe = gr.executable_path(spec.package, spec.executable)
         children.append(Child(spec.name, spec.command(exe), role=spec.role, policy=spec.restart,
                               required=spec.required, ready_log=spec.ready.get('log')))
+    if args.composed:
+        from .composed import composed_child
+        children = [c for c in children if c.role == 'recorder'] + [composed_child(plan, overrides, args.graph, out)]
     (out / 'commands.txt').write_text(''.join(' '.join(c.cmd) + '\n' for c in children))
 
     domain, domain_cm, how = choose_domain(os.environ)

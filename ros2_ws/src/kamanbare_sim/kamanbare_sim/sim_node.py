@@ -4,7 +4,11 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 
 * in  ``motor_commands`` (sensor_msgs/JointState): ``effort`` = PWM duty in [-1, 1] per channel
   by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
-* out ``/clock``, ``hardware/potentiometers``, ``hardware/switches``, ``imu`` every control period;
+* out ``hardware/frame`` every control period: the tick's sensor frame (sensor_msgs/JointState,
+  the 16 channels; ``position`` = potentiometer readings, ``effort`` = end-switch states);
+  ``/clock`` at ``clock_rate``; ``hardware/potentiometers`` and ``hardware/switches`` at
+  ``sensor_topics_rate`` (for users and tools; the controllers read the frame); ``imu`` at
+  ``imu_rate`` (default every tick);
   ``ground_truth/odom`` at ``ground_truth_rate``; ``battery`` and ``ground_truth/claws`` at
   ``battery_rate``; ``env/*`` at ``env_rate``; ``/diagnostics`` every ``diagnostics_period``
   (wall clock) and at once after a lockstep timeout or a rejected command; ``robot_description``
@@ -12,7 +16,7 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 
 Lockstep: tick k has sim time t_k. Until the first valid command arrives the sim holds t = 0
 (``wait_for_first_command``), offering that frame again every 0.5 s, so start-up order and
-discovery time do not change the run. The sim publishes the sensors stamped t_k, then advances to
+discovery time do not change the run. The sim publishes the frame stamped t_k, then advances to
 t_k+1 only when a valid command with ``header.stamp >= t_k`` has arrived. If none arrives within
 ``lockstep_timeout`` seconds (wall clock) it advances anyway with every duty at 0 (a motor board
 whose host went quiet stops its motors), counts the timeout and reports it (log + /diagnostics
@@ -40,7 +44,7 @@ import rclpy
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -55,6 +59,7 @@ from .core import CHANNELS, SimCore, SimParams, parse_command
 from .environment import EnvParams
 
 OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
+LOCKSTEP_WAIT = 0.02     # s: executor wait per spin while a lockstep tick waits (not paced)
 
 
 def find_urdf(explicit: str = '') -> pathlib.Path:
@@ -138,6 +143,13 @@ class SimNode(Node):
         self.env_every = self._every(P('env_rate', 2.0, 'environment sensors rate [Hz]', (0.1, 1000.0)), control)
         self.odom_every = self._every(P('ground_truth_rate', 50.0, 'ground_truth/odom rate [Hz]', (0.1, 1000.0)),
                                       control)
+        self.sensor_every = self._every(P('sensor_topics_rate', 20.0,
+                                          'hardware/potentiometers and hardware/switches rate [Hz] (the '
+                                          'controllers read hardware/frame, every tick)', (0.1, 10000.0)), control)
+        self.imu_every = self._every(P('imu_rate', 1000.0, 'imu rate [Hz] (at most once per control tick; '
+                                       "Mission Control's fall detection averages it)", (0.1, 10000.0)), control)
+        self.clock_every = self._every(P('clock_rate', 1000.0, '/clock rate [Hz] (at most one per control tick)',
+                                         (0.1, 10000.0)), control)
         self.diag_period = P('diagnostics_period', 1.0, '/diagnostics period [wall s]', (0.05, 60.0))
         self.add_on_set_parameters_callback(self._on_params)
 
@@ -155,7 +167,9 @@ class SimNode(Node):
         self.core = SimCore(path, params)   # raises with a clear message on a bad URDF/world
         self.control_dt = control
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # depth 100: a reliable writer keeps only its last `depth` messages for a slow reader (a
+        # recorder taking messages in batches); at several times real time 10 were overrun
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         # no QoS-event handlers on the publishers: each would be one more waitable in every
@@ -166,6 +180,7 @@ class SimNode(Node):
             return self.create_publisher(t, topic, qos, event_callbacks=quiet)
 
         self.pub_clock = pub(Clock, '/clock')
+        self.pub_frame = pub(JointState, 'hardware/frame')
         self.pub_pots = pub(JointState, 'hardware/potentiometers')
         self.pub_sw = pub(JointState, 'hardware/switches')
         self.pub_imu = pub(Imu, 'imu')
@@ -249,7 +264,14 @@ class SimNode(Node):
 
     # --- the loop -----------------------------------------------------------------------------
     def wait_time(self) -> float:
-        """How long the executor may block before ``poll`` has something to decide."""
+        """How long the executor may block before ``poll`` has something to decide.
+
+        Not paced, the answer is a constant (0.02 s in lockstep, 0 free running): rclpy's
+        SingleThreadedExecutor rebuilds its wait set whenever spin_once gets another timeout,
+        which cost more than a tick's work; the wall-clock deadlines (timeout, offering the start
+        frame again) are then checked every 20 ms at the latest, which is precise enough for them."""
+        if self.rtf <= 0:
+            return LOCKSTEP_WAIT if self.lockstep else 0.0
         now = time.monotonic()
         waits = [self.diag_period]
         if self.lockstep and self.pending is None and self._holding_start():
@@ -286,8 +308,9 @@ class SimNode(Node):
                 # no controller yet: hold t=0 and offer its frame again for late joiners (same messages)
                 if now - self.last_republish >= 0.5:
                     self.last_republish = now
-                    for pub, msg in ((self.pub_clock, self.m_clock), (self.pub_sw, self.m_sw),
-                                     (self.pub_pots, self.m_pots), (self.pub_imu, self.m_imu)):
+                    for pub, msg in ((self.pub_clock, self.m_clock), (self.pub_frame, self.m_frame),
+                                     (self.pub_sw, self.m_sw), (self.pub_pots, self.m_pots),
+                                     (self.pub_imu, self.m_imu)):
                         pub.publish(msg)
                 return False
             elif now - self.tick_wall >= self.timeout:
@@ -316,6 +339,7 @@ class SimNode(Node):
     def _make_messages(self):
         """Message objects reused at every tick (only their fields change)."""
         self.m_clock = Clock()
+        self.m_frame = JointState(name=list(CHANNELS))
         self.m_pots = JointState(name=list(CHANNELS))
         self.m_sw = JointState(name=list(CHANNELS))
         self.m_imu = Imu()
@@ -331,18 +355,29 @@ class SimNode(Node):
     def _publish_tick(self):
         c = self.core
         st = _stamp(c.t)
-        self.m_clock.clock = st
-        self.pub_clock.publish(self.m_clock)
-        # switches before potentiometers: a controller answering the potentiometer frame then
-        # already has the same tick's switch states
-        sw = self.m_sw
-        sw.header.stamp = st
-        sw.position = c.switch_states().tolist()
-        self.pub_sw.publish(sw)
-        js = self.m_pots
-        js.header.stamp = st
-        js.position = c.potentiometers().tolist()
-        self.pub_pots.publish(js)
+        first = c.ticks == 0
+        if first or c.ticks % self.clock_every == 0:
+            self.m_clock.clock = st
+            self.pub_clock.publish(self.m_clock)
+        pots = c.potentiometers().tolist()
+        switches = c.switch_states().tolist()
+        fr = self.m_frame
+        fr.header.stamp = st
+        fr.position = pots
+        fr.effort = switches
+        self.pub_frame.publish(fr)
+        if first or c.ticks % self.sensor_every == 0:
+            sw = self.m_sw
+            sw.header.stamp = st
+            sw.position = switches
+            self.pub_sw.publish(sw)
+            js = self.m_pots
+            js.header.stamp = st
+            js.position = pots
+            self.pub_pots.publish(js)
+        if not (first or c.ticks % self.imu_every == 0):
+            self._publish_odom(st)
+            return
         orn, gyro, acc = c.imu()
         imu = self.m_imu
         imu.header.stamp = st
@@ -352,6 +387,10 @@ class SimNode(Node):
         av.x, av.y, av.z = (float(v) for v in gyro)
         la.x, la.y, la.z = (float(v) for v in acc)
         self.pub_imu.publish(imu)
+        self._publish_odom(st)
+
+    def _publish_odom(self, st):
+        c = self.core
         if c.ticks % self.odom_every == 0:
             od = self.m_odom
             od.header.stamp = st
@@ -476,7 +515,8 @@ def main(args=None):
         except (FileNotFoundError, ValueError, RuntimeError) as exc:
             print(f'[sim] cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
-        executor = SingleThreadedExecutor()
+        from kamanbare_general_control.node_main import make_executor
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok():
             if node.needs_spin():
