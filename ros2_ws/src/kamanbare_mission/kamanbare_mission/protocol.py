@@ -15,6 +15,10 @@ import math
 from typing import Any
 
 MAX_LINE_BYTES = 64 * 1024          # a request line longer than this (without the newline) is refused
+MAX_BATCH_ITEMS = 64                # a mission/command array with more requests is refused as a whole
+MAX_BATCH_BYTES = 256 * 1024        # a mission/command message longer than this is refused as a whole
+MAX_NUMBER_CHARS = 32               # a JSON number literal longer than this is refused (no big-integer work)
+MAX_DEPTH = 8                       # nesting deeper than this (objects/arrays) is refused
 MAX_ID_CHARS = 128
 MAX_ID_INT = 2 ** 53                # ids must survive a round trip through any JSON implementation
 MAX_HEIGHT_M = 100.0                # absolute sanity bound; Mission Control has its own max_height_m
@@ -103,20 +107,50 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+class LongNumber:
+    """A JSON number literal longer than MAX_NUMBER_CHARS: kept as its length, never converted.
+
+    Refused wherever a value is checked (an id, an argument), so the request is answered with its
+    id and a reason, and no big-integer arithmetic or OverflowError can happen.
+    """
+
+    __slots__ = ('chars',)
+
+    def __init__(self, chars: int):
+        self.chars = chars
+
+    def __repr__(self):
+        return f'<number literal of {self.chars} characters>'
+
+
+def _fmt(v) -> str:
+    """A number for a message; never raises."""
+    try:
+        return f'{float(v):g}'
+    except (OverflowError, ValueError, TypeError):
+        return 'an unrepresentable number'
+
+
 def _check_arg(name: str, spec: Arg, value):
     if spec.kind in ('number', 'int'):
-        if spec.kind == 'int' and not (isinstance(value, int) and not isinstance(value, bool)):
-            raise ValueError(f"argument '{name}' must be an integer")
+        if isinstance(value, LongNumber):
+            raise ValueError(f"argument '{name}' is out of range: a number literal of {value.chars} characters")
         if not _is_number(value):
             raise ValueError(f"argument '{name}' must be a number")
-        value = float(value) if spec.kind == 'number' else value
-        if spec.kind == 'number' and not math.isfinite(value):
+        if spec.kind == 'int' and not isinstance(value, int):
+            raise ValueError(f"argument '{name}' must be an integer")
+        try:
+            as_float = float(value)
+        except OverflowError:                       # an integer beyond the float range
+            raise ValueError(f"argument '{name}' is out of range: {_fmt(value)}") from None
+        if not math.isfinite(as_float):
             raise ValueError(f"argument '{name}' must be finite")
-        if spec.min is not None and (value < spec.min or (spec.min_exclusive and value == spec.min)):
+        value = as_float if spec.kind == 'number' else value
+        if spec.min is not None and (as_float < spec.min or (spec.min_exclusive and as_float == spec.min)):
             op = '>' if spec.min_exclusive else '>='
-            raise ValueError(f"argument '{name}' must be {op} {spec.min:g}, got {value:g}")
-        if spec.max is not None and value > spec.max:
-            raise ValueError(f"argument '{name}' must be <= {spec.max:g}, got {value:g}")
+            raise ValueError(f"argument '{name}' must be {op} {spec.min:g}, got {_fmt(value)}")
+        if spec.max is not None and as_float > spec.max:
+            raise ValueError(f"argument '{name}' must be <= {spec.max:g}, got {_fmt(value)}")
         return value
     if spec.kind == 'str':
         if not isinstance(value, str):
@@ -172,6 +206,41 @@ def _valid_id(v) -> bool:
     return isinstance(v, str) and 0 < len(v) <= MAX_ID_CHARS
 
 
+def _depth_ok(obj, limit: int = MAX_DEPTH) -> bool:
+    """Whether ``obj`` nests at most ``limit`` containers deep (iterative: no recursion to exhaust)."""
+    stack = [(obj, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (dict, list)):
+            if d > limit:
+                return False
+            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
+    return True
+
+
+def _number_hook(kind):
+    def hook(text: str):
+        if len(text) > MAX_NUMBER_CHARS:
+            return LongNumber(len(text))
+        return kind(text)
+    return hook
+
+
+def _loads(text: str):
+    """json.loads with the protocol's limits: no NaN/Infinity, bounded depth, long numbers kept as LongNumber.
+
+    Raises ProtocolError(PARSE_ERROR); never anything else.
+    """
+    try:
+        obj = json.loads(text, parse_constant=_reject_constant, parse_int=_number_hook(int),
+                         parse_float=_number_hook(float))
+    except (ValueError, RecursionError, OverflowError, MemoryError) as e:
+        raise ProtocolError(PARSE_ERROR, f'invalid JSON: {str(e)[:200]}') from None
+    if not _depth_ok(obj):
+        raise ProtocolError(PARSE_ERROR, f'nesting deeper than {MAX_DEPTH} levels')
+    return obj
+
+
 def parse_request(line: bytes | str, allowed: tuple | None = None) -> Request:
     """Parse and validate one request line (without its newline).
 
@@ -186,33 +255,59 @@ def parse_request(line: bytes | str, allowed: tuple | None = None) -> Request:
         text = line.decode('utf-8')
     except UnicodeDecodeError:
         raise ProtocolError(PARSE_ERROR, 'request is not valid UTF-8') from None
-    try:
-        obj = json.loads(text, parse_constant=_reject_constant)
-    except (ValueError, RecursionError) as e:
-        raise ProtocolError(PARSE_ERROR, f'invalid JSON: {str(e)[:200]}') from None
-    return parse_object(obj, allowed)
+    return _parse_checked(_loads(text), allowed)
 
 
-def parse_batch(text: str, allowed: tuple | None = None, max_items: int = 1024) -> list:
+def parse_batch(text: str | bytes, allowed: tuple | None = None, max_items: int = MAX_BATCH_ITEMS) -> list:
     """Mission Control's ``mission/command`` input: one request object or a JSON array of them.
 
-    Returns a list with, per request, a Request or the ProtocolError it raised; a batch that is not
-    even JSON gives a single ProtocolError.
+    Returns a list with, per request, a Request or the ProtocolError it raised; a batch that cannot
+    be read (not UTF-8, not JSON, longer than MAX_BATCH_BYTES, more than ``max_items`` requests)
+    gives a single ProtocolError. Never raises, whatever the input: a refused oversized batch
+    costs no more than reading it, so a flood of them cannot delay a ``stop`` for long.
     """
     try:
-        obj = json.loads(text, parse_constant=_reject_constant)
-    except (ValueError, RecursionError) as e:
+        if isinstance(text, str):
+            text = text.encode('utf-8', 'surrogatepass')
+        if len(text) > MAX_BATCH_BYTES:
+            return [ProtocolError(INVALID_REQUEST, f'batch longer than {MAX_BATCH_BYTES} bytes; nothing done')]
+        try:
+            decoded = text.decode('utf-8')
+        except UnicodeDecodeError:
+            return [ProtocolError(PARSE_ERROR, 'batch is not valid UTF-8')]
+        obj = json.loads(decoded, parse_constant=_reject_constant, parse_int=_number_hook(int),
+                         parse_float=_number_hook(float))
+    except (ValueError, RecursionError, OverflowError, MemoryError) as e:
         return [ProtocolError(PARSE_ERROR, f'invalid JSON: {str(e)[:200]}')]
     items = obj if isinstance(obj, list) else [obj]
     if len(items) > max_items:
-        return [ProtocolError(INVALID_REQUEST, f'batch of more than {max_items} requests')]
+        return [ProtocolError(INVALID_REQUEST, f'batch of {len(items)} requests (at most {max_items}); nothing done')]
     out = []
     for item in items:
         try:
-            out.append(parse_object(item, allowed))
+            if not _depth_ok(item):
+                raise ProtocolError(PARSE_ERROR, f'nesting deeper than {MAX_DEPTH} levels',
+                                    _readable_id(item))
+            out.append(_parse_checked(item, allowed))
         except ProtocolError as e:
             out.append(e)
     return out
+
+
+def _readable_id(obj):
+    rid = obj.get('id') if isinstance(obj, dict) else None
+    return rid if _valid_id(rid) else None
+
+
+def _parse_checked(obj, allowed):
+    """parse_object with a last line of defence: an unforeseen exception is a refusal, not a crash."""
+    try:
+        return parse_object(obj, allowed)
+    except ProtocolError:
+        raise
+    except Exception as e:  # noqa: BLE001 - the contract is "ProtocolError, never anything else"
+        raise ProtocolError(INVALID_REQUEST, f'request could not be validated ({type(e).__name__})',
+                            _readable_id(obj)) from None
 
 
 def parse_object(obj, allowed: tuple | None = None) -> Request:

@@ -154,8 +154,9 @@ class CommServer:
 
     def _flush(self):
         batch, self._outbox = self._outbox, []
-        for i in range(0, len(batch), 256):
-            self.send_to_mission(batch[i:i + 256])
+        n = p.MAX_BATCH_ITEMS
+        for i in range(0, len(batch), n):
+            self.send_to_mission(batch[i:i + n])
 
     def on_status(self, text: str):
         obj = self._parse_record(text)
