@@ -250,7 +250,7 @@ def test_seeded_hostile_corpus_counts():
     tried = refused = accepted = crashes = 0
     for s in _hostile_corpus(rng, 3000):
         tried += 1
-        for fn in (lambda: [p.parse_request(s)], lambda: p.parse_batch(s, allowed=p.MISSION_COMMANDS)):
+        for fn in (lambda s=s: [p.parse_request(s)], lambda s=s: p.parse_batch(s, allowed=p.MISSION_COMMANDS)):
             try:
                 out = fn()
             except p.ProtocolError as e:
