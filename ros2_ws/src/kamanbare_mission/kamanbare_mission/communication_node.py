@@ -6,18 +6,17 @@ SingleThreadedExecutor in a second thread. ROS callbacks hand data to the loop o
 SIGINT/SIGTERM are caught by the event loop (rclpy's own signal handlers are not installed), which
 closes the server, then shuts rclpy down and joins the spin thread.
 
-The shared token comes from the file named by the ``token_file`` parameter, else from the
-environment variable named by ``token_env`` (default KAMANBARE_TOKEN); with neither, a random token
-is generated and written (mode 0600) to ``$XDG_RUNTIME_DIR/kamanbare/token`` or
-``/tmp/kamanbare-<uid>/token``. The token itself is never logged.
+The shared token comes from the file named by the ``token_file`` parameter (checked: a regular
+file of this user, not writable by group or others), else from the environment variable named by
+``token_env`` (default KAMANBARE_TOKEN); with neither, a fresh random token is made for this run and
+written (mode 0600) to ``<private dir>/token-<port>`` once the port is bound, and removed at
+shutdown (:mod:`kamanbare_mission.auth_token`). The token itself is never logged.
 """
 
 from __future__ import annotations
 
 import asyncio
-import os
 import pathlib
-import secrets
 import signal
 import sys
 import threading
@@ -29,35 +28,9 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from .auth_token import TokenError, default_token_path, load_token, new_token, write_token
 from .ros_util import LATCHED, declare, spin
 from .server import CommServer, ServerConfig
-
-
-def default_token_path() -> pathlib.Path:
-    if os.environ.get('XDG_RUNTIME_DIR'):
-        return pathlib.Path(os.environ['XDG_RUNTIME_DIR']) / 'kamanbare' / 'token'
-    return pathlib.Path(f'/tmp/kamanbare-{os.getuid()}') / 'token'
-
-
-def load_token(token_file: str, token_env: str, log) -> str:
-    if token_file:
-        token = pathlib.Path(token_file).read_text().strip()
-        log.info(f'token read from {token_file}')
-        return token
-    if os.environ.get(token_env):
-        log.info(f'token read from ${token_env}')
-        return os.environ[token_env].strip()
-    path = default_token_path()
-    if path.exists():
-        log.info(f'token read from {path}')
-        return path.read_text().strip()
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    token = secrets.token_urlsafe(24)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, 'w') as fh:
-        fh.write(token + '\n')
-    log.info(f'no token configured: generated one in {path} (mode 0600)')
-    return token
 
 
 class Communication(Node):
@@ -80,11 +53,29 @@ class Communication(Node):
                                4096, 1 << 30),
             max_inflight=p('max_inflight', 64, 'mission requests pending per client', 1, 10000),
             inspections_kept=p('inspections_kept', 1000, 'inspection samples kept for the inspections command',
-                               1, 1000000))
+                               1, 1000000),
+            max_unauthenticated=p('max_unauthenticated', 8, 'connections waiting for auth (the oldest is dropped)',
+                                  1, 1000),
+            max_unauthenticated_per_source=p('max_unauthenticated_per_source', 4,
+                                             'connections waiting for auth from one address', 1, 1000),
+            auth_backoff_s=p('auth_backoff_s', 0.1, 'wait after the first wrong token from an address, doubling [s]',
+                             0.0, 60.0),
+            auth_backoff_max_s=p('auth_backoff_max_s', 2.0, 'longest wait before a token check [s]', 0.0, 600.0),
+            auth_global_rate=p('auth_global_rate', 10.0, 'token checks per second in total while guessing [1/s]',
+                               0.1, 10000.0),
+            auth_forget_s=p('auth_forget_s', 60.0, "an address's wrong tokens are forgotten after this [s]",
+                            1.0, 86400.0),
+            max_total_buffer_bytes=p('max_total_buffer_bytes', 16 << 20, 'output backlog of all clients [bytes]',
+                                     65536, 1 << 31),
+            close_grace_s=p('close_grace_s', 1.0, 'a closing client not reading is then cut off [s]', 0.01, 60.0))
         self.port_file = p('port_file', '', 'if set, the bound port is written to this file')
         self.token = load_token(p('token_file', '', 'file holding the shared token'),
                                 p('token_env', 'KAMANBARE_TOKEN', 'environment variable holding the token'),
                                 self.get_logger())
+        self.token_path: pathlib.Path | None = None        # this run's generated token file
+        self._token_generated = self.token is None
+        if self.token is None:
+            self.token = new_token()
         self.loop: asyncio.AbstractEventLoop | None = None
         self.server: CommServer | None = None
         self.pub_command = self.create_publisher(String, 'mission/command', QoSProfile(depth=1000))
@@ -117,6 +108,9 @@ class Communication(Node):
         self.server = CommServer(self.config, self.token, self.send_to_mission, self.mission_available,
                                  log=_LoggerAdapter(self.get_logger()))
         port = await self.server.start()
+        if self.token_path is None and self._token_generated:
+            self.token_path = write_token(default_token_path(port), self.token)
+            self.get_logger().info(f'no token configured: this run\'s token is in {self.token_path} (mode 0600)')
         if self.port_file:
             tmp = pathlib.Path(self.port_file + '.tmp')
             tmp.write_text(f'{port}\n')
@@ -125,6 +119,11 @@ class Communication(Node):
         await stop.wait()
         self.get_logger().info('shutting down')
         await self.server.close()
+        if self.token_path is not None:
+            try:
+                self.token_path.unlink()
+            except OSError:
+                pass
 
 
 class _LoggerAdapter:
@@ -149,7 +148,7 @@ def main(args=None):
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Communication()
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, TokenError) as e:
         print(f'communication: {e}', file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)

@@ -18,6 +18,7 @@ import hmac
 import itertools
 import json
 import logging
+import math
 import os
 import socket
 import time
@@ -40,6 +41,78 @@ class ServerConfig:
     max_buffer_bytes: int = 1 << 20
     max_inflight: int = 64
     inspections_kept: int = 1000
+    max_unauthenticated: int = 8             # connections waiting for auth, in total (the oldest is dropped)
+    max_unauthenticated_per_source: int = 4  # ... from one address (the oldest from it is dropped)
+    auth_backoff_s: float = 0.1              # wait after the first wrong token from an address; doubles
+    auth_backoff_max_s: float = 2.0          # longest wait; an attempt that would wait longer is refused
+    auth_global_rate: float = 10.0           # token checks per second in total while wrong tokens are recent
+    auth_forget_s: float = 60.0              # an address's wrong tokens are forgotten after this quiet time
+    max_total_buffer_bytes: int = 16 << 20   # output backlog of all clients together
+    close_grace_s: float = 1.0               # a closing connection not reading its last lines is aborted
+
+
+class AuthLimiter:
+    """Slows token guessing down across connections: per source address and in total.
+
+    Every ``auth`` attempt reserves a time slot (:meth:`reserve`); after ``n`` recent wrong tokens
+    from an address its attempts are spaced ``backoff * 2**(n-1)`` apart (at most ``backoff_max``),
+    and while any wrong token is recent, all attempts together at most ``global_rate`` per second.
+    An attempt whose slot is more than ``backoff_max`` away is refused at once, so waiting
+    connections never pile up. A correct token clears its address's record.
+    """
+
+    MAX_SOURCES = 4096
+
+    def __init__(self, backoff: float, backoff_max: float, global_rate: float, forget: float,
+                 clock=time.monotonic):
+        self.backoff, self.backoff_max, self.forget, self.clock = backoff, backoff_max, forget, clock
+        self.global_spacing = 1.0 / global_rate if global_rate > 0 else 0.0
+        self.sources: dict[str, list] = {}            # source -> [failures, next_ok, last_failure]
+        self.global_next_ok = 0.0
+        self.global_last_failure = -math.inf
+
+    def _delay(self, failures: int) -> float:
+        return min(self.backoff_max, self.backoff * 2 ** min(failures - 1, 60)) if failures > 0 else 0.0
+
+    def _entry(self, source: str, now: float) -> list:
+        e = self.sources.get(source)
+        if e is not None and now - e[2] > self.forget and e[1] <= now:
+            e = None
+            del self.sources[source]
+        if e is None:
+            if len(self.sources) >= self.MAX_SOURCES:        # forget the stalest address
+                del self.sources[min(self.sources, key=lambda k: self.sources[k][2])]
+            e = self.sources[source] = [0, now, -math.inf]
+        return e
+
+    def reserve(self, source: str) -> float | None:
+        """Seconds to wait before checking this attempt's token, or None: refused, retry later."""
+        now = self.clock()
+        e = self._entry(source, now)
+        guessing = now - self.global_last_failure <= self.forget
+        start = max(now, e[1], self.global_next_ok if guessing else now)
+        if start - now > self.backoff_max:
+            return None
+        e[1] = start + self._delay(e[0])
+        if guessing:
+            self.global_next_ok = start + self.global_spacing
+        return start - now
+
+    def retry_in(self, source: str) -> float:
+        """Seconds until :meth:`reserve` would accept an attempt from ``source``."""
+        e = self.sources.get(source)
+        slot = max(e[1] if e else 0.0, self.global_next_ok)
+        return max(0.0, slot - self.clock() - self.backoff_max)
+
+    def failure(self, source: str):
+        now = self.clock()
+        e = self._entry(source, now)
+        e[0] += 1
+        e[2] = self.global_last_failure = now
+        e[1] = max(e[1], now + self._delay(e[0]))
+
+    def success(self, source: str):
+        self.sources.pop(source, None)
 
 
 class _Close(Exception):
@@ -51,6 +124,7 @@ class Client:
         self.server, self.reader, self.writer = server, reader, writer
         peer = writer.get_extra_info('peername')
         self.peer = f'{peer[0]}:{peer[1]}' if isinstance(peer, tuple) else str(peer)
+        self.source = str(peer[0]) if isinstance(peer, tuple) else str(peer)
         self.authed = False
         self.failures = 0
         self.streams: set = set()
@@ -60,35 +134,53 @@ class Client:
         self.closed = False
         self.connected = self.last_activity = time.monotonic()
 
+    def backlog(self) -> int:
+        return self.writer.transport.get_write_buffer_size() if not self.writer.transport.is_closing() else 0
+
     async def send(self, line: bytes):
         """Write a reply; wait for the socket only when the client is not reading (buffer above the limit)."""
         if self.closed:
             return
         self.writer.write(line)
-        if self.writer.transport.get_write_buffer_size() > self.server.config.max_buffer_bytes:
+        cfg = self.server.config
+        if self.backlog() > cfg.max_buffer_bytes or self.server.total_backlog() > cfg.max_total_buffer_bytes:
             try:
-                await asyncio.wait_for(self.writer.drain(), self.server.config.write_timeout_s)
+                await asyncio.wait_for(self.writer.drain(), cfg.write_timeout_s)
             except (asyncio.TimeoutError, ConnectionError):
                 self.server.log.warning(f'{self.peer}: not reading its replies, closed')
-                self.close()
+                self.close(abort=True)
 
     def push(self, line: bytes):
-        """Write a stream line; dropped (and counted) while the client is not keeping up."""
+        """Write a stream line; dropped (and counted) while the client, or all of them, are not keeping up."""
         if self.closed:
             return
-        size = self.writer.transport.get_write_buffer_size()
-        if size > self.server.config.max_buffer_bytes:
+        size = self.backlog()
+        cfg = self.server.config
+        if size > cfg.max_buffer_bytes or self.server.total_backlog() > cfg.max_total_buffer_bytes:
             self.dropped += 1
-            if size > 4 * self.server.config.max_buffer_bytes:
+            if size > 4 * cfg.max_buffer_bytes:
                 self.server.log.warning(f'{self.peer}: stream backlog over {size} bytes, closed')
-                self.close()
+                self.close(abort=True)
             return
         self.writer.write(line)
 
-    def close(self):
+    def close(self, abort: bool = False):
+        """Close; the socket and its buffers are freed at once (``abort``) or after the grace period.
+
+        A plain close waits for the output backlog to be sent: a client that never reads would keep
+        the socket and the buffer forever, so the transport is aborted if still open after
+        ``close_grace_s``.
+        """
+        transport = self.writer.transport
         if not self.closed:
             self.closed = True
             self.writer.close()
+        if abort:
+            transport.abort()
+        elif not getattr(self, '_abort_scheduled', False):
+            self._abort_scheduled = True
+            with contextlib.suppress(RuntimeError):
+                asyncio.get_running_loop().call_later(self.server.config.close_grace_s, transport.abort)
 
 
 class CommServer:
@@ -110,6 +202,16 @@ class CommServer:
         self.port = None
         self.stats = collections.Counter()
         self._outbox: list = []
+        self.conns: set[Client] = set()          # every connection until its socket is closed
+        self.limiter = AuthLimiter(config.auth_backoff_s, config.auth_backoff_max_s, config.auth_global_rate,
+                                   config.auth_forget_s)
+
+    def total_backlog(self) -> int:
+        return sum(c.backlog() for c in self.clients)
+
+    def open_sockets(self) -> int:
+        """Connections whose socket is still open (closing ones included)."""
+        return len(self.conns)
 
     async def start(self):
         self.server = await asyncio.start_server(self._handle, self.config.host, self.config.port,
@@ -196,37 +298,64 @@ class CommServer:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_KEEPCNT, 3)
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         c = Client(self, reader, writer)
-        if len(self.clients) >= self.config.max_clients:
-            self.stats['refused_full'] += 1
-            self.log.warning(f'{c.peer}: refused, already {len(self.clients)} clients')
-            writer.write(p.encode_error(None, p.TOO_MANY_CLIENTS, f'at most {self.config.max_clients} clients'))
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(writer.drain(), 1.0)
-            c.close()
-            return
-        self.clients.add(c)
-        self.stats['connections'] += 1
-        self.log.info(f'{c.peer}: connected ({len(self.clients)} clients)')
+        self.conns.add(c)
         try:
-            await self._serve(c)
-        except _Close:
-            pass
-        except (ConnectionError, OSError, asyncio.IncompleteReadError):
-            pass
-        except Exception as e:  # noqa: BLE001 - one connection's bug must never end the server
-            self.log.error(f'{c.peer}: internal error {type(e).__name__}: {e}')
-            with contextlib.suppress(Exception):
-                writer.write(p.encode_error(None, p.INTERNAL, 'internal error; connection closed'))
+            if sum(1 for x in self.clients if x.authed) >= self.config.max_clients:
+                self.stats['refused_full'] += 1
+                self.log.warning(f'{c.peer}: refused, already {self.config.max_clients} authenticated clients')
+                writer.write(p.encode_error(None, p.TOO_MANY_CLIENTS, f'at most {self.config.max_clients} clients'))
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(writer.drain(), 1.0)
+                return
+            self._make_room_for_unauthenticated(c)
+            self.clients.add(c)
+            self.stats['connections'] += 1
+            self.log.info(f'{c.peer}: connected ({len(self.clients)} clients)')
+            try:
+                await self._serve(c)
+            except _Close:
+                pass
+            except (ConnectionError, OSError, asyncio.IncompleteReadError):
+                pass
+            except Exception as e:  # noqa: BLE001 - one connection's bug must never end the server
+                self.log.error(f'{c.peer}: internal error {type(e).__name__}: {e}')
+                with contextlib.suppress(Exception):
+                    writer.write(p.encode_error(None, p.INTERNAL, 'internal error; connection closed'))
+            finally:
+                self.clients.discard(c)
+                for t in list(c.tasks):
+                    t.cancel()
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(writer.drain(), 0.5)
+                self.log.info(f'{c.peer}: disconnected')
         finally:
-            self.clients.discard(c)
-            for t in list(c.tasks):
-                t.cancel()
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(writer.drain(), 0.5)
             c.close()
+            try:
+                await asyncio.wait_for(writer.wait_closed(), self.config.close_grace_s)
+            except Exception:  # noqa: BLE001 - a timeout, or the peer reset: free the socket now
+                writer.transport.abort()
+            self.conns.discard(c)
+
+    def _make_room_for_unauthenticated(self, new: Client):
+        """Unauthenticated connections are limited per source and in total: the oldest gives way.
+
+        Dropping the oldest (not refusing the newest) means connections held open without
+        authenticating can never keep a client with the token out: it connects and authenticates
+        at once, an idle squatter has been waiting longest.
+        """
+        cfg = self.config
+        pending = sorted((x for x in self.clients if not x.authed and not x.closed), key=lambda x: x.connected)
+        same = [x for x in pending if x.source == new.source]
+        victims = same[:max(0, len(same) - cfg.max_unauthenticated_per_source + 1)]
+        rest = [x for x in pending if x not in victims]
+        victims += rest[:max(0, len(rest) - cfg.max_unauthenticated + 1)]
+        for x in victims:
+            self.stats['unauthenticated_dropped'] += 1
+            self.log.warning(f'{x.peer}: not authenticated, dropped for a newer connection')
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(writer.wait_closed(), 1.0)
-            self.log.info(f'{c.peer}: disconnected')
+                x.writer.write(p.encode_error(None, p.TOO_MANY_CLIENTS,
+                                              'too many unauthenticated connections; closing the oldest'))
+            x.close()
 
     async def _serve(self, c: Client):
         # No per-line timeout task (asyncio.wait_for costs a task per line): the watchdog closes
@@ -262,6 +391,7 @@ class CommServer:
                     continue
                 silent = now - c.last_activity
                 if not c.authed and now - c.connected > cfg.auth_timeout_s:
+                    self.stats['auth_timeouts'] += 1
                     c.writer.write(p.encode_error(None, p.UNAUTHENTICATED,
                                                   f'no auth request within {cfg.auth_timeout_s:g} s; closing'))
                     c.close()
@@ -271,15 +401,47 @@ class CommServer:
                                                   f'no request for {cfg.idle_timeout_s:g} s (send ping); closing'))
                     c.close()
 
-    async def _auth_failed(self, c: Client, rid, code: str, message: str):
+    async def _auth_failed(self, c: Client, rid, code: str, message: str, force_close: bool = False):
         c.failures += 1
         self.stats['auth_failures'] += 1
-        left = self.config.max_auth_failures - c.failures
+        left = 0 if force_close else self.config.max_auth_failures - c.failures
         self.log.warning(f'{c.peer}: authentication failure {c.failures} ({code})')
         suffix = f'; {left} attempt(s) left' if left > 0 else '; closing'
         await c.send(p.encode_error(rid, code, message + suffix))
         if left <= 0:
             raise _Close()
+
+    async def _auth(self, c: Client, req: p.Request):
+        """Check a token (also on an authenticated connection: a wrong one closes it), rate-limited per source."""
+        wait = self.limiter.reserve(c.source)
+        if wait is None:
+            self.stats['auth_throttled'] += 1
+            retry = self.limiter.retry_in(c.source)
+            await self._auth_failed(c, req.id, p.UNAUTHORIZED,
+                                    f'too many wrong tokens from {c.source}; retry in {retry:.1f} s',
+                                    force_close=c.authed)
+            return
+        if wait > 0:
+            self.stats['auth_delayed'] += 1
+            await asyncio.sleep(wait)
+            if c.closed:
+                raise _Close()
+        self.stats['auth_checks'] += 1
+        if not hmac.compare_digest(self._token, req.args['token'].encode('utf-8', 'surrogatepass')):
+            self.limiter.failure(c.source)
+            await self._auth_failed(c, req.id, p.UNAUTHORIZED, 'wrong token', force_close=c.authed)
+            return
+        self.limiter.success(c.source)
+        if not c.authed and sum(1 for x in self.clients if x.authed) >= self.config.max_clients:
+            self.stats['refused_full'] += 1
+            await c.send(p.encode_error(req.id, p.TOO_MANY_CLIENTS,
+                                        f'at most {self.config.max_clients} clients; closing'))
+            raise _Close()
+        if not c.authed:
+            c.authed = True
+            self.log.info(f'{c.peer}: authenticated')
+        await c.send(p.encode_result(req.id, {'authenticated': True, 'protocol': PROTOCOL_VERSION,
+                                              'commands': sorted(p.COMMANDS)}))
 
     async def _dispatch(self, c: Client, line: bytes):
         try:
@@ -291,17 +453,12 @@ class CommServer:
             else:
                 await c.send(p.encode_error(e.id, e.code, e.message))
             return
+        if req.command == 'auth':
+            await self._auth(c, req)
+            return
         if not c.authed:
-            if req.command != 'auth':
-                await self._auth_failed(c, req.id, p.UNAUTHENTICATED,
-                                        'authenticate first: {"id": ..., "command": "auth", "args": {"token": ...}}')
-            elif not hmac.compare_digest(self._token, req.args['token'].encode('utf-8', 'surrogatepass')):
-                await self._auth_failed(c, req.id, p.UNAUTHORIZED, 'wrong token')
-            else:
-                c.authed = True
-                self.log.info(f'{c.peer}: authenticated')
-                await c.send(p.encode_result(req.id, {'authenticated': True, 'protocol': PROTOCOL_VERSION,
-                                                      'commands': sorted(p.COMMANDS)}))
+            await self._auth_failed(c, req.id, p.UNAUTHENTICATED,
+                                    'authenticate first: {"id": ..., "command": "auth", "args": {"token": ...}}')
             return
         if p.COMMANDS[req.command].target == 'mission':
             await c.inflight.acquire()             # back-pressure: stop reading while too many are pending
@@ -313,8 +470,6 @@ class CommServer:
 
     def _local(self, c: Client, req: p.Request) -> bytes:
         cmd, args = req.command, req.args
-        if cmd == 'auth':
-            return p.encode_result(req.id, {'authenticated': True, 'protocol': PROTOCOL_VERSION})
         if cmd == 'ping':
             return p.encode_result(req.id, {'pong': True, 'mission_control': bool(self.mission_available())})
         if cmd == 'status':
