@@ -58,7 +58,8 @@ class AuthLimiter:
     from an address its attempts are spaced ``backoff * 2**(n-1)`` apart (at most ``backoff_max``),
     and while any wrong token is recent, all attempts together at most ``global_rate`` per second.
     An attempt whose slot is more than ``backoff_max`` away is refused at once, so waiting
-    connections never pile up. A correct token clears its address's record.
+    connections never pile up. A correct token does not clear an address's record (anyone on that
+    address could be the guesser); it is forgotten after ``forget`` quiet seconds.
     """
 
     MAX_SOURCES = 4096
@@ -67,22 +68,24 @@ class AuthLimiter:
                  clock=time.monotonic):
         self.backoff, self.backoff_max, self.forget, self.clock = backoff, backoff_max, forget, clock
         self.global_spacing = 1.0 / global_rate if global_rate > 0 else 0.0
-        self.sources: dict[str, list] = {}            # source -> [failures, next_ok, last_failure]
+        # source -> [failures, next_ok, last_failure, pending, last_check]
+        self.sources: dict[str, list] = {}
         self.global_next_ok = 0.0
         self.global_last_failure = -math.inf
+        self.global_last_check = -math.inf
 
     def _delay(self, failures: int) -> float:
         return min(self.backoff_max, self.backoff * 2 ** min(failures - 1, 60)) if failures > 0 else 0.0
 
     def _entry(self, source: str, now: float) -> list:
         e = self.sources.get(source)
-        if e is not None and now - e[2] > self.forget and e[1] <= now:
+        if e is not None and now - e[2] > self.forget and e[1] <= now and not e[3]:
             e = None
             del self.sources[source]
         if e is None:
             if len(self.sources) >= self.MAX_SOURCES:        # forget the stalest address
                 del self.sources[min(self.sources, key=lambda k: self.sources[k][2])]
-            e = self.sources[source] = [0, now, -math.inf]
+            e = self.sources[source] = [0, now, -math.inf, 0, -math.inf]
         return e
 
     def reserve(self, source: str) -> float | None:
@@ -93,9 +96,10 @@ class AuthLimiter:
         start = max(now, e[1], self.global_next_ok if guessing else now)
         if start - now > self.backoff_max:
             return None
-        e[1] = start + self._delay(e[0])
-        if guessing:
-            self.global_next_ok = start + self.global_spacing
+        e[1] = start + (self._delay(e[0] + e[3]) if e[0] else 0.0)   # as if every pending attempt fails too
+        e[3] += 1
+        if guessing:                        # global slots go in order of arrival, not at this source's slot
+            self.global_next_ok = max(self.global_next_ok, now) + self.global_spacing
         return start - now
 
     def retry_in(self, source: str) -> float:
@@ -111,8 +115,30 @@ class AuthLimiter:
         e[2] = self.global_last_failure = now
         e[1] = max(e[1], now + self._delay(e[0]))
 
-    def success(self, source: str):
-        self.sources.pop(source, None)
+    def check_wait(self, source: str) -> float:
+        """Seconds still to wait before a check, measured from the previous actual check.
+
+        The reserved slots space attempts out when the event loop is on time; this makes the spacing
+        hold also when it is late (several slots due at once): checks from an address are at least
+        ``backoff * 2**(failures-1)`` apart, all checks ``1/global_rate`` apart while guessing goes on.
+        """
+        now = self.clock()
+        e = self._entry(source, now)
+        wait = e[4] + self._delay(e[0]) - now
+        if now - self.global_last_failure <= self.forget:
+            wait = max(wait, self.global_last_check + self.global_spacing - now)
+        return wait
+
+    def checked(self, source: str):
+        now = self.clock()
+        self._entry(source, now)[4] = now
+        self.global_last_check = now
+
+    def done(self, source: str):
+        """A reserved attempt is over (checked, or its connection went away)."""
+        e = self.sources.get(source)
+        if e is not None and e[3] > 0:
+            e[3] -= 1
 
 
 class _Close(Exception):
@@ -132,6 +158,8 @@ class Client:
         self.tasks: set = set()
         self.dropped = 0
         self.closed = False
+        self.closed_event = asyncio.Event()
+        self.over_since: float | None = None     # since when its own backlog is over max_buffer_bytes
         self.connected = self.last_activity = time.monotonic()
 
     def backlog(self) -> int:
@@ -158,10 +186,17 @@ class Client:
         cfg = self.server.config
         if size > cfg.max_buffer_bytes or self.server.total_backlog() > cfg.max_total_buffer_bytes:
             self.dropped += 1
-            if size > 4 * cfg.max_buffer_bytes:
-                self.server.log.warning(f'{self.peer}: stream backlog over {size} bytes, closed')
+            now = time.monotonic()
+            if size <= cfg.max_buffer_bytes:
+                self.over_since = None                  # dropped for the others' backlog, not its own
+            elif self.over_since is None:
+                self.over_since = now
+            if size > 4 * cfg.max_buffer_bytes or (self.over_since is not None
+                                                    and now - self.over_since > cfg.write_timeout_s):
+                self.server.log.warning(f'{self.peer}: not reading its stream (backlog {size} bytes), closed')
                 self.close(abort=True)
             return
+        self.over_since = None
         self.writer.write(line)
 
     def close(self, abort: bool = False):
@@ -174,6 +209,7 @@ class Client:
         transport = self.writer.transport
         if not self.closed:
             self.closed = True
+            self.closed_event.set()
             self.writer.close()
         if abort:
             transport.abort()
@@ -203,6 +239,7 @@ class CommServer:
         self.stats = collections.Counter()
         self._outbox: list = []
         self.conns: set[Client] = set()          # every connection until its socket is closed
+        self.auth_log = collections.deque(maxlen=1000)   # (time, source, ok) of the latest token checks
         self.limiter = AuthLimiter(config.auth_backoff_s, config.auth_backoff_max_s, config.auth_global_rate,
                                    config.auth_forget_s)
 
@@ -225,8 +262,11 @@ class CommServer:
             self._watchdog_task.cancel()
         if self.server is not None:
             self.server.close()
-        for c in list(self.clients):
-            c.close()
+        for c in list(self.conns):
+            c.close(abort=True)
+        deadline = time.monotonic() + 2.0
+        while self.conns and time.monotonic() < deadline:     # let each connection's handler finish
+            await asyncio.sleep(0.01)
         if self.server is not None:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(self.server.wait_closed(), 2.0)
@@ -421,17 +461,26 @@ class CommServer:
                                     f'too many wrong tokens from {c.source}; retry in {retry:.1f} s',
                                     force_close=c.authed)
             return
-        if wait > 0:
-            self.stats['auth_delayed'] += 1
-            await asyncio.sleep(wait)
-            if c.closed:
-                raise _Close()
-        self.stats['auth_checks'] += 1
-        if not hmac.compare_digest(self._token, req.args['token'].encode('utf-8', 'surrogatepass')):
-            self.limiter.failure(c.source)
+        try:
+            if wait > 0:
+                self.stats['auth_delayed'] += 1
+            while wait > 0:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(c.closed_event.wait(), wait)
+                if c.closed:
+                    raise _Close()
+                wait = self.limiter.check_wait(c.source)
+            self.stats['auth_checks'] += 1
+            self.limiter.checked(c.source)
+            ok = hmac.compare_digest(self._token, req.args['token'].encode('utf-8', 'surrogatepass'))
+            self.auth_log.append((self.limiter.clock(), c.source, ok))
+            if not ok:
+                self.limiter.failure(c.source)
+        finally:
+            self.limiter.done(c.source)
+        if not ok:
             await self._auth_failed(c, req.id, p.UNAUTHORIZED, 'wrong token', force_close=c.authed)
             return
-        self.limiter.success(c.source)
         if not c.authed and sum(1 for x in self.clients if x.authed) >= self.config.max_clients:
             self.stats['refused_full'] += 1
             await c.send(p.encode_error(req.id, p.TOO_MANY_CLIENTS,

@@ -39,14 +39,14 @@ class FakeMission:
         asyncio.get_running_loop().call_soon(self.server.on_reply, json.dumps(out if len(out) > 1 else out[0]))
 
 
-def run(coro_fn, answer=True, **cfg):
+def run(coro_fn, answer=True, limit_s=30, **cfg):
     async def main():
         mission = FakeMission(answer)
         server = CommServer(ServerConfig(port=0, **cfg), TOKEN, mission.send, lambda: mission.available)
         mission.server = server
         await server.start()
         try:
-            await asyncio.wait_for(coro_fn(server, mission), 30)
+            await asyncio.wait_for(coro_fn(server, mission), limit_s)
         finally:
             await server.close()
     asyncio.run(main())
@@ -261,3 +261,252 @@ def test_pipelined_requests_all_answered_once(n):
         assert ids == list(range(n))
         assert len(mission.received) == n // 2 and mission.messages < n // 2   # batched into fewer messages
     run(body)
+
+
+# ---- limits against hostile clients ---------------------------------------------------------------
+
+async def open_from(server, source, auth=True):
+    """A connection from another loopback address (127.0.0.x: all of 127/8 is the loopback interface)."""
+    r, w = await asyncio.open_connection('127.0.0.1', server.port, local_addr=(source, 0), limit=1 << 22)
+    c = Conn(r, w)
+    if auth:
+        rep = await c.call('a', 'auth', token=TOKEN)
+        assert rep['result']['authenticated'] is True, rep
+    return c
+
+
+async def eventually(pred, timeout=20.0):
+    """Wait (bounded) for the server to reach a state; the test then asserts on the state itself."""
+    deadline = asyncio.get_running_loop().time() + timeout
+    while not pred() and asyncio.get_running_loop().time() < deadline:
+        await asyncio.sleep(0.02)
+    return pred()
+
+
+async def dropped(c, timeout=5.0) -> bool:
+    """The server closed this connection, saying at most too_many_clients."""
+    data = await asyncio.wait_for(c.r.read(), timeout)
+    return c.r.at_eof() and (not data or p.TOO_MANY_CLIENTS.encode() in data)
+
+
+def socket_fds() -> int:
+    import os
+    n = 0
+    for fd in os.listdir('/proc/self/fd'):
+        try:
+            n += os.readlink(f'/proc/self/fd/{fd}').startswith('socket:')
+        except OSError:
+            pass
+    return n
+
+
+def test_squatting_unauthenticated_connections_never_lock_out_the_token_holder():
+    """8 connections that never authenticate, reopened round after round: the good client always gets in."""
+    rounds, served = 6, 0
+
+    async def body(server, mission):
+        nonlocal served
+        squatters = []
+        for _ in range(rounds):
+            for s in squatters:
+                s.w.close()
+            squatters = [await Conn.open(server, auth=False) for _ in range(8)]
+            await asyncio.sleep(0)
+            good = await Conn.open(server)                  # connects and authenticates at once
+            assert (await good.call(1, 'ping'))['result']['pong']
+            served += 1
+            good.w.close()
+            pending = [c for c in server.clients if not c.authed and not c.closed]
+            assert len(pending) <= server.config.max_unauthenticated_per_source
+        # and the squatters were told why they were dropped
+        rep = await squatters[0].read()
+        assert rep is None or rep['error']['code'] == p.TOO_MANY_CLIENTS
+        assert server.stats['unauthenticated_dropped'] >= rounds
+    run(body, max_clients=8)
+    print(f'\nlink: {rounds} rounds of 8 squatting connections, good client served {served} of {rounds}')
+    assert served == rounds
+
+
+def test_unauthenticated_limits_per_source_and_in_total():
+    async def body(server, mission):
+        a = [await open_from(server, '127.0.0.2', auth=False) for _ in range(5)]
+        assert await dropped(a[0])                          # 3 per source: the two oldest dropped
+        assert await dropped(a[1])
+        b = [await open_from(server, f'127.0.0.{3 + i}', auth=False) for i in range(3)]
+        await asyncio.sleep(0.05)
+        pending = [c for c in server.clients if not c.authed and not c.closed]
+        assert len(pending) == 5                            # 5 in total: 3 from .2 would make 6, the oldest went
+        assert await dropped(a[2])
+        assert all(not c.r.at_eof() for c in b)
+        good = await open_from(server, '127.0.0.2')         # the source with squatters still gets a client in
+        assert (await good.call(1, 'ping'))['result']['pong']
+    run(body, max_unauthenticated=5, max_unauthenticated_per_source=3)
+
+
+def test_token_guessing_slowed_across_connections_good_client_served():
+    """8 connections x 3 wrong tokens at once from one address: the checks are spaced out, doubling."""
+    results = {}
+
+    async def body(server, mission):
+        guessers = [await open_from(server, '127.0.0.2', auth=False) for _ in range(8)]
+        t0 = asyncio.get_running_loop().time()
+        for i, g in enumerate(guessers):
+            g.w.write(b''.join(p.encode_request(k, 'auth', {'token': f'guess-{i}-{k}'}) for k in range(3)))
+        replies = []
+        for g in guessers:
+            while (rep := await g.read(timeout=15)) is not None:
+                replies.append(rep)
+        good = await Conn.open(server)                     # another address: served
+        assert (await good.call(1, 'ping'))['result']['pong']
+        checks = [t for t, src, ok in server.auth_log if src == '127.0.0.2']
+        gaps = [b - a for a, b in zip(checks, checks[1:])]
+        cfg = server.config
+        for k, gap in enumerate(gaps, start=1):            # at least base * 2^(k-1) between check k and k+1
+            assert gap >= min(cfg.auth_backoff_max_s, cfg.auth_backoff_s * 2 ** (k - 1)) - 1e-6, (k, gaps)
+        assert all(r['error']['code'] == p.UNAUTHORIZED for r in replies)
+        results.update(tried=24, checked=len(checks), throttled=server.stats['auth_throttled'],
+                       seconds=asyncio.get_running_loop().time() - t0)
+    run(body, auth_backoff_s=0.05, auth_backoff_max_s=0.4, max_unauthenticated_per_source=8)
+    print(f"\nlink: {results['tried']} token guesses over 8 connections, {results['checked']} checked, "
+          f"{results['throttled']} refused 'retry later', in {results['seconds']:.2f} s; good client served")
+    assert results['checked'] + results['throttled'] <= results['tried']
+
+
+def test_auth_limiter_rate_with_a_simulated_clock():
+    """A guesser retrying as fast as it is let through for 100 s: a handful of checks, not 21,300."""
+    from kamanbare_mission.server import AuthLimiter
+    now = [0.0]
+    lim = AuthLimiter(0.1, 2.0, 10.0, 60.0, clock=lambda: now[0])
+    checks, queued, t = 0, [], 0.0
+    while t < 100.0:
+        now[0] = t
+        for due in [q for q in queued if q <= t]:          # attempts whose wait is over: wrong token
+            queued.remove(due)
+            w = lim.check_wait('attacker')
+            if w > 0:
+                queued.append(t + w)
+                continue
+            lim.checked('attacker')
+            lim.failure('attacker')
+            lim.done('attacker')
+            checks += 1
+        if len(queued) < 8:                                 # 8 connections, one attempt each in flight
+            w = lim.reserve('attacker')
+            if w is not None:
+                queued.append(t + w)
+        t += 0.001
+    good = lim.reserve('base-station')
+    print(f'\nlink: simulated guesser, {checks} token checks in 100 s (0.1 s doubling to 2 s); '
+          f'another address waits {good:.2f} s')
+    assert checks <= 100 / 2.0 + 8
+    assert good is not None and good <= 0.1 + 1e-9
+
+
+def test_second_auth_is_checked():
+    async def body(server, mission):
+        c = await Conn.open(server)
+        rep = await c.call(2, 'auth', token=TOKEN)
+        assert rep['result']['authenticated'] is True
+        rep = await c.call(3, 'auth', token='not-the-token')
+        assert rep['error']['code'] == p.UNAUTHORIZED and 'closing' in rep['error']['message']
+        assert await c.closed()
+    run(body)
+
+
+def test_never_reading_clients_are_cut_off_and_their_memory_freed():
+    """48 clients that never read (streams or replies): their sockets are closed, the backlog bounded.
+
+    Those not reading replies are cut off after write_timeout_s; stream-only ones have their pushes
+    dropped (own and total backlog limits) and are cut off by the idle timeout (they never ping).
+    """
+    n = 48
+    seen = {}
+
+    async def body(server, mission):
+        base = socket_fds()
+        good = await Conn.open(server)
+        for k in range(50):
+            server.on_inspection(json.dumps({'seq': k, 'pad': 'y' * 2000}))
+        bad = []
+        for i in range(n):
+            c = await Conn.open(server)
+            c.w.transport.pause_reading()
+            bad.append(c)
+            if i % 2:
+                await c.send_raw(p.encode_request(1, 'subscribe', {'streams': ['telemetry']}))
+            else:                                            # replies it will not read
+                await c.send_raw(b''.join(p.encode_request(k, 'inspections', {'last': 1000}) for k in range(200)))
+        async def keep_alive():                     # the reading client pings; the others stay silent
+            while True:
+                await asyncio.sleep(0.2)
+                assert (await good.call('k', 'ping'))['result']['pong']
+        pinger = asyncio.ensure_future(keep_alive())
+        big = json.dumps({'state': 'idle', 'pad': 'x' * 60000})
+        peak = 0
+        for _ in range(600):
+            server.on_status(big)
+            peak = max(peak, server.total_backlog())
+            await asyncio.sleep(0.005)
+        assert await eventually(lambda: server.open_sockets() == 1), (server.open_sockets(), server.stats)
+        pinger.cancel()
+        assert (await good.call(9, 'ping'))['result']['pong']
+        seen.update(peak=peak, open=server.open_sockets(), fds=socket_fds() - base)
+        # the server side of every cut-off connection is gone: only our own client ends remain
+        assert seen['fds'] <= n + 1 + 1
+        for c in bad:
+            c.w.transport.resume_reading()
+            with pytest.raises((ConnectionError, AssertionError)):
+                while True:                                  # buffered lines, then reset or EOF
+                    line = await asyncio.wait_for(c.r.readline(), 10)
+                    assert line, 'eof'
+    cfg = dict(max_clients=64, max_buffer_bytes=200000, max_total_buffer_bytes=2000000, write_timeout_s=0.3,
+               close_grace_s=0.3, idle_timeout_s=5.0)
+    run(body, limit_s=120, **cfg)
+    # bound: each client can pass the total check by at most one line before it is over its own limit
+    print(f"\nlink: {n} never-reading clients: open sockets after {seen['open']} (the reading client), "
+          f"peak output backlog {seen['peak'] / 1e6:.1f} MB (limit {cfg['max_total_buffer_bytes'] / 1e6:.1f} MB "
+          f"total, {cfg['max_buffer_bytes'] / 1e6:.1f} MB per client)")
+    assert seen['peak'] <= 4 * cfg['max_buffer_bytes'] * n
+
+
+def test_idle_client_with_unsent_backlog_is_aborted():
+    """The idle timeout closes a client that neither sends nor reads even though its buffer cannot drain."""
+    async def body(server, mission):
+        c = await Conn.open(server)
+        await c.call(1, 'subscribe', streams=['telemetry'])
+        c.w.transport.pause_reading()
+        big = json.dumps({'state': 'idle', 'pad': 'x' * 60000})
+        for _ in range(100):
+            server.on_status(big)                            # more than the sockets hold: a backlog remains
+            await asyncio.sleep(0)
+        assert await eventually(lambda: server.open_sockets() == 0)
+        assert server.stats['idle_closed'] == 1 and server.total_backlog() == 0
+    run(body, idle_timeout_s=0.5, close_grace_s=0.3, max_buffer_bytes=1 << 22)
+
+
+def test_token_never_logged():
+    import logging
+
+    class Capture(logging.Handler):
+        def __init__(self):
+            super().__init__(logging.DEBUG)
+            self.text = []
+
+        def emit(self, record):
+            self.text.append(record.getMessage())
+
+    cap = Capture()
+    log = logging.getLogger('communication')
+    log.addHandler(cap)
+    log.setLevel(logging.DEBUG)
+    try:
+        async def body(server, mission):
+            c = await Conn.open(server)
+            await c.call(2, 'auth', token=TOKEN)
+            bad = await Conn.open(server, auth=False)
+            await bad.call(1, 'auth', token='guessed-token-xyz')
+        run(body)
+    finally:
+        log.removeHandler(cap)
+    text = '\n'.join(cap.text)
+    assert 'authenticated' in text and TOKEN not in text and 'guessed-token-xyz' not in text
