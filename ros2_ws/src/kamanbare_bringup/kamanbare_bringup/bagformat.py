@@ -250,23 +250,159 @@ def write_metadata(bag_dir: str, meta: dict):
     os.replace(tmp, os.path.join(bag_dir, METADATA_FILE))
 
 
+MAX_METADATA_BYTES = 4 << 20         # a metadata.yaml larger than this is refused (bounded time and memory)
+MIN_METADATA_VERSION = 1
+
+
+def _yaml_offset(text: str, keys: tuple) -> int | None:
+    """Byte offset in ``text`` of the YAML node at ``keys`` (mapping keys / list indexes), if found."""
+    try:
+        loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+        node = yaml.compose(text, Loader=loader)
+        for k in keys:
+            if isinstance(node, yaml.MappingNode):
+                node = next(v for kn, v in node.value if kn.value == k)
+            elif isinstance(node, yaml.SequenceNode):
+                node = node.value[k]
+            else:
+                return None
+        return len(text[:node.start_mark.index].encode('utf-8', 'surrogatepass'))
+    except Exception:  # noqa: BLE001 - the offset is a courtesy; the error is raised anyway
+        return None
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def safe_member(bag_dir: str, rel, path: str | None = None) -> str:
+    """The path of a file the metadata lists, refused unless it stays inside the bag directory."""
+    where = path or os.path.join(bag_dir, METADATA_FILE)
+    if not isinstance(rel, str) or not rel or '\0' in rel:
+        raise BagError(f'relative_file_paths entry {rel!r:.100} is not a file name', path=where)
+    if os.path.isabs(rel) or '..' in rel.replace('\\', '/').split('/'):
+        raise BagError(f'relative_file_paths entry {rel!r:.200} leaves the bag directory (absolute or ..); '
+                       'refused', path=where)
+    full = os.path.join(bag_dir, rel)
+    root = os.path.realpath(bag_dir)
+    if os.path.commonpath([root, os.path.realpath(full)]) != root:
+        raise BagError(f'relative_file_paths entry {rel!r:.200} resolves outside the bag directory '
+                       '(a symbolic link?); refused', path=where)
+    return full
+
+
+def validate_metadata(info, text: str = '', path: str | None = None, bag_dir: str | None = None) -> dict:
+    """Check the fields the tools use: types, version, counts >= 0, times, file paths inside the bag.
+
+    Raises BagError naming the file, the field and (when it can be found) its byte offset.
+    """
+    def fail(keys, why):
+        field = '.'.join(str(k) for k in keys)
+        raise BagError(f'{field}: {why}', path=path,
+                       offset=_yaml_offset(text, ('rosbag2_bagfile_information',) + tuple(keys)) if text else None)
+
+    def count(v, keys):
+        if not _is_int(v):
+            fail(keys, f'{v!r:.60} is not an integer')
+        if v < 0:
+            fail(keys, f'{v} is negative')
+        return v
+
+    def ns(d, key, keys):
+        if not isinstance(d, dict) or not _is_int(d.get(key)):
+            fail(keys, f'must be a mapping with an integer {key!r}')
+        if not 0 <= d[key] < 2 ** 64:
+            fail(keys + (key,), f'{d[key]} is out of range (0 .. 2^64-1)')
+
+    if not isinstance(info, dict):
+        fail((), 'not a mapping')
+    version = info.get('version')
+    if not _is_int(version):
+        fail(('version',), f'{version!r:.60} is not an integer')
+    if not MIN_METADATA_VERSION <= version <= METADATA_VERSION:
+        fail(('version',), f'version {version} is not supported (this reader knows {MIN_METADATA_VERSION}..'
+                           f'{METADATA_VERSION})')
+    if info.get('storage_identifier') != 'mcap':
+        fail(('storage_identifier',), f'storage {info.get("storage_identifier")!r:.60} is not supported, only mcap')
+    count(info.get('message_count'), ('message_count',))
+    if 'starting_time' in info:
+        ns(info['starting_time'], 'nanoseconds_since_epoch', ('starting_time',))
+    if 'duration' in info:
+        ns(info['duration'], 'nanoseconds', ('duration',))
+    rels = info.get('relative_file_paths')
+    if not isinstance(rels, list):
+        fail(('relative_file_paths',), 'not a list')
+    if len(set(map(str, rels))) != len(rels):
+        fail(('relative_file_paths',), 'lists a file twice')
+    for i, rel in enumerate(rels):
+        if bag_dir is not None:
+            try:
+                safe_member(bag_dir, rel, path)
+            except BagError as e:
+                fail(('relative_file_paths', i), e.reason)
+    topics = info.get('topics_with_message_count')
+    if not isinstance(topics, list):
+        fail(('topics_with_message_count',), 'not a list')
+    for i, t in enumerate(topics):
+        keys = ('topics_with_message_count', i)
+        if not isinstance(t, dict) or not isinstance(t.get('topic_metadata'), dict):
+            fail(keys, 'must be a mapping with topic_metadata')
+        m = t['topic_metadata']
+        for k in ('name', 'type'):
+            if not isinstance(m.get(k), str):
+                fail(keys + ('topic_metadata', k), f'{m.get(k)!r:.60} is not a string')
+        m.setdefault('serialization_format', MESSAGE_ENCODING)
+        count(t.get('message_count'), keys + ('message_count',))
+    files = info.get('files', [])
+    if not isinstance(files, list):
+        fail(('files',), 'not a list')
+    for i, f in enumerate(files):
+        if not isinstance(f, dict):
+            fail(('files', i), 'not a mapping')
+        if 'message_count' in f:
+            count(f['message_count'], ('files', i, 'message_count'))
+        if 'duration' in f:
+            ns(f['duration'], 'nanoseconds', ('files', i, 'duration'))
+        if 'starting_time' in f:
+            ns(f['starting_time'], 'nanoseconds_since_epoch', ('files', i, 'starting_time'))
+    return info
+
+
 def read_metadata(bag_dir: str) -> dict:
+    """metadata.yaml of ``bag_dir``, validated (:func:`validate_metadata`); BagError otherwise.
+
+    Larger than MAX_METADATA_BYTES (4 MiB), not UTF-8, not YAML or not a rosbag2 layout: one
+    BagError naming the file (and the byte offset where one applies).
+    """
     path = os.path.join(bag_dir, METADATA_FILE)
     if not os.path.isdir(bag_dir):
         raise BagError('no such bag directory', path=bag_dir)
     if not os.path.isfile(path):
         raise BagError(f'{METADATA_FILE} is missing (run: kamanbare-bag reindex {bag_dir})', path=bag_dir)
     try:
-        with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh)
-        info = data['rosbag2_bagfile_information']
-        info['relative_file_paths']
-        info['topics_with_message_count']
-    except (yaml.YAMLError, KeyError, TypeError) as e:
-        raise BagError(f'not a rosbag2 metadata file ({type(e).__name__}: {e})', path=path) from None
-    if info.get('storage_identifier') != 'mcap':
-        raise BagError(f'storage {info.get("storage_identifier")!r} is not supported, only mcap', path=path)
-    return info
+        with open(path, 'rb') as fh:
+            raw = fh.read(MAX_METADATA_BYTES + 1)
+    except OSError as e:
+        raise BagError(f'cannot read: {e.strerror}', path=path) from None
+    if len(raw) > MAX_METADATA_BYTES:
+        raise BagError(f'larger than {MAX_METADATA_BYTES} bytes (the limit for a metadata file); refused',
+                       path=path, offset=MAX_METADATA_BYTES)
+    try:
+        text = raw.decode('utf-8')
+    except UnicodeDecodeError as e:
+        raise BagError(f'not UTF-8 text ({e.reason})', path=path, offset=e.start) from None
+    try:
+        data = yaml.load(text, Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))
+    except yaml.YAMLError as e:
+        mark = getattr(e, 'problem_mark', None)
+        offset = len(text[:mark.index].encode('utf-8', 'surrogatepass')) if mark is not None else None
+        why = ' '.join(str(getattr(e, 'problem', None) or e).split())
+        raise BagError(f'not valid YAML: {why:.200}', path=path, offset=offset) from None
+    except (RecursionError, MemoryError, ValueError, TypeError, OverflowError) as e:
+        raise BagError(f'not a usable YAML document ({type(e).__name__})', path=path) from None
+    if not isinstance(data, dict) or not isinstance(data.get('rosbag2_bagfile_information'), dict):
+        raise BagError('not a rosbag2 metadata file (no rosbag2_bagfile_information mapping)', path=path, offset=0)
+    return validate_metadata(data['rosbag2_bagfile_information'], text, path, bag_dir)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -600,6 +736,58 @@ class _Corrupt(Exception):
         self.pos, self.why = pos, why
 
 
+FOOTER_SIZE = 9 + 20              # opcode, length, summary_start, summary_offset_start, summary_crc
+
+
+def _check_tail(buf, pos: int, op: int):
+    """The end of a complete file: Data End (its CRC when set), the summary section's records, the
+    Footer (its length, its offsets within the file, the summary CRC when set), the closing magic."""
+    n = len(buf)
+    fpos = n - len(MAGIC) - FOOTER_SIZE
+    if op == OP_DATA_END:
+        length = _U64.unpack_from(buf, pos + 1)[0]
+        if length < 4:
+            raise _Corrupt(pos, f'data end record of {length} bytes (at least 4)')
+        data_crc = _U32.unpack_from(buf, pos + 9)[0]
+        if data_crc and zlib.crc32(memoryview(buf)[:pos]) != data_crc:
+            raise _Corrupt(pos, 'data section CRC mismatch (corrupt data)')
+        section = pos + 9 + length
+    else:
+        section = pos
+    if fpos < section or buf[fpos] != OP_FOOTER:
+        raise _Corrupt(min(max(section, 0), n), 'no footer record just before the closing magic')
+    flen = _U64.unpack_from(buf, fpos + 1)[0]
+    if flen != 20:
+        raise _Corrupt(fpos, f'footer record length {flen} (must be 20)')
+    summary_start, summary_offset_start, summary_crc = struct.unpack_from('<QQI', buf, fpos + 9)
+    if summary_start == 0:
+        if summary_offset_start != 0:
+            raise _Corrupt(fpos, f'footer: summary offset start {summary_offset_start} without a summary section')
+        return
+    if not section <= summary_start <= fpos:
+        raise _Corrupt(fpos, f'footer: summary start {summary_start} is outside the summary section '
+                             f'({section}..{fpos})')
+    if summary_offset_start and not summary_start <= summary_offset_start <= fpos:
+        raise _Corrupt(fpos, f'footer: summary offset start {summary_offset_start} is outside the summary '
+                             f'section ({summary_start}..{fpos})')
+    if summary_crc and zlib.crc32(memoryview(buf)[summary_start:fpos + 9 + 16]) != summary_crc:
+        raise _Corrupt(fpos, 'summary CRC mismatch (corrupt summary or footer)')
+    p = summary_start
+    while p < fpos:                                   # every summary record fits in the section
+        if fpos - p < 9:
+            raise _Corrupt(p, 'summary record header cut off')
+        rop, rlen = buf[p], _U64.unpack_from(buf, p + 1)[0]
+        if rlen > fpos - p - 9:
+            raise _Corrupt(p, f'summary record (opcode 0x{rop:02x}, {rlen} bytes) runs past the footer')
+        if rop == OP_SUMMARY_OFFSET and rlen >= 17:
+            gstart, glen = _U64.unpack_from(buf, p + 10)[0], _U64.unpack_from(buf, p + 18)[0]
+            if not summary_start <= gstart <= fpos or glen > fpos - gstart:
+                raise _Corrupt(p, f'summary offset record points at {gstart}+{glen}, outside the summary section')
+        p += 9 + rlen
+    if p != fpos:
+        raise _Corrupt(fpos, 'summary section does not end at the footer')
+
+
 def scan_mcap(path: str, strict: bool = True) -> FileScan:
     """Read every record of the data section of an MCAP file, check chunk CRCs and structure.
 
@@ -624,6 +812,7 @@ def scan_mcap(path: str, strict: bool = True) -> FileScan:
             raise _Trunc(len(buf), 'file ends without a footer (recording was interrupted)')
         if buf[-8:] != MAGIC:
             raise _Trunc(len(buf), 'file ends without the closing magic')
+        _check_tail(buf, pos, op)
         fs.complete = True
     except _Trunc as t:
         if len(buf) > 16 and buf[-8:] == MAGIC and t.pos < len(buf):  # complete file, bad record inside
@@ -693,7 +882,7 @@ class BagReader:
         self.info = read_metadata(bag_dir)
         self.scans: list[FileScan] = []
         for rel in self.info['relative_file_paths']:
-            path = os.path.join(bag_dir, rel)
+            path = safe_member(bag_dir, rel)
             if not os.path.isfile(path):
                 raise BagError('file listed in metadata.yaml is missing', path=path)
             fs = scan_mcap(path, strict=True)
@@ -811,18 +1000,45 @@ def _fmt_size(n: int) -> str:
     return str(n)
 
 
-def format_info(bag_dir: str) -> str:
-    """The ``ros2 bag info`` summary, from metadata.yaml."""
-    info = read_metadata(bag_dir)
+def verify_bag(bag_dir: str) -> BagReader:
+    """Everything ``info`` checks: the metadata, every listed file's records (lengths, CRCs, footer and
+    summary offsets) and that the metadata's counts are those of the files."""
+    reader = BagReader(bag_dir)
+    info = reader.info
+    path = os.path.join(bag_dir, METADATA_FILE)
+    if info['message_count'] != reader.message_count:
+        raise BagError(f'message_count is {info["message_count"]} but the files hold {reader.message_count} '
+                       f'messages (run: kamanbare-bag reindex {bag_dir})', path=path,
+                       offset=_yaml_offset(_read_text(path), ('rosbag2_bagfile_information', 'message_count')))
+    for t in info['topics_with_message_count']:
+        name = t['topic_metadata']['name']
+        held = reader.topics.get(name, {}).get('count', 0)
+        if t['message_count'] != held:
+            raise BagError(f'topic {name}: message_count is {t["message_count"]} but the files hold {held} '
+                           f'(run: kamanbare-bag reindex {bag_dir})', path=path)
+    return reader
+
+
+def _read_text(path: str) -> str:
+    try:
+        with open(path, encoding='utf-8') as fh:
+            return fh.read(MAX_METADATA_BYTES)
+    except (OSError, UnicodeDecodeError):
+        return ''
+
+
+def format_info(bag_dir: str, verify: bool = True) -> str:
+    """The ``ros2 bag info`` summary, from metadata.yaml, after :func:`verify_bag` (unless ``verify`` is False)."""
+    info = verify_bag(bag_dir).info if verify else read_metadata(bag_dir)
     files = info['relative_file_paths']
     size = 0
     for rel in files:
         try:
-            size += os.path.getsize(os.path.join(bag_dir, rel))
+            size += os.path.getsize(safe_member(bag_dir, rel))
         except OSError:
             raise BagError('file listed in metadata.yaml is missing', path=os.path.join(bag_dir, rel)) from None
-    start = info['starting_time']['nanoseconds_since_epoch']
-    dur = info['duration']['nanoseconds']
+    start = info.get('starting_time', {}).get('nanoseconds_since_epoch', 0)
+    dur = info.get('duration', {}).get('nanoseconds', 0)
     lines = [
         f'Files:             {files[0] if files else ""}',
         *[f'                   {f}' for f in files[1:]],
