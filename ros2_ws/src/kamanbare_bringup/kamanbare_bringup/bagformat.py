@@ -244,10 +244,20 @@ def dump_yaml(data) -> str:
 
 
 def write_metadata(bag_dir: str, meta: dict):
+    """Replace metadata.yaml atomically (temporary file in the bag, fsync, rename); never a partial file."""
     tmp = os.path.join(bag_dir, f'.{METADATA_FILE}.tmp')
-    with open(tmp, 'w', encoding='utf-8') as fh:
-        fh.write(dump_yaml(meta))
-    os.replace(tmp, os.path.join(bag_dir, METADATA_FILE))
+    try:
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            fh.write(dump_yaml(meta))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, os.path.join(bag_dir, METADATA_FILE))
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 MAX_METADATA_BYTES = 4 << 20         # a metadata.yaml larger than this is refused (bounded time and memory)
@@ -437,8 +447,11 @@ class BagWriter:
         self._stream = None
         self._schemas: dict[str, int] = {}    # type -> schema id in the current file
         self.closed = False
+        self.failed: BagError | None = None   # set when a write failed (disk full): the writer has stopped
+        self._good_pos = 0                    # bytes of the current file known to be with the OS
         self._open_file()
-        write_metadata(self.dir, self.metadata())
+        self._flushed_meta = self.metadata()
+        write_metadata(self.dir, self._flushed_meta)
 
     # -- files
     def _open_file(self):
@@ -446,6 +459,8 @@ class BagWriter:
         self._stream = open(os.path.join(self.dir, path), 'wb', buffering=1 << 20)
         self._writer = McapWriter(self._stream, chunk_size=self.chunk_size, compression=self.compression)
         self._writer.start(profile=PROFILE, library='kamanbare-bag 0.1')
+        self._stream.flush()
+        self._good_pos, self._good_crc = self._writer.pos, self._writer.data_crc
         self._cids = [0] * len(self.topics)
         self._schemas.clear()
         self.files.append({'path': path, 'start': 0, 'end': 0, 'count': 0})
@@ -466,9 +481,65 @@ class BagWriter:
         self._writer = self._stream = None
 
     def split(self):
-        self._close_file()
-        self._open_file()
-        write_metadata(self.dir, self.metadata())
+        try:
+            self._close_file()
+            self._open_file()
+            write_metadata(self.dir, self.metadata())
+        except OSError as e:
+            self._fail(e)
+
+    def _fail(self, e: OSError):
+        """A write failed (disk full, file size limit...): keep what was flushed readable, then stop.
+
+        The current file is cut back to the end of its last flushed chunk and closed with a Data End
+        record and a footer without summary (a valid MCAP file, a few dozen bytes, fitting in the space
+        the cut freed); metadata.yaml is rewritten for what was flushed when that is possible (else
+        the previous one, written at the last flush, stays). Raises BagError naming the file.
+        """
+        path = self.current_file if self.files else self.dir
+        good = self._good_pos
+        kept = sum(f['count'] for f in self._flushed_meta['rosbag2_bagfile_information']['files']) \
+            if getattr(self, '_flushed_meta', None) else 0
+        closed_ok = False
+        stream, self._stream, self._writer = self._stream, None, None
+        if stream is not None:
+            try:
+                fd = os.open(path, os.O_WRONLY)
+                try:
+                    os.ftruncate(fd, good)
+                    if good >= len(MAGIC):
+                        tail = (bytes([OP_DATA_END]) + _U64.pack(4) + _U32.pack(self._good_crc) + bytes([OP_FOOTER]) +
+                                _U64.pack(20) + _U64.pack(0) + _U64.pack(0) + _U32.pack(0) + MAGIC)
+                        os.pwrite(fd, tail, good)
+                        closed_ok = True
+                    os.fsync(fd)
+                except OSError:
+                    closed_ok = False
+                finally:
+                    os.close(fd)
+            except OSError:
+                pass
+            try:
+                stream.raw.close()             # drop the unwritten buffer: it must not land after the footer
+            except (OSError, ValueError):
+                pass
+            try:
+                stream.close()
+            except (OSError, ValueError):
+                pass
+        meta_ok = True
+        if getattr(self, '_flushed_meta', None):
+            try:
+                write_metadata(self.dir, self._flushed_meta)
+            except OSError:
+                meta_ok = False
+        self.closed = True
+        state = (f'kept the {kept} messages flushed before (file closed at byte {good}, readable)' if closed_ok
+                 else f'kept the bytes 0..{good} (run: kamanbare-bag reindex {self.dir} when there is space)')
+        if not meta_ok:
+            state += f'; {METADATA_FILE} is that of the last flush'
+        self.failed = BagError(f'cannot write: {e.strerror or e}; recording stopped, {state}', path=path)
+        raise self.failed
 
     @property
     def current_file(self) -> str:
@@ -498,6 +569,14 @@ class BagWriter:
         return cid
 
     def write(self, tid: int, data: bytes, log_time: int, publish_time: int | None = None):
+        if self.closed:
+            raise self.failed or BagError('the bag writer is closed', path=self.dir)
+        try:
+            self._write(tid, data, log_time, publish_time)
+        except OSError as e:
+            self._fail(e)
+
+    def _write(self, tid: int, data: bytes, log_time: int, publish_time: int | None):
         if self._check_split and self._f_count and (
                 (self.max_bag_size and self._writer.pos + self._writer.pending_bytes >= self.max_bag_size) or
                 (self.max_bag_duration_ns and log_time - self._f_start >= self.max_bag_duration_ns)):
@@ -518,10 +597,16 @@ class BagWriter:
         """Close the open chunk and hand everything to the OS: a kill -9 keeps it."""
         if self._writer is None:
             return
-        self._writer.flush_chunk()
-        self._stream.flush()
-        if metadata:
-            write_metadata(self.dir, self.metadata())
+        try:
+            self._writer.flush_chunk()
+            self._stream.flush()
+            self._good_pos, self._good_crc = self._writer.pos, self._writer.data_crc
+            meta = self.metadata()
+            self._flushed_meta = meta
+            if metadata:
+                write_metadata(self.dir, meta)
+        except OSError as e:
+            self._fail(e)
 
     def metadata(self) -> dict:
         self._sync()
@@ -534,9 +619,16 @@ class BagWriter:
     def close(self):
         if self.closed:
             return
-        self._close_file()
+        try:
+            self._close_file()
+        except OSError as e:
+            self._fail(e)
         self.closed = True
-        write_metadata(self.dir, self.metadata())
+        try:
+            write_metadata(self.dir, self.metadata())
+        except OSError as e:
+            raise BagError(f'cannot write {METADATA_FILE}: {e.strerror or e} (the .mcap files are complete; '
+                           f'run: kamanbare-bag reindex {self.dir})', path=self.dir) from None
 
     def __enter__(self):
         return self
@@ -685,6 +777,8 @@ def _parse_records(fs: FileScan, buf, pos: int, end: int, base: int, in_chunk: b
                 fs.channels[cid] = {'topic': topic, 'encoding': enc, 'schema_id': sid, 'metadata': meta}
             elif op == OP_CHUNK and not in_chunk:
                 t0, t1, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, start) if length >= 28 else (0, 0, 0, 0)
+                if usize > MAX_CHUNK_BYTES:
+                    raise ValueError(f'chunk of {usize} uncompressed bytes (more than {MAX_CHUNK_BYTES}: implausible)')
                 c.pos = start + 28
                 comp = c.string()
                 n = c.u64()
@@ -736,6 +830,7 @@ class _Corrupt(Exception):
         self.pos, self.why = pos, why
 
 
+MAX_CHUNK_BYTES = 1 << 30         # an uncompressed chunk larger than this is refused (bounded memory)
 FOOTER_SIZE = 9 + 20              # opcode, length, summary_start, summary_offset_start, summary_crc
 
 
@@ -869,6 +964,7 @@ def mcap_files(bag_dir: str) -> list[str]:
     for name in os.listdir(bag_dir):
         m = re.fullmatch(r'.*_(\d+)\.mcap', name)
         if m:
+            safe_member(bag_dir, name, path=os.path.join(bag_dir, name))
             found.append((int(m.group(1)), name))
     return [os.path.join(bag_dir, n) for _, n in sorted(found)]
 
@@ -925,27 +1021,51 @@ class BagReader:
 # ------------------------------------------------------------------------------------------------
 # reindex and info
 
-def _rewrite(fs: FileScan, path: str):
-    """Write a complete MCAP file with the messages of a (truncated) scan, keeping their order."""
+def _rewrite(fs: FileScan, path: str, meta: dict):
+    """Replace ``path`` by a complete MCAP file with the messages of a (truncated) scan, in order.
+
+    Atomic: written to ``<file>.reindex.tmp`` in the same directory, fsynced, then renamed over the
+    original; on any error the temporary file is removed and the original left as it was.
+    """
     comp = fs.compression if fs.compression in ('', 'zstd') or (fs.compression == 'lz4' and lz4frame) else 'zstd'
     tmp = path + '.reindex.tmp'
-    out = open(tmp, 'wb')
-    if True:
-        w = McapWriter(out, compression=comp)
-        w.start(profile=fs.profile or PROFILE, library='kamanbare-bag reindex')
-        sids = {}
-        cids = {}
-        for sid, (name, enc, data) in fs.schemas.items():
-            sids[sid] = w.register_schema(name, enc, data)
-        for cid, ch in fs.channels.items():
-            cids[cid] = w.register_channel(ch['topic'], ch['encoding'], sids.get(ch['schema_id'], 0),
-                                           ch['metadata'])
-        for log_time, pub_time, cid, data in _iter_file_messages(fs, None, None):
-            w.add_message(cids[cid], log_time, data, pub_time, 0)
-        for name, meta in fs.metadata.items():
-            if name != 'rosbag2':
-                w.add_metadata(name, meta)
-        return w, out, tmp
+    try:
+        with open(tmp, 'wb') as out:
+            w = McapWriter(out, compression=comp)
+            w.start(profile=fs.profile or PROFILE, library='kamanbare-bag reindex')
+            sids = {}
+            cids = {}
+            for sid, (name, enc, data) in fs.schemas.items():
+                sids[sid] = w.register_schema(name, enc, data)
+            for cid, ch in fs.channels.items():
+                cids[cid] = w.register_channel(ch['topic'], ch['encoding'], sids.get(ch['schema_id'], 0),
+                                               ch['metadata'])
+            for log_time, pub_time, cid, data in _iter_file_messages(fs, None, None):
+                w.add_message(cids[cid], log_time, data, pub_time, 0)
+            for name, m in fs.metadata.items():
+                if name != 'rosbag2':
+                    w.add_metadata(name, m)
+            w.add_metadata('rosbag2', {'serialized_metadata': dump_yaml(meta)})
+            w.finish()
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(e, OSError):
+            raise BagError(f'cannot rewrite: {e.strerror or e} (the file is unchanged)', path=tmp) from None
+        raise
+    try:                                   # the rename itself is durable once the directory is synced
+        dfd = os.open(os.path.dirname(path) or '.', os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
 
 
 def reindex(bag_dir: str, log=print) -> dict:
@@ -978,12 +1098,11 @@ def reindex(bag_dir: str, log=print) -> dict:
     meta = bag_metadata(file_rows, list(topics.values()))
     for fs in scans:
         if getattr(fs, '_needs_rewrite', False):
-            w, out, tmp = _rewrite(fs, fs.path)
-            w.add_metadata('rosbag2', {'serialized_metadata': dump_yaml(meta)})
-            w.finish()
-            out.close()
-            os.replace(tmp, fs.path)
-    write_metadata(bag_dir, meta)
+            _rewrite(fs, fs.path, meta)
+    try:
+        write_metadata(bag_dir, meta)
+    except OSError as e:
+        raise BagError(f'cannot write {METADATA_FILE}: {e.strerror or e}', path=bag_dir) from None
     return meta
 
 

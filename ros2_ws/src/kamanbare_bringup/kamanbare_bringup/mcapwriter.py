@@ -5,7 +5,8 @@ message) and has no public way to close the open chunk, which the recorder needs
 crash safety. This writer packs a message record with one ``struct`` call into the open chunk
 (~2 us) and has ``flush_chunk()``. Everything it writes is checked by the ``mcap`` library's reader,
 ``rosbags`` and ``mcap_ros2`` in the tests: chunks with message indexes, chunk/metadata indexes,
-repeated schemas and channels, a Statistics record, summary offsets and the summary CRC.
+repeated schemas and channels, a Statistics record, summary offsets, the data section CRC and the
+summary CRC.
 """
 
 from __future__ import annotations
@@ -64,11 +65,13 @@ class McapWriter:
         self.chunk_count = 0
         self.metadata_count = 0
         self.pos = 0
+        self.data_crc = 0                 # CRC32 of everything written so far (the data section, until finish)
         self._reset_chunk()
 
     def _write(self, b: bytes):
         self.stream.write(b)
         self.pos += len(b)
+        self.data_crc = zlib.crc32(b, self.data_crc)
 
     def _reset_chunk(self):
         self.buf = bytearray()
@@ -173,7 +176,7 @@ class McapWriter:
 
     def finish(self):
         self.flush_chunk()
-        self._write(_record(0x0F, _U32.pack(0)))
+        self._write(_record(0x0F, _U32.pack(self.data_crc)))   # Data End with the data section's CRC
         summary_start = self.pos
         groups = []
         stats = (_U64.pack(self.message_count) + _U16.pack(len(self.schemas)) + _U32.pack(len(self.channels))
