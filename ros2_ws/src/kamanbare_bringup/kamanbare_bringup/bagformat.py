@@ -498,7 +498,7 @@ class BagWriter:
         """
         path = self.current_file if self.files else self.dir
         good = self._good_pos
-        kept = sum(f['count'] for f in self._flushed_meta['rosbag2_bagfile_information']['files']) \
+        kept = self._flushed_meta['rosbag2_bagfile_information']['message_count'] \
             if getattr(self, '_flushed_meta', None) else 0
         closed_ok = False
         stream, self._stream, self._writer = self._stream, None, None

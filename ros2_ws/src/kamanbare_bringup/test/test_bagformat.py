@@ -378,3 +378,289 @@ def test_lean_mcap_writer_indexes_statistics_and_crcs(tmp_path):
     # footer: summary CRC over summary start .. footer's summary_offset_start field (MCAP spec)
     summary_start, _, crc = struct.unpack_from('<QQI', raw, len(raw) - 8 - 20)
     assert crc == zlib.crc32(raw[summary_start:len(raw) - 8 - 4])
+
+
+# --- hostile bags: every problem one line naming the file, exit 2, no traceback ----------------------
+
+def _info(bag, capsys):
+    """``kamanbare-bag info`` in this process: (exit code, stdout, stderr)."""
+    from kamanbare_bringup import cli
+    code = cli.main(['info', str(bag)])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _meta_edit(bag, fn):
+    p = bag / 'metadata.yaml'
+    data = yaml.safe_load(p.read_text())
+    fn(data['rosbag2_bagfile_information'])
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+HOSTILE_METADATA = {
+    'version 99': lambda i: i.update(version=99),
+    'version 0': lambda i: i.update(version=0),
+    'version "9"': lambda i: i.update(version='9'),
+    'message_count -5': lambda i: i.update(message_count=-5),
+    'message_count 1e3': lambda i: i.update(message_count=1000.0),
+    'topic count -1': lambda i: i['topics_with_message_count'][0].update(message_count=-1),
+    'file count -7': lambda i: i['files'][0].update(message_count=-7),
+    'duration -1': lambda i: i.update(duration={'nanoseconds': -1}),
+    'start 2^70': lambda i: i.update(starting_time={'nanoseconds_since_epoch': 2 ** 70}),
+    'absolute path': lambda i: i.update(relative_file_paths=['/etc/passwd']),
+    'dot-dot path': lambda i: i.update(relative_file_paths=['../outside_0.mcap']),
+    'nested dot-dot': lambda i: i.update(relative_file_paths=['sub/../../outside_0.mcap']),
+    'path not a string': lambda i: i.update(relative_file_paths=[7]),
+    'paths not a list': lambda i: i.update(relative_file_paths='h_0.mcap'),
+    'file twice': lambda i: i.update(relative_file_paths=['h_0.mcap', 'h_0.mcap']),
+    'topics not a list': lambda i: i.update(topics_with_message_count={'a': 1}),
+    'topic without name': lambda i: i['topics_with_message_count'][0]['topic_metadata'].pop('name'),
+    'storage sqlite3': lambda i: i.update(storage_identifier='sqlite3'),
+    'count mismatch': lambda i: i.update(message_count=i['message_count'] + 1),
+}
+
+
+@pytest.mark.parametrize('case', sorted(HOSTILE_METADATA))
+def test_hostile_metadata_one_line_error(tmp_path, capsys, case):
+    bag = tmp_path / 'h'
+    make_bag(bag, n=30)
+    capsys.readouterr()
+    _meta_edit(bag, HOSTILE_METADATA[case])
+    code, out, err = _info(bag, capsys)
+    assert code == 2 and out == '', (case, out)
+    assert err.count('\n') == 1 and err.startswith('kamanbare-bag: error: ') and 'metadata.yaml' in err, err
+    if case != 'count mismatch':            # play reads on (a bag being recorded may be ahead of its metadata)
+        with pytest.raises(bf.BagError):
+            bf.BagReader(str(bag))
+
+
+def test_metadata_offsets_are_named(tmp_path, capsys):
+    bag = tmp_path / 'h'
+    make_bag(bag, n=5)
+    _meta_edit(bag, lambda i: i.update(message_count=-5))
+    text = (bag / 'metadata.yaml').read_bytes()
+    code, _out, err = _info(bag, capsys)
+    off = text.index(b'-5')
+    assert code == 2 and f'at byte offset {off}: message_count: -5 is negative' in err, err
+    _meta_edit(bag, lambda i: i.update(message_count=5, version=99))
+    code, _out, err = _info(bag, capsys)
+    assert 'version 99 is not supported' in err and 'byte offset' in err
+
+
+def test_non_utf8_huge_and_broken_metadata(tmp_path, capsys):
+    bag = tmp_path / 'h'
+    make_bag(bag, n=5)
+    p = bag / 'metadata.yaml'
+    good = p.read_bytes()
+    p.write_bytes(good[:40] + b'\xff\xfe' + good[40:])
+    code, _out, err = _info(bag, capsys)
+    assert code == 2 and 'not UTF-8' in err and 'byte offset 40' in err and str(p) in err
+    with open(p, 'wb') as fh:                 # 50 MB (sparse): refused by its size, without reading it
+        fh.truncate(50 << 20)
+    code, _out, err = _info(bag, capsys)
+    assert code == 2 and f'larger than {bf.MAX_METADATA_BYTES} bytes' in err
+    p.write_bytes(b'rosbag2_bagfile_information: {version: 9, [unclosed\n')
+    code, _out, err = _info(bag, capsys)
+    assert code == 2 and 'not valid YAML' in err and 'byte offset' in err
+    p.write_bytes(b'- just a list\n')
+    code, _out, err = _info(bag, capsys)
+    assert code == 2 and 'no rosbag2_bagfile_information' in err
+    # a billion-laughs alias bomb stays a small document for the safe loader: refused quickly by the schema
+    bomb = b'a: &a ["x","x","x","x","x","x","x","x","x"]\n'
+    for k in 'bcdefghij':
+        prev = chr(ord(k) - 1)
+        bomb += f'{k}: &{k} [*{prev},*{prev},*{prev},*{prev},*{prev},*{prev},*{prev},*{prev},*{prev}]\n'.encode()
+    p.write_bytes(bomb + b'rosbag2_bagfile_information: *j\n')
+    code, _out, err = _info(bag, capsys)
+    assert code == 2 and err.count('\n') == 1
+
+
+def test_symlink_out_of_the_bag_refused(tmp_path, capsys):
+    bag = tmp_path / 'h'
+    make_bag(bag, n=5)
+    outside = tmp_path / 'outside.mcap'
+    shutil.copy(bag / 'h_0.mcap', outside)
+    (bag / 'h_0.mcap').unlink()
+    os.symlink(outside, bag / 'h_0.mcap')
+    code, _out, err = _info(bag, capsys)
+    assert code == 2 and 'outside the bag directory' in err
+    with pytest.raises(bf.BagError, match='outside the bag directory'):
+        bf.reindex(str(bag), log=lambda m: None)
+
+
+def _footer_at(data):
+    return len(data) - 8 - bf.FOOTER_SIZE
+
+
+def _put_u64(d, at, value):
+    d[at:at + 8] = value.to_bytes(8, 'little')
+
+
+MCAP_CORRUPTIONS = {
+    'footer length 2^62': lambda d: _put_u64(d, _footer_at(d) + 1, 2 ** 62),
+    'summary start past the end': lambda d: _put_u64(d, _footer_at(d) + 9, len(d) * 2),
+    'summary offset start past the end': lambda d: _put_u64(d, _footer_at(d) + 17, len(d) + 5),
+    'summary crc': lambda d: d.__setitem__(_footer_at(d) + 25, d[_footer_at(d) + 25] ^ 1),
+    'closing magic': lambda d: d.__setitem__(len(d) - 1, 0),
+    'opening magic': lambda d: d.__setitem__(1, 0),
+    'header length huge': lambda d: _put_u64(d, 9, 2 ** 62),
+}
+
+
+@pytest.mark.parametrize('case', sorted(MCAP_CORRUPTIONS))
+def test_mcap_corruptions_fail_info(tmp_path, capsys, case):
+    bag = tmp_path / 'c'
+    make_bag(bag, n=40)
+    f = bag / 'c_0.mcap'
+    data = bytearray(f.read_bytes())
+    MCAP_CORRUPTIONS[case](data)
+    f.write_bytes(bytes(data))
+    capsys.readouterr()
+    code, out, err = _info(bag, capsys)
+    assert code == 2 and out == '' and str(f) in err and 'byte offset' in err and err.count('\n') == 1, (case, err)
+
+
+def test_every_single_byte_flip_is_detected(tmp_path, capsys):
+    """Flip one bit at 300 seeded offsets of a complete file (header, chunks, indexes, summary, footer):
+    info never exits 0, never raises, and names the file."""
+    import random
+    bag = tmp_path / 'f'
+    make_bag(bag, n=60, compression='zstd')
+    f = bag / 'f_0.mcap'
+    good = f.read_bytes()
+    rng = random.Random(15)
+    offsets = sorted(rng.sample(range(len(good)), min(300, len(good))))
+    tried = detected = crashes = 0
+    for off in offsets:
+        data = bytearray(good)
+        data[off] ^= 1 << rng.randrange(8)
+        f.write_bytes(bytes(data))
+        tried += 1
+        try:
+            code, _out, err = _info(bag, capsys)
+        except Exception:  # noqa: BLE001 - counted: must stay 0
+            crashes += 1
+            continue
+        detected += code == 2 and str(f) in err
+    print(f'\nbag info: {tried} one-bit corruptions of a {len(good)}-byte MCAP file, {detected} detected '
+          f'(exit 2, file named), crashes {crashes}')
+    assert crashes == 0 and detected == tried
+
+
+def test_truncations_fail_info_but_reindex_recovers(tmp_path, capsys):
+    bag = tmp_path / 't'
+    make_bag(bag, n=200)
+    f = bag / 't_0.mcap'
+    good = f.read_bytes()
+    for cut in (len(good) - 1, len(good) - 30, len(good) // 2, 20):
+        f.write_bytes(good[:cut])
+        code, _out, err = _info(bag, capsys)
+        assert code == 2 and str(f) in err and 'byte offset' in err
+    f.write_bytes(good[:len(good) // 2])
+    bf.reindex(str(bag), log=lambda m: None)
+    code, out, _err = _info(bag, capsys)
+    assert code == 0 and 'Messages:' in out
+    assert not any(p.name.endswith('.tmp') for p in bag.iterdir())
+
+
+def test_reindex_in_place_is_atomic_on_a_write_error(tmp_path):
+    """A rewrite that fails (file size limit in a child process) leaves the file as it was, no .tmp."""
+    bag = tmp_path / 'r'
+    make_bag(bag, n=400)
+    f = bag / 'r_0.mcap'
+    cut = f.read_bytes()[:f.stat().st_size // 2]
+    f.write_bytes(cut)
+    code = f'''
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
+from kamanbare_bringup import bagformat as bf
+try:
+    bf.reindex({str(bag)!r}, log=lambda m: None)
+except bf.BagError as e:
+    print(e); sys.exit(2)
+'''
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and 'cannot rewrite' in r.stdout and 'unchanged' in r.stdout, r.stdout + r.stderr
+    assert 'Traceback' not in r.stderr
+    assert f.read_bytes() == cut
+    assert sorted(p.name for p in bag.iterdir()) == ['metadata.yaml', 'r_0.mcap']
+    bf.reindex(str(bag), log=lambda m: None)                # with room it works, in place
+    assert bf.BagReader(str(bag)).message_count > 0
+
+
+WRITER_CHILD = '''
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))
+from kamanbare_bringup import bagformat as bf
+w = bf.BagWriter({bag!r})
+t = w.add_topic('/s', 'std_msgs/msg/String', 'string data', [bf.qos_profile()])
+flushed = 0
+try:
+    for i in range(100000):
+        w.write(t, b'\\x00\\x01\\x00\\x00\\x05\\x00\\x00\\x00hello\\x00\\x00\\x00' + bytes(200), 1000 + i)
+        if i % 50 == 49:
+            w.flush()
+            flushed = i + 1
+    w.close()
+except bf.BagError as e:
+    print(f'flushed={{flushed}}')
+    print(e)
+    sys.exit(2)
+'''
+
+
+@pytest.mark.parametrize('limit', [30000, 100000, 254321])
+def test_full_disk_names_the_file_and_keeps_the_flushed_messages(tmp_path, limit):
+    """ENOSPC simulated by a file size limit (RLIMIT_FSIZE in a child): the error names the file, and
+    the bag stays readable with every message flushed before the error."""
+    bag = tmp_path / 'full'
+    r = subprocess.run([sys.executable, '-c', WRITER_CHILD.format(limit=limit, bag=str(bag))],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and 'Traceback' not in r.stderr, r.stdout + r.stderr
+    flushed = int(r.stdout.splitlines()[0].split('=')[1])
+    msg = r.stdout.splitlines()[1]
+    assert str(bag / 'full_0.mcap') in msg and 'cannot write' in msg and 'File too large' in msg, msg
+    reader = bf.BagReader(str(bag))                          # readable as it is, no reindex needed
+    assert reader.message_count == flushed > 0
+    assert bf.read_metadata(str(bag))['message_count'] == flushed
+    assert len(list(reader.messages())) == flushed
+    print(f'\nbag full disk (file size limit {limit} B): error names {bag.name}/full_0.mcap, '
+          f'{flushed} flushed messages readable, lost only the unflushed ones')
+
+
+def test_hostile_bag_inputs_counted(tmp_path, capsys):
+    """All the hostile metadata and MCAP cases above in one pass, through info and the reader play uses."""
+    tried = refused = crashes = 0
+    for i, (name, edit) in enumerate(sorted(HOSTILE_METADATA.items()) + sorted(MCAP_CORRUPTIONS.items())):
+        bag = tmp_path / f'b{i}'
+        make_bag(bag, n=20)
+        if name in HOSTILE_METADATA:
+            _meta_edit(bag, edit)
+        else:
+            f = bag / f'b{i}_0.mcap'
+            data = bytearray(f.read_bytes())
+            edit(data)
+            f.write_bytes(bytes(data))
+        capsys.readouterr()
+        tried += 1
+        try:
+            code, _out, err = _info(bag, capsys)
+        except Exception:  # noqa: BLE001 - counted: must stay 0
+            crashes += 1
+            continue
+        refused += code == 2 and err.count('\n') == 1
+    print(f'\nbag hostile inputs: {tried} bad metadata/MCAP files tried with info, {refused} refused with one line, '
+          f'crashes {crashes}')
+    assert refused == tried and crashes == 0
+
+
+def test_cli_play_and_info_never_open_files_outside_the_bag(tmp_path):
+    bag = tmp_path / 'p'
+    make_bag(bag, n=5)
+    _meta_edit(bag, lambda i: i.update(relative_file_paths=['/etc/passwd']))
+    for cmd in ('info', 'play'):
+        r = _cli(cmd, str(bag))
+        assert r.returncode == 2 and 'leaves the bag directory' in r.stderr, r.stderr
+        assert r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr + r.stdout and 'root:' not in r.stdout
