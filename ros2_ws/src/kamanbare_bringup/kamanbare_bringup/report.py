@@ -65,8 +65,32 @@ def find_namespace(topics) -> str:
     return '/kamanbare'
 
 
+_JOINT_KINDS = ('cpg/output', 'joint_references', 'joint_states', 'ground_truth/claws')
+
+
+def _malformed(kind: str, m, names: dict) -> str | None:
+    """Why a decoded message cannot be used by the report (None: it can)."""
+    if kind in _JOINT_KINDS:
+        pos = list(m.position)
+        if kind != 'cpg/output' and len(m.name) != len(pos):
+            return f'{len(m.name)} names but {len(pos)} positions'
+        if not all(math.isfinite(v) for v in pos):
+            return 'a position is not finite'
+        first = names.get(kind)
+        if first is not None and kind != 'cpg/output' and not set(first) <= set(m.name):
+            missing = sorted(set(first) - set(m.name))
+            return f'joint(s) {", ".join(missing[:4])} missing (present in the first message)'
+        if kind == 'cpg/output' and len(pos) < 4:
+            return f'{len(pos)} CPG outputs (at least 4)'
+    elif kind == 'ground_truth/odom':
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        if not all(math.isfinite(v) for v in (p.x, p.y, p.z, q.x, q.y, q.z, q.w)):
+            return 'a pose value is not finite'
+    return None
+
+
 class BagData:
-    """The topics the report needs, decoded into plain lists."""
+    """The topics the report needs, decoded into plain lists; malformed messages are skipped and counted."""
 
     def __init__(self, bag_dir, namespace: str | None = None):
         from rclpy.serialization import deserialize_message
@@ -88,9 +112,20 @@ class BagData:
         self.cpg, self.refs, self.js, self.odom, self.claws, self.battery = [], [], [], [], [], []
         self.status, self.samples, self.diag = [], [], []
         self.names = {}
-        for topic, data, _log, _pub in self.reader.messages(set(present)):
+        self.malformed: dict[str, int] = {}      # topic -> messages skipped (undecodable or inconsistent)
+        self.malformed_example: str | None = None
+        for topic, data, log_time, _pub in self.reader.messages(set(present)):
             kind = present[topic]
-            m = deserialize_message(data, classes[topic])
+            try:
+                m = deserialize_message(data, classes[topic])
+                why = _malformed(kind, m, self.names)
+            except Exception as e:  # noqa: BLE001 - any decoding failure is a malformed message, not a crash
+                why = f'does not decode ({type(e).__name__})'
+            if why:
+                self.malformed[topic] = self.malformed.get(topic, 0) + 1
+                if self.malformed_example is None:
+                    self.malformed_example = f'{topic} at log time {log_time} ns: {why}'
+                continue
             if kind == 'cpg/output':
                 self.cpg.append((_t(m.header.stamp), list(m.position)))
             elif kind in ('joint_references', 'joint_states'):
@@ -391,6 +426,9 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = BagData(bag_dir, namespace)
+    if d.malformed:
+        log(f'warning: skipped {sum(d.malformed.values())} malformed message(s) on '
+            f'{", ".join(sorted(d.malformed))}; first: {d.malformed_example}')
     return write_report(d, out, extra, bag=os.path.abspath(str(bag_dir)), log=log)
 
 
@@ -468,7 +506,12 @@ def main(argv=None) -> int:
     ap.add_argument('--namespace')
     args = ap.parse_args(argv)
     out = args.out or str(pathlib.Path(args.bag).resolve().parent)
-    make_report(args.bag, out, namespace=args.namespace)
+    from .bagformat import BagError
+    try:
+        make_report(args.bag, out, namespace=args.namespace)
+    except BagError as e:
+        print(f'report: error: {e}', file=sys.stderr)
+        return 2
     print(f'wrote {out}/summary.json and plots')
     return 0
 

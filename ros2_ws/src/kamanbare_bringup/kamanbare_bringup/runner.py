@@ -277,9 +277,14 @@ def build_plan(args):
 
 def run(args) -> int:
     if args.report_only:
+        from .bagformat import BagError
         from .report import make_report
         out = args.out or pathlib.Path(args.report_only).resolve().parent
-        make_report(args.report_only, out, namespace=args.namespace)
+        try:
+            make_report(args.report_only, out, namespace=args.namespace)
+        except BagError as e:
+            print(f'[run] error: {e}', file=sys.stderr)
+            return 2
         print(f'[run] wrote {out}/summary.json and the plots')
         return 0
     graph, overrides = build_plan(args)
