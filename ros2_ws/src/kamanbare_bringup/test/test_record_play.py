@@ -317,3 +317,34 @@ def test_report_on_malformed_messages_skips_and_says_so(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith('report: error: ') and 'not UTF-8' in err and err.count('\n') == 1
     print(f'\nreport: {bad} malformed messages in a bag of 80, skipped and named, report written; crashes 0')
+
+
+def _file_size_limit(limit):
+    def pre():
+        import resource
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)      # EFBIG instead of a kill, like ENOSPC
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return pre
+
+
+def test_recorder_on_a_full_disk_names_the_file_and_keeps_the_bag_readable(launch, tmp_path):
+    """A full disk, simulated by a file size limit on the recorder process (RLIMIT_FSIZE)."""
+    bag = tmp_path / 'full'
+    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '/js', '-o', str(bag), '--ros-args', '-p',
+                                                           'flush_interval:=0.2'],
+                 name='rec', preexec_fn=_file_size_limit(150_000))
+    wait_for(lambda: 'flush every 0.2 s' in rec.output(), 30, 'the recorder to start')
+    talker = launch(TALKER + ['--count', '3000', '--rate', '500'], name='talker')
+    wait_for(lambda: rec.proc.poll() is not None, 60, 'the recorder to stop on the write error')
+    out = rec.output()
+    assert rec.proc.returncode == 2, out
+    assert f'{bag}/full_0.mcap' in out and 'cannot write' in out and 'Traceback' not in out, out
+    talker.stop()
+    reader = bf.BagReader(str(bag))                        # readable as left, without reindex
+    kept = reader.message_count
+    assert kept > 0 and bf.read_metadata(str(bag))['message_count'] == kept
+    got = rosbags_messages(bag)['/js']
+    assert len(got) == kept
+    for i, (_t, m) in enumerate(got):
+        check_joint_state(m, i)
+    print(f'\nrecorder full disk (150 kB file limit): stopped with the file named, {kept} messages readable')
