@@ -534,6 +534,7 @@ class BagWriter:
             except OSError:
                 meta_ok = False
         self.closed = True
+        self._kept = kept if closed_ok else None
         state = (f'kept the {kept} messages flushed before (file closed at byte {good}, readable)' if closed_ok
                  else f'kept the bytes 0..{good} (run: kamanbare-bag reindex {self.dir} when there is space)')
         if not meta_ok:
@@ -614,6 +615,9 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
+        """Messages in the bag (after a write error: those kept, when known)."""
+        if self.failed is not None and getattr(self, '_kept', None) is not None:
+            return self._kept
         return sum(self._counts)
 
     def close(self):
