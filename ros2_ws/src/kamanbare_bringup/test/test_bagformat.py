@@ -664,3 +664,45 @@ def test_cli_play_and_info_never_open_files_outside_the_bag(tmp_path):
         r = _cli(cmd, str(bag))
         assert r.returncode == 2 and 'leaves the bag directory' in r.stderr, r.stderr
         assert r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr + r.stdout and 'root:' not in r.stdout
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_random_mutations_never_pass_info_or_crash(tmp_path, capsys, compression):
+    """Seeded garbage: overwritten runs, truncations, planted 2^62 / 2^64-1 lengths, deleted runs."""
+    import random
+    bag = tmp_path / 'm'
+    make_bag(bag, n=80, compression=compression)
+    f = bag / 'm_0.mcap'
+    good = f.read_bytes()
+    rng = random.Random(150)
+    tried = detected = crashes = 0
+    for _ in range(400):
+        data = bytearray(good)
+        op = rng.randrange(4)
+        i = rng.randrange(len(data) - 8)
+        if op == 0:
+            n = rng.randrange(1, 16)
+            data[i:i + n] = bytes(rng.randrange(256) for _ in range(n))
+        elif op == 1:
+            data = data[:i]
+        elif op == 2:
+            data[i:i + 8] = rng.choice([2 ** 62, 2 ** 64 - 1, 0, len(good)]).to_bytes(8, 'little')
+        else:
+            del data[i:i + rng.randrange(1, 50)]
+        if bytes(data) == good:
+            continue
+        f.write_bytes(bytes(data))
+        tried += 1
+        try:
+            code, _out, err = _info(bag, capsys)
+            try:
+                list(bf.BagReader(str(bag)).messages())     # what play reads
+            except bf.BagError:
+                pass
+        except Exception:  # noqa: BLE001 - counted: must stay 0
+            crashes += 1
+            continue
+        detected += code == 2 and str(f) in err and err.count('\n') == 1
+    print(f'\nbag info ({compression}): {tried} random corruptions, {detected} refused with one line, '
+          f'crashes {crashes}')
+    assert crashes == 0 and detected == tried
