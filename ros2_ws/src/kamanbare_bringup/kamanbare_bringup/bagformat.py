@@ -330,7 +330,7 @@ def validate_metadata(info, text: str = '', path: str | None = None, bag_dir: st
     if not _is_int(version):
         fail(('version',), f'{version!r:.60} is not an integer')
     if not MIN_METADATA_VERSION <= version <= METADATA_VERSION:
-        fail(('version',), f'version {version} is not supported (this reader knows {MIN_METADATA_VERSION}..'
+        fail(('version',), f'{version} is not supported (this reader knows {MIN_METADATA_VERSION}..'
                            f'{METADATA_VERSION})')
     if info.get('storage_identifier') != 'mcap':
         fail(('storage_identifier',), f'storage {info.get("storage_identifier")!r:.60} is not supported, only mcap')

@@ -444,7 +444,7 @@ def test_metadata_offsets_are_named(tmp_path, capsys):
     assert code == 2 and f'at byte offset {off}: message_count: -5 is negative' in err, err
     _meta_edit(bag, lambda i: i.update(message_count=5, version=99))
     code, _out, err = _info(bag, capsys)
-    assert 'version 99 is not supported' in err and 'byte offset' in err
+    assert 'version: 99 is not supported' in err and 'byte offset' in err
 
 
 def test_non_utf8_huge_and_broken_metadata(tmp_path, capsys):
