@@ -196,14 +196,17 @@ def test_python_callers_with_huge_ints_get_value_errors():
 
 def test_oversized_batches_refused_whole_and_cheaply():
     """A flood of 30 batches of 1,000 'hold' requests: each is refused as a whole, nothing is run."""
+    import time
     flood = '[' + ','.join(f'{{"id": {i}, "command": "hold"}}' for i in range(1000)) + ']'
     run = 0
+    t0 = time.perf_counter()
     for _ in range(30):
         out = p.parse_batch(flood, allowed=p.MISSION_COMMANDS)
         assert len(out) == 1 and out[0].code == p.INVALID_REQUEST
         assert f'at most {p.MAX_BATCH_ITEMS}' in out[0].message
         run += sum(isinstance(x, p.Request) for x in out)
     assert run == 0
+    spent = time.perf_counter() - t0                  # reported, not asserted (machine load)
     # the limit itself is accepted; a batch above MAX_BATCH_BYTES is refused before it is decoded
     ok = '[' + ','.join(['{"id": 1, "command": "hold"}'] * p.MAX_BATCH_ITEMS) + ']'
     assert all(isinstance(x, p.Request) for x in p.parse_batch(ok, allowed=p.MISSION_COMMANDS))
@@ -211,7 +214,8 @@ def test_oversized_batches_refused_whole_and_cheaply():
     out = p.parse_batch(huge)
     assert len(out) == 1 and 'longer than' in out[0].message
     assert p.parse_batch(b'\xff[]')[0].code == p.PARSE_ERROR
-    print(f'\nprotocol flood: 30 batches x 1000 requests refused whole, requests run 0, limit {p.MAX_BATCH_ITEMS}')
+    print(f'\nprotocol flood: 30 batches x 1000 requests refused whole in {spent * 1e3:.0f} ms of parsing, '
+          f'requests run 0, limit {p.MAX_BATCH_ITEMS}')
 
 
 def _hostile_corpus(rng, n):
