@@ -260,12 +260,15 @@ def write_metadata(bag_dir: str, meta: dict):
         raise
 
 
-MAX_METADATA_BYTES = 4 << 20         # a metadata.yaml larger than this is refused (bounded time and memory)
+MAX_METADATA_BYTES = 1 << 20         # a metadata.yaml larger than this is refused (bounded time and memory)
+MAX_OFFSET_LOOKUP_BYTES = 256 << 10  # error offsets in metadata.yaml are looked up only in files up to this size
 MIN_METADATA_VERSION = 1
 
 
 def _yaml_offset(text: str, keys: tuple) -> int | None:
     """Byte offset in ``text`` of the YAML node at ``keys`` (mapping keys / list indexes), if found."""
+    if len(text) > MAX_OFFSET_LOOKUP_BYTES:        # a second parse of a big file: not worth its time
+        return None
     try:
         loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
         node = yaml.compose(text, Loader=loader)
@@ -381,7 +384,7 @@ def validate_metadata(info, text: str = '', path: str | None = None, bag_dir: st
 def read_metadata(bag_dir: str) -> dict:
     """metadata.yaml of ``bag_dir``, validated (:func:`validate_metadata`); BagError otherwise.
 
-    Larger than MAX_METADATA_BYTES (4 MiB), not UTF-8, not YAML or not a rosbag2 layout: one
+    Larger than MAX_METADATA_BYTES (1 MiB), not UTF-8, not YAML or not a rosbag2 layout: one
     BagError naming the file (and the byte offset where one applies).
     """
     path = os.path.join(bag_dir, METADATA_FILE)

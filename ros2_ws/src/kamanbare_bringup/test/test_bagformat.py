@@ -475,6 +475,25 @@ def test_non_utf8_huge_and_broken_metadata(tmp_path, capsys):
     assert code == 2 and err.count('\n') == 1
 
 
+def test_metadata_at_the_size_limit(tmp_path, capsys):
+    """The slowest metadata.yaml the limit lets through (many small keys): refused, its time printed."""
+    import time
+    bag = tmp_path / 'h'
+    make_bag(bag, n=5)
+    lines, n = ['rosbag2_bagfile_information:\n'], 0
+    size = len(lines[0])
+    while size < bf.MAX_METADATA_BYTES - 32:
+        lines.append(f'  k{n}: {n}\n')
+        size += len(lines[-1])
+        n += 1
+    (bag / 'metadata.yaml').write_text(''.join(lines))
+    t0 = time.perf_counter()
+    code, _out, err = _info(bag, capsys)
+    spent = time.perf_counter() - t0                  # reported, not asserted (machine load)
+    assert code == 2 and 'version' in err and err.count('\n') == 1
+    print(f'\nbag metadata: {size} bytes of {n} keys refused in {spent:.2f} s (limit {bf.MAX_METADATA_BYTES} bytes)')
+
+
 def test_symlink_out_of_the_bag_refused(tmp_path, capsys):
     bag = tmp_path / 'h'
     make_bag(bag, n=5)
