@@ -725,3 +725,29 @@ def test_random_mutations_never_pass_info_or_crash(tmp_path, capsys, compression
     print(f'\nbag info ({compression}): {tried} random corruptions, {detected} refused with one line, '
           f'crashes {crashes}')
     assert crashes == 0 and detected == tried
+
+
+_yaml_values = st.recursive(
+    st.none() | st.booleans() | st.integers(min_value=-2 ** 70, max_value=2 ** 70) | st.floats() |
+    st.text(max_size=12) | st.sampled_from(['/etc/passwd', '../x_0.mcap', 'h_0.mcap', 'mcap', 9, 99, -5]),
+    lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),
+    max_leaves=25)
+_fields = st.sampled_from(['version', 'storage_identifier', 'message_count', 'starting_time', 'duration',
+                           'relative_file_paths', 'topics_with_message_count', 'files'])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(_fields, _yaml_values, max_size=8))
+def test_fuzz_metadata_fields_refused_or_valid(tmp_path_factory, changes):
+    """Random values in every field the tools read: a BagError or a valid result, never anything else."""
+    bag = tmp_path_factory.mktemp('fz') / 'h'
+    make_bag(bag, n=3)
+    _meta_edit(bag, lambda i: i.update(changes))
+    try:
+        info = bf.read_metadata(str(bag))
+    except bf.BagError as e:
+        assert str(bag / 'metadata.yaml') in str(e)
+        return
+    assert info['version'] in range(1, 10) and info['message_count'] >= 0
+    for rel in info['relative_file_paths']:
+        assert os.path.realpath(os.path.join(bag, rel)).startswith(os.path.realpath(bag) + os.sep)
