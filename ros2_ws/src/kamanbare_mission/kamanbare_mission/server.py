@@ -184,7 +184,7 @@ class Client:
             return
         size = self.backlog()
         cfg = self.server.config
-        if size > cfg.max_buffer_bytes or self.server.total_backlog() > cfg.max_total_buffer_bytes:
+        if size > cfg.max_buffer_bytes or self.server.total_backlog() + len(line) > cfg.max_total_buffer_bytes:
             self.dropped += 1
             now = time.monotonic()
             if size <= cfg.max_buffer_bytes:
