@@ -318,3 +318,12 @@ def test_fuzz_python_values_through_validate_args(value, command):
             assert str(e)
         else:
             assert set(out) <= set(p.COMMANDS[command].args)
+
+
+def test_reset_takes_an_optional_height():
+    from kamanbare_mission.protocol import validate_args
+    assert validate_args('reset', {}) == {}
+    assert validate_args('reset', {'height': 0}) == {'height': 0.0}
+    for bad in ({'height': -0.1}, {'height': 'low'}, {'height': 101}):
+        with pytest.raises(ValueError):
+            validate_args('reset', bad)
