@@ -104,7 +104,15 @@ FLOAT_PARAMS = {
     'surface_radius': (0.0, 'foot mapping: 0 = flat surface (wall, slope); > 0 the trunk radius [m] '
                        '(angular.z then moves the robot around the trunk)', (0.0, 5.0)),
     'foot_lift': (0.035, 'foot mapping: swing lift [m]', (0.0, 0.1)),
-    'press': (0.004, 'foot mapping: a touchdown aims this far into the surface [m]', (0.0, 0.03)),
+    'press': (-0.005, 'foot mapping: a swing aims this far into the surface [m] (negative: short of it; the '
+              'landed foot then reaches on until the surface stops it)', (-0.03, 0.03)),
+    'hug': (0.08, 'foot mapping: body origin this far above the surface at its centre line [m] (0: as started)',
+            (0.0, 0.2)),
+    'strain_relief': (0.5, 'foot mapping: time constant with which gripped feet give way to strain [s] (0: off)',
+                      (0.0, 10.0)),
+    'reach_speed': (0.03, 'bark: a landed foot goes on into the surface this fast until it is stopped [m/s]',
+                    (0.001, 0.2)),
+    'reach_depth': (0.025, 'bark: the furthest a landed foot goes on before its claw closes [m]', (0.0, 0.08)),
     'standoff_rate': (0.01, 'foot mapping: rate at which supporting feet restore the body standoff [m/s]',
                       (0.0, 0.1)),
     'search_step': (0.03, 'support search: offset per try along the surface [m] (about one bark patch)',
@@ -320,6 +328,7 @@ class GeneralControl(Node):
         p = FootPathParams(stride=v('stride'), max_stride=v('max_stride'), lift=v('foot_lift'),
                            duty_factor=v('foot_duty_factor'), surface_radius=v('surface_radius'),
                            min_period=v('min_period'), max_period=v('max_period'), press=v('press'),
+                           hug=v('hug'), strain_relief=v('strain_relief'),
                            standoff_rate=v('standoff_rate'))
         p.validate()
         return p
@@ -329,7 +338,8 @@ class GeneralControl(Node):
         p = ClawParams(min_grips=int(self._value(changes, 'min_grips')),
                        max_tries=int(self._value(changes, 'max_tries')), search_step=v('search_step'),
                        search_depth=v('search_depth'), claw_open=v('claw_open'),
-                       settle_time=v('settle_time'), slip_angle=v('slip_angle'), stall_time=v('stall_time'))
+                       settle_time=v('settle_time'), slip_angle=v('slip_angle'), stall_time=v('stall_time'),
+                       reach_speed=v('reach_speed'), reach_depth=v('reach_depth'))
         p.validate()
         return p
 
@@ -346,6 +356,7 @@ class GeneralControl(Node):
         pos = np.asarray(msg.position, float)[idx]
         vel = np.asarray(msg.velocity, float)[idx] if len(msg.velocity) == len(CHANNELS) else np.zeros(16)
         eff = np.asarray(msg.effort, float)[idx] if len(msg.effort) == len(CHANNELS) else None
+        self._effort = eff
         if np.all(np.isfinite(pos)):
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             self.ctl.observe(t, pos, vel, self._switches, eff)
@@ -416,7 +427,7 @@ class GeneralControl(Node):
         self._switches = sw
         self.last_frame_ns = t_ns
         self._frame_time = t
-        self.ctl.observe(t, pos, self._vel, sw)
+        self.ctl.observe(t, pos, self._vel, sw, getattr(self, '_effort', None))
         if self.next_tick_ns is None or t_ns >= self.next_tick_ns - TICK_TOLERANCE_NS:
             self.next_tick_ns = t_ns + self.period_ns
             self.last_refs = self._publish_tick(t_ns)

@@ -408,3 +408,18 @@ def test_a_long_hold_while_moving_is_reported_as_a_stall():
     run_controller(ctl, NeverGrips(), 0.0, 5.0)
     assert ctl.stall and 'waits to lift off' in ctl.stall
     assert any(e.level == 'warn' and 'stalled' in e.text for e in ctl.take_events())
+
+
+def test_node_parameter_defaults_are_the_library_defaults():
+    """The node declares every foot-path and claw setting with the library's own default."""
+    from kamanbare_general_control.general_control_node import FLOAT_PARAMS, INT_PARAMS
+    names = {'foot_duty_factor': 'duty_factor', 'foot_lift': 'lift'}
+    foot, claws = FootPathParams(), ClawParams()
+    checked = 0
+    for name, (default, _, _) in {**FLOAT_PARAMS, **INT_PARAMS}.items():
+        attr = names.get(name, name)
+        for obj in (foot, claws):
+            if hasattr(obj, attr) and name not in ('claw_open',):
+                assert getattr(obj, attr) == pytest.approx(default), name
+                checked += 1
+    assert checked >= 15
