@@ -52,7 +52,7 @@ def test_offline_wall_reports_grips_and_climb_speed(tmp_path):
                              '--set', 'inspect_every=0.05')
     assert s['ended_by'] in ('duration 6 s of sim time', 'mission done', 'mission failed')
     assert code == (0 if s['mission_ok'] else 1)
-    assert s['arguments']['world'] == 'wall' and s['values']['claw_hold_force'] == 40.0
+    assert s['arguments']['world'] == 'wall' and s['values'].get('claw_hold_force') is None
     assert s['mission_steps'][0]['command'] == 'set_gait'
     assert isinstance(s['min_gripping_claws'], int) and 0 <= s['min_gripping_claws'] <= 4
     assert s['climb_speed_mps'] is not None            # Mission Control was climbing for a while
@@ -131,15 +131,15 @@ def test_list_shows_every_settable_value_with_default_and_meaning(capsys):
         assert f'  {scenario}:' in text
     assert runner.main(['--list', '--scenario', 'wall', '--set', 'height=0.5']) == 0
     text = capsys.readouterr().out
-    assert 'height = 0.5: climb target' in text and 'claw_hold_force = 40.0' in text
+    assert 'height = 0.5: climb target' in text and 'inspect_every = 0.1' in text
     assert '    distance =' not in text               # the walk's value: not one wall uses
 
 
 def test_unset_values_are_not_passed_and_set_ones_keep_their_type():
     graph = gr.load_graph()
     sim = gr.resolve(graph, 'trunk', resolve_files=False).node('sim').parameters
-    assert not {'start_on_ground', 'start_distance', 'claw_shear_force', 'claw_pull_force'} & set(sim)
-    assert sim['world'] == 'tree' and sim['claw_hold_force'] == 40.0
+    assert not {'start_on_ground', 'start_distance', 'claw_shear_force', 'claw_pull_force', 'claw_hold_force'} & set(sim)
+    assert sim['world'] == 'tree'
     plan = gr.resolve(graph, 'trunk', {'tree_radius': 1, 'patch_seed': 4, 'missing_fraction': 0.2, 'speed': 0.08,
                                        'yaw_rate': 0.3}, resolve_files=False)
     sim = plan.node('sim').parameters
