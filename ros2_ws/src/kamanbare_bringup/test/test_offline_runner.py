@@ -138,7 +138,8 @@ def test_list_shows_every_settable_value_with_default_and_meaning(capsys):
 def test_unset_values_are_not_passed_and_set_ones_keep_their_type():
     graph = gr.load_graph()
     sim = gr.resolve(graph, 'trunk', resolve_files=False).node('sim').parameters
-    assert not {'start_on_ground', 'start_distance', 'claw_shear_force', 'claw_pull_force', 'claw_hold_force'} & set(sim)
+    unset = {'start_on_ground', 'start_distance', 'claw_shear_force', 'claw_pull_force', 'claw_hold_force'}
+    assert not unset & set(sim)
     assert sim['world'] == 'tree'
     plan = gr.resolve(graph, 'trunk', {'tree_radius': 1, 'patch_seed': 4, 'missing_fraction': 0.2, 'speed': 0.08,
                                        'yaw_rate': 0.3}, resolve_files=False)

@@ -46,14 +46,17 @@ robot hops and rocks:
    3.3 cm).
 
 Claw evidence: each claw angle is *holding* (between ``shut_max_rad`` 0.05 rad and
-``holding_max_rad`` 0.4 rad: the bark stopped the claw part-way), *shut* (at or below 0.05 rad,
-or its lower end switch closed: closed on nothing) or *open*. The robot counts as **on bark**
+``holding_max_rad`` 0.9 rad: the bark stopped the claw part-way), *shut* (at or below 0.05 rad,
+or its lower end switch closed: closed on nothing) or *open*. The bark stops a closing claw
+anywhere from about 0.1 rad to its open angle (0.8 rad: the sim's claw tip digs in as soon as it
+touches), so an angle alone cannot tell a holding claw from an open one; only *shut* is certain
+evidence, and an open claw counts as holding (on bark the gait opens one at a time). The robot counts as **on bark**
 once ``bark_min_claws`` (2) claws have held together for ``bark_confirm_s`` (0.3 s; a claw
 passing through the band while it opens or closes takes a few hundredths of a second), and stays
 so until ``bark_memory_s`` (0.5 s) after the last such instant (on the ground the claws are shut
-or open, never holding). On bark with fewer than ``support_min_claws`` (2) claws holding, the
-robot has lost its support (one claw is a single point: the body swings about it, and the gait
-never lifts a claw with fewer than three holding): the criteria then use
+or open, never holding). On bark with fewer than ``support_min_claws`` (2) claws holding, or with
+two or more claws open past the bark (the gait never has more than one claw off the bark, and
+opens it no further than its open angle), the robot has lost its support: the criteria then use
 ``free_fall_g_unsupported`` (0.6 g), ``turn_limit_unsupported_rad`` (0.25 rad) and
 ``drop_speed_unsupported_mps`` (0.3 m/s). The claw state is part of every verdict's reason
 ("2 holding, 2 shut on nothing").
@@ -104,7 +107,7 @@ class FallParams:
     drop_speed_unsupported_mps: float = 0.3  # ... once no claw holds on bark
     drop_window_s: float = 0.3
     shut_max_rad: float = 0.05             # claw at or below: shut (on nothing)
-    holding_max_rad: float = 0.4           # claw above shut_max_rad and at or below this: holding bark
+    holding_max_rad: float = 0.9           # claw above shut_max_rad and at or below this: holding bark
     bark_min_claws: int = 2
     support_min_claws: int = 2             # on bark with fewer claws holding: support lost
     bark_confirm_s: float = 0.3
@@ -258,9 +261,13 @@ class FallDetector:
                 and t - self._bark_last <= p.bark_memory_s)
 
     def unsupported(self, t: float) -> bool:
-        """On bark a moment ago, and now fewer than ``support_min_claws`` claws hold."""
-        return (self.claws is not None and sum(c == HOLDING for c in self.claws) < self.p.support_min_claws
-                and self.on_bark(t))
+        """On bark a moment ago, and now fewer than ``support_min_claws`` claws hold, or two or more
+        are open past the bark."""
+        if self.claws is None:
+            return False
+        lost = (sum(c == HOLDING for c in self.claws) < self.p.support_min_claws
+                or sum(c == OPEN for c in self.claws) >= 2)
+        return lost and self.on_bark(t)
 
     def claw_summary(self) -> str:
         if self.claws is None:

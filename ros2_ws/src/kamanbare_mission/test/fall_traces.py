@@ -25,7 +25,6 @@ from kamanbare_sim.claw import ClawParams as SimClawParams
 from kamanbare_sim.core import SimCore, SimParams
 
 CLAW_CHANNELS = (3, 7, 11, 15)        # claw1..claw4 in CHANNELS order
-HOLD_FORCE_N = 40.0                   # the claw hold force of the graph file's and offline bark scenarios
 
 
 @dataclass
@@ -103,8 +102,9 @@ def record(scenario: str, duration: float, speed: float = 0.05, turn: float = 0.
     foot_kw = {k: ctl_kw.pop(k) for k in list(ctl_kw) if k in FootPathParams.__dataclass_fields__}
     claw_kw = {k: ctl_kw.pop(k) for k in list(ctl_kw) if k in ClawParams.__dataclass_fields__}
     map_kw = {k[len('mapping_'):]: ctl_kw.pop(k) for k in list(ctl_kw) if k.startswith('mapping_')}
-    claw = SimClawParams(hold_force=HOLD_FORCE_N) if 'hold_force' in SimClawParams.__dataclass_fields__ \
-        else SimClawParams()
+    claw = SimClawParams()             # the sim's grip limits, as the scenarios use them
+    if world and 'tree_radius' in world and 'surface_radius' in foot_kw:
+        foot_kw['surface_radius'] = world['tree_radius']   # the controller is told the trunk it climbs
     core = SimCore(str(offline.URDF), SimParams(world=world_params, seed=seed, claw=claw))
     try:
         boards = MotorBoards(core.lower, core.upper, BoardParams())

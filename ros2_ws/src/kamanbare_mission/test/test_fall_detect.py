@@ -116,24 +116,25 @@ def test_dropping_uses_the_orientation_and_lower_limits_once_support_is_lost():
     # support lost (one claw left holding): a gentler drop, 0.12 g, is enough
     det = FallDetector()
     assert feed(det, 0.0, 0.5, ON_WALL, claws=GRIP) is None
-    v = feed(det, 0.5, 1.5, ON_WALL, a_world=(0.0, 0.0, -0.12 * GRAVITY), claws=(0.27, 0.8, 0.0, 0.8))
+    v = feed(det, 0.5, 1.5, ON_WALL, a_world=(0.0, 0.0, -0.12 * GRAVITY), claws=(0.27, 1.2, 0.0, 1.2))
     assert v is not None and v.cause == DROPPING and 'support lost' in v.reason
     assert '1 holding, 1 shut on nothing, 2 open' in v.reason
 
 
 def test_claw_states_and_on_bark_evidence():
     p = FallParams()
-    assert [claw_state(a, p) for a in (0.0, 0.05, 0.27, 0.4, 0.8)] == [SHUT, SHUT, HOLDING, HOLDING, OPEN]
+    # the bark stops a claw anywhere up to its open angle (0.8 rad): only fully open is open
+    assert [claw_state(a, p) for a in (0.0, 0.05, 0.27, 0.8, 1.2)] == [SHUT, SHUT, HOLDING, HOLDING, OPEN]
     assert claw_state(0.27, p, lower_switch=True) == SHUT
     det = FallDetector()
     # claws passing through the band together (a trot's diagonal pair) for less than bark_confirm_s
     for k in range(int(0.1 / DT)):
-        det.update_claws(k * DT, (0.2, 0.2, 0.0, 0.8))
+        det.update_claws(k * DT, (0.2, 0.2, 0.0, 1.2))
     assert not det.on_bark(0.1)
     for k in range(int(0.5 / DT)):
         det.update_claws(0.2 + k * DT, GRIP)
     assert det.on_bark(0.7) and not det.unsupported(0.7)
-    det.update_claws(0.7, (0.8, 0.0, 0.27, 0.8))
+    det.update_claws(0.7, (1.2, 0.0, 0.27, 1.2))
     assert det.unsupported(0.7)
     assert not det.on_bark(0.7 + p.bark_memory_s + 0.1)       # the memory runs out
 
@@ -215,7 +216,7 @@ def test_jittery_stamps_still_make_complete_windows():
 
 def test_parameters_are_validated():
     for bad in (dict(free_fall_g_feet=-1.0), dict(free_fall_g_bark=0.9, free_fall_g_unsupported=0.5),
-                dict(turn_window_s=math.inf), dict(drop_speed_bark_mps=1.0), dict(shut_max_rad=0.5),
+                dict(turn_window_s=math.inf), dict(drop_speed_bark_mps=1.0), dict(shut_max_rad=0.95),
                 dict(bark_min_claws=5), dict(min_samples=1), dict(turn_limit_bark_rad=1.0)):
         with pytest.raises(ValueError):
             FallDetector(FallParams(**bad))
