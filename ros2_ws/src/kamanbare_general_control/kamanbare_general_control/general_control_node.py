@@ -435,8 +435,15 @@ class GeneralControl(Node):
             self._publish_diagnostics()
 
     def _log_events(self):
+        # one call site per severity: rclpy refuses a call site whose severity changes between calls
+        log = self.get_logger()
         for ev in self.ctl.take_events():
-            getattr(self.get_logger(), ev.level)(ev.text)
+            if ev.level == 'error':
+                log.error(ev.text)
+            elif ev.level == 'warn':
+                log.warning(ev.text)
+            else:
+                log.info(ev.text)
 
     # -- trajectory reference ---------------------------------------------------------------------
     def _on_cmd_vel(self, msg: Twist):
