@@ -176,7 +176,7 @@ scenarios:
     nodes:
       # on bark: foot-path mapping and sensor-gated claws (README, Climbing); the trunk's radius
       # makes angular.z go around the trunk and shapes the posture to it
-      general_control: {leg_mapping: foot, surface: bark, surface_radius: '{tree_radius}'}
+      general_control: {leg_mapping: foot, surface: bark, surface_radius: '{tree_radius}', reach_depth: 0.025}
     mission:
       template: climb_inspect_descend
       target_m: '{height}'

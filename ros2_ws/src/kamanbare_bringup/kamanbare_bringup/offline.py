@@ -55,7 +55,7 @@ SCENARIOS = {
                 dict(leg_mapping='foot', surface='bark')),
     'wall': (worlds.WorldParams(name='wall'), dict(leg_mapping='foot', surface='bark')),
     'trunk': (worlds.WorldParams(name='tree', tree_radius=0.25),
-              dict(leg_mapping='foot', surface='bark', surface_radius=0.25)),
+              dict(leg_mapping='foot', surface='bark', surface_radius=0.25, reach_depth=0.025)),
 }
 
 

@@ -135,7 +135,8 @@ class ClawParams:
     max_tries: int = 6          # search tries before the robot stops and reports
     stall_time: float = 3.0     # s: a longer hold while commanded to move is reported as a stall
     reach_speed: float = 0.03   # m/s: a landed foot goes on into the surface this fast until it is blocked
-    reach_depth: float = 0.025  # m: the furthest it goes on before the claw closes all the same
+    reach_depth: float = 0.012  # m: the furthest it goes on before the claw closes all the same (a trunk, whose
+    # surface curves away from the feet, needs more)
     contact_frames: int = 3     # successive sensor frames a foot must be blocked to count as on the surface
     reach_settle: float = 0.06  # s a landed foot holds still before it is judged (the swing's lag dies out)
 

@@ -112,7 +112,8 @@ FLOAT_PARAMS = {
                       (0.0, 10.0)),
     'reach_speed': (0.03, 'bark: a landed foot goes on into the surface this fast until it is stopped [m/s]',
                     (0.001, 0.2)),
-    'reach_depth': (0.025, 'bark: the furthest a landed foot goes on before its claw closes [m]', (0.0, 0.08)),
+    'reach_depth': (0.012, 'bark: the furthest a landed foot goes on before its claw closes [m] (a trunk needs '
+                    'more: its surface curves away from the feet)', (0.0, 0.08)),
     'standoff_rate': (0.01, 'foot mapping: rate at which supporting feet restore the body standoff [m/s]',
                       (0.0, 0.1)),
     'search_step': (0.03, 'support search: offset per try along the surface [m] (about one bark patch)',
