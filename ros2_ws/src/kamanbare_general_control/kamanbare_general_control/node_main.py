@@ -2,11 +2,50 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import uninstall_signal_handlers
+
+
+class ShutdownSignals:
+    """SIGINT/SIGTERM handling that survives a second signal during shutdown.
+
+    A Ctrl-C in a terminal signals the whole process group, and ``ros2 launch`` forwards its own
+    SIGINT as well, so a node often gets SIGINT twice. Install before ``rclpy.init`` (rclpy's
+    handler, which shuts the context down and wakes the executor, then chains to this one): the
+    first signal raises KeyboardInterrupt, any later one is ignored. :meth:`stopping` removes
+    rclpy's handler (``try_shutdown`` leaves it installed, and a signal reaching it while the
+    process exits crashed it with SIGSEGV) and ignores both signals from then on.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signalled = False
+
+    def install(self):
+        for s in self.SIGNALS:
+            signal.signal(s, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame):
+        if self.signalled:
+            return
+        self.signalled = True
+        raise KeyboardInterrupt
+
+    def stopping(self):
+        self.signalled = True
+        try:
+            uninstall_signal_handlers()
+        except Exception:  # noqa: BLE001 - none installed (SignalHandlerOptions.NO) or already removed
+            pass
+        for s in self.SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
 
 
 def spin_node(factory, args=None, name: str = 'node') -> int:
@@ -15,7 +54,9 @@ def spin_node(factory, args=None, name: str = 'node') -> int:
     rclpy installs SIGINT/SIGTERM handlers in ``init``. A signal that shuts the context down while
     a callback is publishing surfaces as RCLError/RuntimeError from ``spin``: a clean stop when the
     context is already down. A ValueError from the factory (bad parameters) is reported, exit 2.
+    Signals after the first are ignored (:class:`ShutdownSignals`).
     """
+    signals = ShutdownSignals().install()
     rclpy.init(args=args)
     node = None
     try:
@@ -30,6 +71,7 @@ def spin_node(factory, args=None, name: str = 'node') -> int:
         print(f'{name}: error: {exc}', file=sys.stderr)
         return 2
     finally:
+        signals.stopping()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -3,8 +3,8 @@
 Threads: the asyncio event loop (the TCP server) runs in the main thread; rclpy spins a
 SingleThreadedExecutor in a second thread. ROS callbacks hand data to the loop only through
 ``loop.call_soon_threadsafe``; the loop publishes the validated commands on ``mission/command``.
-SIGINT/SIGTERM are caught by the event loop (rclpy's own signal handlers are not installed), which
-closes the server, then shuts rclpy down and joins the spin thread.
+The first SIGINT/SIGTERM stops the event loop (rclpy's own signal handlers are not installed), which
+closes the server, then shuts rclpy down and joins the spin thread; later signals are ignored.
 
 The shared token comes from the file named by the ``token_file`` parameter, else from the
 environment variable named by ``token_env`` (default KAMANBARE_TOKEN); with neither, a random token
@@ -18,7 +18,6 @@ import asyncio
 import os
 import pathlib
 import secrets
-import signal
 import sys
 import threading
 
@@ -29,7 +28,7 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from .ros_util import LATCHED, declare, spin
+from .ros_util import LATCHED, ShutdownSignals, declare, spin
 from .server import CommServer, ServerConfig
 
 
@@ -86,6 +85,8 @@ class Communication(Node):
                                 p('token_env', 'KAMANBARE_TOKEN', 'environment variable holding the token'),
                                 self.get_logger())
         self.loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._stop_requested = False
         self.server: CommServer | None = None
         self.pub_command = self.create_publisher(String, 'mission/command', QoSProfile(depth=1000))
         self.create_subscription(String, 'mission/reply', lambda m: self._to_loop('on_reply', m.data),
@@ -109,16 +110,24 @@ class Communication(Node):
     def mission_available(self) -> bool:
         return self.pub_command.get_subscription_count() > 0
 
+    def stop(self):
+        """End :meth:`serve`, also before it started (from a signal handler or another thread)."""
+        self._stop_requested = True
+        loop, event = self.loop, self._stop
+        if loop is not None and event is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(event.set)
+
     async def serve(self):
+        self._stop = stop = asyncio.Event()
         self.loop = asyncio.get_running_loop()
-        stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self.loop.add_signal_handler(sig, stop.set)
+        if self._stop_requested:
+            stop.set()
         self.server = CommServer(self.config, self.token, self.send_to_mission, self.mission_available,
                                  log=_LoggerAdapter(self.get_logger()))
         port = await self.server.start()
         if self.port_file:
             tmp = pathlib.Path(self.port_file + '.tmp')
+            tmp.parent.mkdir(parents=True, exist_ok=True)
             tmp.write_text(f'{port}\n')
             tmp.replace(self.port_file)
         self.get_logger().info(f'listening on {self.config.host}:{port} (NDJSON, token required)')
@@ -146,13 +155,21 @@ def main(args=None):
     # event loop to the rclpy thread can wait 5 ms (a convoy), which capped the round trips to
     # Mission Control at a few hundred per second. 0.5 ms keeps both threads responsive.
     sys.setswitchinterval(0.0005)
+    # SIGINT/SIGTERM: the first stops the event loop (Communication.stop), later ones are ignored
+    # (a Ctrl-C to the process group under ros2 launch delivers SIGINT twice)
+    stop_requested = []
+    signals = ShutdownSignals(on_first=lambda: stop_requested.append(True)).install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Communication()
     except (OSError, ValueError) as e:
+        signals.stopping()
         print(f'communication: {e}', file=sys.stderr)
         rclpy.try_shutdown()
-        sys.exit(2)
+        return 2
+    signals.on_first = node.stop
+    if stop_requested:
+        node.stop()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
 
@@ -167,9 +184,9 @@ def main(args=None):
         node.get_logger().error(f'cannot serve: {e}')
         code = 2
     finally:
+        signals.stopping()
         rclpy.try_shutdown()
         thread.join(timeout=5.0)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
-    if code:
-        sys.exit(code)
+    return code

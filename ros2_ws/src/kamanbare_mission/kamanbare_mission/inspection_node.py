@@ -12,7 +12,6 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
-import rclpy
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
@@ -20,7 +19,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from .protocol import sanitize
-from .ros_util import array, declare, seconds, spin, status
+from .ros_util import array, declare, run_node, seconds, status
 from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
 
 # name, message type, field, unit, physical range defaults (typical digital sensor ranges)
@@ -162,10 +161,5 @@ class EnvironmentalInspection(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = EnvironmentalInspection()
-    try:
-        spin(node)          # rclpy.spin, with rclpy 7.1.6's shutdown races handled (ros_util.spin)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # rclpy.spin with rclpy 7.1.6's shutdown races handled, a second SIGINT ignored (ros_util)
+    return run_node(EnvironmentalInspection, args)

@@ -16,7 +16,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import BatteryState, JointState
@@ -25,7 +24,7 @@ from std_srvs.srv import Trigger
 
 from . import protocol
 from .odometry import GaitOdometry
-from .ros_util import LATCHED, array, declare, level_of, seconds, spin, status
+from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
 LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
@@ -315,10 +314,5 @@ class MissionControl(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = MissionControl()
-    try:
-        spin(node)          # rclpy.spin, with rclpy 7.1.6's shutdown races handled (ros_util.spin)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # rclpy.spin with rclpy 7.1.6's shutdown races handled, a second SIGINT ignored (ros_util)
+    return run_node(MissionControl, args)

@@ -1,12 +1,15 @@
-"""Small rclpy helpers shared by the three nodes: ranged parameters and REP 107 diagnostics."""
+"""Small rclpy helpers shared by the three nodes: ranged parameters, REP 107 diagnostics, signals."""
 
 from __future__ import annotations
+
+import signal
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import uninstall_signal_handlers
 
 LEVELS = {0: b'\x00', 1: b'\x01', 2: b'\x02', 3: b'\x03'}
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
@@ -74,3 +77,65 @@ def spin(node, executor=None):
         context = node.context
         if context.ok():
             raise
+
+
+class ShutdownSignals:
+    """SIGINT/SIGTERM handling that survives a second signal during shutdown.
+
+    A Ctrl-C in a terminal signals the whole process group, and ``ros2 launch`` forwards its own
+    SIGINT as well, so a node often gets SIGINT twice. Install before ``rclpy.init`` (rclpy's
+    handler, which shuts the context down and wakes the executor, then chains to this one): the
+    first signal raises KeyboardInterrupt, any later one is ignored. :meth:`stopping` removes
+    rclpy's handler (``try_shutdown`` leaves it installed, and a signal reaching it while the
+    process exits crashed it with SIGSEGV) and ignores both signals from then on. (The same class
+    as kamanbare_general_control.node_main's; this package does not depend on that one.)
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, on_first=None):
+        self.signalled = False
+        self.on_first = on_first      # called instead of raising KeyboardInterrupt (e.g. an asyncio stop)
+
+    def install(self):
+        for s in self.SIGNALS:
+            signal.signal(s, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame):
+        if self.signalled:
+            return
+        self.signalled = True
+        if self.on_first is not None:
+            self.on_first()
+            return
+        raise KeyboardInterrupt
+
+    def stopping(self):
+        self.signalled = True
+        try:
+            uninstall_signal_handlers()
+        except Exception:  # noqa: BLE001 - none installed (SignalHandlerOptions.NO) or already removed
+            pass
+        for s in self.SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+
+
+def run_node(factory, args=None) -> int:
+    """rclpy.init, create the node with ``factory()``, :func:`spin` it, stop cleanly; exit code 0.
+
+    Signals after the first are ignored (:class:`ShutdownSignals`)."""
+    signals = ShutdownSignals().install()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        spin(node)
+    except KeyboardInterrupt:       # a signal while the node was being created
+        pass
+    finally:
+        signals.stopping()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -48,6 +48,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
+from kamanbare_general_control.node_main import ShutdownSignals
+
 from . import worlds
 from .battery import BatteryParams
 from .claw import ClawParams
@@ -454,6 +456,7 @@ class SimNode(Node):
 
 
 def main(args=None):
+    signals = ShutdownSignals().install()     # a second SIGINT during shutdown is ignored
     rclpy.init(args=args)
     node = None
     try:
@@ -477,6 +480,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        signals.stopping()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
