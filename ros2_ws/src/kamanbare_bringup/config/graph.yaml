@@ -24,6 +24,7 @@ nodes:
   - name: sim
     package: kamanbare_sim
     executable: sim
+    use_sim_time: false       # it is the clock: it publishes /clock from its own steps
     parameters:
       world: '{world}'
       gui: '{gui}'
@@ -85,7 +86,7 @@ arguments:
   world: flat
   gui: false
   real_time_factor: 0.0       # 0: as fast as the machine can (lockstep); --real-time: 1.0
-  comm_port: 7800             # the base-station TCP port; 0 = any free port (written to {run}/communication.port)
+  comm_port: 0                # the base-station TCP port; 0 = any free port, written to {run}/communication.port
   record: true
 
 # Scenarios: arguments, per-node parameter overrides and the mission, as data. Mission steps are

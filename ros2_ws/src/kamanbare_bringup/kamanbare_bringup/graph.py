@@ -273,6 +273,14 @@ def check_graph(data, where: str = 'graph'):
         raise GraphError(f'{where}: default_scenario {default} is not a scenario')
 
 
+def check_display(arguments: dict, environ=None):
+    """GraphError when the ``gui`` argument is on and there is no X display for the PyBullet window."""
+    environ = os.environ if environ is None else environ
+    if _truthy(arguments.get('gui', False)) and not environ.get('DISPLAY'):
+        raise GraphError('gui is true, but there is no display (DISPLAY is not set) for the PyBullet window: '
+                         'run without it (gui:=false, or no --gui) or from a desktop session')
+
+
 def substitute(value, env: dict):
     """Replace {name} placeholders; a value that is exactly one placeholder keeps its type."""
     if isinstance(value, str):

@@ -27,7 +27,7 @@ def test_the_shipped_graph_has_every_node_and_scenario(graph):
     for n in plan.nodes:
         args = n.ros_args()
         assert args[:3] == ['--ros-args', '-r', '__ns:=/kamanbare']
-        assert ('-p', f'use_sim_time:={"false" if n.role == "recorder" else "true"}') in zip(args, args[1:])
+        assert ('-p', f'use_sim_time:={"false" if n.name in ("recorder", "sim") else "true"}') in zip(args, args[1:])
         assert n.ready, f'{n.name} has no readiness check'
     assert plan.node('recorder').role == 'recorder'
     assert plan.node('recorder').arguments[:4] == ['record', '--all', '--output', '/tmp/run/bag']

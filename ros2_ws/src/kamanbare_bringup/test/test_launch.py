@@ -1,14 +1,12 @@
 """The launch file reads the same graph description as the runner, and imports without launch.
 
-PyPI has no launch/launch_ros, so the Jazzy API is stood in for by recording fakes of exactly the
-names the file uses (LaunchDescription, DeclareLaunchArgument, OpaqueFunction, LaunchConfiguration,
-launch_ros.actions.Node); the test checks what the file would hand to them.
+What ros2 launch does with it (restarts, required nodes, the recorder stopped last, SIGINT) is
+checked with the real Jazzy launch in tests/test_ros2cli.py.
 """
 
 import importlib.util
 import pathlib
 import sys
-import types
 
 import pytest
 
@@ -30,7 +28,8 @@ def test_the_launch_file_imports_without_launch_installed(monkeypatch):
         monkeypatch.setitem(sys.modules, name, None)          # any import of them now fails
     mod = load_launch_module()
     assert callable(mod.generate_launch_description)
-    assert set(mod.ARGUMENTS) >= {'namespace', 'world', 'gui', 'record'}
+    assert set(mod.launch_arguments(gr.load_graph(GRAPH_FILE))) >= {
+        'namespace', 'scenario', 'out', 'nodes', 'world', 'gui', 'record', 'comm_port', 'real_time_factor'}
     with pytest.raises(ImportError):
         mod.generate_launch_description()
 
@@ -48,56 +47,38 @@ def test_launch_nodes_are_the_runners_nodes(tmp_path):
         assert e['namespace'] == '/kamanbare2'
         assert e['parameters'] == [str(f) for f in n.params_files] + [n.all_parameters()]
         assert e['arguments'] == n.arguments
-        assert e['respawn'] == (n.restart.mode != 'never')
+        assert 'respawn' not in e            # restarts follow the graph's policy, not launch's respawn
     sim = next(e for e in entries if e['executable'] == 'sim')
-    assert sim['parameters'][-1]['world'] == 'wall' and sim['parameters'][-1]['use_sim_time'] is True
+    assert sim['parameters'][-1]['world'] == 'wall' and sim['parameters'][-1]['use_sim_time'] is False
+    mc = next(e for e in entries if e['executable'] == 'mission_control')
+    assert mc['parameters'][-1]['use_sim_time'] is True
+    comm = next(e for e in entries if e['executable'] == 'communication')
+    assert comm['parameters'][-1]['port'] == 0              # any free port unless comm_port:= says otherwise
+    assert comm['parameters'][-1]['port_file'] == str(tmp_path / 'communication.port')
     gc = next(e for e in entries if e['executable'] == 'general_control')
     assert gc['parameters'][0].endswith('share/kamanbare_general_control/config/general_control.yaml')
     rec = [e for e in mod.node_entries({'record': 'false', 'scenario': 'walk', 'out': str(tmp_path)}, GRAPH_FILE)]
     assert 'kamanbare-bag' not in [e['executable'] for e in rec]
 
 
-class _Recorded:
-    def __init__(self, *args, **kwargs):
-        self.args, self.kwargs = args, kwargs
-
-
-def test_generate_launch_description_builds_nodes_with_the_jazzy_api(monkeypatch, tmp_path):
+def test_launch_arguments_override_the_graph(tmp_path):
     if gr.package_prefix('kamanbare_general_control') is None:
         pytest.skip('workspace not sourced (AMENT_PREFIX_PATH)')
-    fake = {}
-    for name in ('launch', 'launch.actions', 'launch.substitutions', 'launch_ros', 'launch_ros.actions'):
-        fake[name] = types.ModuleType(name)
-        monkeypatch.setitem(sys.modules, name, fake[name])
-    fake['launch'].LaunchDescription = lambda actions: list(actions)
-    fake['launch.actions'].DeclareLaunchArgument = type('DeclareLaunchArgument', (_Recorded,), {})
-    fake['launch.actions'].OpaqueFunction = type('OpaqueFunction', (_Recorded,), {})
-    class LaunchConfiguration:
-        def __init__(self, name):
-            self.name = name
-
-        def perform(self, context):
-            return context.values[self.name]
-
-    fake['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
-    fake['launch_ros.actions'].Node = type('Node', (_Recorded,), {})
     mod = load_launch_module()
-    ld = mod.generate_launch_description()
-    declared = {a.args[0]: a.kwargs['default_value'] for a in ld if type(a).__name__ == 'DeclareLaunchArgument'}
-    assert declared['namespace'] == '/kamanbare' and declared['record'] == 'true'
-    opaque = [a for a in ld if type(a).__name__ == 'OpaqueFunction']
-    assert len(opaque) == 1
-    values = dict(declared, out=str(tmp_path), scenario='trunk')
+    entries = mod.node_entries({'scenario': 'walk', 'out': str(tmp_path), 'comm_port': '7811', 'gui': 'false',
+                                'real_time_factor': '0.0', 'nodes': 'recorder, sim,communication'}, GRAPH_FILE)
+    assert [e['executable'] for e in entries] == ['kamanbare-bag', 'sim', 'communication']
+    assert entries[2]['parameters'][-1]['port'] == 7811
+    assert entries[1]['parameters'][-1]['real_time_factor'] == 0.0
+    assert 'name' not in entries[0] and entries[0]['exec_name'] == 'recorder'
+    with pytest.raises(gr.GraphError, match='no graph node simulator'):
+        mod.node_entries({'scenario': 'walk', 'out': str(tmp_path), 'nodes': 'simulator'}, GRAPH_FILE)
+    with pytest.raises(gr.GraphError, match='unknown scenario'):
+        mod.node_entries({'scenario': 'moon', 'out': str(tmp_path)}, GRAPH_FILE)
 
-    class Context:
-        pass
 
-    context = Context()
-    context.values = values
-    nodes = opaque[0].kwargs['function'](context)
-    assert [n.kwargs['executable'] for n in nodes] == ['kamanbare-bag', 'sim', 'actuators_control', 'general_control',
-                                                        'environmental_inspection', 'mission_control', 'communication']
-    sim = nodes[1].kwargs
-    assert sim['package'] == 'kamanbare_sim' and sim['name'] == 'sim' and sim['namespace'] == '/kamanbare'
-    assert sim['parameters'][-1]['world'] == 'tree'        # the trunk scenario's world
-    assert 'name' not in nodes[0].kwargs                   # the recorder names itself (--node-name)
+def test_gui_without_a_display_is_refused_with_the_reason():
+    with pytest.raises(gr.GraphError, match='DISPLAY is not set'):
+        gr.check_display({'gui': True}, environ={})
+    gr.check_display({'gui': True}, environ={'DISPLAY': ':0'})
+    gr.check_display({'gui': False}, environ={})
