@@ -14,7 +14,8 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
+  <!-- zstd-compressed bags (kamanbare-bag record, compression zstd) need the pip package zstandard
+       (requirements.txt); the rosdep database has no key for it. -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

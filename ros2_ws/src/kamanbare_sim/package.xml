@@ -21,7 +21,8 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>kamanbare_general_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-pybullet</exec_depend>
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
