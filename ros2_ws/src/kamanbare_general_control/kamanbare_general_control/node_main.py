@@ -65,7 +65,9 @@ def spin_node(factory, args=None, name: str = 'node') -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RCLError, RuntimeError):
-        if rclpy.ok():
+        # also when the signal's KeyboardInterrupt hit pybind11 converting a message (it then
+        # raises "Unable to convert call argument") before rclpy's handler thread shut the context down
+        if rclpy.ok() and not signals.signalled:
             raise
     except ValueError as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)

@@ -173,7 +173,7 @@ def main(args=None):
     executor = SingleThreadedExecutor()
     executor.add_node(node)
 
-    thread = threading.Thread(target=spin, args=(node, executor), name='rclpy-spin', daemon=True)
+    thread = threading.Thread(target=spin, args=(node, executor, signals), name='rclpy-spin', daemon=True)
     thread.start()
     code = 0
     try:

@@ -57,7 +57,7 @@ def seconds(node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
-def spin(node, executor=None):
+def spin(node, executor=None, signals=None):
     """Spin until shutdown; a signal-triggered shutdown is a clean end, whatever it interrupted.
 
     rclpy 7.1.6's signal handler shuts the context down while the executor may be inside a wait or
@@ -65,6 +65,9 @@ def spin(node, executor=None):
     RuntimeError ('the given context is not valid', 'Failed to publish: publisher's context is
     invalid', 'Unable to convert call argument'), seen here in about half of the SIGINTs sent to a
     busy node. Such an error after the context is down is the shutdown; before, a real failure.
+    With ``signals`` (:class:`ShutdownSignals`), also after a signal: its KeyboardInterrupt can hit
+    pybind11 converting a message (then a RuntimeError) before rclpy's handler thread shut the
+    context down.
     """
     try:
         if executor is None:
@@ -75,7 +78,7 @@ def spin(node, executor=None):
         pass
     except Exception:  # noqa: BLE001 - any error once the context is down is the shutdown race
         context = node.context
-        if context.ok():
+        if context.ok() and not (signals is not None and signals.signalled):
             raise
 
 
@@ -130,7 +133,7 @@ def run_node(factory, args=None) -> int:
     node = None
     try:
         node = factory()
-        spin(node)
+        spin(node, signals=signals)
     except KeyboardInterrupt:       # a signal while the node was being created
         pass
     finally:

@@ -475,10 +475,13 @@ def main(args=None):
             try:
                 node.poll()
             except Exception:  # noqa: BLE001 - a SIGINT/SIGTERM shutdown racing with a publish
-                if rclpy.ok():
+                if rclpy.ok() and not signals.signalled:
                     raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:       # the signal's KeyboardInterrupt inside pybind11 (spin_once) surfaces so
+        if rclpy.ok() and not signals.signalled:
+            raise
     finally:
         signals.stopping()
         if node is not None:
