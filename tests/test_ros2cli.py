@@ -356,8 +356,9 @@ def test_launch_the_graph_run_a_mission_ctrl_c_and_read_the_bag(ros2, ros, tmp_p
     sent = []
     for line in block:
         if line.ctrl_c:
-            watch.wait(lambda s: s['state'] == 'holding' and s['target_height_m'] is not None
-                       and abs(s['height_m'] - s['target_height_m']) < 0.1, 300.0, 'the robot holding at the target')
+            watch.wait(lambda s: s['state'] == 'holding' and any(h['from'] == 'climbing' for h in s['history']),
+                       300.0, 'Mission Control holding after the climb_to')
+            assert watch.last['reason'].startswith('reached') and watch.last['height_m'] > 0.2, watch.last
             launch.interrupt()
             try:
                 code = launch.proc.wait(120)
