@@ -432,7 +432,7 @@ def test_launch_without_the_recorder_restarts_on_failure_only_and_ends_with_the_
     for n in range(1, limit + 2):
         key, pid = current('communication')
         os.kill(pid, signal.SIGKILL)
-        launch.wait_for(re.escape(f'[INFO] [{key}]: process has died [pid {pid}, exit code -9'), 60.0)
+        launch.wait_for(re.escape(f'] [{key}]: process has died [pid {pid}, exit code -9'), 60.0)
         if n <= limit:
             launch.wait_for(re.escape(f'[graph] communication exited with code -9: restarting it in 1 s ({n}/{limit})'),
                             60.0)
@@ -455,7 +455,7 @@ def test_launch_without_the_recorder_restarts_on_failure_only_and_ends_with_the_
         raise AssertionError(f'the launch did not end after the sim died:\n{launch.output()[-4000:]}') from None
     out = launch.output()
     no_traceback(out, 'ros2 launch')
-    assert 'restarting it' not in out.replace('[graph] communication exited', '')
+    assert re.findall(r'\[graph\] (\S+) exited with code \S+: restarting', out) == ['communication'] * limit
     assert len([k for k in launch.pids() if k.startswith('communication-')]) == limit + 1
     assert len([k for k in launch.pids() if k.startswith('environmental_inspection-')]) == 1
     for name in ('actuators_control', 'general_control', 'mission_control'):

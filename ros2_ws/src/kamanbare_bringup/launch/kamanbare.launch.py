@@ -96,11 +96,11 @@ def node_kwargs(spec) -> dict:
         'arguments': list(spec.arguments),
         'parameters': [str(f) for f in spec.params_files] + [spec.all_parameters()],
         'output': 'screen',
+        # the label of its output lines; the node keeps its own name, as under the runner (a __node
+        # remap would make launch warn about a duplicate name on every restart)
+        'exec_name': spec.name,
     }
-    if spec.role == 'node':
-        kwargs['name'] = spec.name
-    else:
-        kwargs['exec_name'] = spec.name
+    if spec.role == 'recorder':
         setsid = shutil.which('setsid')
         if setsid:        # its own session: a terminal's Ctrl-C reaches the nodes, not the recorder
             kwargs['prefix'] = setsid

@@ -70,7 +70,8 @@ def test_launch_arguments_override_the_graph(tmp_path):
     assert [e['executable'] for e in entries] == ['kamanbare-bag', 'sim', 'communication']
     assert entries[2]['parameters'][-1]['port'] == 7811
     assert entries[1]['parameters'][-1]['real_time_factor'] == 0.0
-    assert 'name' not in entries[0] and entries[0]['exec_name'] == 'recorder'
+    assert [e['exec_name'] for e in entries] == ['recorder', 'sim', 'communication']
+    assert 'name' not in entries[1]                # nodes keep their own names, as under the runner
     with pytest.raises(gr.GraphError, match='no graph node simulator'):
         mod.node_entries({'scenario': 'walk', 'out': str(tmp_path), 'nodes': 'simulator'}, GRAPH_FILE)
     with pytest.raises(gr.GraphError, match='unknown scenario'):
