@@ -471,3 +471,112 @@ def test_gui_without_a_display_ends_the_launch_at_once_with_the_reason(ros2, tmp
     assert r.returncode != 0, out
     assert 'there is no display (DISPLAY is not set) for the PyBullet window' in out, out
     assert 'process started' not in out
+
+
+# ------------------------------------------------------------------------------------------- two hosts
+ROBOT_NODES = ('actuators_control', 'general_control', 'environmental_inspection', 'mission_control', 'communication')
+STATION_NODES = ('recorder', 'sim')
+
+
+@pytest.fixture
+def two_hosts():
+    """Two network namespaces joined by a veth pair: (robot, workstation) as (name, address)."""
+    import shutil
+    if os.geteuid() != 0:
+        pytest.skip('network namespaces need root (ip netns add)')
+    if not shutil.which('ip'):
+        pytest.skip('no ip command (iproute2) to make network namespaces')
+    tag = f'{os.getpid() % 100000}'
+    hosts = [(f'kbrobot{tag}', '10.231.7.1'), (f'kbstation{tag}', '10.231.7.2')]
+    made = []
+
+    def ip(*args):
+        r = subprocess.run(['ip', *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f'ip {" ".join(args)}: {r.stderr.strip()}')
+
+    try:
+        for name, _ in hosts:
+            ip('netns', 'add', name)
+            made.append(name)
+        ip('link', 'add', f'kbr{tag}', 'netns', hosts[0][0], 'type', 'veth', 'peer', 'name', f'kbs{tag}',
+           'netns', hosts[1][0])
+        for (name, addr), dev in zip(hosts, (f'kbr{tag}', f'kbs{tag}')):
+            ip('-n', name, 'addr', 'add', f'{addr}/24', 'dev', dev)
+            ip('-n', name, 'link', 'set', dev, 'up')
+            ip('-n', name, 'link', 'set', 'lo', 'up')
+            ip('-n', name, 'route', 'add', '224.0.0.0/4', 'dev', dev)
+    except RuntimeError as e:
+        for name in made:
+            subprocess.run(['ip', 'netns', 'del', name], capture_output=True)
+        pytest.skip(f'cannot make network namespaces here: {e}')
+    yield hosts
+    for name in made:
+        subprocess.run(['ip', 'netns', 'del', name], capture_output=True)
+
+
+@pytest.mark.netns
+def test_the_graph_split_across_two_hosts(ros2, two_hosts, tmp_path):
+    """Controllers on the robot, sim and recorder on the workstation: two launches with nodes:=, in
+    two network namespaces (UDPv4 only, no shared memory), one domain; the mission runs, the bag
+    on the workstation holds the robot's topics."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    (robot, robot_ip), (station, station_ip) = two_hosts
+
+    def host_env(peer):
+        return dict(ros2.env, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET', ROS_STATIC_PEERS=peer,
+                    FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
+
+    robot_env, station_env = host_env(station_ip), host_env(robot_ip)
+    run = tmp_path / 'station'
+    launch = 'ros2 launch kamanbare_bringup kamanbare.launch.py scenario:=walk'
+    on_station = ros2.start(f'ip netns exec {station} {launch} nodes:={",".join(STATION_NODES)} out:={run}',
+                            tmp_path, env=station_env)
+    on_robot = ros2.start(f'ip netns exec {robot} {launch} nodes:={",".join(ROBOT_NODES)} out:={tmp_path / "robot"}',
+                          tmp_path, env=robot_env)
+    on_robot.wait_for(r'listening on 127\.0\.0\.1:\d+', 180.0, 'communication on the robot')
+    on_station.wait_for(r'Recording to', 180.0, 'the recorder on the workstation')
+
+    def status():
+        r = ros2.run(f'ip netns exec {station} ros2 service call /kamanbare/mission/get_status '
+                     'std_srvs/srv/Trigger', tmp_path, timeout=120, env=station_env)
+        m = re.search(r"message='(.*)'\)", r.stdout)
+        return json.loads(m[1]) if m else None
+
+    deadline = time.monotonic() + 180.0
+    while (s := status()) is None or s['state'] != 'idle':
+        assert time.monotonic() < deadline, f'Mission Control on the robot not idle from the workstation: {s}'
+        time.sleep(1.0)
+    for i, (command, args) in enumerate((('set_gait', {'gait': 'walk', 'speed': 0.1}), ('climb_to', {'height': 0.2}))):
+        data = json.dumps({'id': i + 1, 'command': command, 'args': args})
+        r = ros2.run(f'ip netns exec {station} ros2 topic pub --once -w 2 --keep-alive 3 /kamanbare/mission/command '
+                     f'std_msgs/msg/String {shlex.quote(json.dumps({"data": data}))}', tmp_path, env=station_env)
+        assert r.returncode == 0, r.stderr
+    deadline = time.monotonic() + 300.0
+    while not ((s := status()) and s['state'] == 'holding' and any(h['from'] == 'climbing' for h in s['history'])):
+        assert time.monotonic() < deadline, f'no climb to holding: {s}'
+        time.sleep(2.0)
+    assert s['reason'].startswith('reached') and s['height_m'] > 0.1, s
+    for job in (on_robot, on_station):
+        job.interrupt()
+    for job in (on_robot, on_station):
+        assert job.proc.wait(120) == 0, job.output()[-4000:]
+        no_traceback(job.output(), job.cmd)
+    assert 'process has died' not in on_robot.output() + on_station.output()
+    link = json.loads(subprocess.run(['ip', '-n', robot, '-s', '-j', 'link', 'show', 'type', 'veth'],
+                                     capture_output=True, text=True, check=True).stdout)[0]['stats64']
+    assert link['rx']['bytes'] > 1 << 20 and link['tx']['bytes'] > 1 << 20, link   # the traffic went over the veth
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(run / 'bag') as reader:
+        counts = {}
+        for c in reader.connections:
+            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+        for t in ('/kamanbare/joint_states', '/kamanbare/cpg/output', '/kamanbare/joint_references',
+                  '/kamanbare/mission/status', '/kamanbare/mission/reply', '/kamanbare/inspection/height', '/clock'):
+            assert counts.get(t, 0) > 0, f'{t}: {counts.get(t)} messages in the workstation bag'
+        command = next(c for c in reader.connections if c.topic == '/kamanbare/mission/command')
+        sent = [json.loads(store.deserialize_cdr(raw, command.msgtype).data)['command']
+                for _, _, raw in reader.messages(connections=[command])]
+    assert sent == ['set_gait', 'climb_to']
