@@ -3,8 +3,9 @@
 ``../shared/ros2cli/build DIR requirements.txt`` (beside the repository) builds the real ``ros2``
 CLI and ``launch``/``launch_ros`` on top of the project's pinned rclpy wheels. The session builds
 it once into a cache folder (``$KAMANBARE_ROS2CLI_DIR``, default ``~/.cache/kamanbare/ros2cli``);
-the build script itself leaves an up-to-date folder alone. Without ``../shared/ros2cli`` every test
-here is skipped with that reason. Select them with ``-m ros2cli``.
+the build script itself leaves an up-to-date folder alone (where the home folder is not writable,
+the session builds into its temporary folder). Without ``../shared/ros2cli`` every test here is
+skipped with that reason. Select them with ``-m ros2cli`` (the two-host test also with ``-m netns``).
 
 The README's "With a ROS 2 Jazzy install" section is executed: each of its bash blocks with
 ``ros2`` commands runs here line by line (``&`` starts a command in the background in its own
@@ -165,6 +166,10 @@ def ros2_build(tmp_path_factory):
         pytest.skip(f'no ../shared/ros2cli beside the repository ({SHARED}): the real ros2 CLI and launch cannot be '
                     'built here')
     target = cache_dir()
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError:                       # no writable home: build for this session only
+        target = tmp_path_factory.mktemp('ros2cli-build') / 'ros2cli'
     env = dict(os.environ, PYTHON=sys.executable)
     proc = subprocess.run(['bash', str(SHARED / 'build'), str(target), str(ROOT / 'requirements.txt')], env=env,
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=3600)
