@@ -318,6 +318,7 @@ def test_ros2_knows_the_packages_and_the_launch_arguments(ros2, tmp_path):
 def test_the_readme_nodes_one_by_one_with_ros2_run(ros2, ros, tmp_path):
     """The README's ros2 run block: every node with its parameters, topics, parameters, services, Ctrl-C."""
     block = block_with(RUN_BLOCK)
+    watch = StatusWatch(ros)
     jobs = []
     waited = False
     for line in block:
@@ -340,6 +341,7 @@ def test_the_readme_nodes_one_by_one_with_ros2_run(ros2, ros, tmp_path):
             continue
         if not waited and jobs:
             wait_nodes(ros, NODES)
+            watch.wait(lambda s: s['state'] == 'idle', 120.0, 'Mission Control idle')
             waited = True
         r = ros2.run(line.cmd, tmp_path, timeout=120)
         assert r.returncode == 0, f'{line.cmd}: exit code {r.returncode}\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}'
