@@ -110,6 +110,20 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     assert summary['joint_tracking']['j11']['rms_rad'] < 0.2
     assert summary['gait']['duty_factor']['LEG1'] > 0.5
     assert summary['final_state'] == 'idle'
+    assert summary['mode'] == 'graph'
+    # the job metrics from the bag's ground truth (kamanbare_bringup.metrics)
+    assert summary['min_gripping_claws'] is None and summary['slips'] == 0      # flat ground: no bark
+    assert summary['falls'] == len(summary['fall_events'])
+    assert summary['stalls_unreported'] == sum(not e['reported'] for e in summary['stall_events'])
+    assert summary['body_lengths_per_s'] > 0 and summary['descent_speed_mps'] is None
+    # the offline run of the same scenario writes the same keys
+    off = tmp_path / 'offline'
+    rep = launch(runner_cmd('--offline', '--scenario', 'walk', '--set', 'distance=0.3', '--out', str(off)),
+                 name='offline', env=child_env())
+    assert rep.proc.wait(300) == 0, rep.output()[-3000:]
+    offline_summary = json.loads((off / 'summary.json').read_text())
+    assert sorted(offline_summary) == sorted(summary)
+    assert offline_summary['plots'] == PLOTS
     assert summary['plots'] == PLOTS
     for name in PLOTS:
         data = (out / name).read_bytes()
@@ -186,3 +200,21 @@ def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['ended_by'] == 'SIGINT received' and summary['mission_ok'] is None
     assert not (out / 'bag').exists()
+
+
+def test_a_parameter_no_node_declares_is_an_error_not_ignored(launch, tmp_path):
+    """ROS drops a -p parameter the node does not declare; the runner asks every node and refuses."""
+    import yaml
+    graph = yaml.safe_load((pathlib.Path(__file__).resolve().parents[1] / 'config' / 'graph.yaml').read_text())
+    graph['scenarios']['idle']['nodes'] = {'general_control': {'no_such_gain': 1.5}}
+    path = tmp_path / 'graph.yaml'
+    path.write_text(yaml.safe_dump(graph))
+    out = tmp_path / 'run'
+    runner = launch(runner_cmd('--graph', str(path), '--scenario', 'idle', '--no-record', '--set', 'comm_port=0',
+                               '--quiet', '--out', str(out)), name='runner-undeclared', env=child_env())
+    code = runner.proc.wait(180)
+    text = runner.output()
+    assert code == 2, text[-3000:]
+    assert '[run] error: parameters the nodes would ignore: general_control does not declare no_such_gain' in text
+    summary = json.loads((out / 'summary.json').read_text())
+    assert 'no_such_gain' in summary['ended_by']
