@@ -16,7 +16,8 @@ world and per-node overrides included), and the same process rules as the runner
   (``comm_port:=0``, the default, is any free port; the node prints it).
 * ``gui:=true`` without a display fails at once, with the reason, before anything starts.
 
-Every graph argument is a launch argument (empty: the scenario's value, else the graph's).
+Every graph argument and scenario value is a launch argument (empty: the scenario's, else the
+graph's default), checked as the runner's ``--set`` is.
 ``nodes:=`` starts only the named graph nodes on this host (the graph split across machines).
 The mission is driven from the base station (scripts/base_station) or with ``ros2 topic pub`` on
 mission/command. Jazzy launch and launch_ros APIs only; they are imported inside
@@ -36,25 +37,24 @@ FIXED_ARGUMENTS = {
     'nodes': ('', 'comma-separated graph nodes to start on this host (empty: all of them)'),
     'graph': ('', 'graph file (empty: the installed config/graph.yaml)'),
 }
-ARGUMENT_HELP = {
-    'world': 'sim world: flat | slope | wall | tree',
-    'gui': 'PyBullet window (needs a display; the sim then runs at real time)',
-    'record': 'record every topic with kamanbare-bag into <out>/bag',
-    'comm_port': 'base-station TCP port of communication; 0 = any free port, written to <out>/communication.port',
-    'real_time_factor': 'sim speed against the wall clock; 0 = as fast as the machine can (lockstep)',
-}
 LAUNCH_DEFAULTS = {'real_time_factor': '1.0'}     # interactive: the sim paced to the wall clock
 
 
 def launch_arguments(graph) -> dict:
-    """name -> (default, description) of every launch argument: the fixed ones and the graph's."""
+    """name -> (default, description) of every launch argument: the fixed ones, then every argument
+    and scenario value of the graph (what the runner's --set takes), with the graph's help."""
     from kamanbare_bringup import graph as gr
     args = dict(FIXED_ARGUMENTS)
-    for name, value in (graph.get('arguments') or {}).items():
-        what = ARGUMENT_HELP.get(name, f'graph argument {name}')
+    arguments = graph.get('arguments') or {}
+    for name, spec in gr.value_specs(graph).items():
         default = LAUNCH_DEFAULTS.get(name, '')
-        fallback = '' if default else f" (empty: the scenario's, else {gr.format_param(value)})"
-        args[name] = (default, what + fallback)
+        if default:
+            what = f'{spec.describe()}; {default} here'
+        elif name in arguments:
+            what = f"{spec.describe()}; empty: the scenario's, else the graph's"
+        else:
+            what = f"scenario value: {spec.describe()}; empty: the scenario's"
+        args[name] = (default, what)
     return args
 
 
@@ -63,9 +63,8 @@ def plan_for(values: dict, graph_path=None):
     GraphError names a bad argument, scenario or node."""
     from kamanbare_bringup import graph as gr
     graph = gr.load_graph(graph_path or values.get('graph') or None)
-    graph_args = graph.get('arguments') or {}
     overrides = {}
-    for name in graph_args:
+    for name in gr.value_specs(graph):
         text = values.get(name, LAUNCH_DEFAULTS.get(name, ''))
         if text not in (None, ''):
             overrides[name] = gr.parse_value(text)
