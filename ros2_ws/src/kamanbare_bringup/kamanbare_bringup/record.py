@@ -193,8 +193,10 @@ def main(args) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
+        # the bag is closed: further signals (a terminal's Ctrl-C and launch's forwarded SIGINT both
+        # arrive) are ignored; the old handlers back would let a late one kill the exiting process
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
     return 0
 
 
