@@ -60,11 +60,14 @@ def group_members(pgid: int) -> list:
 
 
 def alive(pid: int) -> bool:
+    """Whether ``pid`` runs a process of this project (a node or tool from ros2_ws, not zombie):
+    a PID that ros2 launch reported is only signalled or counted while it is still one of ours."""
     try:
         state = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+        cmdline = pathlib.Path(f'/proc/{pid}/cmdline').read_bytes()
     except (OSError, IndexError):
         return False
-    return state != 'Z'
+    return state != 'Z' and b'kamanbare' in cmdline
 
 
 @dataclasses.dataclass
