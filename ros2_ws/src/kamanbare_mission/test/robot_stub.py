@@ -22,7 +22,7 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 class FakeRobot:
     """Actuators + General Control + sim IMU stand-in: joint_states whose gait follows cmd_vel, cpg/output,
-    battery, imu.
+    battery, imu, and General Control's heartbeat on /diagnostics (10 Hz).
 
     Each leg sweeps its hip from +A to -A with its claw closed (stance) while cmd_vel.linear.x > 0
     (the reverse for < 0), then opens its claw for two messages and jumps back (swing). With the
@@ -50,6 +50,7 @@ class FakeRobot:
         self.voltage = 12.4
         self.timer = node.create_timer(self.dt, self._tick)
         self.battery_timer = node.create_timer(0.2, self._battery)
+        self.heartbeat_timer = node.create_timer(0.1, self._heartbeat)
 
     def _on_cmd(self, msg):
         self.v = msg.linear.x
@@ -94,6 +95,10 @@ class FakeRobot:
         imu.linear_acceleration.z = (0.0 if self.falling else 9.81) + n(0, 0.02)
         imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = n(0, 0.002), n(0, 0.002), 0.0
         self.pub_imu.publish(imu)
+
+    def _heartbeat(self):
+        if self.alive:
+            self.report(0, 'CPG running, walk', name='general_control: cpg')
 
     def _battery(self):
         if self.alive:
