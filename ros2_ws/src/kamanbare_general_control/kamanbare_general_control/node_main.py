@@ -17,8 +17,11 @@ class ShutdownSignals:
 
     A Ctrl-C in a terminal signals the whole process group, and ``ros2 launch`` forwards its own
     SIGINT as well, so a node often gets SIGINT twice. Install before ``rclpy.init`` (rclpy's
-    handler, which shuts the context down and wakes the executor, then chains to this one): the
-    first signal raises KeyboardInterrupt, any later one is ignored. :meth:`stopping` removes
+    handler, which shuts the context down and wakes the executor, then chains to this one). The
+    first signal raises KeyboardInterrupt only while the node is being made; once it spins
+    (``spinning = True``) rclpy's shutdown ends the spin loop, and an exception raised inside a
+    callback would be logged as a FATAL callback error by the EventsExecutor. Any later signal is
+    ignored. :meth:`stopping` removes
     rclpy's handler (``try_shutdown`` leaves it installed, and a signal reaching it while the
     process exits crashed it with SIGSEGV) and ignores both signals from then on.
     """
@@ -27,6 +30,7 @@ class ShutdownSignals:
 
     def __init__(self):
         self.signalled = False
+        self.spinning = False
 
     def install(self):
         for s in self.SIGNALS:
@@ -37,7 +41,8 @@ class ShutdownSignals:
         if self.signalled:
             return
         self.signalled = True
-        raise KeyboardInterrupt
+        if not self.spinning:
+            raise KeyboardInterrupt
 
     def stopping(self):
         self.signalled = True
@@ -83,6 +88,7 @@ def spin_node(factory, args=None, name: str = 'node') -> int:
         node = factory()
         executor = make_executor()
         executor.add_node(node)
+        signals.spinning = True
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

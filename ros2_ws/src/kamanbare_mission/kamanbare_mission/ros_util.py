@@ -87,8 +87,11 @@ class ShutdownSignals:
 
     A Ctrl-C in a terminal signals the whole process group, and ``ros2 launch`` forwards its own
     SIGINT as well, so a node often gets SIGINT twice. Install before ``rclpy.init`` (rclpy's
-    handler, which shuts the context down and wakes the executor, then chains to this one): the
-    first signal raises KeyboardInterrupt, any later one is ignored. :meth:`stopping` removes
+    handler, which shuts the context down and wakes the executor, then chains to this one). The
+    first signal raises KeyboardInterrupt only while the node is being made; once it spins
+    (``spinning = True``) rclpy's shutdown ends the spin loop, and an exception raised inside a
+    callback would be logged as a FATAL callback error by the EventsExecutor. Any later signal is
+    ignored. :meth:`stopping` removes
     rclpy's handler (``try_shutdown`` leaves it installed, and a signal reaching it while the
     process exits crashed it with SIGSEGV) and ignores both signals from then on. (The same class
     as kamanbare_general_control.node_main's; this package does not depend on that one.)
@@ -98,6 +101,7 @@ class ShutdownSignals:
 
     def __init__(self, on_first=None):
         self.signalled = False
+        self.spinning = False
         self.on_first = on_first      # called instead of raising KeyboardInterrupt (e.g. an asyncio stop)
 
     def install(self):
@@ -112,7 +116,8 @@ class ShutdownSignals:
         if self.on_first is not None:
             self.on_first()
             return
-        raise KeyboardInterrupt
+        if not self.spinning:
+            raise KeyboardInterrupt
 
     def stopping(self):
         self.signalled = True
@@ -133,6 +138,7 @@ def run_node(factory, args=None) -> int:
     node = None
     try:
         node = factory()
+        signals.spinning = True
         spin(node, signals=signals)
     except KeyboardInterrupt:       # a signal while the node was being created
         pass

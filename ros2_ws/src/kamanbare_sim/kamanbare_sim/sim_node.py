@@ -521,6 +521,7 @@ def main(args=None):
         from kamanbare_general_control.node_main import make_executor
         executor = make_executor()
         executor.add_node(node)
+        signals.spinning = True
         while rclpy.ok():
             if node.needs_spin():
                 executor.spin_once(timeout_sec=node.wait_time())
