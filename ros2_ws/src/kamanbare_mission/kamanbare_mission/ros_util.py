@@ -88,10 +88,10 @@ class ShutdownSignals:
     A Ctrl-C in a terminal signals the whole process group, and ``ros2 launch`` forwards its own
     SIGINT as well, so a node often gets SIGINT twice. Install before ``rclpy.init`` (rclpy's
     handler, which shuts the context down and wakes the executor, then chains to this one). The
-    first signal raises KeyboardInterrupt only while the node is being made; once it spins
-    (``spinning = True``) rclpy's shutdown ends the spin loop, and an exception raised inside a
-    callback would be logged as a FATAL callback error by the EventsExecutor. Any later signal is
-    ignored. :meth:`stopping` removes
+    first signal raises KeyboardInterrupt, except once ``spinning`` is set: a loop of
+    ``spin_once(timeout)`` that checks ``rclpy.ok()`` ends by itself after rclpy's shutdown, and an
+    exception raised inside a callback would be logged as a FATAL callback error by the
+    EventsExecutor. Any later signal is ignored. :meth:`stopping` removes
     rclpy's handler (``try_shutdown`` leaves it installed, and a signal reaching it while the
     process exits crashed it with SIGSEGV) and ignores both signals from then on. (The same class
     as kamanbare_general_control.node_main's; this package does not depend on that one.)
@@ -138,7 +138,8 @@ def run_node(factory, args=None) -> int:
     node = None
     try:
         node = factory()
-        signals.spinning = True
+        # not spinning=True: rclpy.spin's wait has no timeout, and rclpy's handler may wake it
+        # before the context is down; the KeyboardInterrupt then ends it (SingleThreadedExecutor)
         spin(node, signals=signals)
     except KeyboardInterrupt:       # a signal while the node was being created
         pass
