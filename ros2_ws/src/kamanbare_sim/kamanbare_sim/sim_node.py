@@ -52,6 +52,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
+from kamanbare_general_control.node_main import ShutdownSignals
+
 from . import worlds
 from .battery import BatteryParams
 from .claw import PULL_SHEAR_RATIO, ClawParams
@@ -507,6 +509,7 @@ class SimNode(Node):
 
 
 def main(args=None):
+    signals = ShutdownSignals().install()     # a second SIGINT during shutdown is ignored
     rclpy.init(args=args)
     node = None
     try:
@@ -518,6 +521,7 @@ def main(args=None):
         from kamanbare_general_control.node_main import make_executor
         executor = make_executor()
         executor.add_node(node)
+        signals.spinning = True
         while rclpy.ok():
             if node.needs_spin():
                 executor.spin_once(timeout_sec=node.wait_time())
@@ -526,11 +530,15 @@ def main(args=None):
             try:
                 node.poll()
             except Exception:  # noqa: BLE001 - a SIGINT/SIGTERM shutdown racing with a publish
-                if rclpy.ok():
+                if rclpy.ok() and not signals.signalled:
                     raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:       # the signal's KeyboardInterrupt inside pybind11 (spin_once) surfaces so
+        if rclpy.ok() and not signals.signalled:
+            raise
     finally:
+        signals.stopping()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
