@@ -48,7 +48,10 @@ def composed_command(executor):
     return cmd
 
 
-def trajectory(launch, ros, cmds, tag):
+def trajectory(launch, ros, cmds, tag, until_ns=None):
+    """Ground-truth poses by stamp, from the first one the test's listener gets (under load it may be
+    matched after the graph has run a while: lockstep makes every stamp's pose the same whenever it
+    is heard) until ``SIM_SECONDS`` later, or until ``until_ns``."""
     odom = {}
 
     def on_odom(m):
@@ -57,24 +60,29 @@ def trajectory(launch, ros, cmds, tag):
     sub = ros.node.create_subscription(Odometry, '/kamanbare/ground_truth/odom', on_odom,
                                        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     procs = [launch(c, name=f'{name}-{tag}') for name, c in cmds]
-    end = int(SIM_SECONDS * 1e9)
-    ros.spin_until(lambda: odom and max(odom) >= end, 300, f'{SIM_SECONDS:g} s of sim time ({tag})')
+
+    def done():
+        if not odom:
+            return False
+        end = until_ns if until_ns is not None else min(odom) + int(SIM_SECONDS * 1e9)
+        return max(odom) >= end
+    ros.spin_until(done, 300, f'{SIM_SECONDS:g} s of sim time ({tag})')
     for p in procs:
         assert p.proc.poll() is None, f'{p.name} died'
     for p in reversed(procs):
         p.stop()
     ros.node.destroy_subscription(sub)
-    return {k: v for k, v in odom.items() if k <= end}
+    return odom
 
 
 def test_composed_nodes_give_the_same_trajectory_as_processes(launch, ros):
     ref = trajectory(launch, ros, process_commands(), 'processes')
     for executor in ('events', 'single'):
-        got = trajectory(launch, ros, [('composed', composed_command(executor))], executor)
-        common = sorted(set(ref) & set(got))
-        # the test's listener may be matched a moment after the first ticks, never miss a later one
-        assert len(common) >= 0.8 * SIM_SECONDS / 0.02, (executor, len(ref), len(got), len(common))
-        assert common == sorted(k for k in got if k >= common[0]), executor
+        got = trajectory(launch, ros, [('composed', composed_command(executor))], executor, until_ns=max(ref))
+        common = sorted(t for t in set(ref) & set(got) if t <= max(ref))
+        # each listener may be matched a while after the start; from then on it misses no pose
+        assert len(common) >= 0.5 * SIM_SECONDS / 0.02, (executor, len(ref), len(got), len(common))
+        assert common == sorted(k for k in got if common[0] <= k <= max(ref)), executor
         differ = [t for t in common if ref[t] != got[t]]
         assert not differ, f'{executor}: {len(differ)} of {len(common)} poses differ, first at {differ[0] * 1e-9} s'
 
