@@ -29,7 +29,8 @@ def test_climbs_the_wall_as_a_process_graph(launch, ros):
             '-p', 'use_sim_time:=true', '-p', 'lockstep:=true'], name='actuators_control'),
         launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
             '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'leg_mapping:=foot',
-            '-p', 'surface:=bark', '-p', 'lockstep:=true'], name='general_control'),
+            '-p', 'surface:=bark', '-p', 'lockstep:=true',
+            '-p', 'cmd_vel_timeout:=0.0'], name='general_control'),
     ]
     odom, refs, support = [], [], []
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', odom.append, qos_profile_sensor_data)

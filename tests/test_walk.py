@@ -35,7 +35,8 @@ def start_graph(launch, world='flat', extra_sim=()):
     act = launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + [
         '-p', 'use_sim_time:=true', '-p', 'lockstep:=true'], name='actuators_control')
     gc = launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
-        '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'lockstep:=true'],
+        '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'lockstep:=true',
+        '-p', 'cmd_vel_timeout:=0.0'],  # one command for the whole test (no supervisor)
         name='general_control')
     return sim, act, gc
 

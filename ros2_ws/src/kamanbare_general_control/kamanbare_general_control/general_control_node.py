@@ -51,6 +51,7 @@ from .locomotion import LocomotionParams
 from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
 from .node_main import spin_node
+from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
 from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
@@ -93,8 +94,8 @@ FLOAT_PARAMS = {
                       (0.001, 2.0)),
     'track': (0.30, 'lateral distance between left and right feet [m] (cmd_vel turning)', (0.01, 2.0)),
     'max_speed_ratio': (4.0, 'largest cmd_vel speed / nominal_speed', (1.0, 10.0)),
-    'cmd_vel_timeout': (0.0, 'stand still when cmd_vel stops for this long [s]; 0 = hold the last command',
-                        (0.0, 60.0)),
+    'cmd_vel_timeout': (2.0, 'stand still, every claw closed, when cmd_vel stops for this long [s] (a supervisor '
+                        'that died stops the robot); 0 = hold the last command', (0.0, 60.0)),
     'stand_transition': (0.5, 'time to blend into the standing posture [s]', (0.0, 5.0)),
     'stretch_gain': (0.5, 'closed loop: feed_i per rad of hip tracking error (stretch reflex)', (0.0, 10.0)),
     'stride': (0.08, 'foot mapping: stance stride the gait period is chosen for [m]', (0.01, 0.15)),
@@ -125,7 +126,7 @@ FLOAT_PARAMS = {
     'stall_time': (3.0, 'bark: a hold longer than this while commanded to move is reported [s]', (0.5, 60.0)),
 }
 INT_PARAMS = {
-    'min_grips': (3, 'bark: other claws that must grip before a claw opens', (0, 3)),
+    'min_grips': (3, 'other claws that must grip before a claw opens (on bark it must be 3)', (0, 3)),
     'max_tries': (6, 'bark: support search tries before the robot stops and reports', (1, len(SEARCH_PATTERN))),
 }
 MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
@@ -158,7 +159,8 @@ class GeneralControl(Node):
             description='closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i',
             type=ParameterType.PARAMETER_BOOL))
         self.declare_parameter('feed', [0.0] * 8, ParameterDescriptor(
-            description='constant feed_i input per neuron (8 values, open-loop CPG: zeros)',
+            description='constant feed_i input per neuron (8 values in [-10, 10], the scale of u0; open-loop '
+                        'CPG: zeros)',
             type=ParameterType.PARAMETER_DOUBLE_ARRAY))
         self.declare_parameter('gait', 'walk', ParameterDescriptor(
             description='phase pattern: ' + ', '.join(f'{g} {GAITS[g]}' for g in GAITS),
@@ -201,6 +203,9 @@ class GeneralControl(Node):
             raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
         config = self._config_from({})
         config.validate()
+        unsafe = self._unsafe({})
+        if unsafe:
+            raise ValueError(unsafe)
         self.ctl = GeneralController(
             config, gait, self._mapping_from({}), self._loco_from({}), self._controller_params({}), method=method,
             stand=bool(self.get_parameter('stand_until_cmd_vel').value),
@@ -274,10 +279,17 @@ class GeneralControl(Node):
         return LocomotionParams(nominal_speed=v('nominal_speed'), track=v('track'), max_ratio=v('max_speed_ratio'))
 
     def _feed_from(self, changes) -> np.ndarray:
-        feed = np.array(list(self._value(changes, 'feed')), dtype=float)
-        if feed.shape != (8,) or not np.all(np.isfinite(feed)):
-            raise ValueError(f'feed must be 8 finite numbers, got {list(feed)}')
-        return feed
+        why = check_feed(self._value(changes, 'feed'))
+        if why:
+            raise ValueError(why)
+        return np.array(list(self._value(changes, 'feed')), dtype=float)
+
+    def _unsafe(self, changes) -> str | None:
+        """A change the robot's present state makes unsafe (param_safety), or None."""
+        current = {k: self.get_parameter(k).value for k in (*SURFACE_KEYS, 'min_grips')}
+        ctl = getattr(self, 'ctl', None)
+        gripping = 0 if ctl is None else ctl.claws.n_gripping()
+        return unsafe_change(changes, current, gripping)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
@@ -296,7 +308,10 @@ class GeneralControl(Node):
             if step > 0.5 * min(config.tr, config.ta):
                 raise ValueError(f'integration_step {step:g} s is too long for Tr {config.tr:g} s / Ta '
                                  f'{config.ta:g} s: keep it below half the smaller time constant')
-        except ValueError as exc:
+            unsafe = self._unsafe(changes)
+            if unsafe:
+                raise ValueError(unsafe)
+        except (ValueError, TypeError, OverflowError) as exc:
             self.get_logger().warn(f'refused parameter change {changes}: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
         ok, why = theory.oscillation_condition(config.tr, config.ta, config.b, config.a)

@@ -105,6 +105,12 @@ def test_walk_lags_amplitude_and_live_period_change(node, ros):
      'gait'),
     (Parameter(name='feed', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
                                                  double_array_value=[0.0, 1.0])), 'feed'),
+    (Parameter(name='feed', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                                 double_array_value=[1e308] * 8)), 'feed'),
+    (Parameter(name='max_tries', value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=0)),
+     'max_tries'),
+    (Parameter(name='surface', value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value='bark')),
+     'leg_mapping'),
 ])
 def test_invalid_values_are_refused_with_a_reason(node, ros, param, reason):
     proc, rec = node
@@ -226,3 +232,47 @@ def test_lockstep_one_tick_per_frame_at_the_control_rate(launch, ros):
     ros.spin_until(lambda: stamp_ms(refs[-1]) == 30, 10, 'the tick after the wait')
     ros.spin_until(lambda: any(s.name.endswith('cpg') and s.level == b'\x01' and 'lockstep' in s.message
                                for s in diags), 10, 'the lockstep WARN on /diagnostics')
+
+
+def test_unsafe_changes_on_bark_refused_with_the_reason(launch, ros):
+    """On bark: min_grips below 3 refused; surface/mapping refused while claws grip, accepted once none does."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from kamanbare_general_control.robot_names import CHANNELS
+    clock = SimClock(ros.node)
+    proc = launch(executable('kamanbare_general_control', 'general_control') + [
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'use_sim_time:=true', '-p', 'leg_mapping:=foot',
+        '-p', 'surface:=bark', '-p', 'stand_until_cmd_vel:=true'], name='general_control')
+    states = ros.node.create_publisher(JointState, f'{NS}/joint_states', 10)
+    claw = {'angle': 0.3}                      # stopped on the bark part-way: gripping
+
+    def publish_states():
+        m = JointState()
+        m.header.stamp = Time(sec=clock.t_ns // 10**9, nanosec=clock.t_ns % 10**9)
+        m.name = list(CHANNELS)
+        m.position = [claw['angle'] if c.startswith('claw') else 0.0 for c in CHANNELS]
+        m.velocity, m.effort = [0.0] * 16, [0.0] * 16
+        states.publish(m)
+    ros.node.create_timer(0.01, publish_states)
+    gripping = []
+
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name.endswith('support'):
+                gripping.append({kv.key: kv.value for kv in s.values}.get('gripping'))
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    ros.spin_until(lambda: gripping and gripping[-1] == '1 1 1 1', 30, 'four claws gripping')
+
+    (r,) = set_params(ros, Parameter(name='min_grips', value=ParameterValue(
+        type=ParameterType.PARAMETER_INTEGER, integer_value=2)))
+    assert not r.successful and 'min_grips' in r.reason
+    ground = Parameter(name='surface', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                            string_value='ground'))
+    (r,) = set_params(ros, ground)
+    assert not r.successful and 'grip' in r.reason, r.reason
+
+    claw['angle'] = 0.0                        # shut: nothing gripped any more
+    ros.spin_until(lambda: gripping[-1] == '0 0 0 0', 30, 'no claw gripping')
+    (r,) = set_params(ros, ground)
+    assert r.successful, r.reason
+    assert proc.proc.poll() is None

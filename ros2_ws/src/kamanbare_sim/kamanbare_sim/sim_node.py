@@ -62,6 +62,7 @@ from .environment import EnvParams
 
 OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
 LOCKSTEP_WAIT = 0.02     # s: executor wait per spin while a lockstep tick waits (not paced)
+RTF_MIN = 0.01           # slowest pace: 1 s of sim time in 100 s of wall time (0 = free running)
 
 
 def find_urdf(explicit: str = '') -> pathlib.Path:
@@ -116,8 +117,10 @@ class SimNode(Node):
                             'lockstep: hold t=0 (no timeout) until the first valid motor_commands arrives')
         self.timeout = P('lockstep_timeout', 1.0, 'wall seconds to wait for a tick command', (0.001, 3600.0),
                          dynamic=True)
-        self.rtf = P('real_time_factor', 1.0, '0 = as fast as possible, 1 = wall clock pace', (0.0, 1000.0),
-                     dynamic=True)
+        self.rtf = P('real_time_factor', 1.0, f'0 = as fast as possible, 1 = wall clock pace; otherwise at least '
+                     f'{RTF_MIN:g} (slower is a frozen sim)', (0.0, 1000.0), dynamic=True)
+        if 0.0 < self.rtf < RTF_MIN:
+            raise ValueError(f'real_time_factor {self.rtf:g}: 0 (free running) or at least {RTF_MIN:g}')
         urdf = P('urdf_path', '', 'URDF file (empty: urdf/kamanbare.urdf of the repository)')
         seed = P('seed', 0, 'seed of every noise source', (0, 2 ** 31 - 1))
         pot_noise = P('pot_noise', 0.002, 'potentiometer noise standard deviation [rad]', (0.0, 0.2))
@@ -233,6 +236,11 @@ class SimNode(Node):
         return max(1, int(round(1.0 / (rate * control))))
 
     def _on_params(self, params):
+        for p in params:
+            if p.name == 'real_time_factor' and 0.0 < float(p.value) < RTF_MIN:
+                return SetParametersResult(successful=False, reason=(
+                    f'real_time_factor {float(p.value):g}: 0 (free running) or at least {RTF_MIN:g} (below it '
+                    f'one control period of {self.control_dt:g} s would take over {self.control_dt / RTF_MIN:g} s)'))
         for p in params:
             if p.name == 'real_time_factor':
                 self.rtf = float(p.value)

@@ -219,13 +219,25 @@ def test_start_on_the_ground_and_grip_limits_reach_the_sim(launch, ros):
     # no controller holds the legs here (they fold): only where the robot stands is checked
     pose = got['odom'].pose.pose.position
     assert abs(pose.x - (0.2 + 0.14)) < 0.01 and abs(pose.y) < 0.01, 'on the ground 0.2 m in front of the wall'
+    # a pace that means a frozen sim is refused with the reason; 0 (free running) and 0.5 are taken
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    client = ros.node.create_client(SetParameters, f'{NS}/sim/set_parameters')
+
+    def set_rtf(x):
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=x)
+        return ros.call(client, SetParameters.Request(parameters=[Parameter(name='real_time_factor', value=value)]))
+    (r,) = set_rtf(5e-324).results
+    assert not r.successful and 'real_time_factor' in r.reason and 'at least' in r.reason
+    assert set_rtf(0.5).results[0].successful and set_rtf(0.0).results[0].successful
     assert sim.stop() == 0
 
 
 def test_bad_start_parameters_stop_with_a_clear_message(tmp_path):
     cases = ((['world:=moon'], 'unknown world'), ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found'),
              (['gui:=true'], 'X display'),
-             (['world:=slope', 'slope_angle:=-10.0', 'start_on_ground:=true'], 'rise'))
+             (['world:=slope', 'slope_angle:=-10.0', 'start_on_ground:=true'], 'rise'),
+             (['real_time_factor:=0.001'], 'at least'))
     for params, text in cases:
         cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}']
         for x in params:
