@@ -20,6 +20,17 @@ duty), both stamped with the frame's stamp. ``/diagnostics``: one status per boa
 frame is answered (the sim holds its start), later a frame waits at most ``lockstep_timeout``
 wall seconds, then is answered with the references there are (the boards' watchdog applies) and
 the wait is reported. A frame offered again with the same stamp gets the same answer.
+
+Inputs are checked at the edge (``kamanbare_general_control.input_guard``; counted, reported as
+``actuators_control: inputs``): oversized messages, potentiometer readings that are not finite or
+beyond the joint limits (boards.py), and, in lockstep, joint_references whose stamp is not the tick
+being answered or the next one (from the last frame answered to two reference periods past the
+newest frame): only a publisher that follows the sim's frames drives the joints, so a stray or
+replayed stream of references (e.g. a bag played into the live graph while Mission Control is
+idle) is dropped and counted instead of moving the robot. Limits: a publisher that copies the
+frames' stamps is indistinguishable from general_control (the DDS domain is trusted,
+kamanbare_mission PROTOCOL.md); more than one publisher on joint_references is reported. Without
+lockstep references are taken from any publisher.
 """
 
 from __future__ import annotations
@@ -38,6 +49,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import spin_node
 from kamanbare_general_control.robot_names import CHANNELS, LEGS
 
@@ -56,6 +68,8 @@ def _desc(text, lo, hi):
 class ActuatorsControl(Node):
     def __init__(self):
         super().__init__('actuators_control')
+        self.guard = guard_node(self)     # inputs rejected are counted; a callback error never ends the node
+        self.newest_ns = None             # lockstep: the newest frame stamp seen
         defaults = default_gains()
         for kind in KINDS:
             g = defaults[kind]
@@ -190,25 +204,39 @@ class ActuatorsControl(Node):
         return out
 
     def _on_switches(self, msg: JointState):
-        if self.frame_seen:
+        if self.frame_seen or oversized(msg):
             return
         for name, value in zip(msg.name, msg.position):
             i = INDEX.get(name)
             if i is not None:
                 self.switches[i] = value
 
+    def _refs_in_step(self, stamp: int) -> bool:
+        """Lockstep: a reference for the tick being answered or the next one (module docstring)."""
+        if self.newest_ns is None:
+            return False
+        low = self.answered_ns if self.answered_ns is not None else self.newest_ns
+        return low <= stamp <= self.newest_ns + 2 * self.ref_period_ns
+
     def _on_refs(self, msg: JointState):
         if self.boards is None:
             return
+        why = oversized(msg)
+        if why:
+            self.guard.reject('topic joint_references', why)
+            return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.lockstep and not self._refs_in_step(stamp):
+            self.guard.reject('topic joint_references', f'stamp {stamp * 1e-9:.3f} s is not the tick being answered '
+                              f'(frames up to {(self.newest_ns or 0) * 1e-9:.3f} s)')
+            return
         if self.lockstep:
             t = stamp * 1e-9          # the tick the references are for (the next frame answered)
         else:
             t = self.last_t if self.last_t is not None else stamp * 1e-9
         problems = self.boards.set_references(msg.name, msg.position, t)
         if problems:
-            self.get_logger().warn('joint_references: ' + '; '.join(problems[:3]),
-                                   throttle_duration_sec=1.0)
+            self.guard.reject('topic joint_references', '; '.join(problems[:3]))
         if self.refs_ns is None or stamp > self.refs_ns:
             self.refs_ns = stamp
         self._try_answer()
@@ -216,9 +244,17 @@ class ActuatorsControl(Node):
     def _on_pots(self, msg: JointState):
         if self.frame_seen:
             return
+        why = oversized(msg)
+        if why:
+            self.guard.reject('topic hardware/potentiometers', why)
+            return
         self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), None)
 
     def _on_frame(self, msg: JointState):
+        why = oversized(msg)
+        if why:
+            self.guard.reject('topic hardware/frame', why)
+            return
         self.frame_seen = True
         sw = self._ordered(msg.name, msg.effort)
         self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), np.where(np.isfinite(sw), sw, 0.0))
@@ -230,6 +266,8 @@ class ActuatorsControl(Node):
             self._answer(stamp, pos)
             return
         t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if self.newest_ns is None or t_ns > self.newest_ns:
+            self.newest_ns = t_ns
         if self.answered_ns is not None and t_ns <= self.answered_ns:
             if t_ns == self.answered_ns and self.answer is not None:
                 for pub, m in zip((self.pub_js, self.pub_cmd), self.answer):
@@ -281,20 +319,22 @@ class ActuatorsControl(Node):
         t = stamp.sec + stamp.nanosec * 1e-9
         duty = np.zeros(len(CHANNELS))
         vel = np.zeros(len(CHANNELS))
-        if self.boards is not None and np.all(np.isfinite(pos)):
+        if self.boards is not None:
+            before = self.boards.rejected_readings
             try:
                 duty = self.boards.update(t, pos, self.switches)
             except ValueError as exc:
-                self.get_logger().error(f'potentiometer frame rejected: {exc}', throttle_duration_sec=1.0)
+                self.guard.reject('topic hardware/frame', f'{exc}: zero PWM')
+            if self.boards.rejected_readings > before:
+                self.guard.reject('topic hardware/frame', self.boards.last_problem)
             vel = self.boards.vel
-        elif self.boards is not None:
-            self.get_logger().error('potentiometer frame incomplete or not finite: zero PWM',
-                                    throttle_duration_sec=1.0)
         self.last_t = t
         self.frames += 1
         js = JointState()
         js.header.stamp = stamp
         js.name = list(CHANNELS)
+        if self.boards is not None and self.boards.pos is not None and self.boards.t == t:
+            pos = self.boards.pos          # the readings the boards accepted (a rejected one: the last good)
         js.position = [float(x) if np.isfinite(x) else 0.0 for x in pos]
         js.velocity = [float(x) for x in vel]
         js.effort = [float(x) for x in duty]
@@ -308,6 +348,9 @@ class ActuatorsControl(Node):
         return js, cmd
 
     def _publish_diagnostics(self):
+        writers = self.count_publishers('joint_references')
+        if writers > 1:          # a source check: general_control is the one publisher of the references
+            self.guard.reject('topic joint_references', f'{writers} publishers (expected 1, general_control)')
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         if self.boards is None:

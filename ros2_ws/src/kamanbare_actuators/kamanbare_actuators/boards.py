@@ -13,8 +13,13 @@ loop from its joint reference and its potentiometer reading to a PWM duty in [-1
 * micro switches: a channel whose switch at one end is closed is never driven further that way
   (duty forced to 0 and the integral reset), and references are limited to the joint's course;
 * references: a reference outside the joint limits is clamped (reported); NaN/inf or an unknown
-  channel name is rejected (reported) and the channel keeps its previous reference. Before the
-  first reference a joint holds the posture first measured, and a closed claw keeps closing.
+  channel name is rejected (reported) and the channel keeps its previous reference; a frame of more
+  than ``MAX_REFERENCE_NAMES`` entries is rejected whole. Before the first reference a joint holds
+  the posture first measured, and a closed claw keeps closing.
+* potentiometer readings: one that is not finite or lies more than ``PLAUSIBLE_MARGIN`` (0.5 rad)
+  beyond its joint's limits (the mechanical end stops: no sensor of this joint can read it) is
+  rejected and the channel's last accepted reading stands in for it (counted in
+  ``rejected_readings``); a first frame with such a reading is refused (ValueError).
 
 Safety: ``enabled = False`` gives zero PWM on every joint, while claws keep being driven to their
 state (a climbing robot must not let go). The watchdog: when references stop arriving for longer
@@ -39,6 +44,8 @@ KINDS = ('hip', 'elevation', 'knee', 'claw')
 INDEX = {c: i for i, c in enumerate(CHANNELS)}
 CLAW_CLOSED_BELOW = 0.1  # rad: a claw reference below this counts as "closed"
 CLAW_HOLD_BELOW = 0.5    # rad: a measured claw angle below this is a closed (or gripping) claw
+PLAUSIBLE_MARGIN = 0.5   # rad: a potentiometer reading further than this beyond the joint limits is not real
+MAX_REFERENCE_NAMES = 4 * N
 
 
 @dataclass
@@ -91,6 +98,7 @@ class MotorBoards:
         self.hold = None
         self.switch_hits = np.zeros(N, dtype=int)
         self.rejected = 0
+        self.rejected_readings = 0
         self.clamped = 0
         self.last_problem = ''
         self._sat = np.zeros(N)
@@ -113,6 +121,10 @@ class MotorBoards:
     def set_references(self, names, positions, t: float):
         """Take a reference frame (any subset of the channels). Returns a list of problems found."""
         problems = []
+        if len(names) > MAX_REFERENCE_NAMES or len(positions) > MAX_REFERENCE_NAMES:
+            self.rejected += 1
+            self.last_problem = f'reference of {max(len(names), len(positions))} entries: oversized, ignored'
+            return [self.last_problem]
         names, positions = list(names), list(positions)
         if len(names) != len(positions):
             self.rejected += 1
@@ -124,7 +136,10 @@ class MotorBoards:
                 problems.append(f'unknown channel {name!r} rejected')
                 self.rejected += 1
                 continue
-            value = float(value)
+            try:
+                value = float(value)
+            except (TypeError, ValueError, OverflowError):
+                value = math.nan
             if not math.isfinite(value):
                 problems.append(f'{name}: reference {value} rejected')
                 self.rejected += 1
@@ -148,9 +163,18 @@ class MotorBoards:
     def update(self, t: float, pos, switches=None) -> np.ndarray:
         """One control tick at controller time t [s] with potentiometer angles and switch states
         (-1 lower end closed, +1 upper end closed, 0 open). Returns the 16 duties."""
-        pos = np.asarray(pos, float)
-        if pos.shape != (N,) or not np.all(np.isfinite(pos)):
-            raise ValueError('potentiometer frame must be 16 finite angles')
+        pos = np.array(pos, float)
+        if pos.shape != (N,):
+            raise ValueError('potentiometer frame must be 16 angles')
+        with np.errstate(invalid='ignore'):
+            bad = ~np.isfinite(pos) | (pos < self.lower - PLAUSIBLE_MARGIN) | (pos > self.upper + PLAUSIBLE_MARGIN)
+        if np.any(bad):
+            names = ', '.join(CHANNELS[i] for i in np.flatnonzero(bad)[:3])
+            if self.pos is None:
+                raise ValueError(f'potentiometer frame: {names} not finite or beyond the joint limits')
+            self.rejected_readings += int(bad.sum())
+            self.last_problem = f'potentiometer reading of {names} not plausible: last reading kept'
+            pos[bad] = self.pos[bad]
         sw = np.zeros(N) if switches is None else np.asarray(switches, float)
         dt = 0.0 if self.t is None else t - self.t
         if self.pos is not None and dt > 0.0:
@@ -233,7 +257,8 @@ class MotorBoards:
                 msgs.append('saturated: ' + ', '.join(sat))
             values = {'enabled': str(self.enabled), 'watchdog': str(self.watchdog),
                       'watchdog_trips': str(self.watchdog_trips),
-                      'rejected_references': str(self.rejected), 'clamped_references': str(self.clamped)}
+                      'rejected_references': str(self.rejected), 'clamped_references': str(self.clamped),
+                      'rejected_readings': str(self.rejected_readings)}
             for n, x, d, h, s in zip(names, err[sl], self.duty[sl], self.switch_hits[sl], self._sat[sl]):
                 values[f'{n}.tracking_error_rad'] = f'{x:+.4f}'
                 values[f'{n}.duty'] = f'{d:+.3f}'

@@ -110,5 +110,30 @@ def test_bad_inputs():
     with pytest.raises(ValueError):
         MotorBoards(LOWER, LOWER)
     b = boards()
-    with pytest.raises(ValueError, match='16 finite'):
-        b.update(0.0, np.full(16, np.nan))
+    with pytest.raises(ValueError, match='not finite or beyond the joint limits'):
+        b.update(0.0, np.full(16, np.nan))          # a first frame without plausible readings: refused
+    with pytest.raises(ValueError, match='16 angles'):
+        b.update(0.0, np.zeros(15))
+
+
+def test_implausible_potentiometer_readings_keep_the_last_good_one():
+    """1e308 (or inf, NaN, beyond the end stops) is no reading: the last accepted one stands in, no overflow."""
+    import warnings
+    b = boards()
+    pos = np.zeros(16)
+    b.set_references(list(CHANNELS), np.zeros(16), 0.0)
+    b.update(0.0, pos)
+    d_good = b.update(0.005, pos).copy()
+    for junk in (1e308, -1e308, np.inf, np.nan, 4.0):
+        bad = pos.copy()
+        bad[INDEX['j11']] = junk
+        with warnings.catch_warnings():
+            warnings.simplefilter('error')            # an overflow would be a RuntimeWarning
+            d = b.update(0.01, bad)
+        assert np.all(np.isfinite(d)) and np.all(np.isfinite(b.vel))
+        assert d[INDEX['j11']] == pytest.approx(d_good[INDEX['j11']], abs=1e-6)
+        assert b.pos[INDEX['j11']] == 0.0
+    assert b.rejected_readings == 5
+    assert b.board_status()[0][2]['rejected_readings'] == '5'
+    assert 'j11' in b.last_problem
+    assert b.set_references(['j11'] * 100, [0.0] * 100, 0.02)[0].endswith('oversized, ignored')

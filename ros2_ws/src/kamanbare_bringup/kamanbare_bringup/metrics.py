@@ -46,7 +46,20 @@ Definitions (constants below):
   their total duration (on a wall or trunk: the climb speed; on flat ground: the walking speed).
 
 Speeds are None when the run had no such interval.
+
+**Mission truth** (:func:`mission_verdict`, the run's ``mission_ok`` in both modes): a mission is
+done only when the mission steps all succeeded (``mission_steps_ok``, Mission Control's own account)
+*and* the ground truth agrees: no fall (above), and every inspection tagged with a height the robot
+was at. An inspection's ``height_m`` (Mission Control's estimate, height above the start) is
+compared with the true height gain at its stamp (body z then minus z at the first odometry sample)
+where the height is a true height: on every world but flat ground, where Mission Control's
+"height" is the distance walked. Tolerance ``INSPECTION_TOL_M`` (0.05 m) plus
+``INSPECTION_TOL_FRACTION`` (20 %) of the true height gain: the gait odometry has been within
+0.006 m over a 0.28 m wall climb, so only a wrong tag (the robot elsewhere, e.g. on the ground
+after a drop) exceeds it. ``mission_failed_because`` lists every reason; without ground truth
+(no bag) the verdict is the steps' and ``mission_truth`` says it was not checked.
 """
+
 
 from __future__ import annotations
 
@@ -64,6 +77,8 @@ STALL_FRACTION = 0.25
 REPORT_GRACE_S = 1.0
 GRIPPING, SLIPPED = 1.0, 2.0
 REPORTER = 'general_control'
+INSPECTION_TOL_M = 0.05
+INSPECTION_TOL_FRACTION = 0.2
 
 
 def forward_axis(q) -> np.ndarray:
@@ -237,3 +252,42 @@ def compute(odom, claws, status, diag, t0: float = 0.0) -> dict:
     }
     out.update(speeds(odom, status))
     return out
+
+
+def inspection_heights(odom, samples) -> list:
+    """Each inspection's tagged height against the true height gain at its stamp:
+    [{'stamp', 'height_m', 'true_height_m', 'tolerance_m', 'ok'}] (samples without a numeric stamp and
+    height, or outside the odometry's time span, are left out)."""
+    if len(odom) < 2:
+        return []
+    t = np.array([r[0] for r in odom], float)
+    z = np.array([r[3] for r in odom], float)
+    out = []
+    for smp in samples:
+        stamp, h = smp.get('stamp'), smp.get('height_m')
+        if not (isinstance(stamp, (int, float)) and isinstance(h, (int, float)) and not isinstance(h, bool)
+                and math.isfinite(stamp) and math.isfinite(h)) or not t[0] <= stamp <= t[-1]:
+            continue
+        true = float(np.interp(stamp, t, z) - z[0])
+        tol = INSPECTION_TOL_M + INSPECTION_TOL_FRACTION * abs(true)
+        out.append({'stamp': float(stamp), 'height_m': round(float(h), 4), 'true_height_m': round(true, 4),
+                    'tolerance_m': round(tol, 4), 'ok': bool(abs(h - true) <= tol)})
+    return out
+
+
+def mission_verdict(steps_ok, falls_n, inspections=None, checked: bool = True):
+    """(mission_ok, reasons): the steps' verdict and the ground truth's (module docstring).
+
+    ``steps_ok`` None (no mission) gives None; ``falls_n`` the number of falls (None: unknown);
+    ``inspections`` the rows of :func:`inspection_heights` (None: not checked)."""
+    if steps_ok is None:
+        return None, []
+    reasons = [] if steps_ok else ['a mission step failed (mission_steps)']
+    if checked:
+        if falls_n:
+            reasons.append(f'the robot fell {falls_n} time(s) (ground truth, fall_events)')
+        for r in inspections or ():
+            if not r['ok']:
+                reasons.append(f'inspection at t={r["stamp"]:.2f} s tagged {r["height_m"]:.3f} m while the robot '
+                               f'was at {r["true_height_m"]:.3f} m (tolerance {r["tolerance_m"]:.3f} m)')
+    return not reasons, reasons

@@ -31,6 +31,7 @@ import sys
 
 from .metrics import BODY_LENGTH_M
 from .metrics import compute as job_metrics
+from .metrics import inspection_heights, mission_verdict
 
 LEGS = ('LEG1', 'LEG2', 'LEG3', 'LEG4')
 CLAWS = ('claw1', 'claw2', 'claw3', 'claw4')
@@ -432,6 +433,26 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
     return write_report(d, out, extra, bag=os.path.abspath(str(bag_dir)), log=log)
 
 
+def apply_mission_truth(summary: dict, d) -> None:
+    """``mission_ok`` = the mission steps' verdict and the ground truth's (kamanbare_bringup.metrics,
+    "Mission truth"); the steps' own verdict stays in ``mission_steps_ok``, the reasons of a failure in
+    ``mission_failed_because``."""
+    steps_ok = summary.get('mission_steps_ok', summary.get('mission_ok'))
+    summary['mission_steps_ok'] = steps_ok
+    checked = len(d.odom) >= 2
+    world = (summary.get('arguments') or {}).get('world')
+    heights = world != 'flat' if world else gripped(d)
+    rows = inspection_heights(d.odom, d.samples) if checked and heights else None
+    ok, reasons = mission_verdict(steps_ok, summary.get('falls') if checked else None, rows, checked=checked)
+    summary['mission_ok'] = ok
+    summary['mission_failed_because'] = reasons
+    summary['mission_truth'] = {
+        'checked': checked, 'falls': summary.get('falls') if checked else None,
+        'inspection_heights': rows if rows is not None else (
+            'not checked: no ground truth' if not checked else
+            'not checked: on flat ground the height is the distance walked')}
+
+
 def write_report(d, out: pathlib.Path, extra: dict | None = None, bag: str | None = None, log=print) -> dict:
     """summary.json, the plots and cpg_output.csv of ``d``: a :class:`BagData`, or anything with the
     same series (the offline run's recording, :class:`kamanbare_bringup.offline.Recording`)."""
@@ -443,6 +464,7 @@ def write_report(d, out: pathlib.Path, extra: dict | None = None, bag: str | Non
         except ValueError:
             previous = {}
     summary = {**previous, 'bag': bag, **(extra or {}), **summarize(d)}
+    apply_mission_truth(summary, d)
     summary['plots'] = plot_all(d, out)
     if d.cpg:                                   # the CPG outputs as numbers too (t from the first robot message)
         with open(out / 'cpg_output.csv', 'w') as fh:
@@ -474,6 +496,9 @@ def format_summary(s: dict) -> str:
                  if 'true_height_gain_m' in e else '')
         lines.append(f'estimated height (gait odometry): max {e["max_m"]:.3f} m, end {e["end_m"]:.3f} m{truth}; '
                      f'final state {s.get("final_state")}')
+    if s.get('mission_ok') is not None:
+        lines.append('mission ' + ('ok' if s['mission_ok'] else 'FAILED: ' + '; '.join(s.get('mission_failed_because')
+                                                                                  or ['(no reason recorded)'])))
     if 'falls' in s:
         def speed(key):
             return 'n/a' if s.get(key) is None else f'{s[key]:.4f} m/s'

@@ -448,7 +448,10 @@ def run(args) -> int:
     if bag.exists():
         from .report import make_report
         try:
-            make_report(bag, out, extra=summary_extra, namespace=plan.namespace, log=say)
+            summary = make_report(bag, out, extra=summary_extra, namespace=plan.namespace, log=say)
+            if summary.get('mission_ok') is False and code == 0:
+                say('[run] mission failed by the ground truth: ' + '; '.join(summary['mission_failed_because']))
+                code = 1
             say(f'[run] wrote {out}: bag/, summary.json, ' + ', '.join(sorted(p.name for p in out.glob('*.png')))
                 + ', logs/')
         except Exception as e:  # noqa: BLE001 - the run's own facts are still saved below
@@ -543,7 +546,12 @@ def summary_facts(plan: gr.Plan, *, ros_domain_id, ended_by, all_ready, ready_af
         'mission_sim_time_s': None if mission_sim_time_s is None else round(mission_sim_time_s, 3),
         'mission_wall_time_s': None if mission_wall_time_s is None else round(mission_wall_time_s, 2),
         'mission_steps': driver.results if driver else [],
+        # the steps' verdict; the report adds the ground truth's (metrics.mission_verdict)
+        'mission_steps_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
         'mission_ok': bool(driver and driver.done and not driver.failed) if plan.mission else None,
+        'mission_failed_because': [] if not plan.mission or (driver and driver.done and not driver.failed)
+        else ['a mission step failed (mission_steps)'],
+        'mission_truth': {'checked': False, 'why': 'no ground truth recorded (no bag)'},
         'processes': processes, 'real_time_factor': None,
     }
     if facts['mission_sim_time_s'] and facts['mission_wall_time_s']:
@@ -584,7 +592,7 @@ def run_offline(args, graph, overrides) -> int:
                    'restarts': {}})
     say(f'[run] stopping ({facts["ended_by"]})')
     out.mkdir(parents=True, exist_ok=True)
-    write_report(rec, out, summary, bag=None, log=say)
+    summary = write_report(rec, out, summary, bag=None, log=say)
     say(f'[run] wrote {out}: summary.json, ' + ', '.join(sorted(p.name for p in out.glob('*.png'))))
     return 0 if summary['mission_ok'] is not False else 1
 

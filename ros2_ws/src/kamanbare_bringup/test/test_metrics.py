@@ -132,3 +132,47 @@ def test_compute_has_every_field_and_relative_times():
                         'climb_speed_mps', 'descent_speed_mps', 'body_lengths_per_s'}
     assert out['falls'] == 0 and out['slips'] == 0 and out['stalls_unreported'] == 0
     assert out['min_gripping_claws'] is None and out['climb_speed_mps'] is None
+
+
+def test_mission_truth_inspections_at_the_true_height_pass_and_elsewhere_fail():
+    # climbs 0.02 m/s from z = 0.5; two samples tagged right, one tagged 0.28 m while the robot is at 0.10 m
+    odom = odom_of(lambda t: (0.0, 0.0, 0.5 + 0.02 * t), 20.0)
+    good = [{'stamp': 5.0, 'height_m': 0.101}, {'stamp': 10.0, 'height_m': 0.19}]
+    rows = m.inspection_heights(odom, good)
+    assert [r['ok'] for r in rows] == [True, True]
+    assert rows[0]['true_height_m'] == pytest.approx(0.10, abs=1e-6)
+    assert m.mission_verdict(True, 0, rows) == (True, [])
+    bad = m.inspection_heights(odom, good + [{'stamp': 5.0, 'height_m': 0.28}, {'stamp': 'x', 'height_m': 1.0},
+                                            {'stamp': 99.0, 'height_m': 0.1}])
+    assert len(bad) == 3 and not bad[2]['ok'] and bad[2]['tolerance_m'] == pytest.approx(0.07, abs=1e-6)
+    ok, why = m.mission_verdict(True, 0, bad)
+    assert ok is False and len(why) == 1 and '0.280 m' in why[0] and '0.100 m' in why[0]
+
+
+def test_mission_truth_a_fall_or_a_failed_step_fails_and_no_mission_is_none():
+    ok, why = m.mission_verdict(True, 1, [])
+    assert ok is False and 'fell 1' in why[0]
+    ok, why = m.mission_verdict(False, 0, [])
+    assert ok is False and 'step' in why[0]
+    assert m.mission_verdict(None, 3, []) == (None, [])
+    assert m.mission_verdict(True, None, None, checked=False) == (True, [])
+
+
+def test_report_mission_ok_follows_the_ground_truth(tmp_path):
+    """write_report, shared by the graph run and --offline: the steps said ok, the robot fell."""
+    from kamanbare_bringup.offline import Recording
+    from kamanbare_bringup.report import write_report
+
+    def z(t):
+        return 0.5 + 0.02 * t if t < 10.0 else max(0.1, 0.7 - 0.5 * 9.81 * (t - 10.0) ** 2)
+    rec = Recording(odom=odom_of(lambda t: (0.0, 0.0, z(t)), 15.0),
+                    samples=[{'stamp': 12.0, 'height_m': 0.2}])
+    s = write_report(rec, tmp_path, {'mission_ok': True, 'mission_steps_ok': True, 'arguments': {'world': 'wall'}},
+                     log=lambda *_: None)
+    assert s['mission_steps_ok'] is True and s['mission_ok'] is False
+    assert any('fell' in r for r in s['mission_failed_because'])
+    assert any('inspection' in r for r in s['mission_failed_because'])
+    on_flat = write_report(Recording(odom=odom_of(lambda t: (0.05 * t, 0.0, 0.1), 10.0, q=FLAT),
+                                     samples=[{'stamp': 5.0, 'height_m': 0.1}]), tmp_path,
+                           {'mission_ok': True, 'arguments': {'world': 'flat'}}, log=lambda *_: None)
+    assert on_flat['mission_ok'] is True and 'flat' in on_flat['mission_truth']['inspection_heights']

@@ -50,12 +50,15 @@ from .legs import LegMappingParams
 from .locomotion import LocomotionParams
 from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
+from .input_guard import guard_node, oversized
 from .node_main import spin_node
 from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
 from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
 TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stamps are whole microseconds)
+MAX_CMD_SPEED = 2.0           # m/s: cmd_vel beyond this is no command for this robot (nominal_speed's top)
+MAX_CMD_YAW = 10.0            # rad/s
 CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
 _ORDER_CACHE: dict = {}
 
@@ -63,10 +66,14 @@ _ORDER_CACHE: dict = {}
 def channel_order(names):
     """Indices that put a 16-channel message's values in CHANNELS order (cached per name list), or
     None when the names are not exactly the 16 channels."""
+    if len(names) != len(CHANNELS):
+        return None
     key = tuple(names)
     if key not in _ORDER_CACHE:
         if sorted(key) != sorted(CHANNELS):
             return None
+        if len(_ORDER_CACHE) >= 64:           # orders seen are few; a flood of permutations must not grow it
+            _ORDER_CACHE.clear()
         _ORDER_CACHE[key] = np.array([key.index(c) for c in CHANNELS])
     return _ORDER_CACHE[key]
 
@@ -139,6 +146,7 @@ def _range(lo, hi):
 class GeneralControl(Node):
     def __init__(self, **kwargs):
         super().__init__('general_control', **kwargs)
+        self.guard = guard_node(self)     # inputs rejected are counted; a callback error never ends the node
         for name, (default, desc, rng) in FLOAT_PARAMS.items():
             self.declare_parameter(name, float(default), ParameterDescriptor(
                 description=desc, type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(*rng)))
@@ -384,16 +392,23 @@ class GeneralControl(Node):
 
     # -- lockstep: one tick per sensor frame ----------------------------------------------------
     def _on_joint_states_lockstep(self, msg: JointState):
-        idx = channel_order(msg.name)
+        idx = None if oversized(msg) else channel_order(msg.name)
         if idx is None or len(msg.velocity) != len(CHANNELS):
+            self.guard.reject('topic joint_states', 'not the 16 channels with velocities')
             return
         vel = np.asarray(msg.velocity, float)[idx]
-        if np.all(np.isfinite(vel)):
+        if not np.all(np.isfinite(vel)):
+            self.guard.reject('topic joint_states', 'velocity not finite')
+        else:
             self._vel = vel
             self.js_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             self._try_frame()
 
     def _on_frame(self, msg: JointState):
+        why = oversized(msg)
+        if why:
+            self.guard.reject('topic hardware/frame', why)
+            return
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if self.last_frame_ns is not None and t_ns <= self.last_frame_ns:
             if t_ns == self.last_frame_ns and self.last_refs is not None:
@@ -401,13 +416,12 @@ class GeneralControl(Node):
             return
         idx = channel_order(msg.name)
         if idx is None or len(msg.position) != len(CHANNELS) or len(msg.effort) != len(CHANNELS):
-            self.get_logger().error('hardware/frame: not the 16 channels with position and effort: ignored',
-                                    throttle_duration_sec=1.0)
+            self.guard.reject('topic hardware/frame', 'not the 16 channels with position and effort')
             return
         pos = np.asarray(msg.position, float)[idx]
         sw = np.asarray(msg.effort, float)[idx]
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(sw))):
-            self.get_logger().error('hardware/frame: not finite: ignored', throttle_duration_sec=1.0)
+            self.guard.reject('topic hardware/frame', 'not finite')
             return
         if any(f[0] >= t_ns for f in self.pending):
             return                              # the same frame offered again while it waits
@@ -465,10 +479,15 @@ class GeneralControl(Node):
     def _on_cmd_vel(self, msg: Twist):
         # lockstep: on the time of the last tick taken (the command applies from the next one)
         t = self._frame_time if self.lockstep and self._frame_time is not None else self._now_s()
+        v, w = float(msg.linear.x), float(msg.angular.z)
+        if not (abs(v) <= MAX_CMD_SPEED and abs(w) <= MAX_CMD_YAW):      # also NaN
+            self.guard.reject('topic cmd_vel', f'linear.x {v:g} m/s, angular.z {w:g} rad/s: not finite or beyond '
+                              f'{MAX_CMD_SPEED:g} m/s, {MAX_CMD_YAW:g} rad/s')
+            return
         try:
-            self.ctl.set_cmd_vel(msg.linear.x, msg.angular.z, t)
+            self.ctl.set_cmd_vel(v, w, t)
         except ValueError as exc:
-            self.get_logger().warn(f'cmd_vel ignored: {exc}', throttle_duration_sec=1.0)
+            self.guard.reject('topic cmd_vel', str(exc))
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
