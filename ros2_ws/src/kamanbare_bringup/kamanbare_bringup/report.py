@@ -29,9 +29,8 @@ import os
 import pathlib
 import sys
 
-from .metrics import BODY_LENGTH_M
+from .metrics import BODY_LENGTH_M, inspection_heights, mission_verdict
 from .metrics import compute as job_metrics
-from .metrics import inspection_heights, mission_verdict
 
 LEGS = ('LEG1', 'LEG2', 'LEG3', 'LEG4')
 CLAWS = ('claw1', 'claw2', 'claw3', 'claw4')

@@ -46,11 +46,11 @@ from std_srvs.srv import Trigger
 from . import theory
 from .climbing import SEARCH_PATTERN, ClawParams, FootPathParams
 from .controller import ControllerParams, GeneralController
+from .input_guard import guard_node, oversized
 from .legs import LegMappingParams
 from .locomotion import LocomotionParams
 from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
-from .input_guard import guard_node, oversized
 from .node_main import spin_node
 from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
 from .robot_names import CHANNELS
