@@ -18,6 +18,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- input_guard: the edge checks shared by every node of the graph -->
+  <exec_depend>kamanbare_general_control</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
@@ -26,7 +28,6 @@
        (kamanbare_bringup depends on this package) -->
   <test_depend>kamanbare_sim</test_depend>
   <test_depend>kamanbare_actuators</test_depend>
-  <test_depend>kamanbare_general_control</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

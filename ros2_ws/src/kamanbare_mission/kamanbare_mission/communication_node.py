@@ -27,6 +27,8 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from kamanbare_general_control.input_guard import guard_node
+
 from .auth_token import TokenError, default_token_path, load_token, new_token, write_token
 from .ros_util import LATCHED, ShutdownSignals, declare, spin
 from .server import CommServer, ServerConfig
@@ -35,6 +37,7 @@ from .server import CommServer, ServerConfig
 class Communication(Node):
     def __init__(self):
         super().__init__('communication')
+        self.guard = guard_node(self)     # inputs rejected are counted; a callback error never ends the node
         p = lambda *a, **k: declare(self, *a, **k)
         self.config = ServerConfig(
             host=p('host', '127.0.0.1', 'address the TCP server binds (0.0.0.0 exposes it to the network)'),
@@ -85,7 +88,12 @@ class Communication(Node):
         self.create_subscription(String, 'mission/status', lambda m: self._to_loop('on_status', m.data), LATCHED)
         self.create_subscription(String, 'mission/inspection', lambda m: self._to_loop('on_inspection', m.data), 50)
 
+    MAX_FORWARD = 1 << 20     # bytes: Mission Control's messages are a few kB; larger is not one of them
+
     def _to_loop(self, method: str, data: str):
+        if len(data) > self.MAX_FORWARD:
+            self.guard.reject(f'topic for {method}', f'{len(data)} characters (at most {self.MAX_FORWARD})')
+            return
         loop, server = self.loop, self.server
         if loop is not None and server is not None and not loop.is_closed():
             try:

@@ -18,6 +18,8 @@ from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from kamanbare_general_control.input_guard import guard_node
+
 from .protocol import sanitize
 from .ros_util import array, declare, run_node, seconds, status
 from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
@@ -34,6 +36,7 @@ JSON_KEYS = {'temperature': 'temperature_c', 'humidity': 'relative_humidity', 'i
 class EnvironmentalInspection(Node):
     def __init__(self):
         super().__init__('environmental_inspection')
+        self.guard = guard_node(self)     # a callback error never ends the node; rejections reported
         p = lambda *a, **k: declare(self, *a, **k)
         self.every_m = p('sample_every_m', 0.1, 'take a sample every this much height change [m] (0 = off)', 0.0, 100.0)
         self.every_s = p('sample_period_s', 10.0, 'take a sample every this many seconds (0 = off)', 0.0, 86400.0)

@@ -5,12 +5,28 @@ validated again here by :func:`kamanbare_mission.protocol.parse_request`) and ar
 ``mission/reply``; the no-argument commands are also std_srvs/Trigger services. The status is
 kept on the latched ``mission/status`` topic, on /diagnostics and behind ``mission/get_status``.
 README.md of this package lists every topic and parameter.
+
+Edge checks (counted and reported as ``mission_control: inputs``, kamanbare_general_control's
+input_guard): a battery reading that is not physically possible (voltage <= 0 or above
+``battery_max_voltage``, percentage outside [0, 1]) is rejected, so a stray -5 V message cannot fault
+the mission, and more than one publisher on ``battery`` is reported (a plausible spoofed reading is
+still taken: the DDS domain is trusted); IMU readings that are not finite, oversized joint_states and
+/diagnostics arrays are rejected. Within one mission/command batch ``stop`` and ``hold`` run first.
+
+Restarts: with ``checkpoint_file`` set (the graph file puts it in the run folder) the state, target,
+height estimate, gait and faults are written there on every change and once a second; a restarted
+Mission Control resumes from it instead of starting idle at height 0. Sources are timed from the
+first tick of sim time (a message before /clock is not counted as heard at time 0), and General
+Control's "cmd_vel timed out" report, the effect of Mission Control's own absence, is not taken as
+a gait problem.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import pathlib
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, Twist
@@ -21,6 +37,8 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+
+from kamanbare_general_control.input_guard import guard_node, oversized
 
 from . import protocol
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
@@ -36,6 +54,7 @@ MONITORED = ('general_control', 'actuators_control')
 class MissionControl(Node):
     def __init__(self):
         super().__init__('mission_control')
+        self.guard = guard_node(self)     # inputs rejected are counted; a callback error never ends the node
         p = lambda *a, **k: declare(self, *a, **k)
         self.rate_hz = p('rate_hz', 20.0, 'cmd_vel publication and state machine rate [Hz]', 1.0, 200.0)
         status_hz = p('status_rate_hz', 2.0, 'mission/status publication rate (also on every change) [Hz]',
@@ -68,6 +87,12 @@ class MissionControl(Node):
                                    0.1, 600.0),
             monitored=MONITORED)
         self.sm = MissionStateMachine(cfg)
+        self.battery_max_voltage = p('battery_max_voltage', 30.0, 'a battery reading above this is not possible: '
+                                     'rejected [V] (the robot\'s battery is a 3-cell LiPo, 12.6 V full)', 1.0, 1000.0)
+        checkpoint = p('checkpoint_file', '', 'state and height estimate kept here for a restart to resume '
+                       "from ('' = none)")
+        self.checkpoint_path = pathlib.Path(checkpoint) if checkpoint else None
+        self._resume = self._read_checkpoint()
         self.gait_timeout_s = p('gait_timeout_s', 1.5, 'General Control must confirm a gait change within this [s] '
                                 '(keep it below communication mission_timeout_s)', 0.05, 60.0)
         self.odometry = GaitOdometry(
@@ -108,7 +133,59 @@ class MissionControl(Node):
         self.get_logger().info(f'mission control ready (low battery -> {action})')
 
     # ---- inputs ----------------------------------------------------------------------------
+    def _read_checkpoint(self):
+        if self.checkpoint_path is None or not self.checkpoint_path.is_file():
+            return None
+        try:
+            if self.checkpoint_path.stat().st_size > 1 << 20:
+                raise ValueError('larger than 1 MiB')
+            cp = json.loads(self.checkpoint_path.read_text())
+            if not isinstance(cp, dict):
+                raise ValueError('not a JSON object')
+            return cp
+        except (OSError, ValueError, RecursionError) as e:
+            self.get_logger().error(f'checkpoint {self.checkpoint_path}: unreadable ({e}): starting afresh')
+            return None
+
+    def _write_checkpoint(self):
+        if self.checkpoint_path is None or self._resume is not None:
+            return
+        cp = self.sm.checkpoint()
+        cp['odometry_height_m'] = self.odometry.height_m
+        tmp = self.checkpoint_path.with_name(self.checkpoint_path.name + '.tmp')
+        try:
+            tmp.write_text(json.dumps(protocol.sanitize(cp), allow_nan=False))
+            os.replace(tmp, self.checkpoint_path)          # atomic: a kill never leaves half a checkpoint
+        except (OSError, ValueError) as e:
+            self.get_logger().warning(f'checkpoint {self.checkpoint_path}: not written: {e}',
+                                      throttle_duration_sec=10.0)
+
+    def _apply_resume(self, now: float):
+        cp, self._resume = self._resume, None
+        t = cp.get('t')
+        if not isinstance(t, (int, float)) or t > now + 1.0:
+            self.get_logger().warning(f'checkpoint from t={t} s is not of this run (now {now:.1f} s): ignored')
+            return
+        try:
+            what = self.sm.restore(cp, now)
+        except ValueError as e:
+            self.get_logger().error(f'checkpoint not restored: {e}')
+            return
+        self.odometry.restart(self.sm.height)
+        self.get_logger().info(f'resumed from the checkpoint of t={t:.2f} s: {what}')
+        self._publish_status()
+        self._write_checkpoint()
+
+    def _time_started(self) -> bool:
+        return self.get_clock().now().nanoseconds != 0
+
     def _on_joints(self, msg):
+        why = oversized(msg)
+        if why:
+            self.guard.reject('topic joint_states', why)
+            return
+        if not self._time_started():
+            return              # use_sim_time before /clock: heard 'at 0' would read as a long silence
         now = seconds(self)
         self.sm.heard('actuators_control', now)
         self.joints = {n: float(x) for n, x in zip(msg.name, msg.position)}
@@ -116,11 +193,27 @@ class MissionControl(Node):
         self._fall_claws(msg)
 
     def _on_battery(self, msg):
-        self._after(lambda now: self.sm.on_battery(float(msg.voltage), float(msg.percentage), now))
+        v, f = float(msg.voltage), float(msg.percentage)
+        if (math.isfinite(v) and not 0.0 < v <= self.battery_max_voltage) or (math.isfinite(f) and not 0.0 <= f <= 1.0):
+            self.guard.reject('topic battery', f'{v:g} V, percentage {f:g}: not a possible reading '
+                              f'(0 < V <= {self.battery_max_voltage:g}, 0 <= percentage <= 1)')
+            return
+        self._after(lambda now: self.sm.on_battery(v, f, now))
 
     def _on_diagnostics(self, msg):
+        if len(msg.status) > 64:
+            self.guard.reject('topic /diagnostics', f'{len(msg.status)} statuses in one array (at most 64)')
+            return
+        if not self._time_started():
+            return
         now = seconds(self)
         for s in msg.status:
+            if s.name.endswith(': inputs') or s.message.startswith('cmd_vel timed out'):
+                # input rejections are not a gait report; a cmd_vel timeout is Mission Control's own absence
+                for source in MONITORED:
+                    if s.name.startswith(source + ':'):
+                        self.sm.heard(source, now)
+                continue
             for source in MONITORED:
                 if s.name == source or s.name.startswith(source + ':'):
                     self.sm.heard(source, now)
@@ -146,14 +239,17 @@ class MissionControl(Node):
 
     def _on_command(self, msg):
         """One request object or a JSON array of them; one reply message (object or array) per message."""
-        replies = []
-        for req in protocol.parse_batch(msg.data, allowed=protocol.MISSION_COMMANDS):
+        reqs = protocol.parse_batch(msg.data, allowed=protocol.MISSION_COMMANDS)
+        answers = {}
+        for i in protocol.priority_order(reqs):      # stop and hold first
+            req = reqs[i]
             if isinstance(req, protocol.ProtocolError):
-                replies.append(protocol.reply_object(req.id, error=(req.code, req.message)))
+                answers[i] = protocol.reply_object(req.id, error=(req.code, req.message))
             elif req.command == 'set_gait' and req.args['gait'] != self.sm.gait:
                 self._set_gait(req)                 # answered when General Control has answered
             else:
-                replies.append(self._reply_object(req, self._run(req.command, req.args)))
+                answers[i] = self._reply_object(req, self._run(req.command, req.args))
+        replies = [answers[i] for i in sorted(answers)]
         if replies:
             self._publish_replies(replies, batch=msg.data.lstrip().startswith('['))
 
@@ -251,6 +347,7 @@ class MissionControl(Node):
             self.get_logger().info(f'state {before} -> {self.sm.state}: {self.sm.reason}')
             self._send_velocity()
             self._publish_status()
+            self._write_checkpoint()
             if self.sm.state == FAULT:
                 self._publish_diagnostics()
 
@@ -258,6 +355,8 @@ class MissionControl(Node):
     def _on_tick(self):
         if self.get_clock().now().nanoseconds == 0:
             return              # use_sim_time before the first /clock: time has not started
+        if self._resume is not None:
+            self._apply_resume(seconds(self))
         self._apply_height_restart()
         self._after(lambda now: self.sm.tick(now, self.odometry.height_m))
         if self.sm.inspection_requested:
@@ -308,6 +407,11 @@ class MissionControl(Node):
         self.pub_status.publish(String(data=json.dumps(protocol.sanitize(self.status_dict()), allow_nan=False)))
 
     def _publish_diagnostics(self):
+        if self._time_started():
+            self._write_checkpoint()          # once a second: the height estimate moves between changes
+        writers = self.count_publishers('battery')
+        if writers > 1:          # a source check: the robot has one battery monitor
+            self.guard.reject('topic battery', f'{writers} publishers (expected 1)')
         sm = self.sm
         level = 2 if sm.state == FAULT else 1 if (sm.battery == 'low' or (
             sm.state == HOLDING and sm.reason.startswith('general_control'))) else 0
@@ -355,11 +459,15 @@ class MissionControl(Node):
         self.fall.update_claws(self._stamp(msg, seconds(self)), claws)
 
     def _on_imu(self, msg):
+        la, av, q = msg.linear_acceleration, msg.angular_velocity, msg.orientation
+        values = (la.x, la.y, la.z, av.x, av.y, av.z, q.x, q.y, q.z, q.w)
+        if not all(math.isfinite(v) and abs(v) < 1e6 for v in values):
+            self.guard.reject('topic imu', 'a reading not finite or beyond any sensor range')
+            return
         now = seconds(self)
         self._imu_last = now
         if not self.fall_enabled or self.fall.fallen:
             return
-        la, av, q = msg.linear_acceleration, msg.angular_velocity, msg.orientation
         # REP 145: orientation_covariance[0] == -1 means no orientation estimate
         orientation = None if msg.orientation_covariance[0] == -1.0 else (q.x, q.y, q.z, q.w)
         verdict = self.fall.update_imu(self._stamp(msg, now), (la.x, la.y, la.z), (av.x, av.y, av.z), orientation)

@@ -296,6 +296,17 @@ def parse_batch(text: str | bytes, allowed: tuple | None = None, max_items: int 
     return out
 
 
+PRIORITY_COMMANDS = ('stop', 'hold')
+
+
+def priority_order(requests) -> list:
+    """Indices of a parsed batch in the order Mission Control runs them: ``stop`` and ``hold`` first
+    (in their order), then the rest (in theirs). A batch that asks for work and a stop never has the
+    stop wait behind the work; the replies keep the batch's order."""
+    first = [i for i, r in enumerate(requests) if getattr(r, 'command', None) in PRIORITY_COMMANDS]
+    return first + [i for i in range(len(requests)) if i not in set(first)]
+
+
 def _readable_id(obj):
     rid = obj.get('id') if isinstance(obj, dict) else None
     return rid if _valid_id(rid) else None

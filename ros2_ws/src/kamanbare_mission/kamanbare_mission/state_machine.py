@@ -13,6 +13,10 @@ Rules (README.md of this package has the table):
   the state it came from when the sample (or its failure) arrives.
 * ``stop`` is accepted in every state: velocity zero (General Control stands with every claw
   closed); -> idle, or stays in fault.
+* ``descend`` is accepted in fault too when it is safe: the height estimate is valid (no fall) and
+  no monitored source is silent (General Control and the boards are there to do it); the fault is
+  then cleared and the robot descends (getting down is the safe ending of most faults: a low or
+  critical battery, a support point not found).
 * ``reset`` leaves fault for idle once no fault cause persists. ``reset(height=h)`` also restarts
   the height estimate at h; after a fall it is needed (the estimate is invalid until then).
 * Safety: battery critical -> fault. Battery low -> ``low_battery_action``: 'descend' (default:
@@ -22,6 +26,9 @@ Rules (README.md of this package has the table):
 * Fall detected (``on_fall``, from the robot's own IMU and claw sensors) -> fault with the reason;
   the height estimate is marked invalid (``height_valid`` False, ``height_m`` None in the
   snapshot) until a ``reset`` gives the robot's height.
+* A restarted Mission Control resumes from its checkpoint (:meth:`checkpoint` / :meth:`restore`):
+  state, target, height estimate, gait and speed, faults; sources are timed from the restart (the
+  silence before it is not theirs).
 """
 
 from __future__ import annotations
@@ -154,7 +161,19 @@ class MissionStateMachine:
     def _cmd_descend(self, height: float = 0.0) -> Outcome:
         tol = self.config.height_tolerance_m
         if self.state == FAULT:
-            return self._refuse(f'in fault ({self.reason}): reset first')
+            unsafe = [f'{c} silent' for c in sorted(self._silent)]
+            if not self.height_valid:
+                unsafe.append(f'height estimate invalid ({self.height_invalid_reason})')
+            if unsafe:
+                return self._refuse(f'in fault ({self.reason}); descending is not safe: {", ".join(unsafe)}: '
+                                    'reset first')
+            if height >= self.height - tol:
+                return self._refuse(f'target {height:g} m is not below the estimated height {self.height:.3f} m')
+            cleared = '; '.join(self.faults.values()) or self.reason
+            self.faults.clear()
+            self.target_height = height
+            self._go(DESCENDING, f'descend to {height:g} m from fault ({cleared})'[:300])
+            return self._accept(f'fault cleared to descend: descending to {height:g} m from {self.height:.3f} m')
         if self.state == INSPECTING:
             return self._refuse('inspection in progress: wait for it or stop')
         if height >= self.height - tol:
@@ -337,6 +356,55 @@ class MissionStateMachine:
                 self._go(IDLE, 'on the ground')
             else:
                 self._go(HOLDING, f'reached {self.target_height:g} m')
+
+    CHECKPOINT_KEYS = ('state', 'reason', 'target_height', 'height', 'gait', 'speed', 'faults', 'height_valid',
+                       'height_invalid_reason', 'fall', 'history')
+
+    def checkpoint(self) -> dict:
+        """What a restarted Mission Control needs to go on (JSON-able)."""
+        out = {k: getattr(self, k) for k in self.CHECKPOINT_KEYS}
+        out.update(t=self.now, inspect_return=self._inspect_return)
+        return out
+
+    def restore(self, cp: dict, now: float) -> str:
+        """Go on from a checkpoint at time ``now``; returns what was restored (one line). Sources are
+        timed from now. An inspection in progress comes back as the state it came from (its sample
+        request died with the old process). ValueError for a checkpoint that is not one."""
+        state = cp.get('state')
+        if state not in STATES:
+            raise ValueError(f'checkpoint state {state!r} is not one of {STATES}')
+        height = cp.get('height')
+        if not (isinstance(height, (int, float)) and math.isfinite(height)):
+            raise ValueError(f'checkpoint height {height!r} is not a number')
+        target = cp.get('target_height')
+        if target is not None and not (isinstance(target, (int, float)) and math.isfinite(target)):
+            raise ValueError(f'checkpoint target {target!r} is not a number')
+        gait, speed = cp.get('gait', self.gait), cp.get('speed', self.speed)
+        if gait not in self.config.gaits or not (isinstance(speed, (int, float)) and
+                                                 0 < speed <= self.config.max_speed_mps):
+            raise ValueError(f'checkpoint gait {gait!r} / speed {speed!r} not valid')
+        self.now = now
+        self._started, self._heard, self._silent = now, {}, set()
+        if state == INSPECTING:
+            state = cp.get('inspect_return') if cp.get('inspect_return') in (IDLE, HOLDING) else IDLE
+        self.height, self.target_height = float(height), (None if target is None else float(target))
+        self.gait, self.speed = gait, float(speed)
+        self.height_valid = bool(cp.get('height_valid', True))
+        self.height_invalid_reason = cp.get('height_invalid_reason')
+        self.fall = cp.get('fall') if isinstance(cp.get('fall'), dict) else None
+        faults = cp.get('faults') if isinstance(cp.get('faults'), dict) else {}
+        # silence faults belonged to the old process's view; a restarted one times its sources afresh
+        self.faults = {str(k): str(v) for k, v in faults.items() if not str(k).endswith(' silent')}
+        if isinstance(cp.get('history'), list):
+            self.history = [h for h in cp['history'] if isinstance(h, dict)][-20:]
+        if state == FAULT and not self.faults:
+            state = HOLDING if self.height > self.config.height_tolerance_m else IDLE
+        if state in MOVING and self.target_height is None:
+            state = HOLDING
+        self.state = state
+        self._go(state, f'resumed after a restart ({cp.get("reason", "")})'[:300])
+        return f'{state} at {self.height:.3f} m' + ('' if self.target_height is None
+                                                     else f', target {self.target_height:g} m')
 
     def snapshot(self) -> dict:
         return {

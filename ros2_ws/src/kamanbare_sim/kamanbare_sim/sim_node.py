@@ -24,7 +24,10 @@ WARN). With ``lockstep: false`` it applies the latest valid command at every tic
 ``real_time_factor`` 0 runs as fast as possible, 1.0 paces sim time to the wall clock.
 
 Bad commands (length mismatch, unknown, duplicate or missing names, NaN/inf, |duty| > 1) are
-rejected whole: never applied, not an answer to the tick, counted and reported with the reason.
+rejected whole: never applied, not an answer to the tick, counted and reported with the reason;
+the cheap checks come first (oversized, then in lockstep a stamp older than the current tick:
+stale, dropped unparsed), so a flood of junk costs little and never ends the hold at t = 0. More
+than one publisher on motor_commands is reported (``sim: inputs``).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
+from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import ShutdownSignals
 
 from . import worlds
@@ -93,6 +97,7 @@ def _stamp(t: float) -> TimeMsg:
 class SimNode(Node):
     def __init__(self):
         super().__init__('sim')
+        self.guard = guard_node(self)     # a callback error never ends the node; sources reported
         if self.get_parameter('use_sim_time').value:
             # the sim is the clock master: on its own /clock it would wait for itself
             self.get_logger().warn('use_sim_time: true ignored: the sim publishes /clock and runs on the wall clock')
@@ -251,7 +256,12 @@ class SimNode(Node):
 
     # --- commands -----------------------------------------------------------------------------
     def _on_command(self, msg: JointState):
-        duty, reason = parse_command(msg.name, msg.effort)
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        too_big = oversized(msg)
+        if too_big is None and self.lockstep and stamp_ns < self._now_ns():
+            self.stale += 1               # an answer to an earlier tick (or junk): never applied
+            return
+        duty, reason = parse_command(msg.name, msg.effort) if too_big is None else (None, too_big)
         if duty is None:
             self.rejected += 1
             self.last_reject = reason
@@ -263,7 +273,6 @@ class SimNode(Node):
         self.accepted += 1
         self.first_seen = True
         self.latest = duty
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp_ns >= self._now_ns():
             self.pending = duty
         else:
@@ -464,6 +473,9 @@ class SimNode(Node):
         now = time.monotonic()
         if urgent and now - self.last_diag < 0.1:
             return
+        writers = self.count_publishers('motor_commands')
+        if writers > 1:          # a source check: actuators_control is the one publisher of the commands
+            self.guard.reject('topic motor_commands', f'{writers} publishers (expected 1, actuators_control)')
         if now - self.diag_wall > 0:
             self.measured_rtf = (self.core.ticks - self.diag_ticks) * self.control_dt / (now - self.diag_wall)
         self.diag_ticks, self.diag_wall = self.core.ticks, now
