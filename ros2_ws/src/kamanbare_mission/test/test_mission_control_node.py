@@ -256,3 +256,37 @@ def test_sim_time_starting_late_is_not_silence(launch, ros):
     assert 'never heard' in s['reason'] and s['stamp'] > 1001.9
     assert float(s['reason'].split(' for ')[1].split(' s')[0]) < 5.0
     assert proc.stop() == 0
+
+
+def test_killed_and_restarted_it_resumes_and_a_spoofed_battery_is_rejected(launch, ros, tmp_path):
+    checkpoint = tmp_path / 'mission_control.json'
+    extra = ['-p', f'checkpoint_file:={checkpoint}']
+    proc, robot, status, command, wait_state, pub, replies = start(launch, ros, extra)
+    inputs = []
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: inputs.extend(
+        s for s in m.status if s.name == 'mission_control: inputs'), 50)
+    command('climb_to', height=5.0)
+    ros.spin_until(lambda: (status.last['height_m'] or 0) > 0.15, 15, 'some height')
+    from sensor_msgs.msg import BatteryState
+    spoof = ros.node.create_publisher(BatteryState, 'battery', 10)
+    for _ in range(5):
+        spoof.publish(BatteryState(voltage=-5.0, percentage=0.5))
+        ros.spin_for(0.1)
+    ros.spin_until(lambda: any('battery' in s.message for s in inputs), 10, 'the rejection reported')
+    assert status.last['state'] == 'climbing', status.last['reason']
+    ros.node.destroy_publisher(spoof)
+    ros.spin_until(lambda: checkpoint.is_file() and json.loads(checkpoint.read_text())['height'] > 0.15, 5,
+                   'a checkpoint with the height')
+    proc.proc.kill()                                      # kill -9: no chance to save anything more
+    proc.proc.wait(10)
+    before = json.loads(checkpoint.read_text())
+    again = launch(executable('kamanbare_mission', 'mission_control') + PARAMS + extra)
+    s = ros.spin_until(lambda: status.last and 'resumed' in status.last['reason'] and status.last, 20,
+                       'the restarted Mission Control')
+    assert s['state'] == 'climbing' and s['target_height_m'] == 5.0
+    assert s['height_m'] >= before['height'] - 1e-6
+    ros.spin_for(1.5)                                     # longer than silence_timeout_s: nobody is silent
+    assert status.last['state'] == 'climbing', status.last['reason']
+    ros.spin_until(lambda: robot.v > 0.09, 5, 'climbing cmd_vel again')
+    assert command('stop')['result']['state'] == 'idle'
+    assert again.stop() == 0

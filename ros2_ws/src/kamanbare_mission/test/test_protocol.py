@@ -327,3 +327,10 @@ def test_reset_takes_an_optional_height():
     for bad in ({'height': -0.1}, {'height': 'low'}, {'height': 101}):
         with pytest.raises(ValueError):
             validate_args('reset', bad)
+
+
+def test_stop_and_hold_run_first_in_a_batch():
+    reqs = p.parse_batch('[{"id":1,"command":"climb_to","args":{"height":1}},{"id":2,"command":"inspect"},'
+                         '{"id":3,"command":"stop"},"junk",{"id":5,"command":"hold"}]',
+                         allowed=p.MISSION_COMMANDS)
+    assert p.priority_order(reqs) == [2, 4, 0, 1, 3]

@@ -1,5 +1,6 @@
 """Mission Control's state machine, without ROS."""
 
+import json
 import math
 
 import pytest
@@ -210,3 +211,56 @@ def test_reset_with_a_height_restarts_the_estimate_after_any_fault():
     m = machine()
     m.on_report(2, 'gave up', 0.2)
     assert m.command('reset', {'height': 0.5}, 0.3).ok and m.height == 0.5 and m.height_restart == 0.5
+
+
+
+def alive(m, t):
+    m.heard('general_control', t)
+    m.heard('actuators_control', t)
+
+
+def test_descend_from_fault_only_when_safe():
+    m = machine()
+    alive(m, 0.0)
+    m.command('climb_to', {'height': 1.0}, 0.1)
+    m.tick(0.2, 0.5)
+    m.on_report(2, 'support: LEG2 support point not found', 0.3)
+    assert m.state == FAULT
+    out = m.command('descend', {}, 0.4)
+    assert out.ok and m.state == 'descending' and not m.faults and 'from fault' in m.reason
+    m.on_fall('fall detected: free fall', 0.5)
+    out = m.command('descend', {}, 0.6)
+    assert not out.ok and 'height estimate invalid' in out.message and m.state == FAULT
+
+
+def test_descend_refused_in_fault_while_a_source_is_silent():
+    m = machine()
+    alive(m, 0.0)
+    m.tick(0.1, 0.4)
+    m.heard('actuators_control', 1.5)
+    m.tick(1.5, 0.4)
+    assert m.state == FAULT
+    out = m.command('descend', {}, 1.6)
+    assert not out.ok and 'general_control silent' in out.message
+
+
+def test_checkpoint_restore_round_trip():
+    m = machine()
+    alive(m, 0.0)
+    m.command('climb_to', {'height': 1.0}, 0.1)
+    alive(m, 0.2)
+    m.tick(0.2, 0.3)
+    r = machine()
+    what = r.restore(json.loads(json.dumps(m.checkpoint())), 50.0)
+    assert r.state == 'climbing' and r.target_height == 1.0 and r.height == 0.3 and 'climbing' in what
+    assert 'resumed' in r.reason and r.velocity() > 0
+    r.tick(50.5, 0.31)                 # timed from the restart: the gap before it is no silence
+    assert r.state == 'climbing'
+    m.on_report(2, 'support: LEG1 support point not found', 0.3)
+    r = machine()
+    r.restore(m.checkpoint(), 60.0)
+    assert r.state == FAULT and 'general_control' in r.faults
+    for bad in ({'state': 'flying', 'height': 0.0}, {'state': 'idle', 'height': float('nan')},
+                {'state': 'idle', 'height': 0.0, 'speed': 1e308}):
+        with pytest.raises(ValueError):
+            machine().restore(bad, 0.0)
