@@ -214,11 +214,6 @@ def test_reset_with_a_height_restarts_the_estimate_after_any_fault():
 
 
 
-def alive(m, t):
-    m.heard('general_control', t)
-    m.heard('actuators_control', t)
-
-
 def test_descend_from_fault_only_when_safe():
     m = machine()
     alive(m, 0.0)
