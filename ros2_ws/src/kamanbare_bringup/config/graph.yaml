@@ -14,11 +14,14 @@ nodes:
   - name: recorder
     package: kamanbare_bringup
     executable: kamanbare-bag
-    arguments: [record, --all, --output, '{bag}', --node-name, kamanbare_bag_recorder]
+    # --append: a restarted recorder continues the bag in a new file (the crashed file is reindexed up to
+    # its last flush, every flush_interval = 1 s; the time from that flush to the restart is the gap)
+    arguments: [record, --all, --output, '{bag}', --append, --node-name, kamanbare_bag_recorder]
     use_sim_time: false       # its discovery and flush timers must run even when the sim pauses
     role: recorder            # stopped last, with SIGINT, so the bag is closed properly
     when: record              # only when recording is on (runner default; launch argument record)
-    restart: never
+    restart: on-failure
+    max_restarts: 3
     ready: {log: 'Recording to'}
 
   - name: sim
@@ -92,6 +95,7 @@ nodes:
     executable: mission_control
     parameters:
       yaw_rate_rps: '{yaw_rate}'
+      checkpoint_file: '{run}/mission_control.json'   # a restarted Mission Control resumes from it
     restart: on-failure
     max_restarts: 3
     ready: {topic: mission/status, type: std_msgs/msg/String}

@@ -426,14 +426,25 @@ class BagWriter:
     crash (up to that point); ``close()`` writes summaries and metadata.yaml."""
 
     def __init__(self, bag_dir: str, compression: str = 'none', chunk_size: int = 1 << 20,
-                 max_bag_size: int = 0, max_bag_duration_ns: int = 0, custom_data: dict | None = None):
+                 max_bag_size: int = 0, max_bag_duration_ns: int = 0, custom_data: dict | None = None,
+                 append: bool = False, log=None):
+        """``append``: an existing bag directory is continued in a new file (a recorder restarted
+        after a crash): its files are first reindexed (a file cut off by the crash keeps every message
+        up to its last flushed chunk) and stay part of the bag; messages between that flush and the
+        restart are the gap."""
         if compression not in ('none', 'zstd', 'lz4'):
             raise BagError(f'unknown chunk compression {compression!r} (none, zstd, lz4)')
         if compression == 'lz4' and lz4frame is None:
             raise BagError('lz4 compression needs the lz4 package; use zstd')
+        self._prior_files: list[dict] = []
+        self._prior_topics: dict[str, dict] = {}
         if os.path.exists(bag_dir):
-            raise BagError('output directory already exists', path=bag_dir)
-        os.makedirs(bag_dir)
+            if not append:
+                raise BagError('output directory already exists', path=bag_dir)
+            if mcap_files(bag_dir):
+                self._load_prior(reindex(bag_dir, log=log or (lambda m: None)))
+        else:
+            os.makedirs(bag_dir)
         self.dir = bag_dir
         self.name = os.path.basename(os.path.normpath(bag_dir))
         self.compression = '' if compression == 'none' else compression
@@ -456,9 +467,26 @@ class BagWriter:
         self._flushed_meta = self.metadata()
         write_metadata(self.dir, self._flushed_meta)
 
+    def _load_prior(self, meta: dict):
+        info = meta['rosbag2_bagfile_information']
+        for f in info['files']:
+            start = int((f.get('starting_time') or {}).get('nanoseconds_since_epoch', 0))
+            dur = int((f.get('duration') or {}).get('nanoseconds', 0))
+            self._prior_files.append({'path': f['path'], 'start': start, 'end': start + dur,
+                                      'count': int(f.get('message_count', 0))})
+        for t in info['topics_with_message_count']:
+            tm = t['topic_metadata']
+            self._prior_topics[tm['name']] = {'name': tm['name'], 'type': tm['type'],
+                                              'qos': list(tm.get('offered_qos_profiles') or []),
+                                              'type_hash': tm.get('type_description_hash', ''),
+                                              'count': int(t.get('message_count', 0))}
+
     # -- files
     def _open_file(self):
-        path = f'{self.name}_{len(self.files)}.mcap'
+        n = len(self._prior_files) + len(self.files)
+        while os.path.exists(os.path.join(self.dir, f'{self.name}_{n}.mcap')):
+            n += 1                              # a file on disk the metadata did not list: never overwritten
+        path = f'{self.name}_{n}.mcap'
         self._stream = open(os.path.join(self.dir, path), 'wb', buffering=1 << 20)
         self._writer = McapWriter(self._stream, chunk_size=self.chunk_size, compression=self.compression)
         self._writer.start(profile=PROFILE, library='kamanbare-bag 0.1')
@@ -614,14 +642,22 @@ class BagWriter:
 
     def metadata(self) -> dict:
         self._sync()
-        return bag_metadata(self.files, self.topics, self.custom_data)
+        if not self._prior_files:
+            return bag_metadata(self.files, self.topics, self.custom_data)
+        topics = {name: dict(t) for name, t in self._prior_topics.items()}
+        for t in self.topics:
+            if t['name'] in topics:
+                topics[t['name']]['count'] += t['count']
+            else:
+                topics[t['name']] = dict(t)
+        return bag_metadata(self._prior_files + self.files, list(topics.values()), self.custom_data)
 
     @property
     def message_count(self) -> int:
         """Messages in the bag (after a write error: those kept, when known)."""
         if self.failed is not None and getattr(self, '_kept', None) is not None:
             return self._kept
-        return sum(self._counts)
+        return sum(self._counts) + sum(f['count'] for f in self._prior_files)
 
     def close(self):
         if self.closed:
@@ -980,15 +1016,23 @@ class BagReader:
     """A validated bag directory. Construction scans every file (so no playback starts on a bag
     that would fail half way); ``messages()`` then streams them in log-time order."""
 
-    def __init__(self, bag_dir: str):
+    def __init__(self, bag_dir: str, partial: bool = False):
+        """``partial``: a file cut off by a crash (no footer) is read up to its last complete chunk
+        instead of being an error (``self.partial`` lists such files with what was kept); a corrupt
+        file is an error either way."""
         self.dir = bag_dir
         self.info = read_metadata(bag_dir)
         self.scans: list[FileScan] = []
+        self.partial: list[str] = []
         for rel in self.info['relative_file_paths']:
             path = safe_member(bag_dir, rel)
             if not os.path.isfile(path):
                 raise BagError('file listed in metadata.yaml is missing', path=path)
-            fs = scan_mcap(path, strict=True)
+            fs = scan_mcap(path, strict=not partial)
+            if fs.error is not None:
+                if 'truncated' not in fs.error.reason:
+                    raise fs.error
+                self.partial.append(f'{path}: cut off at byte {fs.error.offset}, {fs.count} messages read')
             if fs.profile != PROFILE:
                 raise BagError(f'MCAP profile is {fs.profile!r}, not {PROFILE!r}', path=path)
             self.scans.append(fs)

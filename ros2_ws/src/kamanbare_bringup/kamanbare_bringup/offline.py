@@ -306,7 +306,9 @@ def general_control_statuses(ctl: GeneralController) -> list:
     return [('general_control: cpg', *cpg), ('general_control: support', *support)]
 
 
-MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0}
+MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0,
+                     'battery_max_voltage': 30.0}
+MISSION_NODE_ONLY_TEXT = ('checkpoint_file',)    # the node's restart checkpoint: nothing restarts in process
 
 
 def mission_from(params: dict):
@@ -321,6 +323,8 @@ def mission_from(params: dict):
             odo[name] = value
         elif name in node:
             node[name] = float(value)
+        elif name in MISSION_NODE_ONLY_TEXT:
+            continue
         else:
             raise OfflineError(f'mission_control parameter {name}: Mission Control has no such setting')
     try:

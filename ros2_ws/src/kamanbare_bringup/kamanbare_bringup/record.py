@@ -153,7 +153,11 @@ def main(args) -> int:
     out = args.output or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
     selection = TopicSelection(args.topics, args.all, args.regex, args.exclude, args.include_hidden_topics)
     writer = bf.BagWriter(out, compression=args.compression, chunk_size=args.chunk_size,
-                          max_bag_size=args.max_bag_size, max_bag_duration_ns=int(args.max_bag_duration * 1e9))
+                          max_bag_size=args.max_bag_size, max_bag_duration_ns=int(args.max_bag_duration * 1e9),
+                          append=args.append, log=lambda m: print(f'continuing the bag: {m}', flush=True))
+    if writer._prior_files:
+        print(f'Continuing {out} after {len(writer._prior_files)} file(s) with {writer.message_count} messages '
+              f'in a new file {writer.files[-1]["path"]}', flush=True)
     stop = []
     rec = None
     t_start = time.thread_time()
@@ -207,6 +211,9 @@ def add_arguments(p):
     p.add_argument('-x', '--exclude', help='do not record topics matching this regular expression')
     p.add_argument('--include-hidden-topics', action='store_true')
     p.add_argument('-o', '--output', help='bag directory to create (default rosbag2_<date>-<time>)')
+    p.add_argument('--append', action='store_true',
+                   help='an existing output bag is continued in a new file (after a crash: its files are '
+                        'reindexed first)')
     p.add_argument('-s', '--storage', default='mcap', choices=['mcap'], help='storage plugin (only mcap)')
     p.add_argument('--compression', default='none', choices=['none', 'zstd', 'lz4'],
                    help='MCAP chunk compression (default none)')

@@ -97,7 +97,7 @@ class BagData:
 
         from .bagformat import BagReader
         from .record import import_type
-        self.reader = BagReader(str(bag_dir))
+        self.reader = BagReader(str(bag_dir), partial=True)      # a recording cut off by a crash: what it has
         topics = self.reader.topics
         self.counts = {name: t['count'] for name, t in topics.items()}
         self.types = {name: t['type'] for name, t in topics.items()}
@@ -283,9 +283,21 @@ def mission_states(d: BagData) -> list:
     return changes
 
 
+GAP_S = 0.5     # s of sim time without ground_truth/odom (50 Hz): data lost in the recording
+
+
+def data_gaps(odom) -> list:
+    """Intervals of sim time longer than GAP_S with no ground-truth sample recorded (a recorder
+    restarted after a crash loses the time from its last flush to the restart): [{'from_s', 'to_s'}]."""
+    t = [r[0] for r in odom]
+    return [{'from_s': round(a, 3), 'to_s': round(b, 3)} for a, b in zip(t, t[1:]) if b - a > GAP_S]
+
+
 def summarize(d: BagData) -> dict:
     summary = {'namespace': d.ns, 'topics': dict(sorted(d.counts.items())),
-               'message_count': sum(d.counts.values())}
+               'message_count': sum(d.counts.values()),
+               'bag_partial': list(getattr(getattr(d, 'reader', None), 'partial', [])),
+               'data_gaps': data_gaps(d.odom)}
     summary.update(distances(d))
     if d.status:
         est = [float(s.get('height_m') or 0.0) for s in d.status]
@@ -426,6 +438,8 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = BagData(bag_dir, namespace)
+    for line in d.reader.partial:
+        log(f'warning: {line} (the recording was cut off there)')
     if d.malformed:
         log(f'warning: skipped {sum(d.malformed.values())} malformed message(s) on '
             f'{", ".join(sorted(d.malformed))}; first: {d.malformed_example}')

@@ -751,3 +751,42 @@ def test_fuzz_metadata_fields_refused_or_valid(tmp_path_factory, changes):
     assert info['version'] in range(1, 10) and info['message_count'] >= 0
     for rel in info['relative_file_paths']:
         assert os.path.realpath(os.path.join(bag, rel)).startswith(os.path.realpath(bag) + os.sep)
+
+
+def test_a_recorder_killed_and_restarted_continues_the_bag_in_a_new_file(tmp_path):
+    """kill -9 after a flush: the restarted writer (append) reindexes the cut file and adds a new one; the
+    bag reads back whole except the messages after the last flush (the gap)."""
+    bag = tmp_path / 'bag'
+    pid = os.fork()
+    if pid == 0:                                          # the recorder that gets killed
+        try:
+            w = bf.BagWriter(str(bag))
+            a = w.add_topic('/js', JS, DEFS.full_text(JS), [bf.qos_profile(depth=5)])
+            for i in range(50):
+                w.write(a, js_bytes(i), 1_000_000_000 + i * 10_000_000)
+            w.flush()
+            for i in range(50, 60):                       # written, never flushed: the gap
+                w.write(a, js_bytes(i), 1_000_000_000 + i * 10_000_000)
+            w._stream.flush()
+        finally:
+            os._exit(0)
+    os.waitpid(pid, 0)
+    partial = bf.BagReader(str(bag), partial=True)
+    assert partial.message_count == 50 and len(partial.partial) == 1
+    with pytest.raises(bf.BagError, match='truncated'):
+        bf.BagReader(str(bag))
+    w = bf.BagWriter(str(bag), append=True)
+    a = w.add_topic('/js', JS, DEFS.full_text(JS), [bf.qos_profile(depth=5)])
+    for i in range(70, 100):
+        w.write(a, js_bytes(i), 1_000_000_000 + i * 10_000_000)
+    w.close()
+    assert w.message_count == 80
+    r = bf.verify_bag(str(bag))
+    assert r.message_count == 80 and [os.path.basename(fs.path) for fs in r.scans] == ['bag_0.mcap', 'bag_1.mcap']
+    times = [t for _, _, t, _ in r.messages()]
+    assert times == sorted(times) and len(times) == 80
+    assert [len(m) for m in (read_rosbags(bag),)] == [80]          # another reader agrees
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == 80 and meta['topics_with_message_count'][0]['message_count'] == 80
+    with pytest.raises(bf.BagError, match='exists'):
+        bf.BagWriter(str(bag))                             # without append an existing bag is never touched
