@@ -239,7 +239,7 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     pids = {name: int(pid) for name, pid in re.findall(r'(\w+) \((\d+)\)', started.group(1))}
     assert set(KILL_ORDER) <= set(pids), pids
     wait_output(runner, r'^\[run\] every node is ready', 240)
-    pos = wait_output(runner, r'mission step 1/\d+ climb_to', 120).end()
+    pos = wait_output(runner, r'mission step \d+/\d+ climb_to [0-9.]+: sent', 120).end()
     killed = []
     for name in KILL_ORDER:
         text = runner.output()

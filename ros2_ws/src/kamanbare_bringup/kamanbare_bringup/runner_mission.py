@@ -8,16 +8,21 @@ or a time-out fails the step; after a failure only the ``always`` steps (the saf
 stop) still run. A step with ``target_tolerance`` (climb_to, descend) also needs Mission Control's
 height estimate within that of its ``height``: Mission Control holds short of the target when
 General Control reports a problem (support point not found, obstacle), and then the step is sent
-again up to ``retries`` times before it fails.
+again up to ``retries`` times before it fails. A request without any reply for ``resend_after`` sim
+seconds (Mission Control was down: a restarted one resumes from its checkpoint but never saw the
+request) is sent again with a new id, up to ``MAX_RESENDS`` times within the step's timeout; the
+first reply to any of the step's ids decides.
 """
 
 from __future__ import annotations
 
 import json
 
+MAX_RESENDS = 3
+
 
 class MissionDriver:
-    def __init__(self, steps: list, send, log=print, retry_delay: float = 2.0):
+    def __init__(self, steps: list, send, log=print, retry_delay: float = 2.0, resend_after: float = 5.0):
         """``send(request_json: str)`` publishes on mission/command; ``log(str)`` reports progress."""
         self.steps = steps
         self.send = send
@@ -35,6 +40,9 @@ class MissionDriver:
         self._tries = 0
         self._retry_at = 0.0
         self.retry_delay = retry_delay
+        self.resend_after = resend_after
+        self._ids: list = []              # the current step's request ids, in sending order
+        self._last_send = 0.0
         self.status: dict | None = None
 
     @property
@@ -85,11 +93,12 @@ class MissionDriver:
                     self.index += 1
                     continue
                 self._id += 1
-                self._sent_at = now
+                self._sent_at = self._last_send = now
+                self._ids = [f'run-{self._id}']
                 self._inspections0 = int((status or {}).get('inspections') or 0)
                 self._left = False
                 self._pending = []
-                self.send(json.dumps({'id': f'run-{self._id}', 'command': st.command, 'args': st.args}))
+                self.send(json.dumps({'id': self._ids[-1], 'command': st.command, 'args': st.args}))
                 self.log(f'{self.describe()}: sent')
                 self.phase = 'reply'
                 return
@@ -99,8 +108,15 @@ class MissionDriver:
                                 if status else ''))
                 continue
             if self.phase == 'reply':
-                reply = replies.get(f'run-{self._id}')
+                reply = next((replies[i] for i in self._ids if i in replies), None)
                 if reply is None:
+                    if now - self._last_send > self.resend_after and len(self._ids) <= MAX_RESENDS:
+                        self._id += 1
+                        self._ids.append(f'run-{self._id}')
+                        self._last_send = now
+                        self.send(json.dumps({'id': self._ids[-1], 'command': st.command, 'args': st.args}))
+                        self.log(f'{self.describe()}: no reply within {self.resend_after:g} s of sim time: sent '
+                                 f'again ({len(self._ids) - 1}/{MAX_RESENDS})')
                     return
                 if 'error' in reply:
                     err = reply['error']

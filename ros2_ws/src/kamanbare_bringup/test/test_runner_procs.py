@@ -290,3 +290,24 @@ def test_mission_driver_fails_a_climb_held_short_after_its_retries():
     d.update(3.0, [status('climbing', 1.0), dict(status('holding', 3.0, height=0.2), reason='obstacle')], replies)
     assert d.done and d.failed
     assert d.results[0]['message'] == 'holding at 0.200 m, target 0.3 m: obstacle'
+
+
+def test_mission_driver_sends_a_request_again_that_got_no_reply():
+    """Mission Control was down when the request went out (restarted, it resumed but never saw it)."""
+    sent = []
+    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0)
+    d = MissionDriver([st], sent.append, log=lambda m: None, resend_after=5.0)
+    replies = {}
+    d.update(0.0, [status('holding', 0.0, height=0.1)], replies)
+    d.update(4.0, [], replies)
+    assert len(sent) == 1
+    d.update(5.5, [], replies)
+    assert len(sent) == 2 and json.loads(sent[1])['id'] == 'run-2' and json.loads(sent[1])['command'] == 'climb_to'
+    replies.update(reply(sent[-1], 'climbing'))
+    d.update(6.0, [status('climbing', 5.8), status('holding', 9.0, height=0.3)], replies)
+    assert d.done and not d.failed
+    d2 = MissionDriver([st], sent.append, log=lambda m: None, resend_after=1.0)
+    n = len(sent)
+    for t in range(0, 60):                       # never more than MAX_RESENDS, then the step's timeout
+        d2.update(float(t), [], {})
+    assert len(sent) - n == 1 + 3 and d2.done and d2.failed and 'timed out' in d2.results[0]['message']
