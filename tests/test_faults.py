@@ -233,7 +233,7 @@ def wait_output(proc, pattern, timeout, start=0):
 def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     out = tmp_path / 'run'
     runner = launch([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', 'wall', '--set', 'height=0.2',
-                     '--set', 'inspect_every=0.1', '--duration', '0', '--after-mission', '2', '--quiet',
+                     '--set', 'inspect_every=0.1', '--duration', '100', '--after-mission', '2',
                      '--out', str(out)], name='runner', env=child_env())
     started = wait_output(runner, r'^\[run\] started (.*)$', 120)
     pids = {name: int(pid) for name, pid in re.findall(r'(\w+) \((\d+)\)', started.group(1))}
