@@ -56,7 +56,7 @@ def node(launch, ros):
     SimClock(ros.node)
     proc = launch(executable('kamanbare_general_control', 'general_control') + [
         '--ros-args', '-r', f'__ns:={NS}', '-p', 'tr:=0.1', '-p', 'ta:=0.125', '-p', 'integration_step:=0.0005',
-        '-p', 'use_sim_time:=true'], name='general_control')
+        '-p', 'use_sim_time:=true', '-p', 'cmd_vel_timeout:=0.0'], name='general_control')   # no supervisor here
     rec = Recorder()
     ros.node.create_subscription(JointState, f'{NS}/cpg/output', rec.on_output, 50)
     ros.node.create_subscription(JointState, f'{NS}/joint_references', lambda m: setattr(rec, 'refs', m), 10)
@@ -276,3 +276,25 @@ def test_unsafe_changes_on_bark_refused_with_the_reason(launch, ros):
     (r,) = set_params(ros, ground)
     assert r.successful, r.reason
     assert proc.proc.poll() is None
+
+
+def test_a_silent_supervisor_stands_the_robot_with_every_claw_closed(launch, ros):
+    """The default cmd_vel_timeout (2 s): one command, then silence (a dead Mission Control)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    SimClock(ros.node)
+    launch(executable('kamanbare_general_control', 'general_control') + [
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true'],
+        name='general_control')
+    refs, cpg = [], []
+    ros.node.create_subscription(JointState, f'{NS}/joint_references', refs.append, 50)
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: cpg.extend(
+        s.message for s in m.status if s.name.endswith('cpg')), 50)
+    pub = ros.node.create_publisher(Twist, f'{NS}/cmd_vel', 10)
+    ros.spin_until(lambda: refs and pub.get_subscription_count() > 0, 30, 'general_control')
+    go = Twist()
+    go.linear.x = 0.1
+    pub.publish(go)
+    ros.spin_until(lambda: cpg and cpg[-1].startswith('CPG running'), 30, 'walking')
+    ros.spin_until(lambda: cpg[-1] == 'cmd_vel timed out: standing still', 30, 'the timeout')
+    ros.spin_for(1.0)                                   # stand_transition 0.5 s
+    np.testing.assert_allclose(np.array(refs[-1].position)[3::4], 0.0, atol=1e-9)   # every claw closed

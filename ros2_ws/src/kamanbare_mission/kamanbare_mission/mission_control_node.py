@@ -11,7 +11,9 @@ input_guard): a battery reading that is not physically possible (voltage <= 0 or
 ``battery_max_voltage``, percentage outside [0, 1]) is rejected, so a stray -5 V message cannot fault
 the mission, and more than one publisher on ``battery`` is reported (a plausible spoofed reading is
 still taken: the DDS domain is trusted); IMU readings that are not finite, oversized joint_states and
-/diagnostics arrays are rejected. Within one mission/command batch ``stop`` and ``hold`` run first.
+/diagnostics arrays are rejected. ``stop`` and ``hold`` jump the queue of mission/command: every
+message queued when one is handled is taken at once (up to 200), stop/hold run first and the work
+queued before them is superseded (protocol.queue_plan).
 
 Restarts: with ``checkpoint_file`` set (the graph file puts it in the run folder) the state, target,
 height estimate, gait and faults are written there on every change and once a second; a restarted
@@ -113,7 +115,7 @@ class MissionControl(Node):
         self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
         self.pub_inspection = self.create_publisher(String, 'mission/inspection', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
+        self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
         self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
         # general_control is heard by its /diagnostics (a few per second), actuators_control by its
         # joint_states (taken for the odometry anyway) and /diagnostics
@@ -237,21 +239,51 @@ class MissionControl(Node):
         forwarded = dict(record, mission_state=self.sm.state)
         self.pub_inspection.publish(String(data=json.dumps(forwarded)))
 
+    MAX_DRAIN = 200       # messages taken from the queue at once (each at most 64 requests)
+
+    def _drain_commands(self) -> list:
+        """The command messages queued behind the one being handled (up to MAX_DRAIN)."""
+        out = []
+        try:
+            with self.cmd_sub.handle:
+                for _ in range(self.MAX_DRAIN):
+                    got = self.cmd_sub.handle.take_message(String, False)
+                    if got is None:
+                        break
+                    out.append(got[0])
+        except Exception as e:  # noqa: BLE001 - the queue is read again by the executor
+            self.guard.reject('topic mission/command', f'could not drain the queue: {e}')
+        return out
+
     def _on_command(self, msg):
-        """One request object or a JSON array of them; one reply message (object or array) per message."""
-        reqs = protocol.parse_batch(msg.data, allowed=protocol.MISSION_COMMANDS)
+        """One request object or a JSON array of them; one reply message (object or array) per message.
+
+        Every message queued at this moment is taken at once, and ``stop``/``hold`` jump the queue:
+        they run first and supersede the work queued before them (protocol.queue_plan)."""
+        msgs = [msg] + self._drain_commands()
+        batches = [protocol.parse_batch(m.data, allowed=protocol.MISSION_COMMANDS) for m in msgs]
+        flat = [(b, i) for b, reqs in enumerate(batches) for i in range(len(reqs))]
+        order, superseded = protocol.queue_plan([batches[b][i] for b, i in flat])
         answers = {}
-        for i in protocol.priority_order(reqs):      # stop and hold first
-            req = reqs[i]
+        for k in order + sorted(superseded):
+            b, i = flat[k]
+            req = batches[b][i]
             if isinstance(req, protocol.ProtocolError):
-                answers[i] = protocol.reply_object(req.id, error=(req.code, req.message))
+                answers[k] = protocol.reply_object(req.id, error=(req.code, req.message))
+            elif k in superseded:
+                answers[k] = protocol.reply_object(req.id, error=(
+                    protocol.REFUSED, f'{req.command}: superseded by a stop/hold queued after it'))
             elif req.command == 'set_gait' and req.args['gait'] != self.sm.gait:
                 self._set_gait(req)                 # answered when General Control has answered
             else:
-                answers[i] = self._reply_object(req, self._run(req.command, req.args))
-        replies = [answers[i] for i in sorted(answers)]
-        if replies:
-            self._publish_replies(replies, batch=msg.data.lstrip().startswith('['))
+                answers[k] = self._reply_object(req, self._run(req.command, req.args))
+        per_message = [[] for _ in msgs]
+        for k, (b, _i) in enumerate(flat):
+            if k in answers:
+                per_message[b].append(answers[k])
+        for m, replies in zip(msgs, per_message):
+            if replies:
+                self._publish_replies(replies, batch=m.data.lstrip().startswith('['))
 
     def _publish_replies(self, replies, batch):
         data = protocol.sanitize(replies if batch else replies[0])

@@ -297,14 +297,22 @@ def parse_batch(text: str | bytes, allowed: tuple | None = None, max_items: int 
 
 
 PRIORITY_COMMANDS = ('stop', 'hold')
+SUPERSEDED_COMMANDS = ('climb_to', 'descend', 'inspect', 'set_gait')
 
 
-def priority_order(requests) -> list:
-    """Indices of a parsed batch in the order Mission Control runs them: ``stop`` and ``hold`` first
-    (in their order), then the rest (in theirs). A batch that asks for work and a stop never has the
-    stop wait behind the work; the replies keep the batch's order."""
-    first = [i for i, r in enumerate(requests) if getattr(r, 'command', None) in PRIORITY_COMMANDS]
-    return first + [i for i in range(len(requests)) if i not in set(first)]
+def queue_plan(requests) -> tuple:
+    """How Mission Control runs the requests queued at one moment (in arrival order; Requests and
+    ProtocolErrors): ``(order, superseded)``. ``stop`` and ``hold`` jump the queue: they run first, in
+    their order, and the work queued *before* the last of them (climb_to, descend, inspect, set_gait)
+    is superseded (refused with that reason: a stop must not be followed by the motion it was sent to
+    end); the rest runs after them in arrival order. Replies keep the requests' order."""
+    cmd = [getattr(r, 'command', None) for r in requests]
+    first = [i for i, c in enumerate(cmd) if c in PRIORITY_COMMANDS]
+    if not first:
+        return list(range(len(requests))), set()
+    superseded = {i for i in range(first[-1]) if cmd[i] in SUPERSEDED_COMMANDS}
+    taken = set(first) | superseded
+    return first + [i for i in range(len(requests)) if i not in taken], superseded
 
 
 def _readable_id(obj):

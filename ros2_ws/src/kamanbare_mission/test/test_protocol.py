@@ -329,8 +329,10 @@ def test_reset_takes_an_optional_height():
             validate_args('reset', bad)
 
 
-def test_stop_and_hold_run_first_in_a_batch():
+def test_stop_and_hold_jump_the_queue_and_supersede_the_work_before_them():
     reqs = p.parse_batch('[{"id":1,"command":"climb_to","args":{"height":1}},{"id":2,"command":"inspect"},'
-                         '{"id":3,"command":"stop"},"junk",{"id":5,"command":"hold"}]',
+                         '{"id":3,"command":"stop"},"junk",{"id":5,"command":"hold"},{"id":6,"command":"descend"}]',
                          allowed=p.MISSION_COMMANDS)
-    assert p.priority_order(reqs) == [2, 4, 0, 1, 3]
+    order, superseded = p.queue_plan(reqs)
+    assert order == [2, 4, 3, 5] and superseded == {0, 1}
+    assert p.queue_plan(reqs[:2]) == ([0, 1], set())
