@@ -59,6 +59,7 @@ DEFAULT = PRESETS['paper-tuned']
 TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stamps are whole microseconds)
 MAX_CMD_SPEED = 2.0           # m/s: cmd_vel beyond this is no command for this robot (nominal_speed's top)
 MAX_CMD_YAW = 10.0            # rad/s
+MAX_JOINT_ANGLE = 2 * np.pi   # rad: no potentiometer of a revolute joint reads beyond one turn
 CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
 _ORDER_CACHE: dict = {}
 
@@ -378,6 +379,9 @@ class GeneralControl(Node):
         if idx is None or len(msg.position) != len(CHANNELS):
             return
         pos = np.asarray(msg.position, float)[idx]
+        if np.any(np.abs(pos) > MAX_JOINT_ANGLE):
+            self.guard.reject('topic joint_states', f'a joint angle beyond ±{MAX_JOINT_ANGLE:.2f} rad')
+            return
         vel = np.asarray(msg.velocity, float)[idx] if len(msg.velocity) == len(CHANNELS) else np.zeros(16)
         eff = np.asarray(msg.effort, float)[idx] if len(msg.effort) == len(CHANNELS) else None
         self._effort = eff
@@ -422,6 +426,10 @@ class GeneralControl(Node):
         sw = np.asarray(msg.effort, float)[idx]
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(sw))):
             self.guard.reject('topic hardware/frame', 'not finite')
+            return
+        if np.any(np.abs(pos) > MAX_JOINT_ANGLE) or np.any(np.abs(sw) > 1.0):
+            self.guard.reject('topic hardware/frame', f'a potentiometer beyond ±{MAX_JOINT_ANGLE:.2f} rad or a '
+                              'switch state outside [-1, 1]: no reading of this robot')
             return
         if any(f[0] >= t_ns for f in self.pending):
             return                              # the same frame offered again while it waits
