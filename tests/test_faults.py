@@ -274,6 +274,8 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
         assert held >= 3, claws_end
         faults = ' '.join(f['message'] for f in summary.get('faults', []) if f['name'].startswith('mission_control'))
         assert 'silent' not in faults and 'never heard' not in faults, faults
+    if 'mission_control' in killed:                      # it resumed from its checkpoint, not from idle at 0 m
+        assert 'resumed from the checkpoint' in (out / 'logs' / 'mission_control.log').read_text()
     assert len(gaps) <= 1, gaps                          # the recorder's gap only
     assert len(bag.scans) == (2 if 'recorder' in killed else 1)
     for topic in (f'{NS}/ground_truth/odom', f'{NS}/joint_states', f'{NS}/mission/status', '/diagnostics'):
