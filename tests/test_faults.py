@@ -10,7 +10,8 @@ is not in fault (the -5 V battery is rejected), every node reports its rejection
 ``test_kill_each_node_during_a_wall_climb``: the runner (graph file, its restart policies) climbs
 the bark wall; while it climbs, the test kills with SIGKILL the recorder, communication,
 environmental_inspection, actuators_control, general_control and mission_control in turn (each
-once it is back from the previous kill). Then: no fall (the sim's ground truth), the mission ends
+once it is back from the previous kill), and general_control and mission_control once more when the
+descent starts within the run (capped at 100 s of sim time). Then: no fall (the sim's ground truth), the mission ends
 safely or recovers, every killed node was restarted, and the bag is readable, with at most one
 gap (the recorder's: from its last flush to its restart) and every topic recorded after it.
 
@@ -230,6 +231,23 @@ def wait_output(proc, pattern, timeout, start=0):
     raise AssertionError(f'no {pattern!r} in the runner output within {timeout:g} s')
 
 
+def child_pid(parent: int, name: str):
+    """The PID of the runner's child process running node ``name`` (the runner's own children only)."""
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as fh:
+                ppid = int(fh.read().rsplit(')', 1)[1].split()[1])
+            with open(f'/proc/{entry}/cmdline', 'rb') as fh:
+                cmd = fh.read().split(b'\0')
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == parent and any(part.endswith(f'/{name}'.encode()) for part in cmd):
+            return int(entry)
+    return None
+
+
 def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     out = tmp_path / 'run'
     runner = launch([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', 'wall', '--set', 'height=0.2',
@@ -249,6 +267,21 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
         killed.append(name)
         pos = wait_output(runner, rf'^\[run\] restarting {name} \(1/3\)', 60, pos).end()
         time.sleep(4.0)                                  # back at work before the next kill
+    # and during the descent, if the run gets there: general_control and mission_control once more
+    descent = []
+    m = re.compile(r'^\[run\] mission step \d+/\d+ descend [0-9.]+: sent', re.M)
+    while runner.proc.poll() is None and not descent:
+        if m.search(runner.output(), pos):
+            for name in ('general_control', 'mission_control'):
+                pid = child_pid(runner.pid, name)
+                if pid is None or runner.proc.poll() is not None:
+                    break
+                os.kill(pid, signal.SIGKILL)
+                descent.append(name)
+                pos = wait_output(runner, rf'^\[run\] restarting {name} \(2/3\)', 60, pos).end()
+                time.sleep(4.0)
+            break
+        time.sleep(0.5)
     code = runner.proc.wait(900)
     text = runner.output()
     summary = json.loads((out / 'summary.json').read_text())
@@ -257,7 +290,8 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     bag = verify_bag(str(out / 'bag'))                   # readable: every file's records, CRCs, footer
     gaps = summary['data_gaps']
     lost_s = sum(g['to_s'] - g['from_s'] for g in gaps)
-    print(f'\nkilled with SIGKILL: {", ".join(killed)}; restarts {restarts}; exit code {code}; falls '
+    print(f'\nkilled with SIGKILL: {", ".join(killed)} (climbing), {", ".join(descent) or "none"} (descending); '
+          f'restarts {restarts}; exit code {code}; falls '
           f'{summary["falls"]}; mission_ok {summary["mission_ok"]} ({summary.get("mission_failed_because")}); '
           f'final state {summary.get("final_state")}, claws at the end {summary.get("claw_states_end")}; bag '
           f'{len(bag.scans)} files, {bag.message_count} messages, data lost: {len(gaps)} gap(s), {lost_s:.2f} s of '
@@ -265,7 +299,7 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     assert len(killed) >= 4, f'the mission ended before the kills: {killed}\n{text[-3000:]}'
     assert summary['falls'] == 0, summary['fall_events']
     for name in killed:
-        assert restarts.get(name) == 1, (name, restarts)
+        assert restarts.get(name) == 1 + descent.count(name), (name, restarts)
     # the mission ends safely or recovers: done, or stopped with the robot held by at least three claws and
     # no fault caused by the kills (a silent node, a lost checkpoint)
     claws_end = summary.get('claw_states_end') or {}
