@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'bench']),
+    package_data={package_name: ['web/*.html', 'web/*.js', 'web/*.css']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'PROTOCOL.md', 'README.md']),
@@ -21,6 +22,7 @@ setup(
             'mission_control = kamanbare_mission.mission_control_node:main',
             'communication = kamanbare_mission.communication_node:main',
             'environmental_inspection = kamanbare_mission.inspection_node:main',
+            'web_station = kamanbare_mission.web_station_node:main',
         ],
     },
 )
