@@ -25,6 +25,7 @@ setup(
             'kamanbare-run = kamanbare_bringup.runner:main',
             'composed = kamanbare_bringup.composed:main',
             'kamanbare-composed = kamanbare_bringup.composed:main',
+            'foxglove_bridge = kamanbare_bringup.foxglove_bridge:main',
         ],
     },
 )

@@ -106,6 +106,34 @@ nodes:
     max_restarts: 3
     ready: {log: 'listening on'}
 
+  # the browser base station: the page and its WebSocket; the token and the commands go through
+  # communication's TCP link (kamanbare_mission README, "Web base station")
+  - name: web_station
+    package: kamanbare_mission
+    executable: web_station
+    parameters:
+      port: '{web_port}'
+      comm_port: 0            # read from communication's port file
+      comm_port_file: '{run}/communication.port'
+      port_file: '{run}/web_station.port'
+    when: web
+    restart: on-failure
+    max_restarts: 3
+    ready: {log: 'serving http'}
+
+  # every topic over the Foxglove WebSocket protocol, read-only (kamanbare_bringup README, "Foxglove")
+  - name: foxglove_bridge
+    package: kamanbare_bringup
+    executable: foxglove_bridge
+    use_sim_time: false       # its discovery and drain timers run on the wall clock
+    parameters:
+      port: '{foxglove_port}'
+      port_file: '{run}/foxglove.port'
+    when: foxglove
+    restart: on-failure
+    max_restarts: 3
+    ready: {log: 'Foxglove WebSocket server on'}
+
 # Arguments every scenario can set and the command line / launch arguments override.
 arguments:
   world: flat
@@ -113,6 +141,10 @@ arguments:
   real_time_factor: 0.0       # 0: as fast as the machine can (lockstep); --real-time: 1.0
   comm_port: 0                # the base-station TCP port; 0 = any free port, written to {run}/communication.port
   record: true
+  web: false                  # the browser base station (scripts/run --web)
+  web_port: 0                 # its HTTP/WebSocket port; 0 = any free port, written to {run}/web_station.port
+  foxglove: false             # the Foxglove bridge (scripts/run --foxglove)
+  foxglove_port: 8765
 
 argument_help:
   world: {help: 'sim world', choices: [flat, slope, wall, tree]}
@@ -122,6 +154,11 @@ argument_help:
   comm_port: {help: 'base-station TCP port; 0 = any free port (written to {run}/communication.port)', min: 0,
               max: 65535}
   record: 'record every topic into {run}/bag (the report needs it)'
+  web: 'the browser base station (web_station): page and WebSocket on 127.0.0.1, the Communication token'
+  web_port: {help: 'browser base station port; 0 = any free port (written to {run}/web_station.port)', min: 0,
+             max: 65535}
+  foxglove: 'the Foxglove WebSocket bridge (foxglove_bridge): every topic, read-only, on 127.0.0.1'
+  foxglove_port: {help: 'Foxglove WebSocket port (Foxglove connects to ws://localhost:<port>)', min: 0, max: 65535}
 
 # Scenario values: --set NAME=VALUE changes them (scripts/run --list shows them with the scenario's
 # defaults); a scenario's own 'values' override these defaults. A null default is not passed: the

@@ -65,6 +65,8 @@ def parse_args(argv=None):
                     help='run the scenario in process (sim, motor boards, General Control, Mission Control logic), '
                          'no ROS graph: deterministic for a seed, the same summary.json')
     ap.add_argument('--quiet', action='store_true', help='do not echo the nodes\' output (it stays in logs/)')
+    ap.add_argument('--web', action='store_true', help='start the browser base station (prints its address)')
+    ap.add_argument('--foxglove', action='store_true', help='start the Foxglove bridge (ws://127.0.0.1:8765)')
     ap.add_argument('--composed', action='store_true', help='every node but the recorder in one process with one '
                                                             'executor (kamanbare_bringup.composed)')
     return ap.parse_args(argv)
@@ -273,6 +275,10 @@ def build_plan(args):
         overrides.setdefault('real_time_factor', 1.0)
     if args.no_record:
         overrides['record'] = False
+    if args.web:
+        overrides['web'] = True
+    if args.foxglove:
+        overrides['foxglove'] = True
     graph = gr.load_graph(args.graph)
     return graph, overrides
 
@@ -377,6 +383,8 @@ def run(args) -> int:
             if port_file.is_file():
                 say(f'[run] base station: scripts/base_station --port {port_file.read_text().strip()} watch   '
                     f'(other shells: export ROS_DOMAIN_ID={domain} to see the topics)')
+            for line in viewer_lines(out):
+                say(line)
             driver = MissionDriver(plan.mission, mon.send, log=lambda m: say(f'[run] mission {m}'))
             t_mission = mon.sim_time
             wall_mission = time.monotonic()
@@ -459,6 +467,22 @@ def run(args) -> int:
         (out / 'summary.json').write_text(json.dumps(summary_extra, indent=1, default=str))
         say(f'[run] no bag recorded; wrote {out}/summary.json')
     return code
+
+
+def viewer_lines(out: pathlib.Path) -> list:
+    """The addresses of the browser base station and the Foxglove bridge, when they run."""
+    lines = []
+    web, comm, fox = out / 'web_station.port', out / 'communication.port', out / 'foxglove.port'
+    if web.is_file():
+        where = ''
+        if comm.is_file() and not os.environ.get('KAMANBARE_TOKEN'):
+            from kamanbare_mission.auth_token import default_token_path
+            where = f' in {default_token_path(int(comm.read_text().strip()))}'
+        lines.append(f'[run] web base station: http://127.0.0.1:{web.read_text().strip()}/   (token: the '
+                     f'Communication link\'s{where})')
+    if fox.is_file():
+        lines.append(f'[run] Foxglove: open a connection to ws://127.0.0.1:{fox.read_text().strip()}')
+    return lines
 
 
 def check_sim_parameters(plan: gr.Plan):

@@ -567,7 +567,7 @@ class WebStation:
                 b.put(text)
         now = time.monotonic()
         for b in authed:                     # a browser whose queue stays full is cut off even between frames
-            if b.over_since is not None and now - b.over_since > self.config.write_timeout_s:
+            if not b.closed and b.over_since is not None and now - b.over_since > self.config.write_timeout_s:
                 self.stats['slow_dropped'] += 1
                 self.log.warning(f'{b.peer}: not reading (queued {b.queued} bytes), cut off')
                 b.abort()

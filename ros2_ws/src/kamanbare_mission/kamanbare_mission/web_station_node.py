@@ -89,6 +89,13 @@ class WebStationNode(Node):
 
     def drain(self):
         live = self.station.live
+        for m in self._take_all(self.subs['diag'], 500):
+            t = _stamp(m)
+            for s in m.status:
+                level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
+                live.add_diagnostic(level, s.name, s.message, t)
+        if not any(b.authed for b in self.station.browsers):
+            return          # nobody watching: the keep-last queues drop what is not taken
         for m in self._take_all(self.subs['cpg'], 2000):
             live.add_cpg(_stamp(m), m.name, m.position)
         for m in self._take_all(self.subs['refs'], 5000):
@@ -105,11 +112,6 @@ class WebStationNode(Node):
             else:
                 q = m.pose.pose.position
                 live.set_truth(_stamp(m), q.x, q.y, q.z)
-        for m in self._take_all(self.subs['diag'], 500):
-            t = _stamp(m)
-            for s in m.status:
-                level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
-                live.add_diagnostic(level, s.name, s.message, t)
 
     def stop(self):
         self._stop_requested = True
