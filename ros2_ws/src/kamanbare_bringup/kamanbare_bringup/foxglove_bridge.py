@@ -11,7 +11,8 @@ passed on as the CDR bytes DDS delivered (raw subscriptions): nothing is decoded
   recorder's does (transient local publishers such as ``robot_description`` give a transient local
   subscription, kept for the node's lifetime; its last message is sent again whenever a client
   subscribes, so every client gets the URDF).
-* Subscriptions are drained on a wall-clock timer (``drain_rate_hz``), not one callback per message.
+* One executor wake-up passes on every message queued on every subscription (as the recorder does),
+  not one callback per message.
 * Read-only: the server advertises no client-publish, parameter or service capability, so a
   Foxglove client can watch but not command the robot (commands go through Communication, with its
   token). It binds 127.0.0.1 by default; like the DDS domain it exposes every topic to whoever can
@@ -84,7 +85,6 @@ def make_bridge_node():
             exclude = p('exclude', '', 'regular expression of topics not to bridge (empty: none)')
             self.depth = p('depth', 200, 'queue depth of each ROS subscription (keep last)', 1, 100000)
             backlog = p('message_backlog_size', 256, 'messages queued per Foxglove client', 1, 100000)
-            drain_hz = p('drain_rate_hz', 50.0, 'how often subscriptions are drained [Hz]', 1.0, 1000.0)
             discovery_s = p('discovery_interval_s', 1.0, 'how often to look for new topics [s]', 0.05, 60.0)
             self.exclude = re.compile(exclude) if exclude else None
             self.defs = bf.MsgDefinitions()
@@ -106,7 +106,7 @@ def make_bridge_node():
                 tmp.replace(self.port_file)
             self.discover()
             self.create_timer(discovery_s, self.discover)
-            self.create_timer(1.0 / drain_hz, self.drain)
+            self.create_timer(0.05, self.drain)      # new client subscriptions take effect within 50 ms
             self.get_logger().info(f'Foxglove WebSocket server on ws://{host}:{self.port} '
                                    f'({len(self.channels)} topics so far; read-only)')
 
@@ -145,7 +145,8 @@ def make_bridge_node():
                     o.get('durability') == 'transient_local' for o in offers)
                 if have is None and (name in wanted or latched) and (offers or name in wanted):
                     request = bf.adapt_request_to_offers(offers, self.depth)
-                    sub = self.create_subscription(msg_type, name, lambda *_: None, rclpy_qos(request), raw=True)
+                    sub = self.create_subscription(msg_type, name, lambda data, info, n=name: self._on_message(
+                        n, data, info), rclpy_qos(request), raw=True)
                     self.ros_subs[name] = (sub, latched)
                 elif have is not None and not have[1] and name not in wanted:
                     self.destroy_subscription(have[0])
@@ -156,23 +157,30 @@ def make_bridge_node():
                     self.sent += 1
 
         # ---- messages ------------------------------------------------------------------------
+        def _log(self, name, data, info):
+            t = info.get('received_timestamp') or time.time_ns()
+            if self.ros_subs[name][1]:
+                self.latched_last[name] = (data, t)
+            self.channels[name][0].log(data, log_time=t)
+            self.sent += 1
+
+        def _on_message(self, name, data, info):
+            """One executor wake-up: this message, then whatever else has queued on every subscription."""
+            if name in self.ros_subs:
+                self._log(name, data, info)
+            self.drain()
+
         def drain(self):
             if self.subs.new:
                 self._reconcile()
-            for name, (sub, latched) in list(self.ros_subs.items()):
-                channel = self.channels[name][0]
+            for name, (sub, _latched) in list(self.ros_subs.items()):
                 take = sub.handle.take_message
                 with sub.handle:
                     for _ in range(self.depth):
                         got = take(sub.msg_type, True)
                         if got is None:
                             break
-                        data, info = got
-                        t = info.get('received_timestamp') or time.time_ns()
-                        if latched:
-                            self.latched_last[name] = (data, t)
-                        channel.log(data, log_time=t)
-                        self.sent += 1
+                        self._log(name, *got)
 
         def destroy_node(self):
             try:

@@ -1,0 +1,198 @@
+"""The foxglove_bridge node as a process, checked with a plain WebSocket client of the published
+Foxglove WebSocket protocol, not with the SDK. The SDK's server names the protocol
+``foxglove.sdk.v1``, the same messages as ``foxglove.websocket.v1`` under a new name (the SDK
+refuses the old name in the handshake); the client offers both.
+
+The test publishes a JointState and a latched URDF string; the client reads the ``advertise`` op,
+subscribes, takes the binary message frames (opcode 0x01: subscription id, receive time, payload)
+and decodes the CDR payload with the advertised ``ros2msg`` schema by rosbags' own parser, so the
+schema text itself is checked. Then hostile clients: malformed and oversized frames, unknown ops,
+forty clients, one that never reads; the bridge must go on serving and stay bounded in memory.
+"""
+
+import asyncio
+import json
+import pathlib
+import struct
+import threading
+import time
+
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from conftest import executable
+
+websockets = pytest.importorskip('websockets')
+pytest.importorskip('foxglove')
+
+NS = '/kamanbare'
+SUBS = ['foxglove.sdk.v1', 'foxglove.websocket.v1']
+URDF = '<robot name="kamanbare"><link name="base_link"/></robot>'
+
+
+def rss_kib(pid: int) -> int:
+    for line in pathlib.Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1])
+    raise AssertionError('no VmRSS')
+
+
+class Spinner:
+    """Spins the test's node in a thread while the asyncio client runs in the main thread."""
+
+    def __init__(self, ros):
+        self.ros, self.stop = ros, threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self.stop.is_set():
+            self.ros.executor.spin_once(timeout_sec=0.02)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(5)
+
+
+async def advertised(ws, topics, timeout=60.0):
+    """{topic: channel} once every topic is advertised (the bridge discovers topics about every second)."""
+    channels = {}
+    deadline = time.monotonic() + timeout
+    while not set(topics) <= set(channels):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError(f'not advertised within {timeout:g} s: {sorted(set(topics) - set(channels))}; '
+                                 f'have {sorted(channels)}')
+        msg = await asyncio.wait_for(ws.recv(), left)
+        if isinstance(msg, str):
+            obj = json.loads(msg)
+            if obj.get('op') == 'advertise':
+                channels.update({c['topic']: c for c in obj['channels']})
+    return channels
+
+
+def decoder(channel):
+    assert channel['encoding'] == 'cdr' and channel['schemaEncoding'] == 'ros2msg'
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(channel['schema'], channel['schemaName']))
+    return lambda payload: store.deserialize_cdr(payload, channel['schemaName'])
+
+
+async def messages(ws, want: dict, timeout=30.0):
+    """{subscription id: [payload, ...]} until each id in ``want`` has at least that many."""
+    got = {sid: [] for sid in want}
+    deadline = time.monotonic() + timeout
+    while any(len(got[s]) < n for s, n in want.items()):
+        msg = await asyncio.wait_for(ws.recv(), max(0.01, deadline - time.monotonic()))
+        if isinstance(msg, bytes) and msg[0] == 0x01:
+            sid, _t = struct.unpack_from('<IQ', msg, 1)
+            if sid in got:
+                got[sid].append(msg[13:])
+    return got
+
+
+def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_clients(launch, ros, tmp_path):
+    port_file = tmp_path / 'foxglove.port'
+    bridge = launch(executable('kamanbare_bringup', 'foxglove_bridge') + [
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'port:=0', '-p', f'port_file:={port_file}',
+        '-p', 'discovery_interval_s:=0.2', '-p', 'message_backlog_size:=64'], name='foxglove_bridge')
+    pub = ros.node.create_publisher(JointState, f'{NS}/cpg/output', 10)
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    ros.node.create_publisher(String, f'{NS}/robot_description', latched).publish(String(data=URDF))
+    count = [0]
+
+    def tick():
+        count[0] += 1
+        m = JointState(name=['LEG1', 'LEG2', 'LEG3', 'LEG4'], position=[0.25, -0.5, 0.125, float(count[0])])
+        m.header.stamp.sec = count[0]
+        m.header.frame_id = 'cpg'
+        pub.publish(m)
+    ros.node.create_timer(0.01, tick)           # 100 Hz
+    ros.spin_until(lambda: port_file.exists() and port_file.read_text().strip(), 60, 'the bridge to bind')
+    url = f'ws://127.0.0.1:{int(port_file.read_text())}'
+
+    async def client():
+        async with websockets.connect(url, subprotocols=SUBS, max_size=1 << 24) as ws:
+            assert ws.subprotocol == 'foxglove.sdk.v1'
+            info = json.loads(await ws.recv())
+            assert info['op'] == 'serverInfo'
+            assert not {'clientPublish', 'parameters', 'services'} & set(info.get('capabilities', [])), info
+            chans = await advertised(ws, [f'{NS}/cpg/output', f'{NS}/robot_description'])
+            cpg, urdf = chans[f'{NS}/cpg/output'], chans[f'{NS}/robot_description']
+            assert cpg['schemaName'] == 'sensor_msgs/msg/JointState'
+            assert 'MSG: std_msgs/Header' in cpg['schema']            # the full concatenated definition
+            await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': cpg['id']},
+                                                                           {'id': 2, 'channelId': urdf['id']}]}))
+            got = await messages(ws, {1: 5, 2: 1})
+            js = decoder(cpg)
+            decoded = [js(b) for b in got[1]]
+            for m in decoded:
+                assert list(m.name) == ['LEG1', 'LEG2', 'LEG3', 'LEG4'] and m.header.frame_id == 'cpg'
+                assert list(m.position[:3]) == [0.25, -0.5, 0.125]
+                assert m.header.stamp.sec == int(m.position[3])
+            assert decoder(urdf)(got[2][0]).data == URDF
+            print(f'\ndecoded {len(decoded)} JointState and the URDF; channels advertised: {len(chans)}')
+            return cpg['id'], urdf['id']
+
+    async def hostile(cpg_id, urdf_id):
+        rss0 = rss_kib(bridge.pid)
+        outcomes = {}
+        for name, data in {'not JSON': 'not json at all', 'unknown op': json.dumps({'op': 'fly'}),
+                           'subscribe to no channel': json.dumps({'op': 'subscribe', 'subscriptions': [
+                               {'id': 1, 'channelId': 999999}]}),
+                           'client advertise (not offered)': json.dumps({'op': 'advertise', 'channels': [
+                               {'id': 1, 'topic': '/kamanbare/cmd_vel', 'encoding': 'cdr',
+                                'schemaName': 'geometry_msgs/msg/Twist'}]}),
+                           'binary garbage': b'\x02\xff\xff\xff\xff' + b'x' * 100,
+                           'oversized (32 MiB)': b'\x01' + b'x' * (32 << 20)}.items():
+            try:
+                async with websockets.connect(url, subprotocols=SUBS, max_size=1 << 24) as ws:
+                    await ws.recv()                                   # serverInfo
+                    await ws.send(data)
+                    replies = []
+                    try:
+                        while True:
+                            m = await asyncio.wait_for(ws.recv(), 1.0)
+                            if isinstance(m, str) and json.loads(m).get('op') == 'status':
+                                replies.append(json.loads(m)['message'][:80])
+                    except asyncio.TimeoutError:
+                        outcomes[name] = f'open; status: {replies}'
+            except websockets.ConnectionClosed as e:
+                outcomes[name] = f'closed {e.rcvd.code if e.rcvd else None}'
+        print('hostile frames:', json.dumps(outcomes, indent=1))
+        for name, outcome in outcomes.items():       # an error status and the connection stays, or it is closed
+            if name.startswith('oversized'):
+                assert outcome.startswith('closed'), (name, outcome)
+            else:
+                assert outcome.startswith("open; status: ['") and len(outcome) > 20, (name, outcome)
+        # forty clients at once, one of them subscribed and never reading
+        many = [await websockets.connect(url, subprotocols=SUBS, max_size=1 << 24) for _ in range(40)]
+        sleeper = await websockets.connect(url, subprotocols=SUBS, max_size=1 << 24, max_queue=1)
+        await sleeper.send(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 5, 'channelId': cpg_id}]}))
+        await asyncio.sleep(5.0)                               # about 500 messages it never reads
+        rss1 = rss_kib(bridge.pid)
+        # a good client is still served
+        async with websockets.connect(url, subprotocols=SUBS, max_size=1 << 24) as ws:
+            chans = await advertised(ws, [f'{NS}/cpg/output'])
+            await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                {'id': 9, 'channelId': chans[f'{NS}/cpg/output']['id']}]}))
+            got = await messages(ws, {9: 3})
+            assert decoder(chans[f'{NS}/cpg/output'])(got[9][-1]).position[0] == 0.25
+        for ws in many:
+            await ws.close()
+        await sleeper.close()
+        print(f'bridge RSS {rss0} KiB before the hostile clients, {rss1} KiB with 41 connected '
+              f'(one never reading)')
+        assert rss1 - rss0 < 64 * 1024, (rss0, rss1)          # bounded: far from the 500 queued messages' worth
+
+    with Spinner(ros):
+        ids = asyncio.run(client())
+        asyncio.run(hostile(*ids))
+    assert bridge.proc.poll() is None, 'the bridge died'
+    assert bridge.stop() == 0
