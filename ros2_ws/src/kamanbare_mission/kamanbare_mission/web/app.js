@@ -42,6 +42,7 @@ function send(command, args) {
 
 function connect(token) {
   $('login-error').textContent = '';
+  if (ws) { ws.onclose = null; ws.close(); }
   const scheme = location.protocol === 'https:' ? 'wss://' : 'ws://';
   ws = new WebSocket(scheme + location.host + '/ws');
   let authed = false;
