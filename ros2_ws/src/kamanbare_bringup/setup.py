@@ -9,7 +9,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['config/graph.yaml']),
+        ('share/' + package_name + '/config', ['config/graph.yaml', 'config/foxglove_layout.json']),
         ('share/' + package_name + '/launch', ['launch/kamanbare.launch.py']),
     ],
     install_requires=['setuptools'],

@@ -196,3 +196,27 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
         asyncio.run(hostile(*ids))
     assert bridge.proc.poll() is None, 'the bridge died'
     assert bridge.stop() == 0
+
+
+def test_the_shipped_layout_names_panels_and_topics_that_exist():
+    """config/foxglove_layout.json: every panel of the layout tree is configured, and every topic it
+    plots is one of the graph's (docs/interfaces.md) or /tf, /tf_static, /rosout."""
+    import re
+    here = pathlib.Path(__file__).resolve()
+    layout = json.loads((here.parents[1] / 'config' / 'foxglove_layout.json').read_text())
+    panels = []
+
+    def walk(node):
+        if isinstance(node, str):
+            panels.append(node)
+        else:
+            walk(node['first'])
+            walk(node['second'])
+    walk(layout['layout'])
+    assert sorted(panels) == sorted(layout['configById'])
+    assert {p.split('!')[0] for p in panels} >= {'3D', 'Plot', 'StateTransitions', 'DiagnosticSummary'}
+    interfaces = (here.parents[4] / 'docs' / 'interfaces.md').read_text()
+    known = {'/tf', '/tf_static', '/rosout', '/diagnostics'} | {
+        NS + '/' + t for t in re.findall(r'^\| `([a-z_/]+)`', interfaces, re.M)}
+    used = set(re.findall(r'"(/[a-z_/]+?)(?:\.|")', json.dumps(layout)))
+    assert used and used <= known, sorted(used - known)

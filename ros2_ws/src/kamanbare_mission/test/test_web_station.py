@@ -399,3 +399,37 @@ def test_live_data_frames_and_diagnostics():
         live.add_diagnostic(2, f'n{k}', 'bad', 3.0)
     assert [d['name'] for d in live.diagnostics] == ['n2', 'n3', 'n4']
     assert len(live.take_diagnostics()) == 3 and live.take_diagnostics() == []
+
+
+def test_memory_per_browser_is_bounded():
+    """Python memory of the station (tracemalloc) with 8 authenticated browsers that read, against none."""
+    import tracemalloc
+
+    async def body(station, server, mission):
+        names = ['LEG1', 'LEG2', 'LEG3', 'LEG4']
+
+        async def frames(n, clients):
+            for k in range(n):
+                for i in range(10):          # a frame as the graph makes it: 50 Hz CPG at 10 frames/s, ~1.3 kB
+                    station.live.add_cpg(k + i / 10, names, [0.1, -0.2, 0.3, -0.4])
+                station.push_now()
+                for ws in clients:
+                    while True:
+                        try:
+                            await asyncio.wait_for(ws.recv(), 0.01)
+                        except asyncio.TimeoutError:
+                            break
+        await frames(20, [])
+        tracemalloc.start()
+        base = tracemalloc.take_snapshot()
+        clients = [await connect(station) for _ in range(8)]
+        for ws in clients:
+            assert (await auth(ws))['result']['authenticated']
+        await frames(50, clients)
+        grown = sum(s.size_diff for s in tracemalloc.take_snapshot().compare_to(base, 'filename'))
+        tracemalloc.stop()
+        per = grown / 8
+        print(f'\nstation + test process Python memory: +{grown / 1024:.0f} KiB for 8 browsers '
+              f'({per / 1024:.0f} KiB each, both ends of each connection and the TCP links included)')
+        assert per < 1 << 20
+    run(body)

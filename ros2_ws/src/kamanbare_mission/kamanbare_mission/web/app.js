@@ -226,8 +226,6 @@ function drawGait() {
   const rowH = (h - 16) / 4;
   ctx.font = '11px sans-serif';
   for (let k = 0; k < 4; k++) {
-    ctx.fillStyle = '#888';
-    ctx.fillText('LEG' + (k + 1), 2, k * rowH + rowH / 2 + 4);
     ctx.fillStyle = '#222';
     for (let i = 0; i < gait.length; i++) {
       const [t, bits] = gait[i];
@@ -237,6 +235,12 @@ function drawGait() {
       const x1 = (tEnd - t0) / WINDOW_S * w;
       if (x1 > x0) ctx.fillRect(x0, k * rowH + 3, x1 - x0, rowH - 6);
     }
+  }
+  for (let k = 0; k < 4; k++) {            // labels on top of the bars
+    ctx.fillStyle = 'rgba(255, 255, 255, 0.85)';
+    ctx.fillRect(0, k * rowH + rowH / 2 - 8, 40, 16);
+    ctx.fillStyle = '#444';
+    ctx.fillText('LEG' + (k + 1), 4, k * rowH + rowH / 2 + 4);
   }
   canvas.dataset.changes = String(gait.length);
 }
