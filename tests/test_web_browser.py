@@ -2,11 +2,14 @@
 
 The runner starts the robot as processes (``scripts/run --scenario wall --web``: sim on the bark
 wall, actuators_control, general_control, mission_control, environmental_inspection, communication,
-web_station; the mission cut to its climb) and prints the page's address; the browser loads the
-page from web_station and: a wrong token is refused on the page; the right one opens the
-dashboard; the CPG plot, the gait diagram and the claws update during the climb; a click on "Stop"
-puts Mission Control into ``idle`` through the TCP link; "Hold" is then refused with the reason;
-"Set gait" changes the speed in the status; "Inspect" adds a row to the inspection table.
+web_station; the mission cut to its climb) and prints the page's address. Hostile clients first
+(an oversized frame, invalid JSON, an unknown command, 12 connections waiting for auth, one
+authenticated client that never reads, left open); then the browser loads the page from
+web_station and: a wrong token is refused on the page; the right one opens the dashboard; a click
+on "Climb to" sets a new target through the TCP link (climbing); the CPG plot, the gait diagram
+and the claws update during the climb; "Stop" puts Mission Control into ``idle``; "Hold" is then
+refused with the reason; "Set gait" changes the speed in the status; "Inspect" adds a row to the
+inspection table.
 
 Skipped, with the reason, where chromium, chromedriver or selenium is missing (scripts/setup
 installs chromium and chromium-driver when it runs as root). Selenium is pointed at the system
@@ -101,11 +104,53 @@ def test_the_page_in_chromium_during_a_climb(launch, tmp_path):
         driver.quit()
 
 
+def hostile_browsers(url):
+    """Bad input on the running station: what each got, and a never-reading client left open."""
+    import asyncio
+    import json
+
+    import websockets
+    ws_url = url.replace('http://', 'ws://') + 'ws'
+
+    async def main():
+        seen = {}
+        for name, data in (('oversized', 'x' * 100_000), ('not JSON', 'not json'),
+                           ('unknown command', json.dumps({'id': 1, 'command': 'fly'}))):
+            async with websockets.connect(ws_url, max_size=None) as ws:
+                await ws.send(data)
+                try:
+                    seen[name] = json.loads(await asyncio.wait_for(ws.recv(), 10))['error']['code']
+                except websockets.ConnectionClosed as e:
+                    seen[name] = f'closed {e.rcvd.code}'
+        waiting = [await websockets.connect(ws_url) for _ in range(12)]       # beyond max_pending (8)
+        dropped = 0
+        for ws in waiting:
+            try:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), 0.5))
+                dropped += msg['error']['code'] == 'too_many_clients'
+            except (asyncio.TimeoutError, websockets.ConnectionClosed):
+                pass
+            await ws.close()
+        seen['12 waiting for auth: told too_many_clients'] = dropped
+        sleeper = await websockets.connect(ws_url, max_queue=1)
+        await sleeper.send(json.dumps({'id': 1, 'command': 'auth', 'args': {'token': TOKEN}}))
+        return seen, sleeper
+
+    loop = asyncio.new_event_loop()
+    seen, sleeper = loop.run_until_complete(main())
+    return seen, loop, sleeper
+
+
 def _run_page(driver, url, tmp_path, runner):
     from selenium.webdriver.common.by import By
     js = driver.execute_script
     text = lambda el_id: driver.find_element(By.ID, el_id).text  # noqa: E731
 
+    seen, loop, sleeper = hostile_browsers(url)      # the sleeper stays connected and never reads
+    print(f'\nhostile browsers: {seen}')
+    assert seen['oversized'] == 'closed 1009' and seen['not JSON'] == 'parse_error'
+    assert seen['unknown command'] == 'unknown_command'
+    assert seen['12 waiting for auth: told too_many_clients'] >= 4
     driver.get(url)
     assert driver.title == 'Kamanbaré base station'
     # a wrong token is refused (by Communication, through the station), the dashboard stays hidden
@@ -124,8 +169,16 @@ def _run_page(driver, url, tmp_path, runner):
     claws0 = [text(f'claw{k}') for k in range(1, 5)]
     frames0, t0 = js('return window.kamanbare.frames'), time.monotonic()
 
-    # the runner's mission climbs; the page shows it
-    wait(lambda: text('state') == 'climbing', 240, 'the state climbing on the page', runner)
+    # the runner's mission starts the climb; a click on "Climb to" (from climbing, or from holding
+    # where the gait stalled) sets the target again, through the TCP link
+    wait(lambda: text('state') in ('climbing', 'holding'), 240, 'the climb to start', runner)
+    height = driver.find_element(By.ID, 'climb-height')
+    height.clear()
+    height.send_keys('1.2')
+    driver.find_element(By.ID, 'cmd-climb').click()
+    wait(lambda: 'climb_to accepted: climbing to 1.2 m' in text('reply'), 30, 'the climb_to reply')
+    wait(lambda: text('target') == '1.20', 30, 'the new target in the status')
+    assert 'climbing' in js('return window.kamanbare.states')
     samples0 = js('return window.kamanbare.cpgSamples')
     wait(lambda: js('return window.kamanbare.cpgSamples') > samples0 + 400, 240, '8 s of CPG output while climbing')
     frames1, t1 = js('return window.kamanbare.frames'), time.monotonic()
@@ -157,3 +210,5 @@ def _run_page(driver, url, tmp_path, runner):
     driver.find_element(By.ID, 'cmd-inspect').click()
     wait(lambda: 'inspect accepted' in text('reply'), 30, 'the inspect reply')
     wait(lambda: driver.find_elements(By.CSS_SELECTOR, '#inspections tbody tr'), 60, 'a row in the inspection table')
+    loop.run_until_complete(sleeper.close())
+    loop.close()

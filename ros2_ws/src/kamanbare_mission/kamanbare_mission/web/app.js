@@ -18,7 +18,7 @@ let lastLive = null;
 let lastStatus = null;
 const inspections = [];
 const diagnostics = [];
-const counts = { frames: 0, cpgSamples: 0, clawUpdates: 0, statuses: 0 };
+const counts = { frames: 0, cpgSamples: 0, clawUpdates: 0, statuses: 0, states: [] };
 window.kamanbare = counts;                 // read by the browser test
 let frameTimes = [];
 
@@ -111,6 +111,7 @@ function onStream(stream, data) {
 function onStatus(s) {
   lastStatus = s;
   counts.statuses++;
+  if (counts.states[counts.states.length - 1] !== s.state) counts.states.push(s.state);
   $('state').textContent = s.state || '?';
   $('reason').textContent = s.reason || '';
   $('target').textContent = fmt(s.target_height_m, 2);
