@@ -317,8 +317,14 @@ def run(args) -> int:
         children.append(Child(spec.name, spec.command(exe), role=spec.role, policy=spec.restart,
                               required=spec.required, ready_log=spec.ready.get('log')))
     if args.composed:
+        import dataclasses
+
         from .composed import composed_child
-        children = [c for c in children if c.role == 'recorder'] + [composed_child(plan, overrides, args.graph, out)]
+        # the viewers stay processes of their own (each serves from its own event loop)
+        viewers = {'web_station': 'web', 'foxglove_bridge': 'foxglove'}
+        inner = dataclasses.replace(plan, nodes=[n for n in plan.nodes if n.name not in viewers])
+        children = [c for c in children if c.role == 'recorder' or c.name in viewers] + [composed_child(
+            inner, {k: v for k, v in overrides.items() if k not in viewers.values()}, args.graph, out)]
     (out / 'commands.txt').write_text(''.join(' '.join(c.cmd) + '\n' for c in children))
 
     domain, domain_cm, how = choose_domain(os.environ)
