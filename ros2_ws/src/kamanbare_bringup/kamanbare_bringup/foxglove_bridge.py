@@ -92,6 +92,7 @@ def make_bridge_node():
             self.ros_subs: dict = {}         # topic -> (subscription, latched)
             self.latched_last: dict = {}     # topic -> (bytes, receive time) of latched topics
             self.skipped: set = set()
+            self.replays: dict = {}          # latched topic -> when to send its last message again
             self.subs = Subscriptions()
             self.sent = 0
             self.fox = foxglove.Context()
@@ -119,6 +120,8 @@ def make_bridge_node():
                     self.skipped.add(name)
                     continue
                 type_name = types[0]
+                if not self._offers(name, type_name):
+                    continue            # wait for a publisher: its QoS decides the subscription's
                 try:
                     msg_type = import_type(type_name)
                     schema = self.defs.full_text(type_name)
@@ -138,7 +141,7 @@ def make_bridge_node():
 
         def _reconcile(self):
             wanted, new = self.subs.take()
-            for name, (channel, msg_type, type_name) in self.channels.items():
+            for name, (_channel, msg_type, type_name) in self.channels.items():
                 have = self.ros_subs.get(name)
                 offers = self._offers(name, type_name) if have is None else None
                 latched = have[1] if have is not None else bool(offers) and all(
@@ -151,10 +154,20 @@ def make_bridge_node():
                 elif have is not None and not have[1] and name not in wanted:
                     self.destroy_subscription(have[0])
                     del self.ros_subs[name]
-                if name in new and name in self.latched_last:
-                    data, t = self.latched_last[name]
-                    channel.log(data, log_time=t)
-                    self.sent += 1
+                if name in new and self.ros_subs.get(name, (None, False))[1]:
+                    # sent again now and once more a little later: the SDK may report a subscription
+                    # before it routes messages to it
+                    self.replays[name] = [time.monotonic(), time.monotonic() + 0.5]
+            now = time.monotonic()
+            for name, due in list(self.replays.items()):
+                if due[0] <= now:
+                    due.pop(0)
+                    if name in self.latched_last:     # (not yet received: it goes out when it arrives)
+                        data, t = self.latched_last[name]
+                        self.channels[name][0].log(data, log_time=t)
+                        self.sent += 1
+                if not due:
+                    del self.replays[name]
 
         # ---- messages ------------------------------------------------------------------------
         def _log(self, name, data, info):
@@ -171,7 +184,7 @@ def make_bridge_node():
             self.drain()
 
         def drain(self):
-            if self.subs.new:
+            if self.subs.new or self.replays:
                 self._reconcile()
             for name, (sub, _latched) in list(self.ros_subs.items()):
                 take = sub.handle.take_message

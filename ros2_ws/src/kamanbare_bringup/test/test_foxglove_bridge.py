@@ -84,12 +84,24 @@ def decoder(channel):
     return lambda payload: store.deserialize_cdr(payload, channel['schemaName'])
 
 
-async def messages(ws, want: dict, timeout=30.0):
-    """{subscription id: [payload, ...]} until each id in ``want`` has at least that many."""
+async def messages(ws, want: dict, timeout=30.0, subscribe=None):
+    """{subscription id: [payload, ...]} until each id in ``want`` has at least that many.
+
+    ``subscribe``: the subscribe op, sent again when the server answers that a channel it has just
+    advertised is unknown (the SDK can advertise a new channel a moment before it accepts
+    subscriptions to it)."""
     got = {sid: [] for sid in want}
     deadline = time.monotonic() + timeout
     while any(len(got[s]) < n for s, n in want.items()):
-        msg = await asyncio.wait_for(ws.recv(), max(0.01, deadline - time.monotonic()))
+        try:
+            msg = await asyncio.wait_for(ws.recv(), max(0.01, deadline - time.monotonic()))
+        except asyncio.TimeoutError:
+            raise AssertionError(f'within {timeout:g} s got {[(s, len(m)) for s, m in got.items()]} messages, '
+                                 f'wanted {want}') from None
+        if isinstance(msg, str) and subscribe and 'unknown channel' in msg.lower():
+            await asyncio.sleep(0.2)
+            await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                sub for sub in subscribe['subscriptions'] if not got[sub['id']]]}))
         if isinstance(msg, bytes) and msg[0] == 0x01:
             sid, _t = struct.unpack_from('<IQ', msg, 1)
             if sid in got:
@@ -127,9 +139,10 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
             cpg, urdf = chans[f'{NS}/cpg/output'], chans[f'{NS}/robot_description']
             assert cpg['schemaName'] == 'sensor_msgs/msg/JointState'
             assert 'MSG: std_msgs/Header' in cpg['schema']            # the full concatenated definition
-            await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': cpg['id']},
-                                                                           {'id': 2, 'channelId': urdf['id']}]}))
-            got = await messages(ws, {1: 5, 2: 1})
+            sub = {'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': cpg['id']},
+                                                        {'id': 2, 'channelId': urdf['id']}]}
+            await ws.send(json.dumps(sub))
+            got = await messages(ws, {1: 5, 2: 1}, subscribe=sub)
             js = decoder(cpg)
             decoded = [js(b) for b in got[1]]
             for m in decoded:
@@ -180,9 +193,9 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
         # a good client is still served
         async with websockets.connect(url, subprotocols=SUBS, max_size=1 << 24) as ws:
             chans = await advertised(ws, [f'{NS}/cpg/output'])
-            await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
-                {'id': 9, 'channelId': chans[f'{NS}/cpg/output']['id']}]}))
-            got = await messages(ws, {9: 3})
+            sub = {'op': 'subscribe', 'subscriptions': [{'id': 9, 'channelId': chans[f'{NS}/cpg/output']['id']}]}
+            await ws.send(json.dumps(sub))
+            got = await messages(ws, {9: 3}, subscribe=sub)
             assert decoder(chans[f'{NS}/cpg/output'])(got[9][-1]).position[0] == 0.25
         for ws in many:
             await ws.close()
