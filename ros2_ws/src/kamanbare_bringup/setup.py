@@ -9,7 +9,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['config/graph.yaml']),
+        ('share/' + package_name + '/config', ['config/graph.yaml', 'config/foxglove_layout.json']),
         ('share/' + package_name + '/launch', ['launch/kamanbare.launch.py']),
     ],
     install_requires=['setuptools'],
@@ -25,6 +25,7 @@ setup(
             'kamanbare-run = kamanbare_bringup.runner:main',
             'composed = kamanbare_bringup.composed:main',
             'kamanbare-composed = kamanbare_bringup.composed:main',
+            'foxglove_bridge = kamanbare_bringup.foxglove_bridge:main',
         ],
     },
 )
