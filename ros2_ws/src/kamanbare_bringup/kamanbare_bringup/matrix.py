@@ -4,7 +4,8 @@
     python -m kamanbare_bringup.matrix --scenarios wall --speeds 0.02 0.05 0.08 --turns 0 0.3 --json out.json
 
 Each run is ``offline.run`` (sim core + motor boards + General Control in one process, lockstep,
-deterministic for a seed) for ``--duration`` s of sim time, the command starting after 0.5 s; the
+deterministic for a seed) for ``--duration`` s of sim time, the command starting after 0.5 s (a case's
+optional ``controller`` dict goes to ``offline.run``: controller, foot path and claw settings); the
 runs are spread over ``--jobs`` processes. Per group (scenario, speed, turn) the table gives the
 runs that fell (fewer than two claws on the bark at some instant, sim ground truth), that stopped
 with a support report, the fewest claws seen gripping, slips, and the mean distance along the
@@ -24,17 +25,20 @@ BODY_LENGTH = 0.28  # m
 
 
 def one(case: dict) -> dict:
-    from kamanbare_bringup import offline
+    from kamanbare_bringup import metrics, offline
     r = offline.run(case['scenario'], duration=case['duration'], speed=case['speed'], turn=case['turn'],
-                    seed=case['seed'], missing=case['missing'])
+                    seed=case['seed'], missing=case['missing'], controller=case.get('controller'))
     moving = max(r.duration - 0.5, 1e-9)
+    odom = [(t, *p, tuple(q)) for t, p, q in zip(r.t, r.pos, r.orn)]
+    claws = [(t, {f'claw{k + 1}': float(g[k]) for k in range(4)}) for t, g in zip(r.t, r.gripping)]
     along = float(r.pos[-1, 2] - r.pos[0, 2])
     if case['scenario'] == 'slope45':
         along = along / math.sin(math.radians(45.0))
     return {**case, 'distance_m': round(along, 4), 'speed_mps': round(along / moving, 5), 'fell': bool(r.fell),
             'min_gripping': int(r.gripping.sum(axis=1).min()),
             'slips': sum(1 for e in r.events if e[2] == 'slip'),
-            'stopped': r.status.get('support_report', ''), 'wall_time_s': round(r.wall_time, 1)}
+            'stopped': r.status.get('support_report', ''), 'wall_time_s': round(r.wall_time, 1),
+            'falls': len(metrics.falls(odom)), 'min_gripping_claws': metrics.min_gripping_claws(claws)}
 
 
 def table(rows: list) -> str:
