@@ -11,7 +11,9 @@ Each generation of candidates is integrated as one batch (:class:`kamanbare_tuni
 from the same initial state (default: the paper-like constants of
 ``network.paper_like_state``, what the paper's integrator blocks start from) and measured with
 ``kamanbare_general_control.analysis.analyse`` (period, amplitude, phase lags, transient: the
-definitions are in that module). The cost of a candidate is::
+definitions are in that module; a run that is settled from its first complete cycle, transient 0
+there, gets the start of that cycle, the first upward crossing of H_1, as its transient here, since
+the time before it is not judged by any cycle). The cost of a candidate is::
 
     (dT / (tol_T T*))^2 + (dA / (tol_A A*))^2 + (dlag / tol_lag)^2 + transient term
 
@@ -36,7 +38,7 @@ import math
 import numpy as np
 
 from kamanbare_general_control import theory
-from kamanbare_general_control.analysis import analyse
+from kamanbare_general_control.analysis import analyse, upward_crossings
 from kamanbare_general_control.network import GAITS, PRESETS, CpgConfig, gait_phases, paper_like_state
 
 from .batch import PARAM_NAMES, BatchCpg
@@ -93,7 +95,10 @@ class Measured:
         if not r.oscillating or not np.all(np.isfinite(h)):
             return cls(False, math.nan, [math.nan] * 4, [math.nan] * 4, math.nan, False)
         settled = math.isfinite(r.transient_time)
-        return cls(True, r.period, list(r.amplitude), list(r.phase_lags), r.transient_time, settled)
+        transient = r.transient_time
+        if settled and transient == 0.0:        # settled from the first complete cycle: count the time before it
+            transient = float(upward_crossings(np.asarray(t), np.asarray(h)[:, 0])[0] - t[0])
+        return cls(True, r.period, list(r.amplitude), list(r.phase_lags), transient, settled)
 
 
 def circ_dist(a, b) -> np.ndarray:
@@ -270,10 +275,14 @@ def _scan(enc, target, weights, duration, dt, final_dt, init, max_evals):
 def _finish(cfg, target, weights, duration, dt, init, evals, gens, history):
     m = measure([cfg], target, duration, dt, init)[0][0]
     if m.oscillating and m.period > 0:
-        refined = refine_period(cfg, m.period, target.period)
-        m2 = measure([refined], target, duration, dt, init)[0][0]
-        if cost(m2, target, weights, duration) <= cost(m, target, weights, duration):
-            cfg, m = refined, m2
+        # the period exactly (time scaling), then the amplitude (on the limit cycle it scales with u0;
+        # from a fixed start the transient may change, so each step is kept only if the cost drops)
+        for refine in (lambda c, mm: refine_period(c, mm.period, target.period),
+                       lambda c, mm: c.with_(u0=c.u0 * target.amplitude / float(np.mean(mm.amplitude)))):
+            refined = refine(cfg, m)
+            m2 = measure([refined], target, duration, dt, init)[0][0]
+            if cost(m2, target, weights, duration) <= cost(m, target, weights, duration) and inside(refined):
+                cfg, m = refined, m2
     return TuneResult(cfg, cost(m, target, weights, duration), m, evals, gens, history)
 
 
