@@ -19,7 +19,7 @@ takes their runs from the journal instead of running them again.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import json
 import math
 import pathlib
@@ -185,6 +185,19 @@ class ClimbResult:
     best: Evaluation
     evaluations: int
     history: list
+    check: tuple | None = None     # (seeds, before, best) re-evaluated on seeds the search did not use
+
+
+def check(result: ClimbResult, problem: ClimbProblem, seeds, executor, journal: Journal | None = None,
+          progress: bool = True) -> ClimbResult:
+    """Evaluate the start and the best set again on other ``seeds`` (the search's own seeds may flatter it)."""
+    other = replace(problem, seeds=tuple(seeds))
+    other.validate()
+    names = problem.names
+    before, best = evaluate(other, [{n: result.before.params[n] for n in names},
+                                    {n: result.best.params[n] for n in names}], executor, journal, progress)
+    result.check = (tuple(seeds), before, best)
+    return result
 
 
 def tune(problem: ClimbProblem, executor, budget: int = 12, popsize: int = 6, sigma0: float = 0.25, seed: int = 1,
@@ -228,21 +241,28 @@ def tune(problem: ClimbProblem, executor, budget: int = 12, popsize: int = 6, si
 
 
 def table(result: ClimbResult, problem: ClimbProblem) -> str:
+    """Before/after: one summary row per set (and per set on the check seeds), then every run."""
     names = list(problem.names)
+    groups = [('', result.before, result.best)]
+    if result.check:
+        seeds, b, a = result.check
+        groups.append((f', check seeds {", ".join(map(str, seeds))}', b, a))
     head = ['set', *names, 'mean speed [m/s]', 'body lengths/s', 'falls', 'fewest claws', 'slips', 'feasible']
     out = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
-    for label, ev in (('before (defaults)', result.before), ('after (tuned)', result.best)):
-        falls = sum(r['falls'] for r in ev.rows if r.get('falls') is not None)
-        out.append(f'| {label} | ' + ' | '.join(f'{ev.params[n]:g}' for n in names)
-                   + f' | {ev.score:+.4f} | {ev.score / 0.28:+.3f} | {falls} | {ev.worst("min_gripping_claws")} | '
-                   f'{sum(r["slips"] or 0 for r in ev.rows)} | {"yes" if ev.feasible else "no"} |')
-    out.append('')
-    out.append('| set | ' + ' | '.join(f'{r["scenario"]} seed {r["seed"]} [m/s]' for r in result.best.rows) + ' |')
-    out.append('|---|' + '---|' * len(result.best.rows))
-    for label, ev in (('before', result.before), ('after', result.best)):
-        out.append(f'| {label} | ' + ' | '.join(
-            f'{r["speed_mps"]:+.4f} ({r["min_gripping_claws"]} claws, {r["falls"]} falls)' if not r['error']
-            else 'failed' for r in ev.rows) + ' |')
+    for tag, before, after in groups:
+        for label, ev in ((f'before (defaults){tag}', before), (f'after (tuned){tag}', after)):
+            falls = sum(r['falls'] for r in ev.rows if r.get('falls') is not None)
+            out.append(f'| {label} | ' + ' | '.join(f'{ev.params[n]:g}' for n in names)
+                       + f' | {ev.score:+.4f} | {ev.score / 0.28:+.3f} | {falls} | {ev.worst("min_gripping_claws")} | '
+                       f'{sum(r["slips"] or 0 for r in ev.rows)} | {"yes" if ev.feasible else "no"} |')
+    for _tag, before, after in groups:
+        out.append('')
+        out.append('| run | before [m/s] | after [m/s] |')
+        out.append('|---|---|---|')
+        for rb, ra in zip(before.rows, after.rows):
+            cell = lambda r: ('failed' if r['error'] else  # noqa: E731
+                              f'{r["speed_mps"]:+.4f} ({r["min_gripping_claws"]} claws, {r["falls"]} falls)')
+            out.append(f'| {rb["scenario"]} seed {rb["seed"]} | {cell(rb)} | {cell(ra)} |')
     return '\n'.join(out)
 
 
@@ -254,6 +274,9 @@ def params_yaml(result: ClimbResult, problem: ClimbProblem, command: str) -> str
              f'#   mean speed along the surface {ev.score:+.4f} m/s (defaults {result.before.score:+.4f}), '
              f'falls 0, fewest gripping claws {ev.worst("min_gripping_claws")}' if ev.feasible else
              '#   NOT FEASIBLE: no candidate met the safety constraints',
+             *([f'#   on seeds {", ".join(map(str, result.check[0]))} (not used by the search): '
+                f'{result.check[2].score:+.4f} m/s (defaults {result.check[1].score:+.4f}), '
+                f'feasible: {"yes" if result.check[2].feasible else "NO"}'] if result.check else []),
              '# Use: ros2 run kamanbare_general_control general_control --ros-args --params-file <this file>',
              '#      scripts/sweep --params <this file> ...; kamanbare-tune climb --params <this file> (start from it)',
              '/**:', '  ros__parameters:']
@@ -276,6 +299,8 @@ def add_arguments(p):
     p.add_argument('--budget', type=int, default=13, help='candidates, the start included (default 13)')
     p.add_argument('--popsize', type=int, default=6, help='candidates per generation (default 6)')
     p.add_argument('--seed', type=int, default=1, help='CMA-ES seed (default 1)')
+    p.add_argument('--check-seeds', nargs='+', type=int, default=[],
+                   help='evaluate the start and the best set again on these seeds (not used by the search)')
     p.add_argument('--jobs', type=int, default=None, help='local worker processes (default: the cores)')
     p.add_argument('--ray', metavar='ADDRESS', help="run on Ray: 'auto', a cluster address, or local:N")
     p.add_argument('--journal', metavar='JSONL', help='journal of finished runs: resume / reuse (default: '
@@ -296,6 +321,8 @@ def run_cli(args, argv) -> int:
               f'of {args.duration:g} s on {ex.name}', flush=True)
         result = tune(problem, ex, args.budget, args.popsize, seed=args.seed, journal=journal,
                       log=lambda m: print(m, flush=True), progress=not args.no_progress)
+        if args.check_seeds:
+            check(result, problem, args.check_seeds, ex, journal, progress=not args.no_progress)
     print(table(result, problem))
     if args.out:
         command = 'kamanbare-tune ' + ' '.join(shlex.quote(a) for a in argv)

@@ -11,7 +11,8 @@ setting (speed, turn, missing) or a controller setting: any field of the control
 ControllerParams, FootPathParams (foot path and gait: stride, duty_factor, min_period, ...) or
 ClawParams (settle_time, reach_speed, ...), ``mapping_<field>`` for LegMappingParams, and the
 general_control parameter names foot_duty_factor and foot_lift. The varied values form a grid
-(every combination) or, with ``--zip``, a list (the i-th value of each). The cases run in parallel
+(every combination) or, with ``--zip``, a list (the i-th value of each); ``--params FILE`` fixes
+settings from a general_control parameter file (such as ``kamanbare-tune climb --out``). The cases run in parallel
 processes (``--jobs``, default the machine's cores) or on a Ray cluster (``--ray auto``, an address,
 or ``local:N`` for a private local instance).
 
@@ -242,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--scenarios', nargs='+', default=['wall'], help='offline scenarios (default wall)')
     p.add_argument('--seeds', nargs='+', type=int, default=[0], help='seeds (default 0)')
     p.add_argument('--vary', action='append', default=[], metavar='NAME=V1,V2,...', help='a varied setting')
+    p.add_argument('--params', metavar='YAML', help='fixed controller settings from a general_control parameter '
+                                                    'file (e.g. the one kamanbare-tune climb writes)')
     p.add_argument('--zip', action='store_true', help='pair the i-th values of every --vary instead of a grid')
     p.add_argument('--duration', type=float, default=10.0, help='sim seconds per run (default 10)')
     p.add_argument('--jobs', type=int, default=None, help='local worker processes (default: the cores)')
@@ -256,7 +259,11 @@ def main(argv=None) -> int:
     from .execution import make_executor
     try:
         vary = parse_vary(args.vary)
-        cases = make_cases(args.scenarios, args.seeds, vary, args.zip, args.duration)
+        fixed = None
+        if args.params:
+            from .climb import load_params, to_controller
+            fixed = to_controller(load_params(args.params))
+        cases = make_cases(args.scenarios, args.seeds, vary, args.zip, args.duration, fixed)
         if args.jobs is not None and args.jobs < 1:
             raise ValueError('--jobs must be >= 1')
         with make_executor(args.ray, args.jobs) as ex:
