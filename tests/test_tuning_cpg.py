@@ -84,3 +84,12 @@ def test_cli_refuses_bad_input(capsys):
     assert 'less than one generation' in capsys.readouterr().err
     assert cli.main(['cpg', '--period', '2', '--amplitude', '0.3', '--lags', '1,2']) == 1
     assert 'phase lags need 4 numbers' in capsys.readouterr().err
+
+
+def test_the_search_split_over_worker_processes_takes_the_same_path():
+    from kamanbare_tuning.execution import LocalExecutor
+    target = CpgTarget(1.5, 0.3, (0, 0.75, 0.5, 0.25))
+    alone = tune(target, max_evals=16, popsize=8, seed=2, duration=12.0)
+    with LocalExecutor(2) as ex:
+        split = tune(target, max_evals=16, popsize=8, seed=2, duration=12.0, executor=ex)
+    assert split.config == alone.config and split.history == alone.history

@@ -66,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument('--duration', type=_positive, help='simulated time per candidate [s] (default from the period)')
     c.add_argument('--dt', type=_positive, default=2e-3, help='integration step during the search [s] (default '
                                                              '0.002; the result is measured at 0.001)')
+    c.add_argument('--jobs', type=_count, default=1, help='split each generation over this many local processes '
+                                                         '(default 1: one batch in this process)')
+    c.add_argument('--ray', metavar='ADDRESS', help="split each generation over a Ray cluster: 'auto', an address, "
+                                                    'or local:N')
     c.add_argument('--plot', metavar='PNG', help='figure: outputs of the tuned set and the paper-tuned set')
     c.add_argument('--out', metavar='YAML', help='write the result as a general_control parameter file')
     c.add_argument('--quiet', action='store_true', help='no per-generation lines')
@@ -88,8 +92,10 @@ def run_cpg(args, argv) -> int:
         return 2
     duration = args.duration or default_duration(target)
     log = None if args.quiet else (lambda m: print(m, flush=True))
-    result = tune(target, PRESETS[args.start], args.free, args.budget, args.popsize, seed=args.seed, dt=args.dt,
-                  duration=duration, log=log)
+    from .execution import make_executor
+    with make_executor(args.ray, args.jobs) as ex:
+        result = tune(target, PRESETS[args.start], args.free, args.budget, args.popsize, seed=args.seed, dt=args.dt,
+                      duration=duration, log=log, executor=ex)
     rows, trace = compare(result.config, target, duration)
     print(f'kamanbare-tune cpg: {result.evaluations} candidates in {result.generations} generations '
           f'(batches of {args.popsize}), {duration:g} s simulated each, measured at dt 0.001 s from the '

@@ -211,17 +211,38 @@ def measure(configs, target: CpgTarget, duration: float, dt: float = 1e-3, init=
     return [Measured.of(t, h[i]) for i in range(len(configs))], (t, h)
 
 
-def evaluate(configs, target, weights, duration, dt, init=None, record_every=5):
-    """Costs of a list of (CpgConfig, violation) pairs; the feasible ones integrated as one batch."""
+def measure_chunk(job) -> list:
+    """[Measured] of one chunk of a generation: ``(configs, target, duration, dt, init, record_every)``
+    (module level, so that a worker process or a Ray worker can run it)."""
+    configs, target, duration, dt, init, record_every = job
+    return measure(configs, target, duration, dt, init, record_every)[0]
+
+
+def evaluate(configs, target, weights, duration, dt, init=None, record_every=5, executor=None):
+    """Costs of a list of (CpgConfig, violation) pairs; the feasible ones integrated as one batch, or
+    with an ``executor`` (kamanbare_tuning.execution) as one batch per worker."""
+    from .execution import Failed
     costs = np.empty(len(configs))
     feasible = [i for i, (_c, viol) in enumerate(configs) if viol <= 0.0]
     for i, (_c, viol) in enumerate(configs):
         if viol > 0.0:
             costs[i] = INFEASIBLE * (1.0 + viol)
-    if feasible:
-        ms, _ = measure([configs[i][0] for i in feasible], target, duration, dt, init, record_every)
-        for i, m in zip(feasible, ms):
-            costs[i] = cost(m, target, weights, duration)
+    if not feasible:
+        return costs
+    cfgs = [configs[i][0] for i in feasible]
+    workers = getattr(executor, 'jobs', None) or getattr(executor, 'workers', 1)
+    if executor is None or workers <= 1 or len(cfgs) < 2:
+        ms = measure_chunk((cfgs, target, duration, dt, init, record_every))
+    else:
+        chunks = np.array_split(np.arange(len(cfgs)), min(workers, len(cfgs)))
+        jobs = [([cfgs[j] for j in c], target, duration, dt, init, record_every) for c in chunks]
+        ms = []
+        for part in executor.map(measure_chunk, jobs, progress=False):
+            if isinstance(part, Failed):
+                raise RuntimeError(f'a worker failed: {part.error}')
+            ms.extend(part)
+    for i, m in zip(feasible, ms):
+        costs[i] = cost(m, target, weights, duration)
     return costs
 
 
@@ -232,8 +253,10 @@ def refine_period(cfg: CpgConfig, measured_period: float, target_period: float) 
 
 def tune(target: CpgTarget, start: CpgConfig | None = None, free=PARAM_NAMES, max_evals: int = 400,
          popsize: int = 16, sigma0: float = 0.15, seed: int = 1, dt: float = 2e-3, final_dt: float = 1e-3,
-         duration: float | None = None, weights: Weights | None = None, init=None, log=None) -> TuneResult:
-    """CMA-ES (the ``cma`` package) over the free parameters; see the module docstring."""
+         duration: float | None = None, weights: Weights | None = None, init=None, log=None,
+         executor=None) -> TuneResult:
+    """CMA-ES (the ``cma`` package) over the free parameters; see the module docstring. With an
+    ``executor`` (kamanbare_tuning.execution) each generation is split into one batch per worker."""
     import cma
     target.validate()
     weights = weights or Weights()
@@ -253,7 +276,7 @@ def tune(target: CpgTarget, start: CpgConfig | None = None, free=PARAM_NAMES, ma
     evals = 0
     while not es.stop() and evals + popsize <= max_evals:
         xs = es.ask()
-        costs = evaluate([enc.decode(x) for x in xs], target, weights, duration, dt, init)
+        costs = evaluate([enc.decode(x) for x in xs], target, weights, duration, dt, init, executor=executor)
         es.tell(xs, costs.tolist())
         evals += len(xs)
         i = int(np.argmin(costs))

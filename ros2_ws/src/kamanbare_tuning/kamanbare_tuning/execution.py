@@ -148,6 +148,7 @@ class RayExecutor:
                     raise ValueError(f'cannot connect to the Ray cluster at {address!r}: {exc}') from None
                 self._own = True
         cpus = int(ray.cluster_resources().get('CPU', 0))
+        self.workers = max(cpus, 1)
         self.name = f'Ray ({address}, {cpus} CPU{"s" if cpus != 1 else ""})'
         self._remote = ray.remote(num_cpus=1)(_call)
 
