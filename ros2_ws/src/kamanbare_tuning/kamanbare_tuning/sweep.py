@@ -184,7 +184,7 @@ def summary(rows: list, varied) -> str:
     groups: dict = {}
     for r in rows:
         groups.setdefault(group_key(r, varied), []).append(r)
-    head = ['scenario', *varied, 'runs', 'failed', 'no fall', 'fewest claws', 'slips', 'mean speed [m/s]']
+    head = ['scenario', *varied, 'runs', 'failed', 'no fall', 'fewest claws', 'slips', 'stopped', 'mean speed [m/s]']
     out = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for key, rs in groups.items():
         ok = [r for r in rs if not r['error']]
@@ -192,7 +192,7 @@ def summary(rows: list, varied) -> str:
         speed = sum(r['speed_mps'] for r in ok) / len(ok) if ok else math.nan
         out.append('| ' + ' | '.join(str(k) for k in key) + f' | {len(rs)} | {len(rs) - len(ok)} | '
                    f'{sum(r["falls"] == 0 for r in ok)}/{len(ok)} | {min(grips) if grips else "–"} | '
-                   f'{sum(r["slips"] for r in ok)} | {speed:+.4f} |')
+                   f'{sum(r["slips"] for r in ok)} | {sum(bool(r["stopped"]) for r in ok)} | {speed:+.4f} |')
     return '\n'.join(out)
 
 
