@@ -144,7 +144,7 @@ class RayExecutor:
             else:
                 try:
                     ray.init(address=address, log_to_driver=False, runtime_env={'env_vars': _worker_env()})
-                except ConnectionError as exc:
+                except (ConnectionError, RuntimeError) as exc:
                     raise ValueError(f'cannot connect to the Ray cluster at {address!r}: {exc}') from None
                 self._own = True
         cpus = int(ray.cluster_resources().get('CPU', 0))
