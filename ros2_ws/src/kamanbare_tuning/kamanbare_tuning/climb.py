@@ -1,7 +1,8 @@
 """Gait and climbing parameters for climbing speed, subject to safety, by CMA-ES over offline runs.
 
-A candidate is a set of general_control settings (``SPACE``: stance stride, duty factor, the
-shortest gait period, claw settle time, touchdown reach speed, swing lift; or a chosen subset).
+A candidate is a set of general_control settings (``DEFAULT_FREE``: stance stride, duty factor,
+the shortest gait period, claw settle time, touchdown reach speed, swing lift; or a chosen subset
+of ``SPACE``, which also has the touchdown reach depth and the stretch-reflex gain).
 It is evaluated by one offline run per scenario and seed (``kamanbare_tuning.sweep.run_case``, that
 is ``kamanbare_bringup.matrix.one``), all the runs of a generation mapped at once through the
 execution layer (local processes or Ray). Its **score** is the mean speed along the surface over
@@ -35,7 +36,12 @@ SPACE = {
     'settle_time': ('settle_time', 0.02, 0.2),
     'reach_speed': ('reach_speed', 0.01, 0.08),
     'foot_lift': ('lift', 0.02, 0.05),
+    # searched only when named in --free: a scenario may set its own (the trunk's reach_depth 0.025),
+    # which a searched value replaces
+    'reach_depth': ('reach_depth', 0.005, 0.04),
+    'stretch_gain': ('stretch_gain', 0.0, 2.0),
 }
+DEFAULT_FREE = ('stride', 'foot_duty_factor', 'min_period', 'settle_time', 'reach_speed', 'foot_lift')
 MIN_CLAWS = 3
 
 
@@ -56,6 +62,9 @@ def defaults() -> dict:
     """The controller's own value of every SPACE setting (its dataclass defaults)."""
     from .sweep import controller_fields
     fields = controller_fields()
+    missing = [f'{name} ({key})' for name, (key, _lo, _hi) in SPACE.items() if key not in fields]
+    if missing:
+        raise ValueError(f'the controller has no setting for {", ".join(missing)}: this search space needs updating')
     return {name: float(fields[key]) for name, (key, _lo, _hi) in SPACE.items()}
 
 
@@ -129,7 +138,7 @@ class ClimbProblem:
     seeds: tuple = (0,)
     duration: float = 8.0
     speed: float = 0.05
-    names: tuple = tuple(SPACE)
+    names: tuple = DEFAULT_FREE
     base: dict = field(default_factory=dict)     # fixed general_control settings under the search
 
     def validate(self):
@@ -137,6 +146,7 @@ class ClimbProblem:
         if unknown or not self.names:
             raise ValueError(f'free settings must be among {", ".join(SPACE)}, got {list(self.names)}')
         to_controller(self.base)
+        defaults()
         from .sweep import make_cases
         make_cases(self.scenarios, self.seeds, duration=self.duration)
         if not (math.isfinite(self.speed) and self.speed > 0):
@@ -293,7 +303,8 @@ def add_arguments(p):
     p.add_argument('--seeds', nargs='+', type=int, default=[0], help='seeds (default 0)')
     p.add_argument('--duration', type=float, default=8.0, help='sim seconds per run (default 8: short)')
     p.add_argument('--speed', type=float, default=0.05, help='commanded climbing speed [m/s] (default 0.05)')
-    p.add_argument('--free', nargs='+', choices=list(SPACE), default=list(SPACE), help='settings to search')
+    p.add_argument('--free', nargs='+', choices=list(SPACE), default=list(DEFAULT_FREE),
+                   help=f'settings to search (default {" ".join(DEFAULT_FREE)})')
     p.add_argument('--params', metavar='YAML', help='start from (and keep fixed what is not free) this '
                                                     'general_control parameter file')
     p.add_argument('--budget', type=int, default=13, help='candidates, the start included (default 13)')

@@ -225,6 +225,8 @@ def plot(rows: list, varied, path) -> None:
     a1.set_ylabel('speed along the surface [m/s] (mean, std over seeds)')
     a2.set_ylabel('fewest claws gripping (over seeds)')
     a2.axhline(3, color='k', ls=':', lw=1)
+    a2.set_ylim(-0.2, 4.2)
+    a2.set_yticks(range(5))
     for a in (a1, a2):
         a.grid(alpha=0.3)
         if varied:
