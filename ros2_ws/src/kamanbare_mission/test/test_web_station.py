@@ -373,6 +373,10 @@ def test_a_browser_that_never_reads_is_cut_off_and_memory_stays_bounded():
               f'{dict(station.stats)}')
         assert station.stats['slow_dropped'] == 1
         assert peak <= 4 * limit + 20000
+        for _ in range(200):                      # the cut-off connection's handler then ends and leaves
+            if sum(1 for b in station.browsers if b.authed) == 1:
+                break
+            await asyncio.sleep(0.05)
         assert sum(1 for b in station.browsers if b.authed) == 1
         r = await call(reader, 'p', 'ping')
         assert r['result']['pong'] is True
