@@ -79,6 +79,7 @@ LEG_SIDE = np.array([1.0, -1.0, 1.0, -1.0])   # left (+1) or right (-1)
 # support search: (along the motion, outward, deeper) in units of search_step, search_step, search_depth
 SEARCH_PATTERN = ((1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (-1, 0, 0),
                   (2, 0, 0), (1, 0, 1), (-1, 1, 0), (-1, -1, 0))
+DEEPER_FIRST = ((0, 0, 1), (0, 0, 2)) + tuple(t for t in SEARCH_PATTERN if t != (0, 0, 1))
 
 
 class LegState(enum.IntEnum):
@@ -99,6 +100,9 @@ class FootPathParams:
     lift: float = 0.035        # m, swing lift at mid-swing
     press: float = -0.005      # m: a swing aims this far into the surface (negative: short of it; a reach finds it)
     standoff_rate: float = 0.01  # m/s: how fast the supporting feet restore the body's standoff
+    attitude_rate: float = 0.1  # rad/s: how fast they turn the body back parallel to the surface
+    joint_margin: float = 0.1   # rad: foot targets keep every joint this far inside its range
+    max_foot_tilt: float = 0.55  # rad: on a trunk, feet step out no further than where the bark slopes this much
     strain_relief: float = 0.5  # s: time constant with which gripped feet's references give way to strain
     hug: float = 0.08          # m: body origin this far above the surface at its centre line; 0: as started
     duty_factor: float = 0.85  # fraction of a cycle in stance
@@ -230,6 +234,52 @@ def surface_offsets(measured_body, neutral_body, support, limit: float = 0.03) -
     return np.clip(coef[0] + coef[1] * n[:, 0] + coef[2] * n[:, 1], -limit, limit)
 
 
+def surface_plane(measured_body, support):
+    """The surface under the feet, from the gripped ones: the plane ``z = a + b x + c y`` (body frame)
+    through the measured foot centres of the claws that grip (pinned on the bark, so they lie on it).
+    None with fewer than three. On a trunk whose axis runs along the body, a foot target beside a
+    gripped foot of the same side lies on this plane too (the surface's depth depends on y only)."""
+    idx = [j for j in range(4) if support[j]]
+    if len(idx) < 3:
+        return None
+    m = np.asarray(measured_body, float)[idx]
+    A = np.column_stack([np.ones(len(idx)), m[:, 0], m[:, 1]])
+    coef, *_ = np.linalg.lstsq(A, m[:, 2], rcond=None)
+    return coef
+
+
+def fit_surface(measured_body, support, radius: float = 0.0):
+    """The surface under the feet as a function ``depth(x, y)`` (body frame, foot-centre height), fitted
+    to the measured centres of the gripped feet; None with fewer than three.
+
+    Flat (``radius`` 0): the plane through them (``surface_plane``). Trunk: the circle of foot centres
+    (``radius``: the trunk's radius plus the foot's) about an axis along the body's x, allowed a slope
+    against it: ``z = z_a + b x + sqrt(radius^2 - (y - y_a)^2)``, (y_a, z_a, b) by Gauss-Newton from the
+    centred guess. A foot target beside the body's centre line then lands where the trunk curves away."""
+    idx = [j for j in range(4) if support[j]]
+    if len(idx) < 3:
+        return None
+    m = np.asarray(measured_body, float)[idx]
+    if radius <= 0.0:
+        a, b, c = surface_plane(measured_body, support)
+        return lambda x, y: a + b * x + c * y
+    ya, b = 0.0, 0.0
+    za = float(np.mean(m[:, 2] - np.sqrt(np.maximum(radius ** 2 - m[:, 1] ** 2, 0.0))))
+    for _ in range(8):
+        dy = m[:, 1] - ya
+        root = np.sqrt(np.maximum(radius ** 2 - dy ** 2, 1e-9))
+        res = za + b * m[:, 0] + root - m[:, 2]
+        J = np.column_stack([dy / root, np.ones(len(idx)), m[:, 0]])   # d res / d (ya, za, b)
+        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        ya, za, b = ya + step[0], za + step[1], b + step[2]
+        if np.max(np.abs(step)) < 1e-7:
+            break
+
+    def depth(x, y):
+        return za + b * x + math.sqrt(max(radius ** 2 - (y - ya) ** 2, 0.0))
+    return depth
+
+
 def strain(refs_body, measured_body, support) -> np.ndarray:
     """The part of the supporting feet's tracking errors that no rigid motion of the body explains.
 
@@ -286,6 +336,10 @@ class FootTracker:
         self._swinging = np.zeros(4, bool)
         self._gripped = np.zeros(4, bool)
         self._aim = np.zeros((4, 3))      # where each swing aimed (hip frame, at lift-off time)
+        self._planed = np.zeros(4, bool)  # the swing's target depth came from the surface plane
+        self.range_limited = False        # the last update held the body: a stance foot at the end of its reach
+        self.surface_z = np.full(4, np.nan)  # where the fitted surface lies under each swing's target (hip z)
+        self._aimed = np.zeros(4, bool)   # _aim holds the last swing's aim (cleared once the foot grips)
 
     def capture(self, feet) -> None:
         """Start from measured feet: they also set each leg's neutral point (beside the hip, at the
@@ -296,7 +350,48 @@ class FootTracker:
         self.neutrals = self.feet.copy()
         self.neutrals[:, 0] = 0.0
         if self.p.hug > 0.0:
+            if self.p.surface_radius > 0.0:
+                self._widen_on_trunk()
             self.neutrals[:, 2] = self._hug_depth(hip_to_body(self.neutrals, self.g)[:, 1])
+
+    def _widen_on_trunk(self) -> None:
+        """On a trunk the feet start close beside the body (the surface falls away to the sides); step
+        them out as far as ``lateral`` where the leg still reaches the trunk's circle with every joint
+        ``joint_margin`` inside its range and the bark under the foot slopes no more than
+        ``max_foot_tilt`` against the body (the claw closes in the leg's plane): a wider stance turns
+        the hips' torque into more force on the bark and needs less hip rotation for the same stride."""
+        rf = self.p.surface_radius + self.g.foot_radius
+        widest = rf * math.sin(self.p.max_foot_tilt) - self.g.hip_y    # the bark's slope under the foot
+        for k in range(4):
+            y0 = float(self.neutrals[k, 1])
+            for y in np.arange(max(min(self.p.lateral, widest), y0), y0 - 1e-9, -0.005):
+                yb = LEG_SIDE[k] * (self.g.hip_y + y)
+                z = float(self._hug_depth(np.array([yb]))[0])
+                if self.reachable(k, (0.0, y, z)):
+                    self.neutrals[k, 1] = y
+                    break
+
+    def _on_surface(self, k: int, target, depth) -> np.ndarray:
+        """The touchdown target moved onto the fitted surface (``depth(x, y)``, body frame). Where the
+        surface there is out of the leg's reach (a trunk falling away under a wide foot while the body
+        still stands high), the target moves inward, towards the hip, until the leg reaches it."""
+        out = np.array(target, float)
+        y_in = min(float(out[1]), float(self.feet[k, 1]))
+        for y in np.linspace(float(out[1]), y_in, 8):
+            cand = np.array([out[0], y, 0.0])
+            cand[2] = float(depth(*hip_to_body(np.tile(cand, (4, 1)), self.g)[k, :2]))
+            if self.reachable(k, cand):
+                return cand
+        cand[2] = float(depth(*hip_to_body(np.tile(cand, (4, 1)), self.g)[k, :2]))
+        return cand
+
+    def stride_limit(self) -> float:
+        """Longest stance stride the hips can turn through (``joint_margin`` inside their range) with
+        every neutral point centred in its stance [m]."""
+        if self.neutrals is None:
+            return self.p.max_stride
+        y = float(np.min(self.neutrals[:, 1]))
+        return 2.0 * y * math.tan(max(self.g.q1_limit - self.p.joint_margin, 0.05))
 
     def _hug_depth(self, y_body) -> np.ndarray:
         """Neutral foot depths with the body ``hug`` above the surface at its centre line: on a flat
@@ -322,7 +417,8 @@ class FootTracker:
         return body_to_hip(np.tile(ahead, (4, 1)), self.g)[k]
 
     def update(self, swing_u, swinging, v, w, ds: float, stance_time: float, offsets=None,
-               retry=None, gripped=None, dt: float = 0.0, measured=None, surface=None) -> np.ndarray:
+               retry=None, gripped=None, dt: float = 0.0, measured=None, surface=None,
+               plane=None) -> np.ndarray:
         """New foot positions: swings from ``swing_u`` (0..1); stance feet by the body's motion with
         twist (v, w) over ``ds`` s of CPG time; ``offsets`` (4, 3) hip-frame touchdown offsets;
         ``retry`` legs reach again from where their claw found nothing (search offsets from there).
@@ -332,7 +428,9 @@ class FootTracker:
         supporting feet then bring the body back to its standoff: their common depth error to the
         neutral points is corrected at ``standoff_rate`` (one translation along the body normal for
         every stance foot: a rigid motion). ``surface`` (4,): where the surface lies off each leg's
-        neutral depth (``surface_offsets``); swings aim there."""
+        neutral depth (``surface_offsets``); swings aim there. ``plane``: the surface as the gripped
+        feet show it (``fit_surface``: depth(x, y), body frame); when given, a swing that begins
+        aims at its depth there (``press`` into it) instead of the neutral depth."""
         if self.feet is None:
             self.capture(np.column_stack(foot_path(np.zeros(4), 0.0, self.p)))
         swing_u = np.asarray(swing_u, float)
@@ -344,6 +442,7 @@ class FootTracker:
             if measured is not None:
                 new = stance & g & ~self._gripped
                 self.feet[new] = np.asarray(measured, float)[new]
+                self._aimed[new] = False
             self._gripped = g.copy()
             sup = stance & g
             if measured is not None and dt > 0.0 and self.p.strain_relief > 0.0:
@@ -352,13 +451,17 @@ class FootTracker:
                 k = min(1.0, dt / self.p.strain_relief)
                 self.feet = body_to_hip(hip_to_body(self.feet, self.g) + k * e, self.g)
             if dt > 0.0 and sup.sum() >= 3 and self.neutrals is not None:
-                err = float(np.mean(self.neutrals[sup, 2] - self.feet[sup, 2]))
-                step = self.p.standoff_rate * dt
-                self.feet[stance, 2] += float(np.clip(err, -step, step))
+                self._restore_attitude(stance, sup, dt)
+        self.range_limited = False
         if ds > 0.0:
             moved = body_to_hip(move_world_point(hip_to_body(self.feet, self.g), v, w, ds), self.g)
-            self.feet[stance] = moved[stance]
-            self.origin = body_to_hip(move_world_point(hip_to_body(self.origin, self.g), v, w, ds), self.g)
+            # the body moves only as far as every stance foot stays within its leg's reach: a foot at the
+            # end of its range holds the body until its leg lifts off (the gait's timing goes on)
+            self.range_limited = any(stance[k] and not self.reachable(k, moved[k]) and self.reachable(k, self.feet[k])
+                                     for k in range(4))
+            if not self.range_limited:
+                self.feet[stance] = moved[stance]
+                self.origin = body_to_hip(move_world_point(hip_to_body(self.origin, self.g), v, w, ds), self.g)
         for k in range(4):
             if not swinging[k]:
                 continue
@@ -368,31 +471,76 @@ class FootTracker:
                     if not self._searching[k]:
                         # search from where the foot landed, at the depth its swing aimed for (the reach
                         # that follows each try finds the surface again)
-                        self.origin[k] = [self.feet[k, 0], self.feet[k, 1], self._aim[k, 2]]
+                        # (a regrip after a slip starts from where the foot stands: its swing is long over)
+                        z = self._aim[k, 2] if self._aimed[k] else self.feet[k, 2]
+                        self.origin[k] = [self.feet[k, 0], self.feet[k, 1], z]
                         self._searching[k] = True
                     self.target[k] = self.origin[k]
+                    self._planed[k] = False
+                    if plane is not None:
+                        # the search offsets along and across the surface as the gripped feet show it,
+                        # "deeper" below it
+                        probe = self._on_surface(k, self.origin[k] + off[k], plane)
+                        self.surface_z[k] = probe[2] + min(off[k, 2], 0.0)
+                        self.target[k] = probe - off[k]
+                        self.target[k, 2] = probe[2] - off[k, 2] + min(off[k, 2], 0.0)
+                        self._planed[k] = True
                 else:
                     self._searching[k] = False
                     self.target[k] = self.touchdown_target(k, v, w, stance_time)
+                    if plane is not None:
+                        self.target[k] = self._on_surface(k, self.target[k], plane)
+                        self.surface_z[k] = self.target[k, 2]
+                        self._planed[k] = True
+                    else:
+                        self._planed[k] = False
             u = float(np.clip(swing_u[k], 0.0, 1.0))
             goal = self.target[k] + off[k]
             goal[2] -= self.p.press
-            if surface is not None and not retry[k]:
+            if surface is not None and not retry[k] and not self._planed[k]:
                 goal[2] += surface[k]
             self._aim[k] = goal
+            self._aimed[k] = True
             s = u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)
             pos = self.liftoff[k] + (goal - self.liftoff[k]) * s
-            pos[2] += self.p.lift * math.sin(math.pi * u)
+            pos[2] += self.p.lift * math.sin(math.pi * u) ** 2
             self.feet[k] = pos
         self._swinging = np.array(swinging, dtype=bool)
         return self.feet.copy()
 
+    def _restore_attitude(self, stance, sup, dt: float) -> None:
+        """Bring the body back to its standoff and parallel to the surface: one small rigid motion of
+        every stance foot (a translation along the normal at ``standoff_rate`` and rotations about the
+        body's y and x axes at ``attitude_rate``) that moves the plane through the supporting feet
+        towards the plane through their neutral points. Without it the body's pitch against the surface
+        drifts, and moving along its own x axis then drives it into the surface or off it."""
+        body = hip_to_body(self.feet, self.g)
+        goal = hip_to_body(self.neutrals, self.g)
+        idx = np.nonzero(sup)[0]
+        A = np.column_stack([np.ones(len(idx)), body[idx, 0], body[idx, 1]])
+        now, *_ = np.linalg.lstsq(A, body[idx, 2], rcond=None)
+        want, *_ = np.linalg.lstsq(A, goal[idx, 2], rcond=None)
+        turn = self.p.attitude_rate * dt
+        phi = float(np.clip(now[1] - want[1], -turn, turn))     # about y: lowers the slope along x
+        psi = float(np.clip(want[2] - now[2], -turn, turn))     # about x: raises the slope along y
+        cy, sy, cx, sx = math.cos(phi), math.sin(phi), math.cos(psi), math.sin(psi)
+        R = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]]) @ np.array(
+            [[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+        moved = body @ R.T
+        centre = np.mean(body[idx], axis=0)
+        moved += centre - centre @ R.T          # rotate about the supporting feet's centre
+        step = self.p.standoff_rate * dt
+        moved[:, 2] += float(np.clip(np.mean(goal[idx, 2] - moved[idx, 2]), -step, step))
+        new = body_to_hip(moved, self.g)
+        self.feet[stance] = new[stance]
+
     def reachable(self, k: int, point) -> bool:
+        """The leg reaches ``point`` (hip frame) with every joint ``joint_margin`` inside its range."""
         try:
-            inverse(*(np.array([float(x)]) for x in point), self.g)
+            q = inverse(*(np.array([float(x)]) for x in point), self.g)
         except ValueError:
             return False
-        return True
+        return self.g.within_limits(*q, margin=self.p.joint_margin)
 
     def joint_angles(self):
         return inverse(self.feet[:, 0], self.feet[:, 1], self.feet[:, 2], self.g)
@@ -428,6 +576,9 @@ class ClawCoordinator:
         self.blocked = np.zeros(4, int)  # successive frames a reaching foot was blocked by the surface
         self.min_gripping_seen = 4
         self.reach_check = None         # callable(k, search offset) -> bool, set by the controller
+        self.model_contact = np.zeros(4, bool)  # the last touchdown was judged from the fitted surface only
+        self._pattern = [SEARCH_PATTERN] * 4
+        self._pidx = [0] * 4            # next entry of the leg's search pattern
 
     # -- sensing --------------------------------------------------------------------------------
     def observe(self, t: float, claw_angle, claw_speed, claw_switch):
@@ -581,11 +732,18 @@ class ClawCoordinator:
     def _search(self, k: int) -> bool:
         """Next reachable offset of the search pattern; False when the tries are used up."""
         p = self.p
-        while self.tries[k] < p.max_tries:
-            a, o, d = SEARCH_PATTERN[self.tries[k]]
-            self.tries[k] += 1
+        if self.tries[k] == 0:
+            # a foot that only the fitted surface said was on the bark (its leg felt nothing) most likely
+            # stopped short of it: deeper first
+            self._pattern[k] = (DEEPER_FIRST if self.model_contact[k] else SEARCH_PATTERN)
+            self._pidx[k] = 0
+        # offsets the leg cannot reach are skipped without using up a try
+        while self.tries[k] < p.max_tries and self._pidx[k] < len(self._pattern[k]):
+            a, o, d = self._pattern[k][self._pidx[k]]
+            self._pidx[k] += 1
             off = np.array([a * p.search_step, o * p.search_step, d * p.search_depth])
             if self.reach_check is None or self.reach_check(k, off):
+                self.tries[k] += 1
                 self.search[k] = off
                 return True
         return False

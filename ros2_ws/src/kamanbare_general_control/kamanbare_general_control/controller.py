@@ -27,6 +27,7 @@ from .climbing import (
     FootTracker,
     LegState,
     command_twist,
+    fit_surface,
     foot_speed,
     hip_to_body,
     leg_phases,
@@ -56,6 +57,11 @@ class ControllerParams:
     contact_drive: float = 0.0
     strain_limit: float = 0.003       # m: a gripped foot this far off its reference is being pushed or pulled
     contact_depth: float = 0.003      # m: a landed foot this far short of its reference into the surface is on it
+    touch_press: float = 0.001        # m: a foot on the surface, claw closing, is held this far into it
+    arrive_tolerance: float = 0.0015  # m: a reaching foot this close to the fitted surface is on it
+    # bark: the body moves only while both front (upper, climbing head-up) claws grip; while one of them
+    # is off the bark the other alone carries the weight's moment, and body motion would add to its pull
+    upper_hold: bool = True
 
     def validate(self):
         if self.leg_mapping not in ('paper', 'foot'):
@@ -112,6 +118,8 @@ class GeneralController:
         self.efforts = None               # the motors' drive (PWM duty), when the host provides it
         self._reach_drive = np.zeros(4)
         self._reach_drive_set = np.zeros(4, bool)
+        self._lag0 = [np.zeros(4) for _ in range(4)]   # per reaching leg: the others' lags when judging began
+        self._lag_set = np.zeros(4, bool)
         self.stall = ''                   # why the gait has not moved for stall_time (while commanded to)
         self.stalls = 0
         self.base_feed = np.zeros(8) if feed is None else np.asarray(feed, float)
@@ -270,7 +278,8 @@ class GeneralController:
         s = foot_speed(lin, ang, self._neutral_body())
         if s < self.loco.stand_speed:
             return Gait(True, self.time_scale, np.zeros(4))
-        period = float(np.clip(f.stride / (s * f.duty_factor), f.min_period, f.max_period))
+        stride = min(f.stride, self.tracker.stride_limit())
+        period = float(np.clip(stride / (s * f.duty_factor), f.min_period, f.max_period))
         self.twist_target = np.concatenate([lin, ang])
         return Gait(False, period / self.base_period, np.full(4, self.mapping.hip_gain))
 
@@ -413,6 +422,13 @@ class GeneralController:
                                       contact=self._blocked())
         if self.claws.slips > slips:
             self._event('warn', self.claws.last_slip)
+        p = self.p
+        if gated and may_advance and p.upper_hold:
+            off = [k for k in (0, 1) if self.claws.state[k] != LegState.STANCE]
+            if off:
+                # one upper claw alone carries the weight's moment: the body waits for the other
+                may_advance = False
+                self.claws.hold_reason = f'body waits while upper LEG{off[0] + 1} is off the bark'
         self.held = gated and not may_advance and self.running
         ds = self.tau - self._tau_feet
         self._tau_feet = self.tau
@@ -425,13 +441,23 @@ class GeneralController:
         swinging = self.claws.swinging
         retry = np.array([st == LegState.RETRY for st in self.claws.state])
         measured = self._measured_feet()
+        p = self.p
         reaching = np.array([st == LegState.REACH for st in self.claws.state])
+        landed = self._reaching & ~reaching & ~swinging
+        # a foot that has reached the surface stops pushing: its reference goes back to where it is
+        # (``touch_press`` into it), so the reach does not lever the body off the other claws
+        with np.errstate(invalid='ignore'):
+            floor = np.where(self.tracker._planed, np.fmin(measured[:, 2], self.tracker.surface_z), measured[:, 2])
+        self.tracker.feet[landed, 2] = floor[landed] - p.touch_press
         start = reaching & ~self._reaching
         self._reach_z[start] = self.tracker.feet[start, 2]
         self._reaching = reaching
         self.tracker.feet[reaching, 2] = self._reach_z[reaching] - self.claws.reached[reaching]
+        support = [self.claws.gripping[j] and self.claws.state[j] == LegState.STANCE for j in range(4)]
+        radius = self.foot.surface_radius + self.geometry.foot_radius if self.foot.surface_radius > 0.0 else 0.0
+        plane = fit_surface(hip_to_body(measured, self.geometry), support, radius) if gated else None
         self.tracker.update(self.claws.swing_u, swinging, lin, ang, ds, duty * period, self._search_offsets(lin, ang),
-                            retry, self.claws.gripping, dt, measured)
+                            retry, self.claws.gripping, dt, measured, plane=plane)
         try:
             q1, q2, q3 = self.tracker.joint_angles()
         except ValueError as exc:
@@ -448,8 +474,14 @@ class GeneralController:
         that is more than ``contact_depth`` short of its reference into the surface is held back by it."""
         if self.sensors is None or self.tracker.feet is None:
             return np.zeros(4, bool)
-        lag = self._measured_feet()[:, 2] - self.tracker.feet[:, 2]
+        measured_z = self._measured_feet()[:, 2]
+        lag = measured_z - self.tracker.feet[:, 2]
         blocked = self._reaching & (lag > self.p.contact_depth)
+        # a foot that has come down to where the gripped feet show the surface is on it (the body may
+        # give way to a pushing foot rather than stop it, so the lag alone can miss the contact)
+        expected = self.tracker.surface_z
+        with np.errstate(invalid='ignore'):
+            arrived = self._reaching & self.tracker._planed & (measured_z <= expected + self.p.arrive_tolerance)
         if self.efforts is not None and self.p.contact_drive > 0.0:
             # the elevation motor's drive grows as the surface holds the foot back: a load cell's view
             # (its drive once the swing's own transient has died out is the reference)
@@ -461,11 +493,22 @@ class GeneralController:
             self._reach_drive[start] = drive[start]
             self._reach_drive_set = settled
             blocked |= settled & ~start & (np.abs(drive - self._reach_drive) > self.p.contact_drive)
-        # a reaching foot that pushes the body off the surface strains the gripped feet: their legs
-        # lag their references; that too says the foot is on the surface (and must push no further)
-        strained = any(self.claws.gripping[j] and not self._reaching[j] and abs(lag[j]) > self.p.strain_limit
-                       for j in range(4))
-        return blocked | (self._reaching & strained)
+        # a reaching foot that pushes the body off the surface strains the gripped feet: their legs'
+        # lags change from what they were when the reach began to be judged; that too says the foot is
+        # on the surface (and must push no further). Their standing lags are not evidence: on a trunk a
+        # gripped leg commonly lags a few millimetres.
+        t = self.sensors[0]
+        judged = self._reaching & np.array([t - self.claws.since[k] >= self.claws.p.reach_settle for k in range(4)])
+        for k in np.nonzero(judged & ~self._lag_set)[0]:
+            self._lag0[k] = lag
+        self._lag_set = judged.copy()
+        strained = np.zeros(4, bool)
+        for k in np.nonzero(judged)[0]:
+            strained[k] = any(self.claws.gripping[j] and not self._reaching[j]
+                              and abs(lag[j] - self._lag0[k][j]) > self.p.strain_limit for j in range(4))
+        felt = blocked | strained
+        self.claws.model_contact[self._reaching] = (arrived & ~felt)[self._reaching]
+        return felt | arrived
 
     def _surface(self, measured) -> np.ndarray:
         """Where the surface lies off each leg's neutral depth, from the measured gripped feet."""
@@ -488,7 +531,7 @@ class GeneralController:
         if s <= 0.0:
             return lin, ang
         gain = 1.0 / max(self.advance, 0.5) if self.p.speed_compensation else 1.0
-        cap = self.foot.max_stride / (s * self.foot.duty_factor * period)
+        cap = min(self.foot.max_stride, self.tracker.stride_limit()) / (s * self.foot.duty_factor * period)
         g = min(gain, cap)
         return lin * g, ang * g
 

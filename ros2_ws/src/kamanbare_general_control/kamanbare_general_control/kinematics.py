@@ -32,6 +32,16 @@ class LegGeometry:
     foot_radius: float = 0.012
     hip_x: float = 0.11  # hips at (+-hip_x, +-hip_y, 0) in base_link
     hip_y: float = 0.08
+    q1_limit: float = 0.8            # rad: jk1 turns within +-q1_limit
+    q2_limits: tuple = (-1.2, 1.2)   # rad: jk2 range
+    q3_limits: tuple = (-0.8, 1.4)   # rad: jk3 range
+
+    def within_limits(self, q1, q2, q3, margin: float = 0.0) -> bool:
+        """True when every angle is inside its joint range by at least ``margin`` rad."""
+        q1, q2, q3 = (np.asarray(v, float) for v in (q1, q2, q3))
+        return bool(np.all(np.abs(q1) <= self.q1_limit - margin)
+                    and np.all((q2 >= self.q2_limits[0] + margin) & (q2 <= self.q2_limits[1] - margin))
+                    and np.all((q3 >= self.q3_limits[0] + margin) & (q3 <= self.q3_limits[1] - margin)))
 
     @property
     def stand_height(self) -> float:
@@ -77,6 +87,10 @@ def geometry_from_urdf(urdf_xml: str, leg: int = 1) -> LegGeometry:
         o = joints[name].find('origin')
         return -float(o.get('xyz').split()[2])
 
+    def limits(name):
+        lim = joints[name].find('limit')
+        return float(lim.get('lower')), float(lim.get('upper'))
+
     hip = [float(v) for v in joints[f'j{leg}1'].find('origin').get('xyz').split()]
     radius = LegGeometry.foot_radius
     for link in root.iter('link'):
@@ -84,4 +98,6 @@ def geometry_from_urdf(urdf_xml: str, leg: int = 1) -> LegGeometry:
             for s in link.iter('sphere'):
                 radius = float(s.get('radius'))
     return LegGeometry(a1=origin_x(f'j{leg}2'), a2=origin_x(f'j{leg}3'), a3=claw_drop(f'claw{leg}'),
-                       foot_radius=radius, hip_x=abs(hip[0]), hip_y=abs(hip[1]))
+                       foot_radius=radius, hip_x=abs(hip[0]), hip_y=abs(hip[1]),
+                       q1_limit=min(abs(v) for v in limits(f'j{leg}1')), q2_limits=limits(f'j{leg}2'),
+                       q3_limits=limits(f'j{leg}3'))

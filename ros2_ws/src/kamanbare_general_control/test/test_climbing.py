@@ -85,11 +85,25 @@ def test_stance_feet_move_as_one_rigid_body(cmd, radius):
     tr.capture(START)
     v, w = command_twist(*cmd, p, G)
     before = hip_to_body(tr.feet, G)
-    for _ in range(200):
+    for _ in range(60):     # 0.3 s: every foot stays within its leg's reach
         tr.update(np.zeros(4), np.zeros(4, bool), v, w, 0.005, 1.6)
+    assert not tr.range_limited
     after = hip_to_body(tr.feet, G)
     np.testing.assert_allclose(pairwise(after), pairwise(before), atol=1e-9)   # nothing strains the grips
-    np.testing.assert_allclose(after, move_world_point(before, v, w, 1.0), atol=1e-9)
+    np.testing.assert_allclose(after, move_world_point(before, v, w, 0.3), atol=1e-9)
+
+
+def test_a_stance_foot_at_the_end_of_its_reach_holds_the_body():
+    p = FootPathParams()
+    tr = FootTracker(p)
+    tr.capture(START)
+    v, w = command_twist(0.05, 0.0, p, G)
+    for _ in range(2000):   # 10 s of stance: far more than any stride
+        tr.update(np.zeros(4), np.zeros(4, bool), v, w, 0.005, 1.6)
+    assert tr.range_limited
+    # every foot is still reachable with its joints inside their ranges, and the motion was rigid
+    assert all(tr.reachable(k, tr.feet[k]) for k in range(4))
+    np.testing.assert_allclose(pairwise(hip_to_body(tr.feet, G)), pairwise(hip_to_body(START, G)), atol=1e-9)
 
 
 def test_swing_lands_on_the_neutral_point_carried_half_a_stance_ahead():
@@ -279,6 +293,8 @@ def test_unreachable_search_offsets_are_skipped():
     assert c._search(0) and c.search[0][0] > 0          # further
     assert c._search(0) and c.search[0][1] < 0          # outward skipped: inward
     assert c._search(0) and c.search[0][2] > 0          # deeper
+    # skipped offsets use up no try: the fourth is the next reachable one (further and inward)
+    assert c._search(0) and c.search[0][0] > 0 and c.search[0][1] < 0
     assert not c._search(0)                             # tries used up
 
 
