@@ -139,6 +139,7 @@ class ClawParams:
     max_tries: int = 6          # search tries before the robot stops and reports
     stall_time: float = 3.0     # s: a longer hold while commanded to move is reported as a stall
     reach_speed: float = 0.03   # m/s: a landed foot goes on into the surface this fast until it is blocked
+    probe_speed: float = 0.01   # m/s: the same within probe_height of the fitted surface (the controller's)
     reach_depth: float = 0.012  # m: the furthest it goes on before the claw closes all the same (a trunk, whose
     # surface curves away from the feet, needs more)
     contact_frames: int = 3     # successive sensor frames a foot must be blocked to count as on the surface
@@ -626,7 +627,7 @@ class ClawCoordinator:
         return True
 
     def step(self, t: float, dt: float, in_swing_window, swing_time: float, claw_switch, gated: bool = True,
-             contact=None):
+             contact=None, reach_rate=None):
         """Advance the leg states by one control period ``dt``.
 
         ``in_swing_window[k]``: leg k's CPG phase is in its swing part; entering it makes a lift-off
@@ -634,8 +635,9 @@ class ClawCoordinator:
         clock (``self.swing_u`` 0 -> 1), so a held CPG never freezes a foot in the air; then the leg
         touches down. ``gated``: bark with sensors; otherwise lift-off and touchdown follow the
         phase with no waiting. ``contact[k]``: leg k's foot is blocked by the surface (its joint
-        sensors lag its reference into the surface); None: always. Returns True when the CPG may
-        advance (stance feet move)."""
+        sensors lag its reference into the surface); None: always. ``reach_rate[k]``: how fast leg k's
+        foot goes on into the surface while it reaches [m/s] (None: ``reach_speed``). Returns True when
+        the CPG may advance (stance feet move)."""
         p = self.p
         hold = []
         self.waiting_grip = [False] * 4
@@ -682,7 +684,8 @@ class ClawCoordinator:
                 if settled:
                     self.blocked[k] = self.blocked[k] + 1 if contact is None or contact[k] else 0
                     if self.blocked[k] < p.contact_frames:
-                        self.reached[k] += p.reach_speed * dt
+                        rate = p.reach_speed if reach_rate is None else float(reach_rate[k])
+                        self.reached[k] += rate * dt
                 if self.blocked[k] >= p.contact_frames or self.reached[k] >= p.reach_depth:
                     self._close(k, t)
             elif s == LegState.TOUCHDOWN:

@@ -58,10 +58,14 @@ class ControllerParams:
     strain_limit: float = 0.003       # m: a gripped foot this far off its reference is being pushed or pulled
     contact_depth: float = 0.003      # m: a landed foot this far short of its reference into the surface is on it
     touch_press: float = 0.001        # m: a foot on the surface, claw closing, is held this far into it
+    probe_height: float = 0.004       # m: within this of the fitted surface a reaching foot probes slowly
+    probe_depth: float = 0.0012       # m: a probing foot this far short of its reference is on the surface
     arrive_tolerance: float = 0.0015  # m: a reaching foot this close to the fitted surface is on it
     # bark: the body moves only while both front (upper, climbing head-up) claws grip; while one of them
     # is off the bark the other alone carries the weight's moment, and body motion would add to its pull
     upper_hold: bool = True
+    claw_close_rate: float = 0.0      # rad/s: fastest closing of a claw's reference on bark (0: at once)
+    surface_from: str = 'references'  # the surface is fitted to the gripped feet's 'references' or 'measured'
 
     def validate(self):
         if self.leg_mapping not in ('paper', 'foot'):
@@ -120,6 +124,7 @@ class GeneralController:
         self._reach_drive_set = np.zeros(4, bool)
         self._lag0 = [np.zeros(4) for _ in range(4)]   # per reaching leg: the others' lags when judging began
         self._lag_set = np.zeros(4, bool)
+        self._claw_out = None             # claw references as sent (closing rate-limited)
         self.stall = ''                   # why the gait has not moved for stall_time (while commanded to)
         self.stalls = 0
         self.base_feed = np.zeros(8) if feed is None else np.asarray(feed, float)
@@ -419,7 +424,7 @@ class GeneralController:
         period = self.period
         slips = self.claws.slips
         may_advance = self.claws.step(t, dt, window, (1.0 - duty) * period, sw, gated=gated,
-                                      contact=self._blocked())
+                                      contact=self._blocked(), reach_rate=self._reach_rates())
         if self.claws.slips > slips:
             self._event('warn', self.claws.last_slip)
         p = self.p
@@ -455,7 +460,8 @@ class GeneralController:
         self.tracker.feet[reaching, 2] = self._reach_z[reaching] - self.claws.reached[reaching]
         support = [self.claws.gripping[j] and self.claws.state[j] == LegState.STANCE for j in range(4)]
         radius = self.foot.surface_radius + self.geometry.foot_radius if self.foot.surface_radius > 0.0 else 0.0
-        plane = fit_surface(hip_to_body(measured, self.geometry), support, radius) if gated else None
+        feet = self.tracker.feet if self.p.surface_from == 'references' else measured
+        plane = fit_surface(hip_to_body(feet, self.geometry), support, radius) if gated else None
         self.tracker.update(self.claws.swing_u, swinging, lin, ang, ds, duty * period, self._search_offsets(lin, ang),
                             retry, self.claws.gripping, dt, measured, plane=plane)
         try:
@@ -464,10 +470,39 @@ class GeneralController:
             self._event('error', f'foot path out of reach ({exc}): holding the last references')
             return Output(self._names, self._last_pos, h, hdot, swinging.astype(float))
         pos = np.empty(16)
-        pos[0::4], pos[1::4], pos[2::4], pos[3::4] = q1, q2, q3, self.claws.claw_cmd
+        pos[0::4], pos[1::4], pos[2::4], pos[3::4] = q1, q2, q3, self._claw_output(dt)
         self._last_hip_ref = pos[0::4].copy()
         self._last_pos = pos
         return Output(self._names, pos, h, hdot, swinging.astype(float))
+
+    def _claw_output(self, dt: float) -> np.ndarray:
+        """Claw references: opening at once, closing at no more than ``claw_close_rate`` (bark, with
+        sensors). A claw slammed shut strikes the bark with its motor's full torque before it has a hold,
+        prying its own foot off and levering the body away from the other claws; closing at a bounded
+        rate it meets the bark with the small torque of a small tracking error."""
+        target = self.claws.claw_cmd
+        rate = self.p.claw_close_rate
+        if self._claw_out is None or rate <= 0.0 or self.p.surface != 'bark':
+            self._claw_out = np.array(target, float)
+        else:
+            self._claw_out = np.where(target >= self._claw_out, target,
+                                      np.maximum(target, self._claw_out - rate * max(dt, 0.0)))
+        return self._claw_out.copy()
+
+    def _near_surface(self) -> np.ndarray:
+        """Reaching feet within ``probe_height`` of where the fitted surface lies under them."""
+        if self.sensors is None or self.tracker.feet is None:
+            return np.zeros(4, bool)
+        above = self._measured_feet()[:, 2] - self.tracker.surface_z
+        with np.errstate(invalid='ignore'):
+            return self._reaching & self.tracker._planed & (above < self.p.probe_height)
+
+    def _reach_rates(self) -> np.ndarray:
+        """How fast each reaching foot goes on: ``reach_speed`` until it is within ``probe_height`` of the
+        fitted surface, then ``probe_speed``: slowly enough that the legs' own tracking lag stays well
+        below ``probe_depth``, so that a lag that large is the bark pushing back, felt early (the
+        position-controlled leg presses the bark with some 15 N per millimetre of lag)."""
+        return np.where(self._near_surface(), self.claws.p.probe_speed, self.claws.p.reach_speed)
 
     def _blocked(self) -> np.ndarray:
         """Feet the surface stops, from the joint sensors: a landed foot (its swing's own lag died out)
@@ -476,7 +511,7 @@ class GeneralController:
             return np.zeros(4, bool)
         measured_z = self._measured_feet()[:, 2]
         lag = measured_z - self.tracker.feet[:, 2]
-        blocked = self._reaching & (lag > self.p.contact_depth)
+        blocked = self._reaching & (lag > np.where(self._near_surface(), self.p.probe_depth, self.p.contact_depth))
         # a foot that has come down to where the gripped feet show the surface is on it (the body may
         # give way to a pushing foot rather than stop it, so the lag alone can miss the contact)
         expected = self.tracker.surface_z
