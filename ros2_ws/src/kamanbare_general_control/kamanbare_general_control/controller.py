@@ -35,6 +35,7 @@ from .climbing import (
 from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
 from .locomotion import Gait, LocomotionParams, command_to_gait
+from .mounting import Mounting, MountParams
 from .network import CpgConfig, QuadrupedCpg, cycle_period, gait_phases, start_state
 from .robot_names import CHANNELS
 
@@ -56,6 +57,7 @@ class ControllerParams:
     contact_drive: float = 0.0
     strain_limit: float = 0.003       # m: a gripped foot this far off its reference is being pushed or pulled
     contact_depth: float = 0.003      # m: a landed foot this far short of its reference into the surface is on it
+    start_on_ground: bool = False     # surface 'bark': the robot starts on the ground in front of it (mount first)
 
     def validate(self):
         if self.leg_mapping not in ('paper', 'foot'):
@@ -137,6 +139,11 @@ class GeneralController:
         self.skipped_gaps = 0
         self.resets = 0
         self.events: list[Event] = []
+        # 'ground' (standing or walking on the ground), 'mounting' (the mount sequence runs instead of the
+        # gait), 'climbing' (the gait on bark); start_transition switches
+        self.mode = 'climbing' if self.p.surface == 'bark' and not self.p.start_on_ground else 'ground'
+        self.transition = None
+        self.mount_params = MountParams()
         self.cpg = QuadrupedCpg(config, gait, method=method, init='paper')
         if feed is not None:
             self.cpg.set_feed(feed)
@@ -300,9 +307,43 @@ class GeneralController:
                 elif self.held:
                     self.hold_time += dt
         self.t = t
+        if self.transition is not None:
+            return self._transition_references(t)
         out = self._references(t)
         self._watch_stall(t)
         return out
+
+    # -- mount ------------------------------------------------------------------------------------
+    def start_transition(self, kind: str, t: float | None = None) -> tuple:
+        """'mount': from standing on the ground onto the bark surface in front (``mounting.Mounting``),
+        then the climbing gait. Returns (accepted, message)."""
+        if kind != 'mount':
+            return False, f'unknown transition {kind!r}: the controller has mount only'
+        if self.mode != 'ground':
+            return False, f'mount needs the robot on the ground, it is {self.mode}'
+        if self.p.surface != 'bark' or self.sensors is None:
+            return False, 'mount needs surface bark and a joint sensor frame'
+        self.transition = Mounting(self.mount_params, self.geometry)
+        self.transition.start(self.sensors[0] if t is None else t, self.sensors[1])
+        self.mode = 'mounting'
+        self.standing = True
+        self._event('info', 'mounting: rear_up')
+        return True, 'mounting'
+
+    def _transition_references(self, t: float) -> Output:
+        tr = self.transition
+        self.standing = True                       # the gait waits (cmd_vel is ignored) until mounted
+        before = (tr.state, tr.stage)
+        pos = tr.update(t, self.sensors[1], self.claws.gripping, self.sensors[3][3::4] < -0.5)
+        self.claws.claw_cmd[:] = tr.claw_cmd       # the claw judgement (observe) knows what was commanded
+        if (tr.state, tr.stage) != before:
+            self._event('error' if tr.state == 'failed' else 'info', tr.status())
+        if tr.state == 'done':
+            self.transition, self.mode = None, 'climbing'
+            self.tracker.feet = None               # the gait starts from the measured posture
+            self.claws.state = [LegState.STANCE] * 4
+        self._last_pos = pos
+        return Output(self._names, pos, self.cpg.h, self.rates(), np.zeros(4))
 
     def _watch_stall(self, t: float) -> None:
         """A hold longer than ``stall_time`` while commanded to move is a stall, reported once."""
@@ -549,6 +590,7 @@ class GeneralController:
                 'no_support_events': str(self.claws.no_support_events), 'support_report': self.claws.report,
                 'slips': str(self.claws.slips), 'last_slip': self.claws.last_slip,
                 'hold_reason': self.claws.hold_reason, 'stall': self.stall, 'stalls': str(self.stalls),
-                'min_gripping': str(self.claws.min_gripping_seen), 'advance_fraction': f'{self.advance:.3f}'}
+                'min_gripping': str(self.claws.min_gripping_seen), 'advance_fraction': f'{self.advance:.3f}',
+                'mode': self.mode, 'transition': self.transition.status() if self.transition else ''}
 
 

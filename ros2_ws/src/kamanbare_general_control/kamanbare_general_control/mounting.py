@@ -1,0 +1,275 @@
+"""Mounting: from standing on the ground in front of a bark surface onto it (ROS-free).
+
+A stage sequence of foot targets in the hip frames (``kinematics``: x forward, y outward, z the
+body normal), each reached along a smooth path and checked with the robot's own sensors (the joint
+potentiometers, the claw judgement of ``climbing.ClawCoordinator.observe``); every stage has a
+timeout, and a stage that cannot finish stops the sequence with every claw closed and a report
+that names the stage, the leg and the reason.
+
+Why this sequence (measured in the sim, the package README "Mounting"): the claw finger sweeps in
+the leg's plane, which always contains the body normal; with the body level its tip cannot point
+far enough into a wall in front of it to hook (none of the hip-yaw, elevation, knee and claw angles
+of a grid search hooks a wall below about 45 degrees of body pitch). So the robot first rears up:
+
+1. ``rear_up``: front feet pressed down and drawn back, rear legs lifted: the body pitches nose up
+   (about 43 degrees on the wall in the sim), its rear edge on the ground, its nose at the surface.
+2. ``reach`` (front left): the leg lifts, swings to its reach point, then goes on along its approach
+   until the joint sensors show the foot blocked by the surface (it lags its reference by
+   ``contact_depth`` for ``contact_frames`` frames) or ``reach_depth`` further; the claw closes and
+   the controller's claw judgement must call it gripping within ``close_timeout``; a claw that shuts
+   on nothing (end switch) reopens and tries again ``retry_step`` further, up to ``max_tries``.
+3. ``pull``: the gripped front leg draws the nose up (the body pitches further, about 52 degrees).
+4. ``reach`` (front right): aimed at the mirror image of the gripped front foot (measured), then on
+   until blocked, as in 2.
+5. ``reach`` (rear legs, one at a time): the same reach toward the surface from the rear hips.
+
+When all four claws grip, the sequence is done and the controller hands over to the climbing gait.
+No claw is ever opened once it grips: the number of gripping claws only grows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from .kinematics import LegGeometry, forward, inverse
+
+# Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
+REAR_UP_FRONT = (-0.6, -0.9, -0.8)     # front feet pressed down and drawn back: the nose rises
+REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the body on the ground
+LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
+FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
+PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
+REAR_REACH = (0.02, 0.10, -0.16)       # the rear legs' reach point: a foot point (hip frame) below the hip
+
+
+@dataclass
+class MountParams:
+    rear_up_time: float = 3.0      # s to move into the reared posture
+    settle_time: float = 0.5       # s to hold still after a posture change
+    swing_time: float = 1.0        # s: a leg's lift and swing to its reach point
+    pull_time: float = 1.5         # s: the gripped front leg draws the nose up
+    pull_up: float = 0.15          # m: with both front claws gripping, the front feet draw the body this far forward
+    pull_up_time: float = 3.0      # s
+    reach_speed: float = 0.02      # m/s: the foot goes on along its approach until blocked
+    reach_depth: float = 0.03      # m: the furthest it goes on before the claw closes all the same
+    contact_depth: float = 0.003   # m: a foot this far behind its reference along the approach is blocked
+    contact_frames: int = 3        # successive sensor frames blocked
+    close_timeout: float = 1.0     # s for a closing claw to be judged gripping
+    max_tries: int = 3             # reaches per leg before the sequence stops
+    retry_step: float = 0.01       # m: each new try reaches this much further
+    stage_timeout: float = 10.0    # s: no stage lasts longer
+    claw_open: float = 0.8         # rad
+
+    def validate(self):
+        for name in ('rear_up_time', 'settle_time', 'swing_time', 'pull_time', 'reach_speed', 'reach_depth',
+                     'contact_depth', 'close_timeout', 'retry_step', 'stage_timeout', 'claw_open'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'mount: {name} must be a finite value >= 0, got {v}')
+        if self.contact_frames < 1 or self.max_tries < 1:
+            raise ValueError('mount: contact_frames and max_tries must be >= 1')
+        if self.stage_timeout <= 0.0:
+            raise ValueError('mount: stage_timeout must be > 0 s')
+
+
+def _smooth(u: float) -> float:
+    u = min(1.0, max(0.0, u))
+    return u * u * (3.0 - 2.0 * u)
+
+
+def feet_of(q, g: LegGeometry) -> np.ndarray:
+    """(4, 3) hip-frame foot centres of joint angles q (4, 3)."""
+    q = np.asarray(q, float)
+    return np.column_stack(forward(q[:, 0], q[:, 1], q[:, 2], g))
+
+
+class Mounting:
+    """The mount sequence. ``start(t, positions)`` from the measured posture, then every tick
+    ``update(t, positions, gripping, claw_tripped)`` returns the 16 joint references (claws
+    included). ``state``: 'running', 'done' or 'failed' (``report`` says why)."""
+
+    STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4')
+
+    def __init__(self, params: MountParams | None = None, geometry: LegGeometry | None = None):
+        self.p = params or MountParams()
+        self.p.validate()
+        self.g = geometry or LegGeometry()
+        self.state = 'idle'
+        self.report = ''
+        self.stage = ''
+        self.log: list = []          # (t, text) of every stage change
+        self.claw_cmd = np.zeros(4)
+        self.t_last = None
+        self.dt = 0.0
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _enter(self, stage: str, t: float, sub: str = 'move'):
+        self.stage, self.sub, self.t_stage, self.t_sub = stage, sub, t, t
+        self.log.append((t, f'{stage}: {sub}'))
+
+    def _sub(self, sub: str, t: float):
+        self.sub, self.t_sub = sub, t
+        self.log.append((t, f'{self.stage}: {sub}'))
+
+    def _fail(self, t: float, why: str, gripping):
+        self.state = 'failed'
+        self.claw_cmd[:] = 0.0
+        n = int(sum(bool(x) for x in gripping))
+        self.report = f'mount stopped at {self.stage}: {why}; claws closed, {n} gripping'
+        self.log.append((t, self.report))
+
+    def _ik(self, feet) -> np.ndarray:
+        q1, q2, q3 = inverse(feet[:, 0], feet[:, 1], feet[:, 2], self.g)
+        return np.column_stack([q1, q2, q3])
+
+    def references(self) -> np.ndarray:
+        q = self._ik(self.feet)
+        out = np.empty(16)
+        out[0::4], out[1::4], out[2::4], out[3::4] = q[:, 0], q[:, 1], q[:, 2], self.claw_cmd
+        return out
+
+    # -- the sequence -----------------------------------------------------------------------------
+    def start(self, t: float, positions) -> None:
+        pos = np.asarray(positions, float)
+        self.measured = feet_of(np.column_stack([pos[0::4], pos[1::4], pos[2::4]]), self.g)
+        self.feet = self.measured.copy()
+        self.move_from = self.feet.copy()
+        self.claw_cmd[:] = 0.0
+        self.state = 'running'
+        self.report = ''
+        self.t_last = t
+        goal = np.array([REAR_UP_FRONT, REAR_UP_FRONT, REAR_UP_REAR, REAR_UP_REAR])
+        self.move_to = feet_of(goal, self.g)
+        self.move_time = self.p.rear_up_time
+        self.order = [1, 0, 2, 3]   # legs by stage after rear_up: 'reach LEG1' is leg index 0, etc.
+        self._enter('rear_up', t)
+
+    def _moving(self, t: float) -> bool:
+        """Advance the current posture move; True while it is still under way (plus the settle time)."""
+        u = (t - self.t_sub) / max(self.move_time, 1e-6)
+        s = _smooth(u)
+        self.feet = self.move_from + (self.move_to - self.move_from) * s
+        return t - self.t_sub < self.move_time + self.p.settle_time
+
+    def _start_move(self, t: float, to, duration: float, sub: str = 'move'):
+        self.move_from = self.feet.copy()
+        self.move_to = np.asarray(to, float).copy()
+        self.move_time = duration
+        self._sub(sub, t)
+
+    def update(self, t: float, positions, gripping, claw_tripped) -> np.ndarray:
+        pos = np.asarray(positions, float)
+        self.measured = feet_of(np.column_stack([pos[0::4], pos[1::4], pos[2::4]]), self.g)
+        gripping = [bool(x) for x in gripping]
+        self.dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
+        self.t_last = t
+        if self.state == 'running':
+            if t - self.t_stage > self.p.stage_timeout:
+                self._fail(t, f'stage timed out after {self.p.stage_timeout:g} s ({self.sub})', gripping)
+            else:
+                self._step(t, gripping, [bool(x) for x in claw_tripped])
+        try:
+            return self.references()
+        except ValueError as exc:
+            if self.state == 'running':
+                self._fail(t, f'foot target out of reach ({exc})', gripping)
+            self.feet = self.measured.copy()
+            return self.references()
+
+    def _step(self, t: float, gripping, tripped):
+        p = self.p
+        st = self.stage
+        if st == 'rear_up':
+            if not self._moving(t):
+                self._begin_reach(0, t, feet_of([FRONT_REACH], self.g)[0])
+            return
+        if st == 'pull_up':
+            if not self._moving(t):
+                self._begin_reach(2, t, np.array(REAR_REACH, float))
+            return
+        if st == 'pull':
+            if not self._moving(t):
+                mirror = self.measured[0].copy()     # the gripped front foot, mirrored onto the other side
+                self._begin_reach(1, t, mirror)
+            return
+        if st.startswith('reach'):
+            self._reach(t, gripping, tripped)
+
+    def _begin_reach(self, k: int, t: float, point):
+        self.leg = k
+        self.tries = 0
+        self.point = np.asarray(point, float)
+        lift = feet_of([LIFT], self.g)[0]
+        d = self.point - lift
+        self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
+        self._enter(f'reach LEG{k + 1}', t, 'lift')
+        self.claw_cmd[k] = self.p.claw_open
+        to = self.feet.copy()
+        to[k] = lift
+        self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
+
+    def _reach(self, t: float, gripping, tripped):
+        p, k = self.p, self.leg
+        if self.sub == 'lift':
+            if not self._moving(t):
+                to = self.feet.copy()
+                to[k] = self.point + self.direction * (self.tries * p.retry_step)
+                self._start_move(t, to, p.swing_time / 2.0, 'swing')
+        elif self.sub == 'swing':
+            if not self._moving(t):
+                self.reached, self.blocked = 0.0, 0
+                self.reach_start = self.feet[k].copy()
+                self._sub('press', t)
+        elif self.sub == 'press':
+            lag = float((self.feet[k] - self.measured[k]) @ self.direction)
+            self.blocked = self.blocked + 1 if lag > p.contact_depth else 0
+            if self.blocked >= p.contact_frames or self.reached >= p.reach_depth:
+                self.claw_cmd[k] = 0.0
+                self._sub('close', t)
+                return
+            self.reached += p.reach_speed * self.dt
+            self.feet[k] = self.reach_start + self.direction * self.reached
+        elif self.sub == 'close':
+            if gripping[k]:
+                self._gripped(t, gripping)
+            elif tripped[k] or t - self.t_sub > p.close_timeout:
+                self.tries += 1
+                if self.tries >= p.max_tries:
+                    why = 'claw shut on nothing' if tripped[k] else 'no grip within close_timeout'
+                    self._fail(t, f'LEG{k + 1}: {why} after {self.tries} tries', gripping)
+                    return
+                self.claw_cmd[k] = p.claw_open
+                to = self.feet.copy()
+                to[k] = feet_of([LIFT], self.g)[0]
+                self._start_move(t, to, p.swing_time / 2.0, 'lift')
+
+    def _gripped(self, t: float, gripping):
+        k = self.leg
+        self.feet[k] = self.measured[k]       # a gripped foot's reference is where it really is
+        self.log.append((t, f'LEG{k + 1} gripping'))
+        if k == 0:
+            to = self.feet.copy()
+            to[0] = self.feet[0] + (feet_of([PULL], self.g)[0] - feet_of([FRONT_REACH], self.g)[0])
+            self._enter('pull', t)
+            self._start_move(t, to, self.p.pull_time)
+        elif k == 1:
+            to = self.feet.copy()
+            to[:2, 0] -= self.p.pull_up
+            self._enter('pull_up', t)
+            self._start_move(t, to, self.p.pull_up_time)
+        elif k == 2:
+            self._begin_reach(3, t, np.array(REAR_REACH, float))
+        else:
+            self.state = 'done'
+            self.stage = 'done'
+            self.log.append((t, 'mounted: four claws gripping'))
+
+    def status(self) -> str:
+        if self.state == 'running':
+            return f'mounting: {self.stage} ({self.sub})'
+        if self.state == 'failed':
+            return self.report
+        return 'mounted' if self.state == 'done' else 'idle'
