@@ -42,7 +42,7 @@ REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the 
 LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
 FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
 PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
-REAR_REACH = (0.02, 0.10, -0.16)       # the rear legs' reach point: a foot point (hip frame) below the hip
+REAR_REACH = (0.06, 0.10, -0.16)       # the rear legs' reach point: a foot point (hip frame) below the hip
 
 
 @dataclass
@@ -261,7 +261,7 @@ class Mounting:
             self._enter('pull_up', t)
             self._start_move(t, to, self.p.pull_up_time)
         elif k == 2:
-            self._begin_reach(3, t, np.array(REAR_REACH, float))
+            self._begin_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
         else:
             self.state = 'done'
             self.stage = 'done'
