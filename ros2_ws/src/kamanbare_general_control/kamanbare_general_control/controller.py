@@ -340,7 +340,7 @@ class GeneralController:
             self._event('error' if tr.state == 'failed' else 'info', tr.status())
         if tr.state == 'done':
             self.transition, self.mode = None, 'climbing'
-            self.tracker.feet = None               # the gait starts from the measured posture
+            self.tracker.feet, self._t_feet = None, None   # the gait starts from the measured posture, now
             self.claws.state = [LegState.STANCE] * 4
         self._last_pos = pos
         return Output(self._names, pos, self.cpg.h, self.rates(), np.zeros(4))

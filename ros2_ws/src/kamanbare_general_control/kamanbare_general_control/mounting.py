@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from .climbing import body_to_hip, hip_to_body
 from .kinematics import LegGeometry, forward, inverse
 
 # Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
@@ -42,6 +43,8 @@ REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the 
 LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
 FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
 PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
+JOINT_LIMITS = ((-0.8, 0.8), (-1.2, 1.2), (-0.8, 1.4))   # rad, jk1 jk2 jk3: the URDF's (kamanbare_sim.model)
+REAR_EDGE = np.array([-0.14, 0.0, -0.03])   # the body box's rear lower edge (base_link; model.BODY)
 REAR_REACH = (0.06, 0.10, -0.16)       # the rear legs' reach point: a foot point (hip frame) below the hip
 
 
@@ -61,6 +64,11 @@ class MountParams:
     max_tries: int = 3             # reaches per leg before the sequence stops
     retry_step: float = 0.01       # m: each new try reaches this much further
     stage_timeout: float = 10.0    # s: no stage lasts longer
+    hug: float = 0.08              # m: the climbing standoff the body is brought to (foot centres below the origin)
+    straighten_time: float = 3.0   # s: four claws gripping, the body turns parallel to the surface
+    clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
+    max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
+    limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
     claw_open: float = 0.8         # rad
 
     def validate(self):
@@ -86,12 +94,33 @@ def feet_of(q, g: LegGeometry) -> np.ndarray:
     return np.column_stack(forward(q[:, 0], q[:, 1], q[:, 2], g))
 
 
+def _exp(w) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    w = np.asarray(w, float)
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+
+
+def _log(R) -> np.ndarray:
+    """Rotation vector of a rotation matrix (angles below pi)."""
+    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    th = math.acos(c)
+    if th < 1e-9:
+        return np.zeros(3)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return v * th / (2.0 * math.sin(th))
+
+
 class Mounting:
     """The mount sequence. ``start(t, positions)`` from the measured posture, then every tick
     ``update(t, positions, gripping, claw_tripped)`` returns the 16 joint references (claws
     included). ``state``: 'running', 'done' or 'failed' (``report`` says why)."""
 
-    STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4')
+    STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4', 'straighten')
 
     def __init__(self, params: MountParams | None = None, geometry: LegGeometry | None = None):
         self.p = params or MountParams()
@@ -180,11 +209,13 @@ class Mounting:
             return self.references()
 
     def _step(self, t: float, gripping, tripped):
-        p = self.p
         st = self.stage
         if st == 'rear_up':
             if not self._moving(t):
                 self._begin_reach(0, t, feet_of([FRONT_REACH], self.g)[0])
+            return
+        if st == 'straighten':
+            self._straighten(t)
             return
         if st == 'pull_up':
             if not self._moving(t):
@@ -263,9 +294,65 @@ class Mounting:
         elif k == 2:
             self._begin_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
         else:
+            self._begin_straighten(t)
+
+    def _begin_straighten(self, t: float):
+        """Four feet gripping, world-fixed: the plane through them (body frame) is the surface; the body
+        is moved, as one rigid motion, to lie parallel to it ``hug`` above the foot centres, its rear edge
+        (which rests on the ground) on a straight line to ``clearance`` above the ground. The ground is
+        taken perpendicular to the surface (a wall, a trunk); the body is raised further along the
+        surface where that keeps every joint within its limits on the whole path."""
+        f = hip_to_body(self.measured, self.g)
+        c = f.mean(axis=0)
+        n = np.linalg.svd(f - c)[2][2]
+        if n @ (-c) < 0.0:
+            n = -n                                   # the normal points from the surface to the body
+        x = np.array([1.0, 0.0, 0.0]) - n[0] * n     # keep the heading: body x projected onto the plane
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, np.cross(n, x), n])  # target body axes in the current body frame
+        self.body_feet = f
+        self.target_rot = _log(R)
+        o = c + n * self.p.hug
+        rise = float((o + R @ REAR_EDGE - REAR_EDGE) @ x)
+        base = max(0.0, self.p.clearance - rise)
+        self._enter('straighten', t)
+        for extra in np.arange(0.0, self.p.max_raise + 1e-9, 0.005):
+            self.target_origin = o + x * (base + extra)
+            if self._path_within_limits():
+                return
+        self.state = 'failed'
+        self.claw_cmd[:] = 0.0
+        self.report = (f'mount stopped at straighten: no path to the climbing posture within the joint limits '
+                       f'(raised up to {self.p.max_raise:g} m); claws closed, 4 gripping')
+        self.log.append((t, self.report))
+
+    def _path_feet(self, s: float) -> np.ndarray:
+        R = _exp(self.target_rot * s)
+        end = self.target_origin + _exp(self.target_rot) @ REAR_EDGE
+        o = REAR_EDGE + (end - REAR_EDGE) * s - R @ REAR_EDGE
+        return body_to_hip((self.body_feet - o) @ R, self.g)
+
+    def _path_within_limits(self) -> bool:
+        m = self.p.limit_margin
+        for s in np.linspace(0.0, 1.0, 21):
+            try:
+                q = self._ik(self._path_feet(float(s)))
+            except ValueError:
+                return False
+            for j, (lo, hi) in enumerate(JOINT_LIMITS):
+                if np.any(q[:, j] < lo + m) or np.any(q[:, j] > hi - m):
+                    return False
+        return True
+
+    def _straighten(self, t: float):
+        # the body's rear lower edge, which rests on the ground, moves on a straight line to where it ends,
+        # so it never digs into the ground on the way (a rotation about the body centre would press it in)
+        s = _smooth((t - self.t_sub) / max(self.p.straighten_time, 1e-6))
+        self.feet = self._path_feet(s)
+        if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
             self.state = 'done'
             self.stage = 'done'
-            self.log.append((t, 'mounted: four claws gripping'))
+            self.log.append((t, 'mounted: four claws gripping, body parallel to the surface'))
 
     def status(self) -> str:
         if self.state == 'running':
