@@ -342,6 +342,8 @@ class GeneralController:
             self.transition, self.mode = None, 'climbing'
             self.tracker.feet, self._t_feet = None, None   # the gait starts from the measured posture, now
             self.claws.state = [LegState.STANCE] * 4
+            self.claws._lost = [False] * 4             # losses judged during the sequence were its own retries
+            self.claws.due[:] = False
         self._last_pos = pos
         return Output(self._names, pos, self.cpg.h, self.rates(), np.zeros(4))
 

@@ -56,9 +56,9 @@ class MountParams:
     pull_time: float = 1.5         # s: the gripped front leg draws the nose up
     pull_up: float = 0.15          # m: with both front claws gripping, the front feet draw the body this far forward
     pull_up_time: float = 3.0      # s
-    reach_speed: float = 0.02      # m/s: the foot goes on along its approach until blocked
+    reach_speed: float = 0.01      # m/s: the foot goes on along its approach until blocked
     reach_depth: float = 0.03      # m: the furthest it goes on before the claw closes all the same
-    contact_depth: float = 0.003   # m: a foot this far behind its reference along the approach is blocked
+    contact_depth: float = 0.002   # m: a foot this far behind its reference along the approach is blocked
     contact_frames: int = 3        # successive sensor frames blocked
     close_timeout: float = 1.0     # s for a closing claw to be judged gripping
     max_tries: int = 3             # reaches per leg before the sequence stops
@@ -69,6 +69,7 @@ class MountParams:
     clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
     max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
     limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
+    step_ups: tuple = (0.03, 0.05, 0.07, 0.09)   # m: front feet steps up the surface tried for a straighten path
     claw_open: float = 0.8         # rad
 
     def validate(self):
@@ -77,6 +78,8 @@ class MountParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'mount: {name} must be a finite value >= 0, got {v}')
+        if not self.step_ups or any(not (math.isfinite(v) and v > 0.0) for v in self.step_ups):
+            raise ValueError("mount: step_ups must be finite steps > 0 m")
         if self.contact_frames < 1 or self.max_tries < 1:
             raise ValueError('mount: contact_frames and max_tries must be >= 1')
         if self.stage_timeout <= 0.0:
@@ -120,7 +123,8 @@ class Mounting:
     ``update(t, positions, gripping, claw_tripped)`` returns the 16 joint references (claws
     included). ``state``: 'running', 'done' or 'failed' (``report`` says why)."""
 
-    STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4', 'straighten')
+    STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4', 'restep LEG1',
+              'restep LEG2', 'straighten')
 
     def __init__(self, params: MountParams | None = None, geometry: LegGeometry | None = None):
         self.p = params or MountParams()
@@ -226,20 +230,22 @@ class Mounting:
                 mirror = self.measured[0].copy()     # the gripped front foot, mirrored onto the other side
                 self._begin_reach(1, t, mirror)
             return
-        if st.startswith('reach'):
+        if st.startswith(('reach', 'restep')):
             self._reach(t, gripping, tripped)
 
-    def _begin_reach(self, k: int, t: float, point):
+    def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach'):
+        """Leg k: claw open, foot to ``lift`` (default the LIFT posture), then to ``point``, then on along
+        ``direction`` (default: from the lift point to ``point``) until the surface blocks it."""
         self.leg = k
         self.tries = 0
         self.point = np.asarray(point, float)
-        lift = feet_of([LIFT], self.g)[0]
-        d = self.point - lift
+        self.lift_point = feet_of([LIFT], self.g)[0] if lift is None else np.asarray(lift, float)
+        d = self.point - self.lift_point if direction is None else np.asarray(direction, float)
         self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
-        self._enter(f'reach LEG{k + 1}', t, 'lift')
+        self._enter(f'{name} LEG{k + 1}', t, 'lift')
         self.claw_cmd[k] = self.p.claw_open
         to = self.feet.copy()
-        to[k] = lift
+        to[k] = self.lift_point
         self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
 
     def _reach(self, t: float, gripping, tripped):
@@ -274,57 +280,95 @@ class Mounting:
                     return
                 self.claw_cmd[k] = p.claw_open
                 to = self.feet.copy()
-                to[k] = feet_of([LIFT], self.g)[0]
+                to[k] = self.lift_point
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
 
     def _gripped(self, t: float, gripping):
         k = self.leg
         self.feet[k] = self.measured[k]       # a gripped foot's reference is where it really is
         self.log.append((t, f'LEG{k + 1} gripping'))
-        if k == 0:
+        st = self.stage
+        if st == 'reach LEG1':
             to = self.feet.copy()
             to[0] = self.feet[0] + (feet_of([PULL], self.g)[0] - feet_of([FRONT_REACH], self.g)[0])
             self._enter('pull', t)
             self._start_move(t, to, self.p.pull_time)
-        elif k == 1:
+        elif st == 'reach LEG2':
             to = self.feet.copy()
             to[:2, 0] -= self.p.pull_up
             self._enter('pull_up', t)
             self._start_move(t, to, self.p.pull_up_time)
-        elif k == 2:
+        elif st == 'reach LEG3':
             self._begin_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
-        else:
-            self._begin_straighten(t)
+        elif st == 'restep LEG1':
+            self._restep(1, t, gripping)
+        else:                                  # reach LEG4, restep LEG2: four claws grip
+            self._begin_straighten(t, gripping)
 
-    def _begin_straighten(self, t: float):
-        """Four feet gripping, world-fixed: the plane through them (body frame) is the surface; the body
-        is moved, as one rigid motion, to lie parallel to it ``hug`` above the foot centres, its rear edge
-        (which rests on the ground) on a straight line to ``clearance`` above the ground. The ground is
-        taken perpendicular to the surface (a wall, a trunk); the body is raised further along the
-        surface where that keeps every joint within its limits on the whole path."""
+    def _surface_plane(self):
+        """The plane through the four gripped feet (body frame): centroid, normal (towards the body),
+        and the body's heading projected onto it."""
         f = hip_to_body(self.measured, self.g)
         c = f.mean(axis=0)
         n = np.linalg.svd(f - c)[2][2]
         if n @ (-c) < 0.0:
             n = -n                                   # the normal points from the surface to the body
         x = np.array([1.0, 0.0, 0.0]) - n[0] * n     # keep the heading: body x projected onto the plane
-        x /= np.linalg.norm(x)
+        return f, c, n, x / np.linalg.norm(x)
+
+    def _restep(self, k: int, t: float, gripping):
+        """Front leg k steps ``self.step_up`` further up the surface plane: lift off along the normal,
+        over, then reach into the surface. Its claw opens only while the three others grip."""
+        if sum(1 for j in range(4) if j != k and gripping[j]) < 3:
+            self._fail(t, f'LEG{k + 1} cannot step: fewer than three other claws grip', gripping)
+            return
+        f, _c, n, x = self._surface_plane()
+        side = np.array([1.0, -1.0, 1.0, -1.0])[k]
+        to_hip = np.array([1.0, side, 1.0])
+        # the first front foot steps up along the plane; the second aims at the mirror image of where the
+        # first one gripped (measured), so the front feet end level
+        target = f[k] + x * self.step_up if k == 0 else f[0] * np.array([1.0, -1.0, 1.0])
+        point = body_to_hip(np.tile(target + n * 0.01, (4, 1)), self.g)[k]
+        lift = body_to_hip(np.tile((f[k] + target) / 2.0 + n * 0.03, (4, 1)), self.g)[k]
+        self._begin_reach(k, t, point, lift=lift, direction=-n * to_hip, name='restep')
+
+    def _plan_straighten(self, f, c, n, x) -> bool:
+        """A rigid move of the body to lie parallel to the plane ``hug`` above the foot centres, its rear
+        edge (which rests on the ground) on a straight line to ``clearance`` above the ground; the ground
+        is taken perpendicular to the surface (a wall, a trunk). The body is raised further along the
+        surface when that keeps every joint within its limits on the whole path. False: no such path."""
         R = np.column_stack([x, np.cross(n, x), n])  # target body axes in the current body frame
         self.body_feet = f
         self.target_rot = _log(R)
         o = c + n * self.p.hug
         rise = float((o + R @ REAR_EDGE - REAR_EDGE) @ x)
         base = max(0.0, self.p.clearance - rise)
-        self._enter('straighten', t)
         for extra in np.arange(0.0, self.p.max_raise + 1e-9, 0.005):
             self.target_origin = o + x * (base + extra)
             if self._path_within_limits():
+                return True
+        return False
+
+    def _begin_straighten(self, t: float, gripping):
+        """Four claws grip: straighten now if a path exists; otherwise the front feet first step up the
+        surface (one at a time, the three others gripping) by the least of ``step_ups`` that makes one."""
+        f, c, n, x = self._surface_plane()
+        if self.stage.startswith('restep') or self._plan_straighten(f, c, n, x):
+            if self.stage.startswith('restep') and not self._plan_straighten(f, c, n, x):
+                self._fail(t, 'no path to the climbing posture within the joint limits after the front feet stepped '
+                           'up', gripping)
                 return
-        self.state = 'failed'
-        self.claw_cmd[:] = 0.0
-        self.report = (f'mount stopped at straighten: no path to the climbing posture within the joint limits '
-                       f'(raised up to {self.p.max_raise:g} m); claws closed, 4 gripping')
-        self.log.append((t, self.report))
+            self._enter('straighten', t)
+            return
+        for step in self.p.step_ups:
+            g = f.copy()
+            g[:2] += x * step
+            if self._plan_straighten(g, g.mean(axis=0), n, x):
+                self.step_up = step
+                self._restep(0, t, gripping)
+                return
+        self._fail(t, f'no path to the climbing posture within the joint limits (front feet stepped up to '
+                   f'{max(self.p.step_ups):g} m, body raised up to {self.p.max_raise:g} m)', gripping)
 
     def _path_feet(self, s: float) -> np.ndarray:
         R = _exp(self.target_rot * s)
