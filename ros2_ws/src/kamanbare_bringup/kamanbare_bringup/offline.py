@@ -265,7 +265,8 @@ def controller_from(params: dict) -> GeneralController:
     v = {k: d[0] for k, d in {**FLOAT_PARAMS, **INT_PARAMS}.items()}
     v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
              integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
-             control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5, output_rate=0.0)
+             start_on_ground=False, control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5,
+             output_rate=0.0)
     unknown = sorted(set(params) - set(v))
     if unknown:
         raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')
@@ -281,7 +282,8 @@ def controller_from(params: dict) -> GeneralController:
             ControllerParams(integration_step=float(v['integration_step']), max_catchup=float(v['max_catchup']),
                              cmd_vel_timeout=float(v['cmd_vel_timeout']), stand_transition=float(v['stand_transition']),
                              leg_mapping=str(v['leg_mapping']), surface=str(v['surface']),
-                             feedback=bool(v['feedback']), stretch_gain=float(v['stretch_gain'])),
+                             feedback=bool(v['feedback']), stretch_gain=float(v['stretch_gain']),
+                             start_on_ground=bool(v['start_on_ground'])),
             method=str(v['integration_method']), stand=bool(v['stand_until_cmd_vel']), running=bool(v['autostart']),
             feed=np.asarray(v['feed'], float),
             foot=FootPathParams(stride=float(v['stride']), lift=float(v['foot_lift']),
@@ -303,7 +305,10 @@ def general_control_statuses(ctl: GeneralController) -> list:
         cpg = (0, 'standing, claws closed' if ctl.standing else f'CPG running, {ctl.cpg.gait}')
     report = ctl.claws.report
     support = (2, report) if report else (0, 'supported')
-    return [('general_control: cpg', *cpg), ('general_control: support', *support)]
+    out = [('general_control: cpg', *cpg), ('general_control: support', *support)]
+    if ctl.transition is not None and ctl.transition.state == 'failed':
+        out.append(('general_control: mount', 2, ctl.transition.status()))
+    return out
 
 
 MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0}
@@ -429,9 +434,29 @@ class LocalMissionControl:
         self.sm.on_battery(voltage, fraction, now)
         self._changed(before)
 
+    def _transitions(self, now: float):
+        """Mission Control's mount/dismount requests to General Control (the node: its ``mount`` service)
+        and the end of General Control's sequence back."""
+        sm = self.sm
+        if sm.transition_stop:
+            sm.transition_stop = False
+            self.ctl.stop_transition(now)
+        if sm.transition_requested:
+            kind, sm.transition_requested = sm.transition_requested, None
+            ok, message = self.ctl.start_transition(kind, now)
+            if not ok:
+                sm.on_transition(kind, False, f'general_control refused: {message}', now)
+        outcome = self.ctl.take_transition_outcome()
+        if outcome:
+            sm.on_transition(outcome[0], outcome[1], outcome[2], now)
+        if sm.height_restart is not None:
+            self.odometry.restart(sm.height_restart)
+            sm.height_restart = None
+
     def tick(self, now: float):
         self.now = now
         self.sm.heard('general_control', now)      # in process, General Control is never silent
+        self._transitions(now)
         before = self.sm.state
         self.sm.tick(now, self.odometry.height_m)
         self._changed(before)

@@ -143,6 +143,8 @@ class GeneralController:
         # gait), 'climbing' (the gait on bark); start_transition switches
         self.mode = 'climbing' if self.p.surface == 'bark' and not self.p.start_on_ground else 'ground'
         self.transition = None
+        self.transition_outcome = None    # (kind, ok, message) once a sequence ends, until the host takes it
+        self.mount_report = ''            # how the last mount ended ('' before any)
         self.mount_params = MountParams()
         self.cpg = QuadrupedCpg(config, gait, method=method, init='paper')
         if feed is not None:
@@ -330,6 +332,23 @@ class GeneralController:
         self._event('info', 'mounting: rear_up')
         return True, 'mounting'
 
+    def stop_transition(self, t: float | None = None) -> str:
+        """Stop a running mount where it is: the posture held, every claw closed."""
+        tr = self.transition
+        if tr is None or tr.state != 'running':
+            return 'no mount running'
+        tr.abort(self.t if t is None else t, 'stopped by command')
+        self.claws.claw_cmd[:] = tr.claw_cmd
+        self.transition_outcome = ('mount', False, tr.status())
+        self.mount_report = tr.status()
+        self._event('warn', tr.status())
+        return tr.status()
+
+    def take_transition_outcome(self):
+        """(kind, ok, message) of a mount that has ended since the last call, or None."""
+        out, self.transition_outcome = self.transition_outcome, None
+        return out
+
     def _transition_references(self, t: float) -> Output:
         tr = self.transition
         self.standing = True                       # the gait waits (cmd_vel is ignored) until mounted
@@ -338,6 +357,9 @@ class GeneralController:
         self.claws.claw_cmd[:] = tr.claw_cmd       # the claw judgement (observe) knows what was commanded
         if (tr.state, tr.stage) != before:
             self._event('error' if tr.state == 'failed' else 'info', tr.status())
+            if tr.state in ('done', 'failed'):
+                self.transition_outcome = ('mount', tr.state == 'done', tr.status())
+                self.mount_report = tr.status()
         if tr.state == 'done':
             self.transition, self.mode = None, 'climbing'
             self.tracker.feet, self._t_feet = None, None   # the gait starts from the measured posture, now

@@ -20,9 +20,13 @@ actuators_control answers before the sim steps. Ticks then depend only on the fr
 timing; a frame offered again with the same stamp is answered with the same references.
 
 Services (std_srvs/Trigger): ``cpg/start``, ``cpg/stop`` (hold the current outputs),
-``cpg/reset`` (back to the chosen gait's phase pattern). Every CPG and mapping parameter is a
-declared parameter with a range; ``ros2 param set`` applies it live, keeping the network state so
-the outputs stay continuous; an invalid value is refused with the reason.
+``cpg/reset`` (back to the chosen gait's phase pattern); ``mount`` (std_srvs/SetBool): true starts
+the mount sequence (``mounting``: from the ground onto the bark in front; needs
+``start_on_ground``), false stops it where it is (claws closed). Its progress and end are the
+``<name>: mount`` status on /diagnostics (message ``mounted: ...`` once done; ERROR with the reason
+when it stopped). Every CPG and mapping parameter is a declared parameter with a range; ``ros2
+param set`` applies it live, keeping the network state so the outputs stay continuous; an invalid
+value is refused with the reason.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from . import theory
 from .climbing import SEARCH_PATTERN, ClawParams, FootPathParams
@@ -185,6 +189,9 @@ class GeneralControl(Node):
         self.declare_parameter('output_rate', 0.0, ParameterDescriptor(
             description='cpg/output and cpg/state rate [Hz of ROS time]; 0 = every control tick',
             type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(0.0, 2000.0), read_only=True))
+        self.declare_parameter('start_on_ground', False, ParameterDescriptor(
+            description="surface bark: the robot starts on the ground in front of the surface; the gait waits for "
+                        "the 'mount' service", read_only=True, type=ParameterType.PARAMETER_BOOL))
         self.declare_parameter('lockstep', False, ParameterDescriptor(
             description='tick on the sim\'s sensor frames (hardware/frame) instead of a timer', read_only=True,
             type=ParameterType.PARAMETER_BOOL))
@@ -246,6 +253,7 @@ class GeneralControl(Node):
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
+        self.create_service(SetBool, 'mount', self._on_mount)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if not self.lockstep:
             self.create_timer(1.0 / rate, self._tick)
@@ -320,7 +328,8 @@ class GeneralControl(Node):
                              leg_mapping=str(self._value(changes, 'leg_mapping')),
                              surface=str(self._value(changes, 'surface')),
                              feedback=bool(self._value(changes, 'feedback')), stretch_gain=v('stretch_gain'),
-                             speed_compensation=bool(self._value(changes, 'speed_compensation')))
+                             speed_compensation=bool(self._value(changes, 'speed_compensation')),
+                             start_on_ground=bool(self.get_parameter('start_on_ground').value))
         p.validate()
         return p
 
@@ -471,6 +480,15 @@ class GeneralControl(Node):
         self.ctl.running = False
         return response
 
+    def _on_mount(self, request, response):
+        if request.data:
+            response.success, response.message = self.ctl.start_transition('mount')
+        else:
+            response.message = self.ctl.stop_transition()
+            response.success = True
+        self._log_events()
+        return response
+
     def _on_reset(self, request, response):
         self.ctl.reset()
         self.ctl.resets += 1
@@ -555,9 +573,17 @@ class GeneralControl(Node):
                           KeyValue(key='last_slip', value=ctl.claws.last_slip),
                           KeyValue(key='hold_reason', value=ctl.claws.hold_reason),
                           KeyValue(key='tries', value=' '.join(str(n) for n in ctl.claws.tries))]
+        mount = DiagnosticStatus(name=f'{self.get_name()}: mount', hardware_id='kamanbare')
+        tr = ctl.transition
+        if tr is not None and tr.state == 'failed':
+            mount.level, mount.message = DiagnosticStatus.ERROR, tr.status()
+        else:
+            mount.level = DiagnosticStatus.OK
+            mount.message = tr.status() if tr is not None else (ctl.mount_report or f'mode {ctl.mode}')
+        mount.values = [KeyValue(key='mode', value=ctl.mode)]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status, support]
+        msg.status = [status, support, mount]
         self.pub_diag.publish(msg)
         if report and report != self._reported:
             self._reported = report

@@ -69,6 +69,8 @@ class MountParams:
     clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
     max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
     limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
+    lateral: float = 0.14          # m: the climbing posture: feet this far outward from their hips
+    settle_tolerance: float = 0.02  # m: a foot this near its place in the climbing posture does not step
     step_ups: tuple = (0.03, 0.05, 0.07, 0.09)   # m: front feet steps up the surface tried for a straighten path
     claw_open: float = 0.8         # rad
 
@@ -137,6 +139,7 @@ class Mounting:
         self.claw_cmd = np.zeros(4)
         self.t_last = None
         self.dt = 0.0
+        self.last_gripping = [False] * 4
 
     # -- helpers ----------------------------------------------------------------------------------
     def _enter(self, stage: str, t: float, sub: str = 'move'):
@@ -171,6 +174,7 @@ class Mounting:
         self.feet = self.measured.copy()
         self.move_from = self.feet.copy()
         self.claw_cmd[:] = 0.0
+        self.held = set()                      # legs whose claw the sequence has seen grip (and not opened)
         self.state = 'running'
         self.report = ''
         self.t_last = t
@@ -197,10 +201,14 @@ class Mounting:
         pos = np.asarray(positions, float)
         self.measured = feet_of(np.column_stack([pos[0::4], pos[1::4], pos[2::4]]), self.g)
         gripping = [bool(x) for x in gripping]
+        self.last_gripping = gripping
         self.dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
         self.t_last = t
         if self.state == 'running':
-            if t - self.t_stage > self.p.stage_timeout:
+            lost = [j for j in self.held if not gripping[j] and not (self.stage.endswith(f'LEG{j + 1}'))]
+            if lost:
+                self._fail(t, f'LEG{lost[0] + 1} lost its grip ({self.sub})', gripping)
+            elif t - self.t_stage > self.p.stage_timeout:
                 self._fail(t, f'stage timed out after {self.p.stage_timeout:g} s ({self.sub})', gripping)
             else:
                 self._step(t, gripping, [bool(x) for x in claw_tripped])
@@ -219,7 +227,7 @@ class Mounting:
                 self._begin_reach(0, t, feet_of([FRONT_REACH], self.g)[0])
             return
         if st == 'straighten':
-            self._straighten(t)
+            self._straighten(t, gripping)
             return
         if st == 'pull_up':
             if not self._moving(t):
@@ -243,6 +251,7 @@ class Mounting:
         d = self.point - self.lift_point if direction is None else np.asarray(direction, float)
         self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
         self._enter(f'{name} LEG{k + 1}', t, 'lift')
+        self.held.discard(k)
         self.claw_cmd[k] = self.p.claw_open
         to = self.feet.copy()
         to[k] = self.lift_point
@@ -286,6 +295,7 @@ class Mounting:
     def _gripped(self, t: float, gripping):
         k = self.leg
         self.feet[k] = self.measured[k]       # a gripped foot's reference is where it really is
+        self.held.add(k)
         self.log.append((t, f'LEG{k + 1} gripping'))
         st = self.stage
         if st == 'reach LEG1':
@@ -302,6 +312,8 @@ class Mounting:
             self._begin_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
         elif st == 'restep LEG1':
             self._restep(1, t, gripping)
+        elif st.startswith('settle'):
+            self._settle(k + 1, t, gripping)
         else:                                  # reach LEG4, restep LEG2: four claws grip
             self._begin_straighten(t, gripping)
 
@@ -316,21 +328,40 @@ class Mounting:
         x = np.array([1.0, 0.0, 0.0]) - n[0] * n     # keep the heading: body x projected onto the plane
         return f, c, n, x / np.linalg.norm(x)
 
-    def _restep(self, k: int, t: float, gripping):
-        """Front leg k steps ``self.step_up`` further up the surface plane: lift off along the normal,
-        over, then reach into the surface. Its claw opens only while the three others grip."""
+    def _step_to(self, k: int, t: float, target, gripping, name: str):
+        """Leg k steps to ``target`` (body frame, on the surface plane): its claw opens (only while the three
+        others grip), the foot lifts off along the plane's normal, goes over, and reaches into the surface."""
         if sum(1 for j in range(4) if j != k and gripping[j]) < 3:
             self._fail(t, f'LEG{k + 1} cannot step: fewer than three other claws grip', gripping)
             return
-        f, _c, n, x = self._surface_plane()
+        f, _c, n, _x = self._surface_plane()
         side = np.array([1.0, -1.0, 1.0, -1.0])[k]
-        to_hip = np.array([1.0, side, 1.0])
-        # the first front foot steps up along the plane; the second aims at the mirror image of where the
-        # first one gripped (measured), so the front feet end level
-        target = f[k] + x * self.step_up if k == 0 else f[0] * np.array([1.0, -1.0, 1.0])
         point = body_to_hip(np.tile(target + n * 0.01, (4, 1)), self.g)[k]
         lift = body_to_hip(np.tile((f[k] + target) / 2.0 + n * 0.03, (4, 1)), self.g)[k]
-        self._begin_reach(k, t, point, lift=lift, direction=-n * to_hip, name='restep')
+        self._begin_reach(k, t, point, lift=lift, direction=-n * np.array([1.0, side, 1.0]), name=name)
+
+    def _restep(self, k: int, t: float, gripping):
+        """Front leg k steps ``self.step_up`` further up the surface plane; the second front leg aims at the
+        mirror image of where the first one gripped (measured), so the front feet end level."""
+        f, _c, _n, x = self._surface_plane()
+        target = f[k] + x * self.step_up if k == 0 else f[0] * np.array([1.0, -1.0, 1.0])
+        self._step_to(k, t, target, gripping, 'restep')
+
+    def _settle(self, k: int, t: float, gripping):
+        """Body parallel to the surface: each leg in turn to its neutral point (beside its hip, ``lateral``
+        outward, on the surface plane): the posture the climbing gait starts from. A foot already within
+        ``settle_tolerance`` of it stays."""
+        while k < 4:
+            f, c, n, _x = self._surface_plane()
+            p0 = hip_to_body(np.tile([0.0, self.p.lateral, 0.0], (4, 1)), self.g)[k]
+            target = p0 - float((p0 - c) @ n) * n
+            if np.linalg.norm(target - f[k]) > self.p.settle_tolerance:
+                self._step_to(k, t, target, gripping, 'settle')
+                return
+            k += 1
+        self.state = 'done'
+        self.stage = 'done'
+        self.log.append((t, 'mounted: four claws gripping, body parallel to the surface'))
 
     def _plan_straighten(self, f, c, n, x) -> bool:
         """A rigid move of the body to lie parallel to the plane ``hug`` above the foot centres, its rear
@@ -388,15 +419,18 @@ class Mounting:
                     return False
         return True
 
-    def _straighten(self, t: float):
+    def _straighten(self, t: float, gripping):
         # the body's rear lower edge, which rests on the ground, moves on a straight line to where it ends,
         # so it never digs into the ground on the way (a rotation about the body centre would press it in)
         s = _smooth((t - self.t_sub) / max(self.p.straighten_time, 1e-6))
         self.feet = self._path_feet(s)
         if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
-            self.state = 'done'
-            self.stage = 'done'
-            self.log.append((t, 'mounted: four claws gripping, body parallel to the surface'))
+            self._settle(0, t, gripping)
+
+    def abort(self, t: float, why: str):
+        """Stop here: the posture held, every claw closed."""
+        if self.state == 'running':
+            self._fail(t, why, self.last_gripping)
 
     def status(self) -> str:
         if self.state == 'running':

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from . import protocol
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
@@ -66,6 +66,9 @@ class MissionControl(Node):
             low_battery_action=action,
             inspection_timeout_s=p('inspection_timeout_s', 5.0, 'an inspection without a sample fails after [s]',
                                    0.1, 600.0),
+            start_on_ground=p('start_on_ground', False, 'the robot starts on the ground in front of the surface: '
+                              'mount before climbing'),
+            dismount_height_m=p('dismount_height_m', 0.05, 'dismount only this near the ground [m]', 0.0, 10.0),
             monitored=MONITORED)
         self.sm = MissionStateMachine(cfg)
         self.gait_timeout_s = p('gait_timeout_s', 1.5, 'General Control must confirm a gait change within this [s] '
@@ -97,6 +100,7 @@ class MissionControl(Node):
         self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
         self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
         self.gait_client = self.create_client(SetParameters, 'general_control/set_parameters')
+        self.mount_client = self.create_client(SetBool, 'general_control/mount')
         self.create_service(Trigger, 'mission/get_status', self._srv_status)
         for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
             self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
@@ -124,6 +128,8 @@ class MissionControl(Node):
             for source in MONITORED:
                 if s.name == source or s.name.startswith(source + ':'):
                     self.sm.heard(source, now)
+            if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('mounted'):
+                self._after(lambda t, m=s.message: self.sm.on_transition('mount', True, m, t))
             if s.name == 'general_control' or s.name.startswith('general_control:'):
                 level = level_of(s)
                 if level in (1, 2):
@@ -263,6 +269,8 @@ class MissionControl(Node):
         if self.sm.inspection_requested:
             self.sm.inspection_requested = False
             self._start_inspection()
+        if self.sm.transition_requested or self.sm.transition_stop:
+            self._request_transition()
         self._send_velocity()
         h = PointStamped()
         h.header.stamp = self.get_clock().now().to_msg()
@@ -270,6 +278,31 @@ class MissionControl(Node):
         # NaN while the estimate is invalid (after a fall): the documented invalid marker
         h.point.z = float(self.odometry.height_m) if self.sm.height_valid else math.nan
         self.pub_height.publish(h)
+
+    def _request_transition(self):
+        """mount: General Control's ``mount`` service (true starts its sequence, false stops it); the end
+        comes back as its ``general_control: mount`` status on /diagnostics."""
+        kind, start = self.sm.transition_requested, not self.sm.transition_stop
+        self.sm.transition_requested, self.sm.transition_stop = None, False
+        if kind == 'dismount' and start:
+            self._after(lambda t: self.sm.on_transition('dismount', False, 'general_control has no dismount sequence',
+                                                        t))
+            return
+        if not self.mount_client.service_is_ready():
+            if start:
+                self._after(lambda t: self.sm.on_transition('mount', False, 'general_control/mount not available', t))
+            return
+
+        def done(f):
+            try:
+                r = f.result()
+            except Exception as exc:  # noqa: BLE001 (the service's failure is reported, not raised)
+                r = None
+                why = str(exc)
+            if start and (r is None or not r.success):
+                why = r.message if r is not None else why
+                self._after(lambda t: self.sm.on_transition('mount', False, f'general_control refused: {why}', t))
+        self.mount_client.call_async(SetBool.Request(data=start)).add_done_callback(done)
 
     def _send_velocity(self):
         t = Twist()

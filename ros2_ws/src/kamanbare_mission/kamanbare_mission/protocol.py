@@ -86,6 +86,8 @@ COMMANDS: dict[str, Command] = {
     'descend': Command('mission', {'height': Arg('number', default=0.0, min=0.0, max=MAX_HEIGHT_M)},
                        'descend to height [m] (default 0: the ground)'),
     'hold': Command('mission', {}, 'stop the mission where it is, claws closed'),
+    'mount': Command('mission', {}, 'from standing on the ground in front of the trunk or wall, get onto it'),
+    'dismount': Command('mission', {}, 'at the bottom of the surface, step back onto the ground'),
     'inspect': Command('mission', {}, 'take an environmental sample now (robot standing)'),
     'stop': Command('mission', {}, 'stand still, all claws closed; allowed in every state'),
     'reset': Command('mission', {'height': Arg('number', min=0.0, max=MAX_HEIGHT_M)},

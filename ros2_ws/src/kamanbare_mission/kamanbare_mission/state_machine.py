@@ -19,6 +19,14 @@ Rules (README.md of this package has the table):
   get down to the ground while there is energy to do it) or 'hold'; climb_to refused while low.
   General Control ERROR report -> fault; WARN report (support point not found, obstacle) while
   moving -> holding. Silence of a monitored source beyond silence_timeout_s -> fault.
+* ``mount`` from idle on the ground (``on_surface`` False; ``start_on_ground`` in the config) ->
+  mounting: General Control's mount sequence walks the robot onto the bark in front (the node asks
+  for it, ``transition_requested``); its end (``on_transition``) -> idle on the surface, or fault with
+  General Control's report. Refused on the surface, in fault, inspecting or moving, battery low.
+  ``dismount`` from idle/holding on the surface at the bottom (height within
+  ``dismount_height_m``) -> dismounting -> idle on the ground. On the ground ``climb_to`` and
+  ``descend`` are refused (mount first). ``stop`` while mounting or dismounting stops the sequence
+  where it is (claws closed) -> idle.
 * Fall detected (``on_fall``, from the robot's own IMU and claw sensors) -> fault with the reason;
   the height estimate is marked invalid (``height_valid`` False, ``height_m`` None in the
   snapshot) until a ``reset`` gives the robot's height.
@@ -31,7 +39,9 @@ import math
 
 IDLE, CLIMBING, HOLDING, INSPECTING, DESCENDING, FAULT = (
     'idle', 'climbing', 'holding', 'inspecting', 'descending', 'fault')
-STATES = (IDLE, CLIMBING, HOLDING, INSPECTING, DESCENDING, FAULT)
+MOUNTING, DISMOUNTING = 'mounting', 'dismounting'
+STATES = (IDLE, CLIMBING, HOLDING, INSPECTING, DESCENDING, FAULT, MOUNTING, DISMOUNTING)
+TRANSITIONS = (MOUNTING, DISMOUNTING)
 MOVING = (CLIMBING, DESCENDING)
 LOW_BATTERY_ACTIONS = ('descend', 'hold')
 
@@ -53,6 +63,8 @@ class MissionConfig:
     battery_hysteresis_v: float = 0.3
     low_battery_action: str = 'descend'
     inspection_timeout_s: float = 5.0
+    start_on_ground: bool = False       # the robot starts standing on the ground (mount before climbing)
+    dismount_height_m: float = 0.05     # dismount only this near the ground (the height estimate)
 
 
 @dataclass
@@ -91,12 +103,16 @@ class MissionStateMachine:
     height_invalid_reason: str | None = None
     fall: dict | None = None            # the fall verdict (time, cause, reason), once one is reported
     height_restart: float | None = None  # the node reads and clears this: restart the height estimate there
+    on_surface: bool = True             # on the bark (climbing possible) or on the ground (mount first)
+    transition_requested: str | None = None   # 'mount' / 'dismount': the node reads and clears this
+    transition_stop: bool = False        # the node reads and clears this: stop General Control's sequence
 
     def __post_init__(self):
         if self.speed is None:
             self.speed = self.config.speed_mps
         if self.config.low_battery_action not in LOW_BATTERY_ACTIONS:
             raise ValueError(f'low_battery_action must be one of {LOW_BATTERY_ACTIONS}')
+        self.on_surface = not self.config.start_on_ground
 
     # ---- helpers ---------------------------------------------------------------------------
     def _go(self, state: str, reason: str):
@@ -140,6 +156,10 @@ class MissionStateMachine:
             return self._refuse(f'in fault ({self.reason}): reset first')
         if self.state == INSPECTING:
             return self._refuse('inspection in progress: wait for it or stop')
+        if self.state in TRANSITIONS:
+            return self._refuse(f'{self.state}: wait for it to end or stop')
+        if not self.on_surface:
+            return self._refuse('on the ground: mount first')
         if self.battery in ('low', 'critical'):
             return self._refuse(f'battery {self.battery} ({self.battery_voltage:.2f} V): climbing refused')
         if height > self.config.max_height_m:
@@ -157,6 +177,10 @@ class MissionStateMachine:
             return self._refuse(f'in fault ({self.reason}): reset first')
         if self.state == INSPECTING:
             return self._refuse('inspection in progress: wait for it or stop')
+        if self.state in TRANSITIONS:
+            return self._refuse(f'{self.state}: wait for it to end or stop')
+        if not self.on_surface:
+            return self._refuse('on the ground: nothing to descend')
         if height >= self.height - tol:
             return self._refuse(f'target {height:g} m is not below the estimated height {self.height:.3f} m')
         self.target_height = height
@@ -186,8 +210,50 @@ class MissionStateMachine:
             return self._refuse('inspection already in progress')
         return self._refuse(f'in fault ({self.reason}): reset first')
 
+    def _cmd_mount(self) -> Outcome:
+        if self.state == FAULT:
+            return self._refuse(f'in fault ({self.reason}): reset first')
+        if self.on_surface:
+            return self._refuse('already on the surface: mount starts on the ground in front of it')
+        if self.state != IDLE:
+            return self._refuse(f'mount needs the robot standing on the ground (idle), not {self.state}')
+        if self.battery in ('low', 'critical'):
+            return self._refuse(f'battery {self.battery} ({self.battery_voltage:.2f} V): mounting refused')
+        self.transition_requested = 'mount'
+        self._go(MOUNTING, 'mount command')
+        return self._accept('mounting the surface in front')
+
+    def _cmd_dismount(self) -> Outcome:
+        if self.state == FAULT:
+            return self._refuse(f'in fault ({self.reason}): reset first')
+        if not self.on_surface:
+            return self._refuse('already on the ground')
+        if self.state not in (IDLE, HOLDING):
+            return self._refuse(f'dismount needs the robot standing (idle or holding), not {self.state}')
+        if self.height > self.config.dismount_height_m:
+            return self._refuse(f'estimated height {self.height:.3f} m: descend to the ground first '
+                                f'(dismount within {self.config.dismount_height_m:g} m)')
+        self.transition_requested = 'dismount'
+        self._go(DISMOUNTING, 'dismount command')
+        return self._accept('stepping down onto the ground')
+
+    def on_transition(self, kind: str, ok: bool, message: str, now: float):
+        """General Control's mount or dismount sequence has ended (``ok``) or stopped (with why)."""
+        self.now = now
+        want = MOUNTING if kind == 'mount' else DISMOUNTING
+        if self.state != want:
+            return
+        if ok:
+            self.on_surface = kind == 'mount'
+            self.height, self.height_restart = 0.0, 0.0   # heights count from where the robot got on (off)
+            self._go(IDLE, f'{kind}ed: {message}' if message else f'{kind}ed')
+        else:
+            self._fault('general_control', f'general_control: {kind} failed: {message}')
+
     def _cmd_stop(self) -> Outcome:
         self.inspection_requested = False
+        if self.state in TRANSITIONS:
+            self.transition_stop = True
         if self.state == FAULT:
             return self._accept(f'standing still; still in fault ({self.reason})')
         self._go(IDLE, 'stop command')
@@ -348,5 +414,5 @@ class MissionStateMachine:
             'faults': dict(self.faults), 'silent': sorted(self._silent), 'last_report': self.last_report,
             'heard_age_s': {s: (None if s not in self._heard else round(self.now - self._heard[s], 3))
                             for s in self.config.monitored},
-            'history': list(self.history[-5:]),
+            'history': list(self.history[-5:]), 'on_surface': self.on_surface,
         }
