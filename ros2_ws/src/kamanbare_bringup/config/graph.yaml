@@ -201,6 +201,39 @@ scenarios:
       timeout_per_m: 150.0
     values: {height: 0.3, inspect_every: 0.1}
 
+  mount_wall:
+    description: start on the ground in front of the bark wall, mount it, climb in 0.1 m stages inspecting at each, descend
+    duration: 400.0
+    arguments: {world: wall}
+    nodes:
+      general_control: {leg_mapping: foot, surface: bark, start_on_ground: true}
+      mission_control: {start_on_ground: true}
+    mission:
+      template: climb_inspect_descend
+      target_m: '{height}'
+      inspect_every_m: '{inspect_every}'
+      speed: '{speed}'
+      timeout_per_m: 150.0
+      mount: true
+    values: {height: 0.5, inspect_every: 0.1, start_on_ground: true, start_distance: 0.0}
+
+  mount_trunk:
+    description: start on the ground in front of the trunk, mount it, climb in 0.1 m stages inspecting at each, descend
+    duration: 400.0
+    arguments: {world: tree}
+    nodes:
+      general_control: {leg_mapping: foot, surface: bark, surface_radius: '{tree_radius}', reach_depth: 0.025,
+                        start_on_ground: true}
+      mission_control: {start_on_ground: true}
+    mission:
+      template: climb_inspect_descend
+      target_m: '{height}'
+      inspect_every_m: '{inspect_every}'
+      speed: '{speed}'
+      timeout_per_m: 150.0
+      mount: true
+    values: {height: 0.5, inspect_every: 0.1, start_on_ground: true, start_distance: 0.0}
+
   slope:
     description: walk up a 20 degree slope, sample, stop
     duration: 60.0

@@ -428,13 +428,16 @@ def _truthy(v) -> bool:
 
 def climb_inspect_descend(target_m: float, inspect_every_m: float, speed: float = 0.02,
                           timeout_per_m: float = 150.0, gait: str = 'walk', tolerance: float = 0.05,
-                          retries: int = 3, descend_timeout_per_m: float = 1000.0) -> list:
+                          retries: int = 3, descend_timeout_per_m: float = 1000.0, mount: bool = False,
+                          mount_timeout: float = 120.0, dismount: bool = False) -> list:
     """Climb to ``target_m`` in stages of ``inspect_every_m``, inspecting at each stage, then descend to
     the ground and stop. Heights are Mission Control's estimate (gait odometry), from 0 at the start;
     a climb or descent that Mission Control holds more than ``tolerance`` short is sent again up to
     ``retries`` times. Time-outs in sim seconds: 10 + metres x ``timeout_per_m`` per climb stage,
     10 + ``target_m`` x ``descend_timeout_per_m`` for the descent (measured with the first climbing
-    controller: about 0.018 m/s up, 0.001 m/s down)."""
+    controller: about 0.018 m/s up, 0.001 m/s down). ``mount``: the robot starts on the ground and
+    mounts first (``mount_timeout`` sim seconds); ``dismount``: it steps back onto the ground at the
+    end (always run once the mount succeeded)."""
     target_m, every = float(target_m), float(inspect_every_m)
     if not target_m > 0:
         raise GraphError(f'climb_inspect_descend: target_m must be > 0, got {target_m}')
@@ -447,6 +450,8 @@ def climb_inspect_descend(target_m: float, inspect_every_m: float, speed: float 
         h += every
     stages.append(target_m)
     steps = [Step('set_gait', {'gait': gait, 'speed': float(speed)}, timeout=5.0)]
+    if mount:
+        steps.append(Step('mount', {}, ('idle',), timeout=float(mount_timeout)))
     prev = 0.0
     for h in stages:
         steps.append(Step('climb_to', {'height': h}, ('holding',), timeout=10.0 + (h - prev) * timeout_per_m,
@@ -456,6 +461,8 @@ def climb_inspect_descend(target_m: float, inspect_every_m: float, speed: float 
     steps.append(Step('descend', {'height': 0.0}, ('idle',), timeout=10.0 + target_m * descend_timeout_per_m,
                       always=True,
                       target_tolerance=tolerance, retries=retries))
+    if dismount:
+        steps.append(Step('dismount', {}, ('idle',), timeout=float(mount_timeout)))
     steps.append(Step('stop', {}, ('idle',), timeout=5.0, always=True))
     return steps
 

@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from .climbing import body_to_hip, hip_to_body
+from .climbing import body_to_hip, hip_to_body, strain
 from .kinematics import LegGeometry, forward, inverse
 
 # Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
@@ -44,6 +44,7 @@ LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to 
 FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
 PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
 JOINT_LIMITS = ((-0.8, 0.8), (-1.2, 1.2), (-0.8, 1.4))   # rad, jk1 jk2 jk3: the URDF's (kamanbare_sim.model)
+KNEE_HALF = 0.012                      # m: the thigh (coxa2) box's half height at the knee, and a little
 REAR_EDGE = np.array([-0.14, 0.0, -0.03])   # the body box's rear lower edge (base_link; model.BODY)
 REAR_REACH = (0.06, 0.10, -0.16)       # the rear legs' reach point: a foot point (hip frame) below the hip
 
@@ -54,7 +55,7 @@ class MountParams:
     settle_time: float = 0.5       # s to hold still after a posture change
     swing_time: float = 1.0        # s: a leg's lift and swing to its reach point
     pull_time: float = 1.5         # s: the gripped front leg draws the nose up
-    pull_up: float = 0.15          # m: with both front claws gripping, the front feet draw the body this far forward
+    pull_up: float = 0.12          # m: with both front claws gripping, the front feet draw the body this far forward
     pull_up_time: float = 3.0      # s
     reach_speed: float = 0.01      # m/s: the foot goes on along its approach until blocked
     reach_depth: float = 0.03      # m: the furthest it goes on before the claw closes all the same
@@ -63,9 +64,10 @@ class MountParams:
     close_timeout: float = 1.0     # s for a closing claw to be judged gripping
     max_tries: int = 3             # reaches per leg before the sequence stops
     retry_step: float = 0.01       # m: each new try reaches this much further
-    stage_timeout: float = 10.0    # s: no stage lasts longer
+    stage_timeout: float = 10.0    # s: no stage (no reach try) lasts longer
     hug: float = 0.08              # m: the climbing standoff the body is brought to (foot centres below the origin)
-    straighten_time: float = 3.0   # s: four claws gripping, the body turns parallel to the surface
+    straighten_time: float = 5.0   # s: four claws gripping, the body turns parallel to the surface
+    strain_relief: float = 0.3     # s: time constant with which the feet give way to strain while it does (0: off)
     clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
     max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
     limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
@@ -288,6 +290,7 @@ class Mounting:
                     self._fail(t, f'LEG{k + 1}: {why} after {self.tries} tries', gripping)
                     return
                 self.claw_cmd[k] = p.claw_open
+                self.t_stage = t                   # the stage timeout is per try
                 to = self.feet.copy()
                 to[k] = self.lift_point
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
@@ -371,6 +374,7 @@ class Mounting:
         R = np.column_stack([x, np.cross(n, x), n])  # target body axes in the current body frame
         self.body_feet = f
         self.target_rot = _log(R)
+        self.ground_up = x
         o = c + n * self.p.hug
         rise = float((o + R @ REAR_EDGE - REAR_EDGE) @ x)
         base = max(0.0, self.p.clearance - rise)
@@ -390,6 +394,7 @@ class Mounting:
                            'up', gripping)
                 return
             self._enter('straighten', t)
+            self.relief = np.zeros((4, 3))
             return
         for step in self.p.step_ups:
             g = f.copy()
@@ -401,14 +406,32 @@ class Mounting:
         self._fail(t, f'no path to the climbing posture within the joint limits (front feet stepped up to '
                    f'{max(self.p.step_ups):g} m, body raised up to {self.p.max_raise:g} m)', gripping)
 
-    def _path_feet(self, s: float) -> np.ndarray:
+    def _path_pose(self, s: float):
+        """(R, o): the body frame at path fraction s in the frame it started from."""
         R = _exp(self.target_rot * s)
         end = self.target_origin + _exp(self.target_rot) @ REAR_EDGE
-        o = REAR_EDGE + (end - REAR_EDGE) * s - R @ REAR_EDGE
+        return R, REAR_EDGE + (end - REAR_EDGE) * s - R @ REAR_EDGE
+
+    def _path_feet(self, s: float) -> np.ndarray:
+        R, o = self._path_pose(s)
         return body_to_hip((self.body_feet - o) @ R, self.g)
 
+    def _low_points(self, s: float, q) -> np.ndarray:
+        """Heights above the ground (taken through the rear edge's start, normal along the surface) of the
+        body's rear edge and the rear knees (jk3, where the thigh ends) at path fraction s."""
+        R, o = self._path_pose(s)
+        g = self.g
+        r = g.a1 + g.a2 * np.cos(q[2:, 1])
+        knees = hip_to_body(np.vstack([np.zeros((2, 3)), np.column_stack([r * np.sin(q[2:, 0]), r * np.cos(q[2:, 0]),
+                                                                          g.a2 * np.sin(q[2:, 1])])]), g)[2:]
+        pts = np.vstack([REAR_EDGE, knees]) @ R.T + o
+        return (pts - REAR_EDGE) @ self.ground_up - np.array([0.0, KNEE_HALF, KNEE_HALF])
+
     def _path_within_limits(self) -> bool:
+        """Every joint within its limits (less ``limit_margin``) on the whole path, and the rear edge and rear
+        knees never lower than ``clearance`` above the ground (or than they start, when lower)."""
         m = self.p.limit_margin
+        start = None
         for s in np.linspace(0.0, 1.0, 21):
             try:
                 q = self._ik(self._path_feet(float(s)))
@@ -417,13 +440,22 @@ class Mounting:
             for j, (lo, hi) in enumerate(JOINT_LIMITS):
                 if np.any(q[:, j] < lo + m) or np.any(q[:, j] > hi - m):
                     return False
+            h = self._low_points(float(s), q)
+            start = h if start is None else start
+            if np.any(h < np.minimum(start, self.p.clearance) - 0.002):
+                return False
         return True
 
     def _straighten(self, t: float, gripping):
         # the body's rear lower edge, which rests on the ground, moves on a straight line to where it ends,
         # so it never digs into the ground on the way (a rotation about the body centre would press it in)
         s = _smooth((t - self.t_sub) / max(self.p.straighten_time, 1e-6))
-        self.feet = self._path_feet(s)
+        if self.p.strain_relief > 0.0 and self.dt > 0.0:
+            # what no rigid motion explains in the gripped feet's tracking errors is the legs pulling against
+            # each other through the bark: their references give way to it (as the climbing gait's do)
+            e = strain(hip_to_body(self.feet, self.g), hip_to_body(self.measured, self.g), [True] * 4)
+            self.relief += min(1.0, self.dt / self.p.strain_relief) * e
+        self.feet = body_to_hip(hip_to_body(self._path_feet(s), self.g) + self.relief, self.g)
         if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
             self._settle(0, t, gripping)
 

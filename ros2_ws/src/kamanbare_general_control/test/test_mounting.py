@@ -1,0 +1,106 @@
+"""The mount sequence (ROS-free): stages, sensor checks, failures, the straighten plan."""
+
+import math
+
+import numpy as np
+import pytest
+
+from kamanbare_general_control import mounting as M
+from kamanbare_general_control.climbing import body_to_hip
+from kamanbare_general_control.kinematics import LegGeometry
+
+G = LegGeometry()
+DT = 0.005
+
+
+def stand_positions():
+    return np.zeros(16)
+
+
+def drive(seq, t, until, gripping=lambda t, seq: [False] * 4, tripped=lambda t, seq: [False] * 4, follow=True):
+    """Step the sequence with sensors that follow its references exactly (nothing blocks a foot)."""
+    pos = stand_positions()
+    while t < until and seq.state == 'running':
+        ref = seq.update(t, pos, gripping(t, seq), tripped(t, seq))
+        if follow:
+            pos = ref.copy()
+        t += DT
+    return t
+
+
+def test_params_are_checked():
+    with pytest.raises(ValueError, match='reach_speed'):
+        M.MountParams(reach_speed=-1.0).validate()
+    with pytest.raises(ValueError, match='max_tries'):
+        M.MountParams(max_tries=0).validate()
+    with pytest.raises(ValueError, match='step_ups'):
+        M.MountParams(step_ups=()).validate()
+
+
+def test_rear_up_then_the_first_front_leg_reaches_with_its_claw_open():
+    seq = M.Mounting(geometry=G)
+    seq.start(0.0, stand_positions())
+    assert seq.stage == 'rear_up' and not np.any(seq.claw_cmd)
+    t = drive(seq, 0.0, seq.p.rear_up_time + seq.p.settle_time - 0.05)
+    assert seq.stage == 'rear_up'
+    ref = seq.update(t, seq.references(), [False] * 4, [False] * 4)
+    q = ref.reshape(4, 4)
+    assert q[0, :3] == pytest.approx(M.REAR_UP_FRONT, abs=1e-6) and q[2, :3] == pytest.approx(M.REAR_UP_REAR, abs=1e-6)
+    drive(seq, t, t + 0.2)
+    assert seq.stage == 'reach LEG1' and seq.claw_cmd[0] == seq.p.claw_open and not np.any(seq.claw_cmd[1:])
+
+
+def test_a_claw_that_shuts_on_nothing_is_retried_then_reported():
+    seq = M.Mounting(M.MountParams(max_tries=2), geometry=G)
+    seq.start(0.0, stand_positions())
+    tripped = lambda t, s: [s.stage == 'reach LEG1' and s.sub == 'close' and t - s.t_sub > 0.05] + [False] * 3  # noqa: E731
+    drive(seq, 0.0, 60.0, tripped=tripped)
+    assert seq.state == 'failed'
+    assert 'reach LEG1' in seq.report and 'claw shut on nothing after 2 tries' in seq.report
+    assert not np.any(seq.claw_cmd)                    # every claw closed
+
+
+def test_a_grip_lost_later_stops_the_sequence():
+    seq = M.Mounting(geometry=G)
+    seq.start(0.0, stand_positions())
+    state = {'lost_at': None}
+
+    def gripping(t, s):
+        if s.stage == 'reach LEG1' and s.sub == 'close':
+            return [True, False, False, False]
+        if s.stage == 'pull' and state['lost_at'] is None:
+            state['lost_at'] = t
+        return [state['lost_at'] is None or t - state['lost_at'] < 0.3, False, False, False]
+    drive(seq, 0.0, 60.0, gripping=gripping)
+    assert seq.state == 'failed' and 'LEG1 lost its grip' in seq.report
+
+
+def test_abort_holds_with_claws_closed():
+    seq = M.Mounting(geometry=G)
+    seq.start(0.0, stand_positions())
+    t = drive(seq, 0.0, 5.0)
+    assert seq.stage == 'reach LEG1' and seq.claw_cmd[0] > 0.0
+    seq.abort(t, 'stopped by command')
+    assert seq.state == 'failed' and 'stopped by command' in seq.report and not np.any(seq.claw_cmd)
+    before = seq.references()
+    assert np.allclose(seq.update(t + DT, before, [False] * 4, [False] * 4), before)
+
+
+def test_straighten_plan_turns_the_body_parallel_to_the_gripped_feet():
+    """Feet on a plane tilted 30 degrees nose-down under the body: the plan rotates the body by that angle,
+    ends ``hug`` above the foot plane, and keeps every joint within its limits on the way."""
+    seq = M.Mounting(geometry=G)
+    tilt = math.radians(30.0)
+    x = np.array([math.cos(tilt), 0.0, math.sin(tilt)])     # the plane rises towards the front
+    n = np.array([-math.sin(tilt), 0.0, math.cos(tilt)])    # its normal, towards the body
+    c = -0.12 * n
+    feet = np.array([c + x * dx + np.array([0.0, dy, 0.0]) for dx, dy in
+                     ((0.11, 0.22), (0.11, -0.22), (-0.11, 0.22), (-0.11, -0.22))])
+    seq.measured = body_to_hip(feet, G)
+    f, c2, n2, x2 = seq._surface_plane()
+    assert n2 == pytest.approx(n, abs=1e-9) and x2 == pytest.approx(x, abs=1e-9)
+    assert seq._plan_straighten(f, c2, n2, x2)
+    assert np.linalg.norm(seq.target_rot) == pytest.approx(tilt, abs=1e-6)
+    R, o = seq._path_pose(1.0)
+    ends = (feet - o) @ R                                    # the feet in the final body frame
+    assert ends[:, 2] == pytest.approx(np.full(4, -seq.p.hug), abs=1e-6)
