@@ -25,7 +25,8 @@ def test_mount_and_dismount_are_mission_commands():
     assert {'mount', 'dismount'} <= set(protocol.MISSION_COMMANDS)
     assert protocol.parse_request('{"id": 1, "command": "mount"}', allowed=protocol.MISSION_COMMANDS).command == 'mount'
     with pytest.raises(protocol.ProtocolError, match='unknown argument'):
-        protocol.parse_request('{"id": 2, "command": "mount", "args": {"height": 1}}', allowed=protocol.MISSION_COMMANDS)
+        protocol.parse_request('{"id": 2, "command": "mount", "args": {"height": 1}}',
+                               allowed=protocol.MISSION_COMMANDS)
 
 
 def test_mount_from_the_ground_then_climb():
