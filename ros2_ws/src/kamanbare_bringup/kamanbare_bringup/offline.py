@@ -140,6 +140,60 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
         core.close()
 
 
+def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, duration: float = 60.0,
+          seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None) -> dict:
+    """Start on the ground ``distance`` in front of the wall or a trunk of ``radius``, mount, and (``climb``
+    > 0) climb at that speed once mounted, for ``duration`` s. Returns the outcome with the sim's ground
+    truth: ``grips`` (claws gripping bark, every tick), ``mode``, ``report`` (how the mount ended), ``fell``
+    (a grip count that fell to zero after a first grip, or the body dropping 5 cm), ``mounted_at`` [s],
+    ``pitch_deg`` at the end (body x against the horizontal), ``climbed_m`` after the mount."""
+    name = 'tree' if world in ('tree', 'trunk') else world
+    w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
+    core = SimCore(str(URDF), SimParams(world=w, seed=seed))
+    try:
+        boards = MotorBoards(core.lower, core.upper, BoardParams())
+        kw = dict(leg_mapping='foot', surface='bark', start_on_ground=True, **(controller or {}))
+        foot_kw = {k: kw.pop(k) for k in list(kw) if k in FootPathParams.__dataclass_fields__}
+        if name == 'tree':
+            foot_kw.setdefault('surface_radius', radius)
+        ctl = GeneralController(PRESETS['paper-tuned'], params=ControllerParams(**kw), stand=True,
+                                foot=FootPathParams(**foot_kw))
+        dt = core.p.control_dt
+        grips, z = [], []
+        mounted_at = z_mounted = None
+        fell = False
+        t = 0.0
+        for k in range(int(round(duration / dt))):
+            pots, sw = core.potentiometers(), core.switch_states()
+            ctl.observe(t, pots, boards.vel, sw, boards.duty)
+            if k == int(round(start_delay / dt)):
+                ok, why = ctl.start_transition('mount', t)
+                if not ok:
+                    raise RuntimeError(f'mount refused: {why}')
+            if mounted_at is None and ctl.mode == 'climbing':
+                mounted_at, z_mounted = t, core.base_pos[2]
+                if climb:
+                    ctl.set_cmd_vel(climb, 0.0, t)
+            out = ctl.update(t)
+            if out is not None:
+                boards.set_references(out.names, out.positions, t)
+            core.step(boards.update(t, pots, sw))
+            t += dt
+            n = sum(core.gripping())
+            fell |= bool(grips and max(grips) > 0 and n == 0)
+            grips.append(n)
+            z.append(core.base_pos[2])
+            back = int(round(0.5 / dt))
+            fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
+        r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
+        return {'grips': np.array(grips), 'mode': ctl.mode, 'report': ctl.mount_report, 'fell': fell,
+                'mounted_at': mounted_at, 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
+                'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,
+                'final_gripping': core.gripping(), 'events': list(core.grip_events)}
+    finally:
+        core.close()
+
+
 def tilt(orn) -> np.ndarray:
     """Angle between the body normal and its starting direction is not needed here; this is the
     roll/pitch magnitude relative to the start orientation [rad]."""

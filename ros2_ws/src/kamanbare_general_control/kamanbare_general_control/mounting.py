@@ -46,7 +46,7 @@ PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
 JOINT_LIMITS = ((-0.8, 0.8), (-1.2, 1.2), (-0.8, 1.4))   # rad, jk1 jk2 jk3: the URDF's (kamanbare_sim.model)
 KNEE_HALF = 0.012                      # m: the thigh (coxa2) box's half height at the knee, and a little
 REAR_EDGE = np.array([-0.14, 0.0, -0.03])   # the body box's rear lower edge (base_link; model.BODY)
-REAR_REACH = (0.06, 0.10, -0.16)       # the rear legs' reach point: a foot point (hip frame) below the hip
+REAR_REACH = (0.10, 0.14, -0.14)       # the rear legs' reach point: a foot point (hip frame) below the hip
 
 
 @dataclass
@@ -55,7 +55,7 @@ class MountParams:
     settle_time: float = 0.5       # s to hold still after a posture change
     swing_time: float = 1.0        # s: a leg's lift and swing to its reach point
     pull_time: float = 1.5         # s: the gripped front leg draws the nose up
-    pull_up: float = 0.12          # m: with both front claws gripping, the front feet draw the body this far forward
+    pull_up: float = 0.15          # m: with both front claws gripping, the front feet draw the body this far forward
     pull_up_time: float = 3.0      # s
     reach_speed: float = 0.01      # m/s: the foot goes on along its approach until blocked
     reach_depth: float = 0.03      # m: the furthest it goes on before the claw closes all the same
@@ -66,6 +66,7 @@ class MountParams:
     retry_step: float = 0.01       # m: each new try reaches this much further
     stage_timeout: float = 10.0    # s: no stage (no reach try) lasts longer
     hug: float = 0.08              # m: the climbing standoff the body is brought to (foot centres below the origin)
+    hug_max: float = 0.12          # m: ... or up to this, when nearer would take a joint past its limits
     straighten_time: float = 5.0   # s: four claws gripping, the body turns parallel to the surface
     strain_relief: float = 0.3     # s: time constant with which the feet give way to strain while it does (0: off)
     clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
@@ -74,6 +75,7 @@ class MountParams:
     lateral: float = 0.14          # m: the climbing posture: feet this far outward from their hips
     settle_tolerance: float = 0.02  # m: a foot this near its place in the climbing posture does not step
     step_ups: tuple = (0.03, 0.05, 0.07, 0.09)   # m: front feet steps up the surface tried for a straighten path
+    step_rounds: int = 2           # front feet step up at most this many times
     claw_open: float = 0.8         # rad
 
     def validate(self):
@@ -240,7 +242,7 @@ class Mounting:
                 mirror = self.measured[0].copy()     # the gripped front foot, mirrored onto the other side
                 self._begin_reach(1, t, mirror)
             return
-        if st.startswith(('reach', 'restep')):
+        if st.startswith(('reach', 'restep', 'settle')):
             self._reach(t, gripping, tripped)
 
     def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach'):
@@ -375,36 +377,37 @@ class Mounting:
         self.body_feet = f
         self.target_rot = _log(R)
         self.ground_up = x
-        o = c + n * self.p.hug
-        rise = float((o + R @ REAR_EDGE - REAR_EDGE) @ x)
-        base = max(0.0, self.p.clearance - rise)
-        for extra in np.arange(0.0, self.p.max_raise + 1e-9, 0.005):
-            self.target_origin = o + x * (base + extra)
-            if self._path_within_limits():
-                return True
+        for hug in np.arange(self.p.hug, self.p.hug_max + 1e-9, 0.01):
+            o = c + n * hug
+            rise = float((o + R @ REAR_EDGE - REAR_EDGE) @ x)
+            base = max(0.0, self.p.clearance - rise)
+            for extra in np.arange(0.0, self.p.max_raise + 1e-9, 0.01):
+                self.target_origin = o + x * (base + extra)
+                if self._path_within_limits():
+                    return True
         return False
 
     def _begin_straighten(self, t: float, gripping):
         """Four claws grip: straighten now if a path exists; otherwise the front feet first step up the
-        surface (one at a time, the three others gripping) by the least of ``step_ups`` that makes one."""
+        surface (one at a time, the three others gripping) by the least of ``step_ups`` that makes one,
+        and again from where they landed (at most ``step_rounds`` times)."""
         f, c, n, x = self._surface_plane()
-        if self.stage.startswith('restep') or self._plan_straighten(f, c, n, x):
-            if self.stage.startswith('restep') and not self._plan_straighten(f, c, n, x):
-                self._fail(t, 'no path to the climbing posture within the joint limits after the front feet stepped '
-                           'up', gripping)
-                return
+        if self._plan_straighten(f, c, n, x):
             self._enter('straighten', t)
             self.relief = np.zeros((4, 3))
             return
-        for step in self.p.step_ups:
-            g = f.copy()
-            g[:2] += x * step
-            if self._plan_straighten(g, g.mean(axis=0), n, x):
-                self.step_up = step
-                self._restep(0, t, gripping)
-                return
+        self.rounds = getattr(self, 'rounds', 0) + 1 if self.stage.startswith('restep') else 1
+        if self.rounds <= self.p.step_rounds:
+            for step in self.p.step_ups:
+                g = f.copy()
+                g[:2] += x * step
+                if self._plan_straighten(g, g.mean(axis=0), n, x):
+                    self.step_up = step
+                    self._restep(0, t, gripping)
+                    return
         self._fail(t, f'no path to the climbing posture within the joint limits (front feet stepped up to '
-                   f'{max(self.p.step_ups):g} m, body raised up to {self.p.max_raise:g} m)', gripping)
+                   f'{max(self.p.step_ups):g} m, {self.rounds - 1} times, body raised up to {self.p.max_raise:g} m)',
+                   gripping)
 
     def _path_pose(self, s: float):
         """(R, o): the body frame at path fraction s in the frame it started from."""
@@ -431,14 +434,16 @@ class Mounting:
         """Every joint within its limits (less ``limit_margin``) on the whole path, and the rear edge and rear
         knees never lower than ``clearance`` above the ground (or than they start, when lower)."""
         m = self.p.limit_margin
-        start = None
+        start = q0 = None
         for s in np.linspace(0.0, 1.0, 21):
             try:
                 q = self._ik(self._path_feet(float(s)))
             except ValueError:
                 return False
+            q0 = q if q0 is None else q0
             for j, (lo, hi) in enumerate(JOINT_LIMITS):
-                if np.any(q[:, j] < lo + m) or np.any(q[:, j] > hi - m):
+                # within the margin, or no further out than where the joint starts
+                if np.any(q[:, j] < np.minimum(lo + m, q0[:, j])) or np.any(q[:, j] > np.maximum(hi - m, q0[:, j])):
                     return False
             h = self._low_points(float(s), q)
             start = h if start is None else start

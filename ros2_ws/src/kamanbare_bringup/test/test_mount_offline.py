@@ -1,0 +1,44 @@
+"""Mounting from the ground in the in-process closed loop (sim ground truth), and Mission Control's
+mount command wired to General Control."""
+
+import json
+
+import numpy as np
+
+from kamanbare_bringup import offline
+
+
+def grip_trace_ok(grips) -> bool:
+    """The gripping count only grows until three claws grip; from then on it never drops below three."""
+    g = np.asarray(grips)
+    three = np.flatnonzero(g >= 3)
+    before = g if not len(three) else g[:three[0]]
+    return bool(np.all(np.diff(before) >= 0) and (not len(three) or g[three[0]:].min() >= 3))
+
+
+def test_mount_a_wall_from_the_ground():
+    r = offline.mount('wall', distance=0.0, duration=45.0)
+    assert r['mode'] == 'climbing', r['report']
+    assert r['report'].startswith('mounted')
+    assert all(r['final_gripping']) and not r['fell']
+    assert grip_trace_ok(r['grips'])
+    assert r['pitch_deg'] > 75.0                        # the body stands up the wall
+
+
+def test_mission_control_mount_is_refused_on_the_surface_and_reaches_general_control():
+    from kamanbare_general_control.controller import ControllerParams, GeneralController
+    from kamanbare_general_control.network import PRESETS
+    on_bark = GeneralController(PRESETS['paper-tuned'], params=ControllerParams(leg_mapping='foot', surface='bark'))
+    mc = offline.LocalMissionControl({}, on_bark, offline.LocalInspection({}))
+    mc.command(json.dumps({'id': 1, 'command': 'mount'}), 0.0)
+    assert 'already on the surface' in mc.replies[1]['error']['message']
+    # on the ground, but General Control has no sensor frame yet: it refuses and Mission Control says why
+    ground = GeneralController(PRESETS['paper-tuned'],
+                               params=ControllerParams(leg_mapping='foot', surface='bark', start_on_ground=True))
+    mc = offline.LocalMissionControl({'start_on_ground': True}, ground, offline.LocalInspection({}))
+    mc.command(json.dumps({'id': 2, 'command': 'climb_to', 'args': {'height': 0.5}}), 0.0)
+    assert 'mount first' in mc.replies[2]['error']['message']
+    mc.command(json.dumps({'id': 3, 'command': 'mount'}), 0.0)
+    assert mc.replies[3]['result']['state'] == 'mounting'
+    mc.tick(0.05)
+    assert mc.sm.state == 'fault' and 'general_control refused' in mc.sm.reason and ground.mode == 'ground'
