@@ -2,29 +2,41 @@
 
 A stage sequence of foot targets in the hip frames (``kinematics``: x forward, y outward, z the
 body normal), each reached along a smooth path and checked with the robot's own sensors (the joint
-potentiometers, the claw judgement of ``climbing.ClawCoordinator.observe``); every stage has a
-timeout, and a stage that cannot finish stops the sequence with every claw closed and a report
-that names the stage, the leg and the reason.
+potentiometers, the claw judgement of ``climbing.ClawCoordinator.observe``); every stage (every
+reach try) has a timeout, and a stage that cannot finish stops the sequence with every claw closed
+and a report that names the stage, the leg and the reason. A claw the sequence has seen grip that
+is then judged lost stops it too.
 
-Why this sequence (measured in the sim, the package README "Mounting"): the claw finger sweeps in
-the leg's plane, which always contains the body normal; with the body level its tip cannot point
-far enough into a wall in front of it to hook (none of the hip-yaw, elevation, knee and claw angles
-of a grid search hooks a wall below about 45 degrees of body pitch). So the robot first rears up:
+Why this sequence (measured in the sim; README, "Mounting"): the claw finger sweeps in the leg's
+plane, which always contains the body normal; with the body level its tip cannot point far enough
+into a wall in front of it to hook (no hip-yaw, elevation, knee and claw angle of a grid search
+hooks a wall below about 45 degrees of body pitch). So the robot first rears up:
 
 1. ``rear_up``: front feet pressed down and drawn back, rear legs lifted: the body pitches nose up
-   (about 43 degrees on the wall in the sim), its rear edge on the ground, its nose at the surface.
-2. ``reach`` (front left): the leg lifts, swings to its reach point, then goes on along its approach
-   until the joint sensors show the foot blocked by the surface (it lags its reference by
+   (about 43 degrees in the sim), its rear edge on the ground, its nose at the surface.
+2. ``reach LEG1``: the leg lifts, swings to its reach point, then goes on along its approach until
+   the joint sensors show the foot blocked by the surface (it lags its reference by
    ``contact_depth`` for ``contact_frames`` frames) or ``reach_depth`` further; the claw closes and
-   the controller's claw judgement must call it gripping within ``close_timeout``; a claw that shuts
-   on nothing (end switch) reopens and tries again ``retry_step`` further, up to ``max_tries``.
-3. ``pull``: the gripped front leg draws the nose up (the body pitches further, about 52 degrees).
-4. ``reach`` (front right): aimed at the mirror image of the gripped front foot (measured), then on
-   until blocked, as in 2.
-5. ``reach`` (rear legs, one at a time): the same reach toward the surface from the rear hips.
+   must be judged gripping within ``close_timeout``; a claw that shuts on nothing (end switch)
+   reopens and tries again ``retry_step`` further, up to ``max_tries``.
+3. ``pull``: the gripped front leg draws the nose up.
+4. ``reach LEG2``: aimed at the mirror image of the gripped front foot (measured), as in 2.
+5. ``pull_up``: both front feet draw the body ``pull_up`` forward: it pitches to about 60 degrees.
+6. ``reach LEG3``, ``reach LEG4``: the rear legs reach toward the surface (LEG4 at the mirror image
+   of LEG3's gripped foot). Until here no gripping claw opens: the count of gripping claws only grows.
+7. ``straighten``: the plane through the four gripped feet (body frame) is the surface. The body is
+   moved, as one rigid motion, to lie parallel to it ``hug`` (up to ``hug_max``) above the foot
+   centres, its rear edge (which rests on the ground) on a straight line to ``clearance`` above the
+   ground, the ground taken perpendicular to the surface (a wall, a trunk), raised further along the
+   surface where that keeps every joint within its limits and the rear knees off the ground on the
+   whole path; the gripped feet give way to strain on the way (``strain_relief``). When no such path
+   exists, the front feet first ``restep`` up the surface (one at a time, the three other claws
+   gripping) by the least of ``step_ups`` that makes one, up to ``step_rounds`` times.
+8. ``settle LEGk``: each foot in turn (three claws gripping) steps to its neutral point beside its
+   hip, ``lateral`` outward: the posture the climbing gait starts from.
 
-When all four claws grip, the sequence is done and the controller hands over to the climbing gait.
-No claw is ever opened once it grips: the number of gripping claws only grows.
+Then the controller hands over to the climbing gait. From the third grip on, at least three claws
+grip at every instant (a leg opens only while the three others grip).
 """
 
 from __future__ import annotations
