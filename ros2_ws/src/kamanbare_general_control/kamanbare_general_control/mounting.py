@@ -9,8 +9,8 @@ is then judged lost stops it too.
 
 Why this sequence (measured in the sim; README, "Mounting"): the claw finger sweeps in the leg's
 plane, which always contains the body normal; with the body level its tip cannot point far enough
-into a wall in front of it to hook (no hip-yaw, elevation, knee and claw angle of a grid search
-hooks a wall below about 45 degrees of body pitch). So the robot first rears up:
+into a wall in front of it to hook (a coarse grid search over the hip, elevation, knee and claw
+angles found none below about 40 degrees of body pitch). So the robot first rears up:
 
 1. ``rear_up``: front feet pressed down and drawn back, rear legs lifted: the body pitches nose up
    (about 43 degrees in the sim), its rear edge on the ground, its nose at the surface.
