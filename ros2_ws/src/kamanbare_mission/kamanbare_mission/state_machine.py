@@ -26,7 +26,8 @@ Rules (README.md of this package has the table):
   ``dismount`` from idle/holding on the surface at the bottom (height within
   ``dismount_height_m``) -> dismounting -> idle on the ground. On the ground ``climb_to`` and
   ``descend`` are refused (mount first). ``stop`` while mounting or dismounting stops the sequence
-  where it is (claws closed) -> idle.
+  where it is (claws closed) -> idle. A low battery while mounting or dismounting lets the
+  sequence finish (``climb_to`` is then refused while it stays low).
 * Fall detected (``on_fall``, from the robot's own IMU and claw sensors) -> fault with the reason;
   the height estimate is marked invalid (``height_valid`` False, ``height_m`` None in the
   snapshot) until a ``reset`` gives the robot's height.
@@ -344,7 +345,9 @@ class MissionStateMachine:
 
     def _act_low_battery(self, voltage: float):
         reason = f'battery low ({voltage:.2f} V)'
-        if self.state == FAULT:
+        if self.state in (FAULT, *TRANSITIONS):
+            # mounting/dismounting: the sequence finishes (stopping half on the bark is worse); climb_to is
+            # then refused while the battery stays low
             return
         if self.config.low_battery_action == 'hold':
             if self.state in MOVING:

@@ -84,3 +84,16 @@ def test_dismount_only_at_the_bottom_of_the_surface():
     m.on_transition('dismount', True, 'standing on the ground', 9.0)
     assert m.state == IDLE and not m.on_surface
     assert not m.command('descend', {}, 9.1).ok
+
+
+def test_low_battery_while_mounting_lets_the_mount_finish():
+    m = machine(on_ground=True)
+    m.on_battery(12.0, 0.9, 0.05)
+    assert m.command('mount', {}, 0.1).ok
+    m.tick(0.5, 0.03)                                  # the gait odometry moves while the legs do
+    m.on_battery(10.6, 0.9, 1.0)                       # sags under the mount's load
+    assert m.state == MOUNTING and m.battery == 'low'
+    m.on_transition('mount', True, 'mounted', 2.0)
+    assert m.state == IDLE and m.on_surface
+    out = m.command('climb_to', {'height': 0.5}, 2.1)
+    assert not out.ok and 'battery low' in out.message
