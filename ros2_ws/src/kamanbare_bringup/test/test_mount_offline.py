@@ -17,7 +17,7 @@ def grip_trace_ok(grips) -> bool:
 
 
 def test_mount_a_wall_from_the_ground():
-    r = offline.mount('wall', distance=0.0, duration=60.0)
+    r = offline.mount('wall', distance=0.0, duration=70.0)
     assert r['mode'] == 'climbing', r['report']
     assert r['report'].startswith('mounted')
     assert all(r['final_gripping']) and not r['fell']

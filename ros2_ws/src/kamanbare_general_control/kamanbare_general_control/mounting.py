@@ -34,6 +34,7 @@ angles found none below about 40 degrees of body pitch). So the robot first rear
    gripping) by the least of ``step_ups`` that makes one, up to ``step_rounds`` times.
 8. ``settle LEGk``: each foot in turn (three claws gripping) steps to its neutral point beside its
    hip, ``lateral`` outward: the posture the climbing gait starts from.
+9. ``standoff``: the body closes in along the surface normal to ``hug`` above the foot centres.
 
 Then the controller hands over to the climbing gait. From the third grip on, at least three claws
 grip at every instant (a leg opens only while the three others grip).
@@ -84,6 +85,7 @@ class MountParams:
     clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
     max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
     limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
+    standoff_speed: float = 0.01   # m/s: then the body closes in to ``hug`` above the foot centres
     lateral: float = 0.14          # m: the climbing posture: feet this far outward from their hips
     settle_tolerance: float = 0.02  # m: a foot this near its place in the climbing posture does not step
     step_ups: tuple = (0.03, 0.05, 0.07, 0.09)   # m: front feet steps up the surface tried for a straighten path
@@ -100,6 +102,8 @@ class MountParams:
             raise ValueError("mount: step_ups must be finite steps > 0 m")
         if self.contact_frames < 1 or self.max_tries < 1:
             raise ValueError('mount: contact_frames and max_tries must be >= 1')
+        if not (math.isfinite(self.standoff_speed) and self.standoff_speed > 0.0):
+            raise ValueError(f'mount: standoff_speed must be > 0 m/s, got {self.standoff_speed}')
         if self.stage_timeout <= 0.0:
             raise ValueError('mount: stage_timeout must be > 0 s')
 
@@ -245,6 +249,10 @@ class Mounting:
         if st == 'straighten':
             self._straighten(t, gripping)
             return
+        if st == 'standoff':
+            if not self._moving(t):
+                self._finish(t)
+            return
         if st == 'pull_up':
             if not self._moving(t):
                 self._begin_reach(2, t, np.array(REAR_REACH, float))
@@ -376,6 +384,30 @@ class Mounting:
                 self._step_to(k, t, target, gripping, 'settle')
                 return
             k += 1
+        self._begin_standoff(t)
+
+    def _begin_standoff(self, t: float):
+        """Four feet gripping in the climbing posture: the body moves along the surface normal (one rigid
+        translation) to ``hug`` above the foot centres, as far as the joint limits allow."""
+        f, _c, n, _x = self._surface_plane()
+        d = float(np.mean(-(f @ n))) - self.p.hug      # how much further off the surface than hug the body is
+        to = None
+        for frac in (1.0, 0.75, 0.5, 0.25):
+            cand = body_to_hip(f + n * d * frac, self.g)
+            try:
+                q = self._ik(cand)
+            except ValueError:
+                continue
+            if all(np.all((q[:, j] >= lo) & (q[:, j] <= hi)) for j, (lo, hi) in enumerate(JOINT_LIMITS)):
+                to = cand
+                break
+        self._enter('standoff', t)
+        if to is None or abs(d) < 0.002:
+            self._finish(t)
+            return
+        self._start_move(t, to, max(0.5, abs(d) / self.p.standoff_speed))
+
+    def _finish(self, t: float):
         self.state = 'done'
         self.stage = 'done'
         self.log.append((t, 'mounted: four claws gripping, body parallel to the surface'))
