@@ -4,6 +4,7 @@ mount command wired to General Control."""
 import json
 
 import numpy as np
+import pytest
 
 from kamanbare_bringup import offline
 
@@ -23,6 +24,19 @@ def test_mount_a_wall_from_the_ground():
     assert all(r['final_gripping']) and not r['fell']
     assert grip_trace_ok(r['grips'])
     assert r['pitch_deg'] > 75.0                        # the body stands up the wall
+
+
+@pytest.mark.parametrize('radius', [0.5, 1.0])
+def test_mount_on_a_trunk_completes_or_stops_safely(radius):
+    """On trunks the front claws do not all hook yet (README, Mounting): whatever the outcome, the
+    sequence either ends with four claws gripping or stops with a report naming the stage, its claws
+    closed, and the robot never falls and never holds fewer claws than the grip rule allows."""
+    r = offline.mount('trunk', radius=radius, distance=0.0, duration=40.0)
+    assert not r['fell'] and grip_trace_ok(r['grips'])
+    if r['mode'] == 'climbing':
+        assert all(r['final_gripping'])
+    else:
+        assert r['report'].startswith('mount stopped at '), r['report']
 
 
 def test_mission_control_mount_is_refused_on_the_surface_and_reaches_general_control():
