@@ -75,7 +75,7 @@ class MountParams:
     contact_depth: float = 0.002   # m: a foot this far behind its reference along the approach is blocked
     contact_frames: int = 3        # successive sensor frames blocked
     close_timeout: float = 1.0     # s for a closing claw to be judged gripping
-    max_tries: int = 3             # reaches per leg before the sequence stops
+    max_tries: int = 4             # reaches per leg before the sequence stops
     retry_step: float = 0.01       # m: each new try reaches this much further
     stage_timeout: float = 10.0    # s: no stage (no reach try) lasts longer
     hug: float = 0.08              # m: the climbing standoff the body is brought to (foot centres below the origin)
@@ -260,20 +260,20 @@ class Mounting:
         if st == 'pull':
             if not self._moving(t):
                 mirror = self.measured[0].copy()     # the gripped front foot, mirrored onto the other side
-                self._begin_reach(1, t, mirror)
+                self._begin_reach(1, t, mirror, also=feet_of([FRONT_REACH], self.g))
             return
         if st.startswith(('reach', 'restep', 'settle')):
             self._reach(t, gripping, tripped)
 
-    def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach'):
+    def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach', also=()):
         """Leg k: claw open, foot to ``lift`` (default the LIFT posture), then to ``point``, then on along
-        ``direction`` (default: from the lift point to ``point``) until the surface blocks it."""
+        ``direction`` (default: from the lift point to ``point``) until the surface blocks it. Retries go
+        ``retry_step`` further each, alternating between ``point`` and the points in ``also``."""
         self.leg = k
         self.tries = 0
-        self.point = np.asarray(point, float)
+        self.points = [np.asarray(x, float) for x in (point, *also)]
         self.lift_point = feet_of([LIFT], self.g)[0] if lift is None else np.asarray(lift, float)
-        d = self.point - self.lift_point if direction is None else np.asarray(direction, float)
-        self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
+        self._aim(0, direction)
         self._enter(f'{name} LEG{k + 1}', t, 'lift')
         self.held.discard(k)
         self.claw_cmd[k] = self.p.claw_open
@@ -281,12 +281,19 @@ class Mounting:
         to[k] = self.lift_point
         self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
 
+    def _aim(self, i: int, direction=None):
+        self.point = self.points[i % len(self.points)]
+        d = self.point - self.lift_point if direction is None else np.asarray(direction, float)
+        self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
+        self.fixed_direction = direction
+
     def _reach(self, t: float, gripping, tripped):
         p, k = self.p, self.leg
         if self.sub == 'lift':
             if not self._moving(t):
                 to = self.feet.copy()
-                to[k] = self.point + self.direction * (self.tries * p.retry_step)
+                self._aim(self.tries, self.fixed_direction)
+                to[k] = self.point + self.direction * ((self.tries // len(self.points)) * p.retry_step)
                 self._start_move(t, to, p.swing_time / 2.0, 'swing')
         elif self.sub == 'swing':
             if not self._moving(t):
