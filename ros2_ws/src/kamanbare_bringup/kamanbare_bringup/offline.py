@@ -140,6 +140,60 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
         core.close()
 
 
+def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, duration: float = 60.0,
+          seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None) -> dict:
+    """Start on the ground ``distance`` in front of the wall or a trunk of ``radius``, mount, and (``climb``
+    > 0) climb at that speed once mounted, for ``duration`` s. Returns the outcome with the sim's ground
+    truth: ``grips`` (claws gripping bark, every tick), ``mode``, ``report`` (how the mount ended), ``fell``
+    (a grip count that fell to zero after a first grip, or the body dropping 5 cm), ``mounted_at`` [s],
+    ``pitch_deg`` at the end (body x against the horizontal), ``climbed_m`` after the mount."""
+    name = 'tree' if world in ('tree', 'trunk') else world
+    w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
+    core = SimCore(str(URDF), SimParams(world=w, seed=seed))
+    try:
+        boards = MotorBoards(core.lower, core.upper, BoardParams())
+        kw = dict(leg_mapping='foot', surface='bark', start_on_ground=True, **(controller or {}))
+        foot_kw = {k: kw.pop(k) for k in list(kw) if k in FootPathParams.__dataclass_fields__}
+        if name == 'tree':
+            foot_kw.setdefault('surface_radius', radius)
+        ctl = GeneralController(PRESETS['paper-tuned'], params=ControllerParams(**kw), stand=True,
+                                foot=FootPathParams(**foot_kw))
+        dt = core.p.control_dt
+        grips, z = [], []
+        mounted_at = z_mounted = None
+        fell = False
+        t = 0.0
+        for k in range(int(round(duration / dt))):
+            pots, sw = core.potentiometers(), core.switch_states()
+            ctl.observe(t, pots, boards.vel, sw, boards.duty)
+            if k == int(round(start_delay / dt)):
+                ok, why = ctl.start_transition('mount', t)
+                if not ok:
+                    raise RuntimeError(f'mount refused: {why}')
+            if mounted_at is None and ctl.mode == 'climbing':
+                mounted_at, z_mounted = t, core.base_pos[2]
+                if climb:
+                    ctl.set_cmd_vel(climb, 0.0, t)
+            out = ctl.update(t)
+            if out is not None:
+                boards.set_references(out.names, out.positions, t)
+            core.step(boards.update(t, pots, sw))
+            t += dt
+            n = sum(core.gripping())
+            fell |= bool(grips and max(grips) > 0 and n == 0)
+            grips.append(n)
+            z.append(core.base_pos[2])
+            back = int(round(0.5 / dt))
+            fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
+        r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
+        return {'grips': np.array(grips), 'mode': ctl.mode, 'report': ctl.mount_report, 'fell': fell,
+                'mounted_at': mounted_at, 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
+                'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,
+                'final_gripping': core.gripping(), 'events': list(core.grip_events)}
+    finally:
+        core.close()
+
+
 def tilt(orn) -> np.ndarray:
     """Angle between the body normal and its starting direction is not needed here; this is the
     roll/pitch magnitude relative to the start orientation [rad]."""
@@ -265,7 +319,8 @@ def controller_from(params: dict) -> GeneralController:
     v = {k: d[0] for k, d in {**FLOAT_PARAMS, **INT_PARAMS}.items()}
     v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
              integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
-             control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5, output_rate=0.0)
+             start_on_ground=False, control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5,
+             output_rate=0.0)
     unknown = sorted(set(params) - set(v))
     if unknown:
         raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')
@@ -281,7 +336,8 @@ def controller_from(params: dict) -> GeneralController:
             ControllerParams(integration_step=float(v['integration_step']), max_catchup=float(v['max_catchup']),
                              cmd_vel_timeout=float(v['cmd_vel_timeout']), stand_transition=float(v['stand_transition']),
                              leg_mapping=str(v['leg_mapping']), surface=str(v['surface']),
-                             feedback=bool(v['feedback']), stretch_gain=float(v['stretch_gain'])),
+                             feedback=bool(v['feedback']), stretch_gain=float(v['stretch_gain']),
+                             start_on_ground=bool(v['start_on_ground'])),
             method=str(v['integration_method']), stand=bool(v['stand_until_cmd_vel']), running=bool(v['autostart']),
             feed=np.asarray(v['feed'], float),
             foot=FootPathParams(stride=float(v['stride']), lift=float(v['foot_lift']),
@@ -303,7 +359,10 @@ def general_control_statuses(ctl: GeneralController) -> list:
         cpg = (0, 'standing, claws closed' if ctl.standing else f'CPG running, {ctl.cpg.gait}')
     report = ctl.claws.report
     support = (2, report) if report else (0, 'supported')
-    return [('general_control: cpg', *cpg), ('general_control: support', *support)]
+    out = [('general_control: cpg', *cpg), ('general_control: support', *support)]
+    if ctl.transition is not None and ctl.transition.state == 'failed':
+        out.append(('general_control: mount', 2, ctl.transition.status()))
+    return out
 
 
 MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0,
@@ -433,9 +492,29 @@ class LocalMissionControl:
         self.sm.on_battery(voltage, fraction, now)
         self._changed(before)
 
+    def _transitions(self, now: float):
+        """Mission Control's mount/dismount requests to General Control (the node: its ``mount`` service)
+        and the end of General Control's sequence back."""
+        sm = self.sm
+        if sm.transition_stop:
+            sm.transition_stop = False
+            self.ctl.stop_transition(now)
+        if sm.transition_requested:
+            kind, sm.transition_requested = sm.transition_requested, None
+            ok, message = self.ctl.start_transition(kind, now)
+            if not ok:
+                sm.on_transition(kind, False, f'general_control refused: {message}', now)
+        outcome = self.ctl.take_transition_outcome()
+        if outcome:
+            sm.on_transition(outcome[0], outcome[1], outcome[2], now)
+        if sm.height_restart is not None:
+            self.odometry.restart(sm.height_restart)
+            sm.height_restart = None
+
     def tick(self, now: float):
         self.now = now
         self.sm.heard('general_control', now)      # in process, General Control is never silent
+        self._transitions(now)
         before = self.sm.state
         self.sm.tick(now, self.odometry.height_m)
         self._changed(before)

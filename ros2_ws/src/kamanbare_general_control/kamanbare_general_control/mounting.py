@@ -1,0 +1,528 @@
+"""Mounting: from standing on the ground in front of a bark surface onto it (ROS-free).
+
+A stage sequence of foot targets in the hip frames (``kinematics``: x forward, y outward, z the
+body normal), each reached along a smooth path and checked with the robot's own sensors (the joint
+potentiometers, the claw judgement of ``climbing.ClawCoordinator.observe``); every stage (every
+reach try) has a timeout, and a stage that cannot finish stops the sequence with every claw closed
+and a report that names the stage, the leg and the reason. A claw the sequence has seen grip that
+is then judged lost stops it too.
+
+Why this sequence (measured in the sim; README, "Mounting"): the claw finger sweeps in the leg's
+plane, which always contains the body normal; with the body level its tip cannot point far enough
+into a wall in front of it to hook (a coarse grid search over the hip, elevation, knee and claw
+angles found none below about 40 degrees of body pitch). So the robot first rears up:
+
+1. ``rear_up``: front feet pressed down and drawn back, rear legs lifted: the body pitches nose up
+   (about 43 degrees in the sim), its rear edge on the ground, its nose at the surface.
+2. ``reach LEG1``: the leg lifts, swings to its reach point, then goes on along its approach until
+   the joint sensors show the foot blocked by the surface (it lags its reference by
+   ``contact_depth`` for ``contact_frames`` frames) or ``reach_depth`` further; the claw closes and
+   must be judged gripping within ``close_timeout``; a claw that shuts on nothing (end switch)
+   reopens and tries again ``retry_step`` further, up to ``max_tries``.
+3. ``pull``: the gripped front leg draws the nose up.
+4. ``reach LEG2``: aimed at the mirror image of the gripped front foot (measured), as in 2.
+5. ``pull_up``: both front feet draw the body ``pull_up`` forward: it pitches to about 60 degrees.
+6. ``reach LEG3``, ``reach LEG4``: the rear legs reach toward the surface (LEG4 at the mirror image
+   of LEG3's gripped foot). Until here no gripping claw opens: the count of gripping claws only grows.
+7. ``straighten``: the plane through the four gripped feet (body frame) is the surface. The body is
+   moved, as one rigid motion, to lie parallel to it ``hug`` (up to ``hug_max``) above the foot
+   centres, its rear edge (which rests on the ground) on a straight line to ``clearance`` above the
+   ground, the ground taken perpendicular to the surface (a wall, a trunk), raised further along the
+   surface where that keeps every joint within its limits and the rear knees off the ground on the
+   whole path; the gripped feet give way to strain on the way (``strain_relief``). When no such path
+   exists, the front feet first ``restep`` up the surface (one at a time, the three other claws
+   gripping) by the least of ``step_ups`` that makes one, up to ``step_rounds`` times.
+8. ``settle LEGk``: each foot in turn (three claws gripping) steps to its neutral point beside its
+   hip, ``lateral`` outward: the posture the climbing gait starts from.
+9. ``standoff``: the body closes in along the surface normal to ``hug`` above the foot centres.
+
+Then the controller hands over to the climbing gait. From the third grip on, at least three claws
+grip at every instant (a leg opens only while the three others grip).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from .climbing import body_to_hip, hip_to_body, strain
+from .kinematics import LegGeometry, forward, inverse
+
+# Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
+REAR_UP_FRONT = (-0.6, -0.9, -0.8)     # front feet pressed down and drawn back: the nose rises
+REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the body on the ground
+LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
+FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
+PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
+JOINT_LIMITS = ((-0.8, 0.8), (-1.2, 1.2), (-0.8, 1.4))   # rad, jk1 jk2 jk3: the URDF's (kamanbare_sim.model)
+KNEE_HALF = 0.012                      # m: the thigh (coxa2) box's half height at the knee, and a little
+REAR_EDGE = np.array([-0.14, 0.0, -0.03])   # the body box's rear lower edge (base_link; model.BODY)
+REAR_REACH = (0.10, 0.14, -0.14)       # the rear legs' reach point: a foot point (hip frame) below the hip
+
+
+@dataclass
+class MountParams:
+    rear_up_time: float = 3.0      # s to move into the reared posture
+    settle_time: float = 0.5       # s to hold still after a posture change
+    swing_time: float = 1.0        # s: a leg's lift and swing to its reach point
+    pull_time: float = 1.5         # s: the gripped front leg draws the nose up
+    pull_up: float = 0.15          # m: with both front claws gripping, the front feet draw the body this far forward
+    pull_up_time: float = 3.0      # s
+    reach_speed: float = 0.01      # m/s: the foot goes on along its approach until blocked
+    reach_depth: float = 0.03      # m: the furthest it goes on before the claw closes all the same
+    contact_depth: float = 0.002   # m: a foot this far behind its reference along the approach is blocked
+    contact_frames: int = 3        # successive sensor frames blocked
+    close_timeout: float = 1.0     # s for a closing claw to be judged gripping
+    max_tries: int = 4             # reaches per leg before the sequence stops
+    retry_step: float = 0.01       # m: each new try reaches this much further
+    stage_timeout: float = 10.0    # s: no stage (no reach try) lasts longer
+    hug: float = 0.08              # m: the climbing standoff the body is brought to (foot centres below the origin)
+    hug_max: float = 0.12          # m: ... or up to this, when nearer would take a joint past its limits
+    straighten_time: float = 5.0   # s: four claws gripping, the body turns parallel to the surface
+    strain_relief: float = 0.3     # s: time constant with which the feet give way to strain while it does (0: off)
+    clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
+    max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
+    limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
+    standoff_speed: float = 0.01   # m/s: then the body closes in to ``hug`` above the foot centres
+    lateral: float = 0.14          # m: the climbing posture: feet this far outward from their hips
+    settle_tolerance: float = 0.02  # m: a foot this near its place in the climbing posture does not step
+    step_ups: tuple = (0.03, 0.05, 0.07, 0.09)   # m: front feet steps up the surface tried for a straighten path
+    step_rounds: int = 2           # front feet step up at most this many times
+    claw_open: float = 0.8         # rad
+
+    def validate(self):
+        for name in ('rear_up_time', 'settle_time', 'swing_time', 'pull_time', 'reach_speed', 'reach_depth',
+                     'contact_depth', 'close_timeout', 'retry_step', 'stage_timeout', 'claw_open'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f'mount: {name} must be a finite value >= 0, got {v}')
+        if not self.step_ups or any(not (math.isfinite(v) and v > 0.0) for v in self.step_ups):
+            raise ValueError("mount: step_ups must be finite steps > 0 m")
+        if self.contact_frames < 1 or self.max_tries < 1:
+            raise ValueError('mount: contact_frames and max_tries must be >= 1')
+        if not (math.isfinite(self.standoff_speed) and self.standoff_speed > 0.0):
+            raise ValueError(f'mount: standoff_speed must be > 0 m/s, got {self.standoff_speed}')
+        if self.stage_timeout <= 0.0:
+            raise ValueError('mount: stage_timeout must be > 0 s')
+
+
+def _smooth(u: float) -> float:
+    u = min(1.0, max(0.0, u))
+    return u * u * (3.0 - 2.0 * u)
+
+
+def feet_of(q, g: LegGeometry) -> np.ndarray:
+    """(4, 3) hip-frame foot centres of joint angles q (4, 3)."""
+    q = np.asarray(q, float)
+    return np.column_stack(forward(q[:, 0], q[:, 1], q[:, 2], g))
+
+
+def _exp(w) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    w = np.asarray(w, float)
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+
+
+def _log(R) -> np.ndarray:
+    """Rotation vector of a rotation matrix (angles below pi)."""
+    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    th = math.acos(c)
+    if th < 1e-9:
+        return np.zeros(3)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return v * th / (2.0 * math.sin(th))
+
+
+class Mounting:
+    """The mount sequence. ``start(t, positions)`` from the measured posture, then every tick
+    ``update(t, positions, gripping, claw_tripped)`` returns the 16 joint references (claws
+    included). ``state``: 'running', 'done' or 'failed' (``report`` says why)."""
+
+    STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4', 'restep LEG1',
+              'restep LEG2', 'straighten')
+
+    def __init__(self, params: MountParams | None = None, geometry: LegGeometry | None = None):
+        self.p = params or MountParams()
+        self.p.validate()
+        self.g = geometry or LegGeometry()
+        self.state = 'idle'
+        self.report = ''
+        self.stage = ''
+        self.log: list = []          # (t, text) of every stage change
+        self.claw_cmd = np.zeros(4)
+        self.t_last = None
+        self.dt = 0.0
+        self.last_gripping = [False] * 4
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _enter(self, stage: str, t: float, sub: str = 'move'):
+        self.stage, self.sub, self.t_stage, self.t_sub = stage, sub, t, t
+        self.log.append((t, f'{stage}: {sub}'))
+
+    def _sub(self, sub: str, t: float):
+        self.sub, self.t_sub = sub, t
+        self.log.append((t, f'{self.stage}: {sub}'))
+
+    def _fail(self, t: float, why: str, gripping):
+        self.state = 'failed'
+        self.claw_cmd[:] = 0.0
+        n = int(sum(bool(x) for x in gripping))
+        self.report = f'mount stopped at {self.stage}: {why}; claws closed, {n} gripping'
+        self.log.append((t, self.report))
+
+    def _ik(self, feet) -> np.ndarray:
+        q1, q2, q3 = inverse(feet[:, 0], feet[:, 1], feet[:, 2], self.g)
+        return np.column_stack([q1, q2, q3])
+
+    def references(self) -> np.ndarray:
+        q = self._ik(self.feet)
+        out = np.empty(16)
+        out[0::4], out[1::4], out[2::4], out[3::4] = q[:, 0], q[:, 1], q[:, 2], self.claw_cmd
+        return out
+
+    # -- the sequence -----------------------------------------------------------------------------
+    def start(self, t: float, positions) -> None:
+        pos = np.asarray(positions, float)
+        self.measured = feet_of(np.column_stack([pos[0::4], pos[1::4], pos[2::4]]), self.g)
+        self.feet = self.measured.copy()
+        self.move_from = self.feet.copy()
+        self.claw_cmd[:] = 0.0
+        self.held = set()                      # legs whose claw the sequence has seen grip (and not opened)
+        self.state = 'running'
+        self.report = ''
+        self.t_last = t
+        goal = np.array([REAR_UP_FRONT, REAR_UP_FRONT, REAR_UP_REAR, REAR_UP_REAR])
+        self.move_to = feet_of(goal, self.g)
+        self.move_time = self.p.rear_up_time
+        self.order = [1, 0, 2, 3]   # legs by stage after rear_up: 'reach LEG1' is leg index 0, etc.
+        self._enter('rear_up', t)
+
+    def _moving(self, t: float) -> bool:
+        """Advance the current posture move; True while it is still under way (plus the settle time)."""
+        u = (t - self.t_sub) / max(self.move_time, 1e-6)
+        s = _smooth(u)
+        self.feet = self.move_from + (self.move_to - self.move_from) * s
+        return t - self.t_sub < self.move_time + self.p.settle_time
+
+    def _start_move(self, t: float, to, duration: float, sub: str = 'move'):
+        self.move_from = self.feet.copy()
+        self.move_to = np.asarray(to, float).copy()
+        self.move_time = duration
+        self._sub(sub, t)
+
+    def update(self, t: float, positions, gripping, claw_tripped) -> np.ndarray:
+        pos = np.asarray(positions, float)
+        self.measured = feet_of(np.column_stack([pos[0::4], pos[1::4], pos[2::4]]), self.g)
+        gripping = [bool(x) for x in gripping]
+        self.last_gripping = gripping
+        self.dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
+        self.t_last = t
+        if self.state == 'running':
+            lost = [j for j in self.held if not gripping[j] and not (self.stage.endswith(f'LEG{j + 1}'))]
+            if lost:
+                self._fail(t, f'LEG{lost[0] + 1} lost its grip ({self.sub})', gripping)
+            elif t - self.t_stage > self.p.stage_timeout:
+                self._fail(t, f'stage timed out after {self.p.stage_timeout:g} s ({self.sub})', gripping)
+            else:
+                self._step(t, gripping, [bool(x) for x in claw_tripped])
+        try:
+            return self.references()
+        except ValueError as exc:
+            if self.state == 'running':
+                self._fail(t, f'foot target out of reach ({exc})', gripping)
+            self.feet = self.measured.copy()
+            return self.references()
+
+    def _step(self, t: float, gripping, tripped):
+        st = self.stage
+        if st == 'rear_up':
+            if not self._moving(t):
+                self._begin_reach(0, t, feet_of([FRONT_REACH], self.g)[0])
+            return
+        if st == 'straighten':
+            self._straighten(t, gripping)
+            return
+        if st == 'standoff':
+            if not self._moving(t):
+                self._finish(t)
+            return
+        if st == 'pull_up':
+            if not self._moving(t):
+                self._begin_reach(2, t, np.array(REAR_REACH, float))
+            return
+        if st == 'pull':
+            if not self._moving(t):
+                mirror = self.measured[0].copy()     # the gripped front foot, mirrored onto the other side
+                self._begin_reach(1, t, mirror, also=feet_of([FRONT_REACH], self.g))
+            return
+        if st.startswith(('reach', 'restep', 'settle')):
+            self._reach(t, gripping, tripped)
+
+    def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach', also=()):
+        """Leg k: claw open, foot to ``lift`` (default the LIFT posture), then to ``point``, then on along
+        ``direction`` (default: from the lift point to ``point``) until the surface blocks it. Retries go
+        ``retry_step`` further each, alternating between ``point`` and the points in ``also``."""
+        self.leg = k
+        self.tries = 0
+        self.points = [np.asarray(x, float) for x in (point, *also)]
+        self.lift_point = feet_of([LIFT], self.g)[0] if lift is None else np.asarray(lift, float)
+        self._aim(0, direction)
+        self._enter(f'{name} LEG{k + 1}', t, 'lift')
+        self.held.discard(k)
+        self.claw_cmd[k] = self.p.claw_open
+        to = self.feet.copy()
+        to[k] = self.lift_point
+        self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
+
+    def _aim(self, i: int, direction=None):
+        self.point = self.points[i % len(self.points)]
+        d = self.point - self.lift_point if direction is None else np.asarray(direction, float)
+        self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
+        self.fixed_direction = direction
+
+    def _reach(self, t: float, gripping, tripped):
+        p, k = self.p, self.leg
+        if self.sub == 'lift':
+            if not self._moving(t):
+                to = self.feet.copy()
+                self._aim(self.tries, self.fixed_direction)
+                to[k] = self.point + self.direction * ((self.tries // len(self.points)) * p.retry_step)
+                self._start_move(t, to, p.swing_time / 2.0, 'swing')
+        elif self.sub == 'swing':
+            if not self._moving(t):
+                self.reached, self.blocked = 0.0, 0
+                self.reach_start = self.feet[k].copy()
+                self._sub('press', t)
+        elif self.sub == 'press':
+            lag = float((self.feet[k] - self.measured[k]) @ self.direction)
+            self.blocked = self.blocked + 1 if lag > p.contact_depth else 0
+            if self.blocked >= p.contact_frames or self.reached >= p.reach_depth:
+                self.claw_cmd[k] = 0.0
+                self._sub('close', t)
+                return
+            self.reached += p.reach_speed * self.dt
+            self.feet[k] = self.reach_start + self.direction * self.reached
+        elif self.sub == 'close':
+            if gripping[k]:
+                self._gripped(t, gripping)
+            elif tripped[k] or t - self.t_sub > p.close_timeout:
+                self.tries += 1
+                if self.tries >= p.max_tries:
+                    why = 'claw shut on nothing' if tripped[k] else 'no grip within close_timeout'
+                    self._fail(t, f'LEG{k + 1}: {why} after {self.tries} tries', gripping)
+                    return
+                self.claw_cmd[k] = p.claw_open
+                self.t_stage = t                   # the stage timeout is per try
+                to = self.feet.copy()
+                to[k] = self.lift_point
+                self._start_move(t, to, p.swing_time / 2.0, 'lift')
+
+    def _gripped(self, t: float, gripping):
+        k = self.leg
+        self.feet[k] = self.measured[k]       # a gripped foot's reference is where it really is
+        self.held.add(k)
+        self.log.append((t, f'LEG{k + 1} gripping'))
+        st = self.stage
+        if st == 'reach LEG1':
+            to = self.feet.copy()
+            to[0] = self.feet[0] + (feet_of([PULL], self.g)[0] - feet_of([FRONT_REACH], self.g)[0])
+            self._enter('pull', t)
+            self._start_move(t, to, self.p.pull_time)
+        elif st == 'reach LEG2':
+            to = self.feet.copy()
+            to[:2, 0] -= self.p.pull_up
+            self._enter('pull_up', t)
+            self._start_move(t, to, self.p.pull_up_time)
+        elif st == 'reach LEG3':
+            self._begin_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
+        elif st == 'restep LEG1':
+            self._restep(1, t, gripping)
+        elif st.startswith('settle'):
+            self._settle(k + 1, t, gripping)
+        else:                                  # reach LEG4, restep LEG2: four claws grip
+            self._begin_straighten(t, gripping)
+
+    def _surface_plane(self):
+        """The plane through the four gripped feet (body frame): centroid, normal (towards the body),
+        and the body's heading projected onto it."""
+        f = hip_to_body(self.measured, self.g)
+        c = f.mean(axis=0)
+        n = np.linalg.svd(f - c)[2][2]
+        if n @ (-c) < 0.0:
+            n = -n                                   # the normal points from the surface to the body
+        x = np.array([1.0, 0.0, 0.0]) - n[0] * n     # keep the heading: body x projected onto the plane
+        return f, c, n, x / np.linalg.norm(x)
+
+    def _step_to(self, k: int, t: float, target, gripping, name: str):
+        """Leg k steps to ``target`` (body frame, on the surface plane): its claw opens (only while the three
+        others grip), the foot lifts off along the plane's normal, goes over, and reaches into the surface."""
+        if sum(1 for j in range(4) if j != k and gripping[j]) < 3:
+            self._fail(t, f'LEG{k + 1} cannot step: fewer than three other claws grip', gripping)
+            return
+        f, _c, n, _x = self._surface_plane()
+        side = np.array([1.0, -1.0, 1.0, -1.0])[k]
+        point = body_to_hip(np.tile(target + n * 0.01, (4, 1)), self.g)[k]
+        lift = body_to_hip(np.tile((f[k] + target) / 2.0 + n * 0.03, (4, 1)), self.g)[k]
+        self._begin_reach(k, t, point, lift=lift, direction=-n * np.array([1.0, side, 1.0]), name=name)
+
+    def _restep(self, k: int, t: float, gripping):
+        """Front leg k steps ``self.step_up`` further up the surface plane; the second front leg aims at the
+        mirror image of where the first one gripped (measured), so the front feet end level."""
+        f, _c, _n, x = self._surface_plane()
+        target = f[k] + x * self.step_up if k == 0 else f[0] * np.array([1.0, -1.0, 1.0])
+        self._step_to(k, t, target, gripping, 'restep')
+
+    def _settle(self, k: int, t: float, gripping):
+        """Body parallel to the surface: each leg in turn to its neutral point (beside its hip, ``lateral``
+        outward, on the surface plane): the posture the climbing gait starts from. A foot already within
+        ``settle_tolerance`` of it stays."""
+        while k < 4:
+            f, c, n, _x = self._surface_plane()
+            p0 = hip_to_body(np.tile([0.0, self.p.lateral, 0.0], (4, 1)), self.g)[k]
+            target = p0 - float((p0 - c) @ n) * n
+            if np.linalg.norm(target - f[k]) > self.p.settle_tolerance:
+                self._step_to(k, t, target, gripping, 'settle')
+                return
+            k += 1
+        self._begin_standoff(t)
+
+    def _begin_standoff(self, t: float):
+        """Four feet gripping in the climbing posture: the body moves along the surface normal (one rigid
+        translation) to ``hug`` above the foot centres, as far as the joint limits allow."""
+        f, _c, n, _x = self._surface_plane()
+        d = float(np.mean(-(f @ n))) - self.p.hug      # how much further off the surface than hug the body is
+        to = None
+        for frac in (1.0, 0.75, 0.5, 0.25):
+            cand = body_to_hip(f + n * d * frac, self.g)
+            try:
+                q = self._ik(cand)
+            except ValueError:
+                continue
+            if all(np.all((q[:, j] >= lo) & (q[:, j] <= hi)) for j, (lo, hi) in enumerate(JOINT_LIMITS)):
+                to = cand
+                break
+        self._enter('standoff', t)
+        if to is None or abs(d) < 0.002:
+            self._finish(t)
+            return
+        self._start_move(t, to, max(0.5, abs(d) / self.p.standoff_speed))
+
+    def _finish(self, t: float):
+        self.state = 'done'
+        self.stage = 'done'
+        self.log.append((t, 'mounted: four claws gripping, body parallel to the surface'))
+
+    def _plan_straighten(self, f, c, n, x) -> bool:
+        """A rigid move of the body to lie parallel to the plane ``hug`` above the foot centres, its rear
+        edge (which rests on the ground) on a straight line to ``clearance`` above the ground; the ground
+        is taken perpendicular to the surface (a wall, a trunk). The body is raised further along the
+        surface when that keeps every joint within its limits on the whole path. False: no such path."""
+        R = np.column_stack([x, np.cross(n, x), n])  # target body axes in the current body frame
+        self.body_feet = f
+        self.target_rot = _log(R)
+        self.ground_up = x
+        for hug in np.arange(self.p.hug, self.p.hug_max + 1e-9, 0.01):
+            o = c + n * hug
+            rise = float((o + R @ REAR_EDGE - REAR_EDGE) @ x)
+            base = max(0.0, self.p.clearance - rise)
+            for extra in np.arange(0.0, self.p.max_raise + 1e-9, 0.01):
+                self.target_origin = o + x * (base + extra)
+                if self._path_within_limits():
+                    return True
+        return False
+
+    def _begin_straighten(self, t: float, gripping):
+        """Four claws grip: straighten now if a path exists; otherwise the front feet first step up the
+        surface (one at a time, the three others gripping) by the least of ``step_ups`` that makes one,
+        and again from where they landed (at most ``step_rounds`` times)."""
+        f, c, n, x = self._surface_plane()
+        if self._plan_straighten(f, c, n, x):
+            self._enter('straighten', t)
+            self.relief = np.zeros((4, 3))
+            return
+        self.rounds = getattr(self, 'rounds', 0) + 1 if self.stage.startswith('restep') else 1
+        if self.rounds <= self.p.step_rounds:
+            for step in self.p.step_ups:
+                g = f.copy()
+                g[:2] += x * step
+                if self._plan_straighten(g, g.mean(axis=0), n, x):
+                    self.step_up = step
+                    self._restep(0, t, gripping)
+                    return
+        self._fail(t, f'no path to the climbing posture within the joint limits (front feet stepped up to '
+                   f'{max(self.p.step_ups):g} m, {self.rounds - 1} times, body raised up to {self.p.max_raise:g} m)',
+                   gripping)
+
+    def _path_pose(self, s: float):
+        """(R, o): the body frame at path fraction s in the frame it started from."""
+        R = _exp(self.target_rot * s)
+        end = self.target_origin + _exp(self.target_rot) @ REAR_EDGE
+        return R, REAR_EDGE + (end - REAR_EDGE) * s - R @ REAR_EDGE
+
+    def _path_feet(self, s: float) -> np.ndarray:
+        R, o = self._path_pose(s)
+        return body_to_hip((self.body_feet - o) @ R, self.g)
+
+    def _low_points(self, s: float, q) -> np.ndarray:
+        """Heights above the ground (taken through the rear edge's start, normal along the surface) of the
+        body's rear edge and the rear knees (jk3, where the thigh ends) at path fraction s."""
+        R, o = self._path_pose(s)
+        g = self.g
+        r = g.a1 + g.a2 * np.cos(q[2:, 1])
+        knees = hip_to_body(np.vstack([np.zeros((2, 3)), np.column_stack([r * np.sin(q[2:, 0]), r * np.cos(q[2:, 0]),
+                                                                          g.a2 * np.sin(q[2:, 1])])]), g)[2:]
+        pts = np.vstack([REAR_EDGE, knees]) @ R.T + o
+        return (pts - REAR_EDGE) @ self.ground_up - np.array([0.0, KNEE_HALF, KNEE_HALF])
+
+    def _path_within_limits(self) -> bool:
+        """Every joint within its limits (less ``limit_margin``) on the whole path, and the rear edge and rear
+        knees never lower than ``clearance`` above the ground (or than they start, when lower)."""
+        m = self.p.limit_margin
+        start = q0 = None
+        for s in np.linspace(0.0, 1.0, 21):
+            try:
+                q = self._ik(self._path_feet(float(s)))
+            except ValueError:
+                return False
+            q0 = q if q0 is None else q0
+            for j, (lo, hi) in enumerate(JOINT_LIMITS):
+                # within the margin, or no further out than where the joint starts
+                if np.any(q[:, j] < np.minimum(lo + m, q0[:, j])) or np.any(q[:, j] > np.maximum(hi - m, q0[:, j])):
+                    return False
+            h = self._low_points(float(s), q)
+            start = h if start is None else start
+            if np.any(h < np.minimum(start, self.p.clearance) - 0.002):
+                return False
+        return True
+
+    def _straighten(self, t: float, gripping):
+        # the body's rear lower edge, which rests on the ground, moves on a straight line to where it ends,
+        # so it never digs into the ground on the way (a rotation about the body centre would press it in)
+        s = _smooth((t - self.t_sub) / max(self.p.straighten_time, 1e-6))
+        if self.p.strain_relief > 0.0 and self.dt > 0.0:
+            # what no rigid motion explains in the gripped feet's tracking errors is the legs pulling against
+            # each other through the bark: their references give way to it (as the climbing gait's do)
+            e = strain(hip_to_body(self.feet, self.g), hip_to_body(self.measured, self.g), [True] * 4)
+            self.relief += min(1.0, self.dt / self.p.strain_relief) * e
+        self.feet = body_to_hip(hip_to_body(self._path_feet(s), self.g) + self.relief, self.g)
+        if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
+            self._settle(0, t, gripping)
+
+    def abort(self, t: float, why: str):
+        """Stop here: the posture held, every claw closed."""
+        if self.state == 'running':
+            self._fail(t, why, self.last_gripping)
+
+    def status(self) -> str:
+        if self.state == 'running':
+            return f'mounting: {self.stage} ({self.sub})'
+        if self.state == 'failed':
+            return self.report
+        return 'mounted' if self.state == 'done' else 'idle'
