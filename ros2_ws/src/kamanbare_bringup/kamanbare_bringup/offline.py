@@ -313,6 +313,7 @@ def node_parameters(spec) -> dict:
 def controller_from(params: dict) -> GeneralController:
     """General Control's controller from its node parameters (names and defaults of
     ``general_control_node``); OfflineError for a parameter the controller does not take."""
+    from kamanbare_general_control import params as gc_params
     from kamanbare_general_control.general_control_node import FLOAT_PARAMS, INT_PARAMS, MAPPING_KEYS
     from kamanbare_general_control.locomotion import LocomotionParams
     from kamanbare_general_control.network import CpgConfig
@@ -320,7 +321,7 @@ def controller_from(params: dict) -> GeneralController:
     v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
              integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
              start_on_ground=False, control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5,
-             output_rate=0.0)
+             output_rate=0.0, speed_compensation=True, upper_hold=True)
     unknown = sorted(set(params) - set(v))
     if unknown:
         raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')
@@ -329,21 +330,15 @@ def controller_from(params: dict) -> GeneralController:
         cfg = CpgConfig(tr=float(v['tr']), ta=float(v['ta']), b=float(v['b']), u0=float(v['u0']),
                         a=-float(v['w_intra']), c=-float(v['w_inter']))
         cfg.validate()
+        # the node's own parameter -> settings mapping (kamanbare_general_control.params)
         return GeneralController(
             cfg, v['gait'], LegMappingParams(**{k: float(v[k]) for k in MAPPING_KEYS}),
             LocomotionParams(nominal_speed=float(v['nominal_speed']), track=float(v['track']),
                              max_ratio=float(v['max_speed_ratio'])),
-            ControllerParams(integration_step=float(v['integration_step']), max_catchup=float(v['max_catchup']),
-                             cmd_vel_timeout=float(v['cmd_vel_timeout']), stand_transition=float(v['stand_transition']),
-                             leg_mapping=str(v['leg_mapping']), surface=str(v['surface']),
-                             feedback=bool(v['feedback']), stretch_gain=float(v['stretch_gain']),
-                             start_on_ground=bool(v['start_on_ground'])),
+            gc_params.controller_params(v.__getitem__),
             method=str(v['integration_method']), stand=bool(v['stand_until_cmd_vel']), running=bool(v['autostart']),
-            feed=np.asarray(v['feed'], float),
-            foot=FootPathParams(stride=float(v['stride']), lift=float(v['foot_lift']),
-                                duty_factor=float(v['foot_duty_factor'])),
-            claws=ClawParams(min_grips=int(v['min_grips']), max_tries=int(v['max_tries']),
-                             search_step=float(v['search_step']), claw_open=float(v['claw_open'])))
+            feed=np.asarray(v['feed'], float), foot=gc_params.foot_params(v.__getitem__),
+            claws=gc_params.claw_params(v.__getitem__))
     except (TypeError, ValueError, RuntimeError) as e:
         raise OfflineError(f'general_control: {e}') from None
 

@@ -47,7 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
-from . import theory
+from . import params, theory
 from .climbing import SEARCH_PATTERN, ClawParams, FootPathParams
 from .controller import ControllerParams, GeneralController
 from .input_guard import guard_node, oversized
@@ -136,6 +136,22 @@ FLOAT_PARAMS = {
     'slip_angle': (0.06, 'bark: a gripping claw closing this far past its grip angle has let go [rad]',
                    (0.01, 0.5)),
     'stall_time': (3.0, 'bark: a hold longer than this while commanded to move is reported [s]', (0.5, 60.0)),
+    'probe_speed': (0.01, 'bark: a reaching foot near the fitted surface goes on this slowly [m/s]', (0.001, 0.1)),
+    'probe_height': (0.004, 'bark: within this of the fitted surface a reaching foot probes slowly [m]',
+                     (0.0, 0.03)),
+    'probe_depth': (0.0012, 'bark: a probing foot this far short of its reference is on the surface [m]',
+                    (0.0003, 0.01)),
+    'arrive_tolerance': (0.0015, 'bark: a reaching foot this close to the fitted surface is on it [m] '
+                         '(negative: never judged from the fit)', (-1.0, 0.01)),
+    'touch_press': (0.001, 'bark: a landed foot, claw closing, is held this far into the surface [m]',
+                    (-0.005, 0.005)),
+    'claw_close_rate': (0.0, 'bark: fastest closing of a claw reference [rad/s] (0: at once)', (0.0, 50.0)),
+    'attitude_rate': (0.1, 'foot mapping: rate at which supporting feet turn the body back parallel to the '
+                      'surface [rad/s]', (0.0, 1.0)),
+    'joint_margin': (0.1, 'foot mapping: foot targets keep every joint this far inside its range [rad]',
+                     (0.0, 0.4)),
+    'max_foot_tilt': (0.55, 'foot mapping, trunk: feet step out no further than where the bark slopes this much '
+                      'against the body [rad]', (0.0, 1.2)),
 }
 INT_PARAMS = {
     'min_grips': (3, 'other claws that must grip before a claw opens (on bark it must be 3)', (0, 3)),
@@ -165,6 +181,9 @@ class GeneralControl(Node):
         self.declare_parameter('surface', 'ground', ParameterDescriptor(
             description="'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
             type=ParameterType.PARAMETER_STRING, additional_constraints='one of ground, bark'))
+        self.declare_parameter('upper_hold', True, ParameterDescriptor(
+            description='bark: the body moves only while both front (upper) claws grip (one upper claw alone '
+                        'carries the weight\'s moment)', type=ParameterType.PARAMETER_BOOL))
         self.declare_parameter('speed_compensation', True, ParameterDescriptor(
             description='foot mapping: raise the stance speed by the measured hold fraction so that the '
                         'measured speed follows cmd_vel', type=ParameterType.PARAMETER_BOOL))
@@ -346,36 +365,14 @@ class GeneralControl(Node):
         return SetParametersResult(successful=True)
 
     def _controller_params(self, changes) -> ControllerParams:
-        v = lambda n: float(self._value(changes, n))  # noqa: E731
-        p = ControllerParams(integration_step=v('integration_step'), max_catchup=v('max_catchup'),
-                             cmd_vel_timeout=v('cmd_vel_timeout'), stand_transition=v('stand_transition'),
-                             leg_mapping=str(self._value(changes, 'leg_mapping')),
-                             surface=str(self._value(changes, 'surface')),
-                             feedback=bool(self._value(changes, 'feedback')), stretch_gain=v('stretch_gain'),
-                             speed_compensation=bool(self._value(changes, 'speed_compensation')),
-                             start_on_ground=bool(self.get_parameter('start_on_ground').value))
-        p.validate()
-        return p
+        return params.controller_params(lambda n: (self.get_parameter(n).value if n == 'start_on_ground'
+                                                   else self._value(changes, n)))
 
     def _foot_from(self, changes) -> FootPathParams:
-        v = lambda n: float(self._value(changes, n))  # noqa: E731
-        p = FootPathParams(stride=v('stride'), max_stride=v('max_stride'), lift=v('foot_lift'),
-                           duty_factor=v('foot_duty_factor'), surface_radius=v('surface_radius'),
-                           min_period=v('min_period'), max_period=v('max_period'), press=v('press'),
-                           hug=v('hug'), strain_relief=v('strain_relief'),
-                           standoff_rate=v('standoff_rate'))
-        p.validate()
-        return p
+        return params.foot_params(lambda n: self._value(changes, n))
 
     def _claws_from(self, changes) -> ClawParams:
-        v = lambda n: float(self._value(changes, n))  # noqa: E731
-        p = ClawParams(min_grips=int(self._value(changes, 'min_grips')),
-                       max_tries=int(self._value(changes, 'max_tries')), search_step=v('search_step'),
-                       search_depth=v('search_depth'), claw_open=v('claw_open'),
-                       settle_time=v('settle_time'), slip_angle=v('slip_angle'), stall_time=v('stall_time'),
-                       reach_speed=v('reach_speed'), reach_depth=v('reach_depth'))
-        p.validate()
-        return p
+        return params.claw_params(lambda n: self._value(changes, n))
 
     # -- sensors --------------------------------------------------------------------------------
     def _on_switches(self, msg: JointState):

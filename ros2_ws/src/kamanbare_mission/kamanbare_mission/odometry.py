@@ -43,7 +43,7 @@ class GaitOdometry:
     coxa_m: float = 0.04
     femur_m: float = 0.10
     shin_m: float = 0.12
-    claw_support_max_rad: float = 0.4
+    claw_support_max_rad: float = 0.7   # the swing opens to 0.8 rad; bark stops a gripping claw below 0.6
     surface_pitch_rad: float = math.pi / 2
     initial_height_m: float = 0.0
     min_stance_legs: int = 2
