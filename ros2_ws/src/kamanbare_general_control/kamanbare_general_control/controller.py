@@ -292,8 +292,9 @@ class GeneralController:
         s = foot_speed(lin, ang, self._neutral_body())
         if s < self.loco.stand_speed:
             return Gait(True, self.time_scale, np.zeros(4))
-        stride = min(f.stride, self.tracker.stride_limit())
-        period = float(np.clip(stride / (s * f.duty_factor), f.min_period, f.max_period))
+        # the period comes from the nominal stride; where the hips' range allows less (a thin trunk), the
+        # stance speed is capped instead (_scaled_twist): the gait keeps its pace, the body goes slower
+        period = float(np.clip(f.stride / (s * f.duty_factor), f.min_period, f.max_period))
         self.twist_target = np.concatenate([lin, ang])
         return Gait(False, period / self.base_period, np.full(4, self.mapping.hip_gain))
 

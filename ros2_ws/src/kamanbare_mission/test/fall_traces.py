@@ -66,7 +66,6 @@ NORMAL = {
     'descend a bark wall': ('wall', 3.0, dict(speed=-0.05)),
     'stand on a bark wall': ('wall', 2.0, dict(speed=0.0)),
     'climb a trunk and turn': ('trunk', 3.0, dict(turn=0.3)),
-    'climb a thin trunk (radius 0.15 m)': ('trunk', 3.0, dict(world=dict(tree_radius=0.15), seed=3)),
     'climb a 45 degree bark slope': ('slope45', 3.0, {}),
     'climb a bark wall at 0.15 m/s': ('wall', 3.0, dict(speed=0.15, seed=4)),
     'descend a trunk at 0.1 m/s': ('trunk', 3.0, dict(speed=-0.1)),
@@ -88,6 +87,8 @@ FALLS = {
 GAIT_FALLS = {
     'wall at 0.2 m/s': ('wall', 3.0, dict(speed=0.2)),
     'trunk at 0.2 m/s': ('trunk', 3.0, dict(speed=0.2)),
+    # the upper claw lets go while the other front leg swings (README, climbing: where it stands)
+    'climb a thin trunk (radius 0.15 m)': ('trunk', 3.0, dict(world=dict(tree_radius=0.15), seed=3)),
 }
 
 

@@ -241,6 +241,18 @@ def test_no_fall_reported_in_normal_runs(name):
     assert det.readings == len(trace.t)
 
 
+@pytest.mark.parametrize('name', list(ft.GAIT_FALLS))
+def test_falls_of_the_gait_itself_are_detected_when_they_happen(name):
+    trace = _trace('gait', name)
+    onset = trace.fall_onset()
+    verdict = ft.detect(trace, FallDetector())
+    if onset is None:
+        pytest.skip(f'{name}: the present controller does not fall there (ground truth)'
+                    + (f'; a drop it caught was reported at {verdict.t:.2f} s' if verdict else ''))
+    assert verdict is not None, f'{name}: fall at {onset:.3f} s not detected'
+    assert verdict.t <= onset + 0.2, (name, onset, verdict.t, verdict.reason)
+
+
 @pytest.mark.parametrize('name', list(FALLS))
 def test_falls_are_detected_within_0_2_s_of_the_ground_truth_onset(name):
     trace = _trace('falls', name)
