@@ -212,7 +212,7 @@ scenarios:
     values: {distance: 1.0, speed: 0.1}
 
   trunk:
-    description: the default mission - climb the trunk to a target height, inspect at intervals, descend
+    description: climb the trunk to a target height, inspect at intervals, descend
     duration: 300.0
     arguments: {world: tree}
     nodes:
@@ -228,7 +228,7 @@ scenarios:
     values: {height: 0.3, inspect_every: 0.1}
 
   wall:
-    description: climb the vertical bark wall to a target height, inspect at intervals, descend
+    description: the default mission - climb the vertical bark wall to a target height, inspect at intervals, descend
     duration: 300.0
     arguments: {world: wall}
     nodes:
@@ -311,4 +311,4 @@ scenarios:
     arguments: {world: flat}
     mission: []
 
-default_scenario: trunk
+default_scenario: wall

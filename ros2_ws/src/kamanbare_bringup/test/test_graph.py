@@ -21,7 +21,7 @@ def test_the_shipped_graph_has_every_node_and_scenario(graph):
     plan = gr.resolve(graph, 'walk', run_dir='/tmp/run', resolve_files=False)
     assert [n.name for n in plan.nodes] == NODES
     assert {'walk', 'trunk', 'wall'} <= set(graph['scenarios'])
-    assert graph['default_scenario'] == 'trunk'
+    assert graph['default_scenario'] == 'wall'
     for name in graph['scenarios']:
         gr.resolve(graph, name, run_dir='/tmp/run', resolve_files=False)    # every scenario resolves
     for n in plan.nodes:

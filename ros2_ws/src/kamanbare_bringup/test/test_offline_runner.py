@@ -127,7 +127,7 @@ def test_list_shows_every_settable_value_with_default_and_meaning(capsys):
     for name, spec in gr.value_specs(gr.load_graph()).items():
         line = next(ln for ln in text.splitlines() if ln.strip().startswith(f'{name}:'))
         assert spec.help in line and 'default' in line, line
-    for scenario in ('walk', 'trunk (default)', 'wall', 'slope', 'slope45', 'idle'):
+    for scenario in ('walk', 'trunk', 'wall (default)', 'slope', 'slope45', 'idle'):
         assert f'  {scenario}:' in text
     assert runner.main(['--list', '--scenario', 'wall', '--set', 'height=0.5']) == 0
     text = capsys.readouterr().out

@@ -166,12 +166,12 @@ def test_bad_arguments_fail_fast(launch, tmp_path):
     p = launch(runner_cmd('--list'), name='runner-list', env=child_env())
     assert p.proc.wait(60) == 0
     listed = p.output()
-    assert 'walk:' in listed and 'trunk (default):' in listed
+    assert 'walk:' in listed and 'wall (default):' in listed
     assert not pathlib.Path(tmp_path / 'x' / 'bag').exists()
     script = pathlib.Path(__file__).resolve().parents[4] / 'scripts' / 'run'   # the README's first command
     p = launch([str(script), '--list'], name='scripts-run', env=child_env())
     assert p.proc.wait(120) == 0, p.output()[-2000:]
-    assert 'trunk (default):' in p.output()
+    assert 'wall (default):' in p.output()
     headless = child_env()
     headless.pop('DISPLAY', None)
     headless.pop('WAYLAND_DISPLAY', None)
