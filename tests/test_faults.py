@@ -39,7 +39,7 @@ from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 
 from conftest import child_env, executable
-from kamanbare_general_control.robot_names import CHANNELS
+from kamanbare_description.names import CHANNELS
 
 pytestmark = pytest.mark.faults
 NS = '/kamanbare'

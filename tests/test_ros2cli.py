@@ -34,7 +34,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / 'shared' / 'ros2cli'
 INSTALL = ROOT / 'ros2_ws' / 'install'
 README = ROOT / 'README.md'
-NODES = ('sim', 'actuators_control', 'general_control', 'environmental_inspection', 'mission_control', 'communication')
+NODES = ('sim', 'actuators_control', 'general_control', 'state_publisher', 'environmental_inspection', 'mission_control',
+         'communication')
 STARTED = re.compile(r'\[INFO\] \[([\w-]+)-(\d+)\]: process started with pid \[(\d+)\]')
 
 
@@ -484,7 +485,8 @@ def test_gui_without_a_display_ends_the_launch_at_once_with_the_reason(ros2, tmp
 
 
 # ------------------------------------------------------------------------------------------- two hosts
-ROBOT_NODES = ('actuators_control', 'general_control', 'environmental_inspection', 'mission_control', 'communication')
+ROBOT_NODES = ('actuators_control', 'general_control', 'state_publisher', 'environmental_inspection', 'mission_control',
+               'communication')
 STATION_NODES = ('recorder', 'sim')
 
 

@@ -24,6 +24,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>kamanbare_sim</exec_depend>
   <exec_depend>kamanbare_actuators</exec_depend>
+  <exec_depend>kamanbare_description</exec_depend>
   <exec_depend>kamanbare_general_control</exec_depend>
   <exec_depend>kamanbare_mission</exec_depend>
   <exec_depend>launch</exec_depend>

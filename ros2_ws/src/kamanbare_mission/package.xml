@@ -19,6 +19,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <!-- input_guard: the edge checks shared by every node of the graph -->
+  <exec_depend>kamanbare_description</exec_depend>
   <exec_depend>kamanbare_general_control</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>python3-websockets</exec_depend>

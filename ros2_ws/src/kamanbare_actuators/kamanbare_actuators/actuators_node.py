@@ -49,9 +49,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from kamanbare_description.names import CHANNELS, LEGS
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import spin_node
-from kamanbare_general_control.robot_names import CHANNELS, LEGS
 
 from .boards import INDEX, KINDS, BoardParams, Gains, MotorBoards, default_gains
 from .urdf_limits import channel_limits

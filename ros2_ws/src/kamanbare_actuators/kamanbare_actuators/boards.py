@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from kamanbare_general_control.robot_names import CHANNELS, LEGS
+from kamanbare_description.names import CHANNELS, LEGS
 
 N = len(CHANNELS)
 IS_CLAW = np.array([c.startswith('claw') for c in CHANNELS])

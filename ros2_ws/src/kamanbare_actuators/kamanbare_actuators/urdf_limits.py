@@ -6,7 +6,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from kamanbare_general_control.robot_names import CHANNELS
+from kamanbare_description.names import CHANNELS
 
 
 def channel_limits(urdf_xml: str):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from kamanbare_actuators.boards import INDEX, IS_CLAW, BoardParams, MotorBoards
-from kamanbare_general_control.robot_names import CHANNELS
+from kamanbare_description.names import CHANNELS
 
 LOWER = np.where(IS_CLAW, 0.0, -1.0)
 UPPER = np.where(IS_CLAW, 1.2, 1.0)

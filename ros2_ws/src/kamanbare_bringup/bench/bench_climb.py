@@ -16,9 +16,11 @@ import pathlib
 import sys
 import time
 
+from kamanbare_description.model import BODY
+
 ROOT = pathlib.Path(__file__).resolve().parents[4]
 sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_bringup'))
-BODY_LENGTH = 0.28            # m, base_link box (urdf/kamanbare.urdf)
+BODY_LENGTH = BODY.x          # m, base_link box (kamanbare_description.model)
 DURATION = 20.0               # sim s per run
 START = 0.5                   # s of standing before the command
 TARGET = 0.04                 # m/s

@@ -83,6 +83,15 @@ nodes:
     max_restarts: 3
     ready: {topic: cpg/output, type: sensor_msgs/msg/JointState}
 
+  # robot_description (latched), /tf_static and /tf: every link from joint_states, odom -> base_link
+  # from the robot's own estimate, ground_truth/base_link in the sim (kamanbare_description README)
+  - name: state_publisher
+    package: kamanbare_description
+    executable: state_publisher
+    restart: on-failure
+    max_restarts: 3
+    ready: {log: 'state publisher ready'}
+
   - name: environmental_inspection
     package: kamanbare_mission
     executable: environmental_inspection

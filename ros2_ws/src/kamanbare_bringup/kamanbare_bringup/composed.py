@@ -37,6 +37,7 @@ NODE_CLASSES = {
     ('kamanbare_mission', 'environmental_inspection'):
         ('kamanbare_mission.inspection_node', 'EnvironmentalInspection'),
     ('kamanbare_mission', 'communication'): ('kamanbare_mission.communication_node', 'Communication'),
+    ('kamanbare_description', 'state_publisher'): ('kamanbare_description.state_publisher', 'StatePublisher'),
 }
 EXECUTORS = ('single', 'events')
 DEFAULT_EXECUTOR = 'events'     # measured: see the README's benchmarks (bench_closed_loop)

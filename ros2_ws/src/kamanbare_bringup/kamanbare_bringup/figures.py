@@ -21,9 +21,11 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from kamanbare_description.model import BODY  # noqa: E402
+
 from . import offline  # noqa: E402
 
-BODY_LENGTH = 0.28  # m, the body box of the URDF
+BODY_LENGTH = BODY.x  # m, the body box of the URDF
 ORDER = (0, 3, 1, 2)  # LEG1, LEG4, LEG2, LEG3: the paper's legend order
 
 

@@ -21,7 +21,9 @@ import math
 import os
 import sys
 
-BODY_LENGTH = 0.28  # m
+from kamanbare_description.model import BODY
+
+BODY_LENGTH = BODY.x  # m, the model's body box
 
 
 def one(case: dict) -> dict:

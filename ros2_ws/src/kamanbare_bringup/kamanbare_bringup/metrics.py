@@ -67,7 +67,9 @@ import math
 
 import numpy as np
 
-BODY_LENGTH_M = 0.28          # kamanbare_sim model: body box length
+from kamanbare_description.model import BODY
+
+BODY_LENGTH_M = BODY.x        # the model's body box length [m]
 FALL_DROP_M = 0.10
 FALL_WINDOW_S = 0.2
 FALL_MERGE_S = 1.0

@@ -29,6 +29,7 @@ import numpy as np
 import pybullet as pb
 
 from kamanbare_actuators.boards import BoardParams, MotorBoards
+from kamanbare_description import urdf_path
 from kamanbare_general_control.climbing import ClawParams, FootPathParams
 from kamanbare_general_control.controller import ControllerParams, GeneralController
 from kamanbare_general_control.legs import LegMappingParams
@@ -37,8 +38,7 @@ from kamanbare_sim import worlds
 from kamanbare_sim.claw import ClawParams as SimClawParams
 from kamanbare_sim.core import SimCore, SimParams
 
-ROOT = pathlib.Path(__file__).resolve().parents[4]
-URDF = ROOT / 'urdf' / 'kamanbare.urdf'
+URDF = urdf_path()     # kamanbare_description's installed URDF
 
 # name: (sim world, controller settings, claw hold force [N])
 SCENARIOS = {
@@ -210,7 +210,7 @@ def step_response(joint: str, amp: float = 0.3, duration: float = 1.0, tail: int
     (flat ground, the others holding). Returns (t [s], normalised response, figures) where figures
     has the 10-90 % rise time [s], the overshoot and the mean steady error over the last ``tail``
     samples (fractions of the step)."""
-    from kamanbare_general_control.robot_names import CHANNELS
+    from kamanbare_description.names import CHANNELS
     core = SimCore(str(URDF), SimParams())
     try:
         boards = MotorBoards(core.lower, core.upper, BoardParams())
@@ -467,7 +467,7 @@ class LocalMissionControl:
         return v, (self.node['yaw_rate_rps'] if v != 0.0 else 0.0)
 
     def joint_states(self, positions):
-        from kamanbare_general_control.robot_names import CHANNELS
+        from kamanbare_description.names import CHANNELS
         self.sm.heard('actuators_control', self.now)
         self.joints = dict(zip(CHANNELS, (float(x) for x in positions)))
         self.odometry.update(CHANNELS, positions)
@@ -600,7 +600,7 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
     """
     import time
 
-    from kamanbare_general_control.robot_names import CHANNELS
+    from kamanbare_description.names import CHANNELS
 
     from .runner_mission import MissionDriver
     names = {n.name for n in plan.nodes}

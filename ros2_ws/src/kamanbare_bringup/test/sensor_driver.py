@@ -11,7 +11,6 @@ takes pending callbacks when it was descheduled (see clock_driver.py).
 
 import argparse
 import math
-import pathlib
 import signal
 import time
 
@@ -21,9 +20,11 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from kamanbare_description import urdf_path
+
 CHANNELS = ('j11', 'j12', 'j13', 'claw1', 'j21', 'j22', 'j23', 'claw2', 'j31', 'j32', 'j33', 'claw3',
             'j41', 'j42', 'j43', 'claw4')
-URDF = pathlib.Path(__file__).resolve().parents[4] / 'urdf' / 'kamanbare.urdf'
+URDF = urdf_path()
 T0 = 200_000_000_000
 
 

@@ -8,8 +8,8 @@ import pytest
 from kamanbare_bringup import graph as gr
 
 GRAPH_FILE = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'graph.yaml'
-NODES = ['recorder', 'sim', 'actuators_control', 'general_control', 'environmental_inspection', 'mission_control',
-         'communication']
+NODES = ['recorder', 'sim', 'actuators_control', 'general_control', 'state_publisher', 'environmental_inspection',
+         'mission_control', 'communication']
 
 
 @pytest.fixture

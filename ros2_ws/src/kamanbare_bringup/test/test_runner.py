@@ -61,8 +61,8 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
                     env=child_env())
     started = wait_output(runner, r'^\[run\] started (.*)$', 60)
     pids = {name: int(pid) for name, pid in re.findall(r'(\w+) \((\d+)\)', started.group(1))}
-    assert set(pids) == {'recorder', 'sim', 'actuators_control', 'general_control', 'environmental_inspection',
-                         'mission_control', 'communication'}
+    assert set(pids) == {'recorder', 'sim', 'actuators_control', 'general_control', 'state_publisher',
+                         'environmental_inspection', 'mission_control', 'communication'}
     wait_output(runner, r'^\[run\] every node is ready', 120)
     # output lines are prefixed with the node's name
     text = runner.output()
@@ -85,7 +85,7 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     assert stop_s < STOP_DEADLINE_S, f'stopping took {stop_s:.1f} s'
     summary = json.loads((out / 'summary.json').read_text())
     all_pids = set(pids.values()) | {e['pid'] for e in summary['processes']['events'] if 'pid' in e}
-    assert len(all_pids) == 8                                 # 7 nodes + the restarted communication
+    assert len(all_pids) == 9                                 # 8 nodes + the restarted communication
     assert all(gone(p) for p in all_pids), [p for p in all_pids if not gone(p)]
     print(f'stopped in {stop_s:.1f} s; {text.splitlines()[-1]}')
 

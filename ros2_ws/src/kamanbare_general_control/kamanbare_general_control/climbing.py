@@ -71,7 +71,7 @@ import math
 
 import numpy as np
 
-from .kinematics import LegGeometry, inverse
+from kamanbare_description.kinematics import LegGeometry, inverse
 
 LEG_X = np.array([1.0, 1.0, -1.0, -1.0])      # LEG1 FL, LEG2 FR, LEG3 RL, LEG4 RR: front (+1) or rear
 LEG_SIDE = np.array([1.0, -1.0, 1.0, -1.0])   # left (+1) or right (-1)

@@ -19,6 +19,9 @@ import math
 
 import numpy as np
 
+from kamanbare_description.kinematics import LegGeometry, forward
+from kamanbare_description.names import CHANNELS
+
 from . import theory
 from .climbing import (
     ClawCoordinator,
@@ -33,12 +36,10 @@ from .climbing import (
     leg_phases,
     surface_offsets,
 )
-from .kinematics import LegGeometry, forward
 from .legs import LegMappingParams, joint_references, stance_references
 from .locomotion import Gait, LocomotionParams, command_to_gait
 from .mounting import Mounting, MountParams
 from .network import CpgConfig, QuadrupedCpg, cycle_period, gait_phases, start_state
-from .robot_names import CHANNELS
 
 
 @dataclass

@@ -47,6 +47,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
+from kamanbare_description.names import CHANNELS
+
 from . import params, theory
 from .climbing import SEARCH_PATTERN, ClawParams, FootPathParams
 from .controller import ControllerParams, GeneralController
@@ -57,7 +59,6 @@ from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
 from .node_main import spin_node
 from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
-from .robot_names import CHANNELS
 
 DEFAULT = PRESETS['paper-tuned']
 TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stamps are whole microseconds)

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from .robot_names import CHANNELS
+from kamanbare_description.names import CHANNELS
 
 
 @dataclass

@@ -47,8 +47,9 @@ import math
 
 import numpy as np
 
+from kamanbare_description.kinematics import LegGeometry, forward, inverse
+
 from .climbing import body_to_hip, hip_to_body, strain
-from .kinematics import LegGeometry, forward, inverse
 
 # Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
 REAR_UP_FRONT = (-0.6, -0.9, -0.8)     # front feet pressed down and drawn back: the nose rises

@@ -5,6 +5,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
+from kamanbare_description.kinematics import LegGeometry
 from kamanbare_general_control.climbing import (
     SEARCH_PATTERN,
     ClawCoordinator,
@@ -21,7 +22,6 @@ from kamanbare_general_control.climbing import (
     move_world_point,
 )
 from kamanbare_general_control.controller import ControllerParams, GeneralController
-from kamanbare_general_control.kinematics import LegGeometry
 from kamanbare_general_control.network import PRESETS
 
 P = FootPathParams()

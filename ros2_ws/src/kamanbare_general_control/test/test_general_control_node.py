@@ -195,7 +195,7 @@ def test_lockstep_one_tick_per_frame_at_the_control_rate(launch, ros):
     """lockstep: the test plays the sim (frames) and actuators_control (joint_states)."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from kamanbare_general_control.robot_names import CHANNELS
+    from kamanbare_description.names import CHANNELS
     launch(executable('kamanbare_general_control', 'general_control') + [
         '--ros-args', '-r', f'__ns:={NS}', '-p', 'lockstep:=true', '-p', 'control_rate:=100.0',
         '-p', 'lockstep_timeout:=1.0', '-p', 'diagnostics_period:=0.2'], name='general_control')
@@ -238,7 +238,7 @@ def test_unsafe_changes_on_bark_refused_with_the_reason(launch, ros):
     """On bark: min_grips below 3 refused; surface/mapping refused while claws grip, accepted once none does."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from kamanbare_general_control.robot_names import CHANNELS
+    from kamanbare_description.names import CHANNELS
     clock = SimClock(ros.node)
     proc = launch(executable('kamanbare_general_control', 'general_control') + [
         '--ros-args', '-r', f'__ns:={NS}', '-p', 'use_sim_time:=true', '-p', 'leg_mapping:=foot',

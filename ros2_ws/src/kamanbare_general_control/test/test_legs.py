@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from kamanbare_description.names import CHANNELS, CLAWS, HIPS, JOINTS, joint_name
 from kamanbare_general_control.legs import LegMappingParams, joint_references, lift_profile, oscillator_phase
-from kamanbare_general_control.robot_names import CHANNELS, CLAWS, HIPS, JOINTS, joint_name
 
 
 def one_cycle(n=4000, amp=0.3, period=2.0):

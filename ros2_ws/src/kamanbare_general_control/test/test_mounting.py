@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from kamanbare_description.kinematics import LegGeometry
 from kamanbare_general_control import mounting as M
 from kamanbare_general_control.climbing import body_to_hip
-from kamanbare_general_control.kinematics import LegGeometry
 
 G = LegGeometry()
 DT = 0.005

@@ -101,9 +101,6 @@ class MissionControl(Node):
         self.gait_timeout_s = p('gait_timeout_s', 1.5, 'General Control must confirm a gait change within this [s] '
                                 '(keep it below communication mission_timeout_s)', 0.05, 60.0)
         self.odometry = GaitOdometry(
-            coxa_m=p('coxa_m', 0.04, 'hip axis to hip-elevation joint, for gait odometry [m] (URDF)', 0.0, 2.0),
-            femur_m=p('femur_m', 0.10, 'hip-elevation joint to knee [m] (URDF)', 0.0, 2.0),
-            shin_m=p('shin_m', 0.12, 'knee to foot [m] (URDF)', 0.0, 2.0),
             claw_support_max_rad=p('claw_support_max_rad', 0.7,
                                    'a leg supports while its claw is at or below this opening [rad]', 0.0, 3.2),
             surface_pitch_rad=p('surface_pitch_rad', math.pi / 2, 'climbed surface inclination (pi/2 vertical)',

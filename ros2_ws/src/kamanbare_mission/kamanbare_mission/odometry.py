@@ -5,10 +5,10 @@ How the estimate is made (and what it cannot see):
 * A leg supports the body while its claw is not open: claw position <= ``claw_support_max_rad``
   (0 = closed; the gait opens a claw to about 0.8 rad for the swing, and a claw gripping bark stops
   part-way, above 0). Its foot is then fixed to the surface.
-* The foot's position along the body's forward axis follows from the leg's own joint angles and
-  the link lengths of urdf/kamanbare.urdf (coxa 0.04 m, femur 0.10 m, shin 0.12 m):
-  reach ``r = coxa + femur*cos(q2) - shin*sin(q3 - q2)`` from the hip axis, forward position
-  ``x = r * sin(q1)`` (signs as in kamanbare_general_control.robot_names: q1 > 0 foot forward,
+* The foot's position along the body's forward axis follows from the leg's own joint angles with
+  the robot's one leg kinematics (``kamanbare_description.kinematics.forward``, the URDF's link
+  lengths): reach ``r = a1 + a2*cos(q2) - a3*sin(q3 - q2)`` from the hip axis, forward position
+  ``x = r * sin(q1)`` (signs as in kamanbare_description.names: q1 > 0 foot forward,
   q2 > 0 foot lifted, q3 > 0 knee flexed). While the foot is fixed the body advances by ``-dx``.
 * The body's advance between two joint_states messages is the mean of ``-dx`` over the legs that
   support in both, and only when at least ``min_stance_legs`` do (otherwise the robot is not
@@ -28,21 +28,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 
-HIPS = ('j11', 'j21', 'j31', 'j41')
-CLAWS = ('claw1', 'claw2', 'claw3', 'claw4')
+from kamanbare_description.kinematics import LegGeometry, forward
+from kamanbare_description.names import CLAWS, HIPS, joint_name
 
 
-def foot_forward(q1: float, q2: float, q3: float, coxa: float, femur: float, shin: float) -> float:
-    """Forward position of the foot from the hip axis [m] (leg kinematics of urdf/kamanbare.urdf)."""
-    reach = coxa + femur * math.cos(q2) - shin * math.sin(q3 - q2)
-    return reach * math.sin(q1)
+def foot_forward(q1: float, q2: float, q3: float, g: LegGeometry | None = None) -> float:
+    """Forward position of the foot from the hip axis [m] (the description's leg kinematics)."""
+    return float(forward(q1, q2, q3, g or LegGeometry())[0])
 
 
 @dataclass
 class GaitOdometry:
-    coxa_m: float = 0.04
-    femur_m: float = 0.10
-    shin_m: float = 0.12
+    geometry: LegGeometry = field(default_factory=LegGeometry)
     claw_support_max_rad: float = 0.7   # the swing opens to 0.8 rad; bark stops a gripping claw below 0.6
     surface_pitch_rad: float = math.pi / 2
     initial_height_m: float = 0.0
@@ -65,12 +62,13 @@ class GaitOdometry:
             legs = []
             for k, (hip, claw) in enumerate(zip(HIPS, CLAWS), start=1):
                 q1 = float(positions[index[hip]])
-                q2 = float(positions[index[f'j{k}2']]) if f'j{k}2' in index else 0.0
-                q3 = float(positions[index[f'j{k}3']]) if f'j{k}3' in index else 0.0
+                j2, j3 = joint_name(k, 2), joint_name(k, 3)
+                q2 = float(positions[index[j2]]) if j2 in index else 0.0
+                q3 = float(positions[index[j3]]) if j3 in index else 0.0
                 claw_pos = float(positions[index[claw]])
                 if not all(math.isfinite(v) for v in (q1, q2, q3, claw_pos)):
                     raise ValueError
-                x = foot_forward(q1, q2, q3, self.coxa_m, self.femur_m, self.shin_m)
+                x = foot_forward(q1, q2, q3, self.geometry)
                 legs.append((q1, x, claw_pos <= self.claw_support_max_rad))
         except (KeyError, IndexError, ValueError, TypeError):
             self.ignored += 1

@@ -14,6 +14,8 @@ import json
 import math
 from typing import Any
 
+from kamanbare_description.names import GAIT_NAMES
+
 MAX_LINE_BYTES = 64 * 1024          # a request line longer than this (without the newline) is refused
 MAX_BATCH_ITEMS = 64                # a mission/command array with more requests is refused as a whole
 MAX_BATCH_BYTES = 256 * 1024        # a mission/command message longer than this is refused as a whole
@@ -23,7 +25,7 @@ MAX_ID_CHARS = 128
 MAX_ID_INT = 2 ** 53                # ids must survive a round trip through any JSON implementation
 MAX_HEIGHT_M = 100.0                # absolute sanity bound; Mission Control has its own max_height_m
 MAX_SPEED_MPS = 0.5
-GAITS = ('walk', 'trot', 'pace', 'bound')   # General Control's gait parameter (kamanbare_general_control GAITS)
+GAITS = GAIT_NAMES   # General Control's gait parameter (kamanbare_description.names)
 STREAMS = ('telemetry', 'inspection')
 
 # error codes (PROTOCOL.md lists what each means and whether the connection stays open)

@@ -45,6 +45,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 
+from kamanbare_description.names import GAIT_NAMES
+
 IDLE, CLIMBING, HOLDING, INSPECTING, DESCENDING, FAULT = (
     'idle', 'climbing', 'holding', 'inspecting', 'descending', 'fault')
 MOUNTING, DISMOUNTING = 'mounting', 'dismounting'
@@ -60,7 +62,7 @@ class MissionConfig:
     height_tolerance_m: float = 0.02
     speed_mps: float = 0.02
     max_speed_mps: float = 0.2
-    gaits: tuple = ('walk', 'trot', 'pace', 'bound')
+    gaits: tuple = GAIT_NAMES
     silence_timeout_s: float = 1.0
     startup_grace_s: float = 10.0
     monitored: tuple = ('general_control', 'actuators_control')

@@ -39,6 +39,8 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Response
 
+from kamanbare_description.names import LEGS
+
 from . import protocol as p
 
 WEB_DIR = pathlib.Path(__file__).resolve().parent / 'web'
@@ -55,7 +57,6 @@ SECURITY_HEADERS = [
     ('Referrer-Policy', 'no-referrer'),
     ('Cache-Control', 'no-store'),
 ]
-LEGS = ('LEG1', 'LEG2', 'LEG3', 'LEG4')
 STANCE_CLAW_MAX = 0.05      # a claw reference at or below this [rad] is closed: stance (as the report's gait.png)
 
 

@@ -4,6 +4,7 @@ import math
 
 import pytest
 
+from kamanbare_description.kinematics import LegGeometry
 from kamanbare_mission.odometry import CLAWS, HIPS, GaitOdometry, foot_forward
 from kamanbare_mission.sensor_check import ERROR, OK, WARN, SamplingSchedule, SensorChecker
 
@@ -26,10 +27,10 @@ def fake_gait(steps, dtheta=0.01, amp=0.3, stance_legs=4):
 
 
 def test_foot_kinematics():
-    assert foot_forward(0.0, 0.0, 0.0, 0.04, 0.1, 0.12) == 0.0
-    assert foot_forward(math.pi / 2, 0.0, 0.0, 0.04, 0.1, 0.12) == pytest.approx(0.14)
-    assert foot_forward(math.pi / 2, 0.0, 0.3, 0.04, 0.1, 0.12) < 0.14           # knee flexed: foot nearer
-    assert foot_forward(math.pi / 2, 0.3, 0.3, 0.04, 0.1, 0.12) == pytest.approx(0.04 + 0.1 * math.cos(0.3))
+    assert foot_forward(0.0, 0.0, 0.0) == 0.0
+    assert foot_forward(math.pi / 2, 0.0, 0.0) == pytest.approx(0.14)
+    assert foot_forward(math.pi / 2, 0.0, 0.3) < 0.14           # knee flexed: foot nearer
+    assert foot_forward(math.pi / 2, 0.3, 0.3) == pytest.approx(0.04 + 0.1 * math.cos(0.3))
 
 
 def test_knee_motion_in_stance_moves_the_body():
@@ -37,12 +38,12 @@ def test_knee_motion_in_stance_moves_the_body():
     names = NAMES + ['j12', 'j13', 'j22', 'j23', 'j32', 'j33', 'j42', 'j43']
     for q3 in (0.0, 0.1, 0.2):       # all hips at +0.5 rad, knees flex together, claws closed
         odo.update(names, [0.5] * 4 + [0.0] * 4 + [0.0, q3] * 4)
-    expected = foot_forward(0.5, 0, 0, 0.04, 0.1, 0.12) - foot_forward(0.5, 0, 0.2, 0.04, 0.1, 0.12)
+    expected = foot_forward(0.5, 0, 0) - foot_forward(0.5, 0, 0.2)
     assert odo.distance_m == pytest.approx(expected) and expected > 0
 
 
 def test_odometry_integrates_stance_hip_motion():
-    odo = GaitOdometry(coxa_m=0.2, femur_m=0.0, shin_m=0.0)
+    odo = GaitOdometry(geometry=LegGeometry(a1=0.2, a2=0.0, a3=0.0))
     for pos in fake_gait(1000):
         h = odo.update(NAMES, pos)
     # 1000 steps of 0.01 rad near theta~0: about 0.2 * 10 rad * cos(~0.15) of advance
@@ -51,7 +52,7 @@ def test_odometry_integrates_stance_hip_motion():
 
 
 def test_odometry_backwards_and_pitch():
-    odo = GaitOdometry(coxa_m=0.2, femur_m=0.0, shin_m=0.0, surface_pitch_rad=math.pi / 6)
+    odo = GaitOdometry(geometry=LegGeometry(a1=0.2, a2=0.0, a3=0.0), surface_pitch_rad=math.pi / 6)
     for pos in fake_gait(500, dtheta=-0.01):
         odo.update(NAMES, pos)
     assert odo.distance_m < -0.5

@@ -29,11 +29,12 @@ import numpy as np
 import pybullet as pb
 
 ROOT = pathlib.Path(__file__).resolve().parents[4]
-URDF = ROOT / 'urdf' / 'kamanbare.urdf'
 sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_sim'))
 
-from kamanbare_sim import model  # noqa: E402
+from kamanbare_description import model, urdf_path  # noqa: E402
 from kamanbare_sim.core import CHANNELS, SimCore, SimParams  # noqa: E402
+
+URDF = urdf_path()
 
 PHYSICS_DT, CONTROL_DT = 0.001, 0.005
 

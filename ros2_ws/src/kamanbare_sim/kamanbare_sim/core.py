@@ -23,16 +23,14 @@ import pathlib
 import numpy as np
 import pybullet as pb
 
-from . import model, motor, worlds
+from kamanbare_description import model
+from kamanbare_description.names import CHANNELS
+
+from . import motor, worlds
 from .battery import Battery, BatteryParams
 from .claw import ClawGrip, ClawParams, GripState, grip_load, load_ratio
 from .environment import EnvField, EnvParams
 from .sensors import MicroSwitches, Potentiometers
-
-try:
-    from kamanbare_general_control.robot_names import CHANNELS
-except ImportError:  # the naming is defined there; keep the ROS-free modules usable on their own
-    CHANNELS = tuple(n for leg in (1, 2, 3, 4) for n in (f'j{leg}1', f'j{leg}2', f'j{leg}3', f'claw{leg}'))
 
 GRAVITY = 9.81
 START_OPEN = 0.8   # rad: claw angle of a start on a wall, trunk or slope, unless the claw starts gripping

@@ -33,7 +33,6 @@ than one publisher on motor_commands is reported (``sim: inputs``).
 from __future__ import annotations
 
 import math
-import os
 import pathlib
 import sys
 import time
@@ -55,6 +54,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
+from kamanbare_description import urdf_path
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import ShutdownSignals
 
@@ -70,23 +70,8 @@ RTF_MIN = 0.01           # slowest pace: 1 s of sim time in 100 s of wall time (
 
 
 def find_urdf(explicit: str = '') -> pathlib.Path:
-    """The URDF to load: the parameter, else $KAMANBARE_URDF, else urdf/kamanbare.urdf above this file."""
-    if explicit:
-        return pathlib.Path(explicit)
-    if os.environ.get('KAMANBARE_URDF'):
-        return pathlib.Path(os.environ['KAMANBARE_URDF'])
-    for parent in pathlib.Path(__file__).resolve().parents:
-        cand = parent / 'urdf' / 'kamanbare.urdf'
-        if cand.is_file():
-            return cand
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        cand = pathlib.Path(get_package_share_directory('kamanbare_sim')) / 'urdf' / 'kamanbare.urdf'
-        if cand.is_file():
-            return cand
-    except Exception:  # noqa: BLE001 - no ament index: fall through to the error below
-        pass
-    return pathlib.Path('urdf/kamanbare.urdf')
+    """The URDF to load: the parameter, else kamanbare_description's installed one (ament index)."""
+    return pathlib.Path(explicit) if explicit else urdf_path()
 
 
 def _stamp(t: float) -> TimeMsg:
@@ -126,7 +111,7 @@ class SimNode(Node):
                      f'{RTF_MIN:g} (slower is a frozen sim)', (0.0, 1000.0), dynamic=True)
         if 0.0 < self.rtf < RTF_MIN:
             raise ValueError(f'real_time_factor {self.rtf:g}: 0 (free running) or at least {RTF_MIN:g}')
-        urdf = P('urdf_path', '', 'URDF file (empty: urdf/kamanbare.urdf of the repository)')
+        urdf = P('urdf_path', '', 'URDF file (empty: the installed kamanbare_description URDF)')
         seed = P('seed', 0, 'seed of every noise source', (0, 2 ** 31 - 1))
         pot_noise = P('pot_noise', 0.002, 'potentiometer noise standard deviation [rad]', (0.0, 0.2))
         adc_bits = P('adc_bits', 12, 'potentiometer ADC resolution [bits]', (4, 16))

@@ -1,18 +1,18 @@
 """SimCore (PyBullet + the models, no ROS): joints, switches, claws, worlds, determinism, bad input."""
 
 import dataclasses
-import pathlib
 
 import numpy as np
 import pybullet as pb
 import pytest
 
 from kamanbare_actuators.boards import BoardParams, MotorBoards
-from kamanbare_sim import model, motor, worlds
+from kamanbare_description import model, urdf_path
+from kamanbare_sim import motor, worlds
 from kamanbare_sim.claw import ClawParams, GripState
 from kamanbare_sim.core import CHANNELS, SimCore, SimParams, parse_command
 
-URDF = pathlib.Path(__file__).resolve().parents[4] / 'urdf' / 'kamanbare.urdf'
+URDF = urdf_path()
 IDX = {n: i for i, n in enumerate(CHANNELS)}
 
 

@@ -14,7 +14,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
-from kamanbare_general_control.robot_names import CHANNELS
+from kamanbare_description.names import CHANNELS
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[4]))
 from conftest import child_env, executable  # noqa: E402

@@ -1,14 +1,14 @@
 """Leg kinematics against the URDF and PyBullet."""
 
-import pathlib
 
 import numpy as np
 import pybullet as pb
 import pytest
 
-from kamanbare_general_control.kinematics import LegGeometry, forward, geometry_from_urdf, inverse
+from kamanbare_description import urdf_path
+from kamanbare_description.kinematics import LegGeometry, forward, geometry_from_urdf, inverse
 
-URDF = pathlib.Path(__file__).resolve().parents[4] / 'urdf' / 'kamanbare.urdf'
+URDF = urdf_path()
 
 
 def test_geometry_matches_the_urdf():

@@ -1,6 +1,5 @@
-"""urdf/kamanbare.urdf: valid for check_urdf, generated from model.py, loads in PyBullet as documented."""
+"""The installed urdf/kamanbare.urdf: valid for check_urdf, generated from model.py, loads in PyBullet as documented."""
 
-import pathlib
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -9,14 +8,15 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from kamanbare_general_control.robot_names import CHANNELS, CLAWS, JOINTS
-from kamanbare_sim import model
+from kamanbare_description import model, urdf_path
+from kamanbare_description.names import CHANNELS, CLAWS, JOINTS
 
-URDF = pathlib.Path(__file__).resolve().parents[4] / 'urdf' / 'kamanbare.urdf'
+URDF = urdf_path()
 
 
 def test_committed_urdf_is_the_generator_output():
-    assert URDF.read_text() == model.urdf_xml(), 'regenerate: python -m kamanbare_sim.model > urdf/kamanbare.urdf'
+    assert URDF.read_text() == model.urdf_xml(), (
+        'regenerate: python -m kamanbare_description.model > ros2_ws/src/kamanbare_description/urdf/kamanbare.urdf')
 
 
 def test_check_urdf_passes():
