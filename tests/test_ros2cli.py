@@ -34,8 +34,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / 'shared' / 'ros2cli'
 INSTALL = ROOT / 'ros2_ws' / 'install'
 README = ROOT / 'README.md'
-NODES = ('sim', 'actuators_control', 'general_control', 'state_publisher', 'environmental_inspection', 'mission_control',
-         'communication')
+NODES = ('sim', 'actuators_control', 'general_control', 'state_publisher', 'environmental_inspection',
+         'mission_control', 'communication')
 STARTED = re.compile(r'\[INFO\] \[([\w-]+)-(\d+)\]: process started with pid \[(\d+)\]')
 
 

@@ -21,7 +21,9 @@ DEPEND_TAGS = ('depend', 'build_depend', 'buildtool_depend', 'build_export_depen
 
 
 def package_files() -> list:
-    return sorted((ROOT / 'ros2_ws' / 'src').glob('*/package.xml'))
+    """The workspace's packages and the message packages it builds when the environment lacks them."""
+    return sorted((ROOT / 'ros2_ws' / 'src').glob('*/package.xml')) + sorted(
+        (ROOT / 'ros2_ws' / 'compat').glob('*/package.xml'))
 
 
 def dependencies(path: pathlib.Path) -> list:
@@ -48,7 +50,8 @@ def database():
 def test_every_dependency_key_resolves_with_the_rosdistro_database(database):
     system, released = database
     workspace = {ET.parse(p).getroot().findtext('name') for p in package_files()}
-    assert len(workspace) == 6
+    assert {'kamanbare_description', 'kamanbare_sim', 'kamanbare_actuators', 'kamanbare_general_control',
+            'kamanbare_mission', 'kamanbare_bringup', 'kamanbare_tuning', 'tf2_msgs'} <= workspace
     bad = []
     for path in package_files():
         for tag, key in dependencies(path):

@@ -130,3 +130,9 @@ def test_inverse_picks_time_constants_for_a_target_period():
     assert run('paper-tuned', duration=40.0, tr=tr2, ta=ta2).period == pytest.approx(3.0, rel=2e-3)
     with pytest.raises(ValueError):
         theory.time_constants_for_period(-1.0, 10.0, 2.0, 2.0)
+
+
+def test_the_gaits_are_the_description_s_gait_names():
+    from kamanbare_description.names import GAIT_NAMES
+    from kamanbare_general_control.network import GAITS
+    assert tuple(GAITS) == GAIT_NAMES
