@@ -8,10 +8,16 @@ subscribes, takes the binary message frames (opcode 0x01: subscription id, recei
 and decodes the CDR payload with the advertised ``ros2msg`` schema by rosbags' own parser, so the
 schema text itself is checked. Then hostile clients: malformed and oversized frames, unknown ops,
 forty clients, one that never reads; the bridge must go on serving and stay bounded in memory.
+
+With the robot: the walk scenario's chain (sim, actuators_control, general_control, state_publisher
+and the bridge, started from the graph description) walks on cmd_vel; the client subscribes to
+``/tf``, ``/tf_static`` and ``robot_description``, decodes the TFMessages with the advertised schema
+and checks that every frame the URDF's model needs is there and moves, as Foxglove's 3D panel shows it.
 """
 
 import asyncio
 import json
+import math
 import pathlib
 import struct
 import threading
@@ -24,6 +30,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from conftest import executable
+from kamanbare_bringup import graph as gr
+from kamanbare_description import urdf_text
+from kamanbare_description.names import BASE_LINK, GROUND_TRUTH_FRAME, IMU_LINK, LINKS, ODOM_FRAME
 
 websockets = pytest.importorskip('websockets')
 pytest.importorskip('foxglove')
@@ -211,6 +220,84 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
     assert bridge.stop() == 0
 
 
+def angle_between(a, b) -> float:
+    """Rotation angle [rad] between two unit quaternions (x, y, z, w)."""
+    dot = abs(sum(x * y for x, y in zip(a, b)))
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+def test_foxglove_sees_the_robot_move_on_tf_while_it_walks(launch, ros, tmp_path):
+    from geometry_msgs.msg import Twist
+    from tf2_msgs.msg import TFMessage
+    plan = gr.resolve(gr.load_graph(), 'walk', {'foxglove': True, 'foxglove_port': 0}, run_dir=tmp_path)
+    procs = []
+    for name in ('sim', 'actuators_control', 'general_control', 'state_publisher', 'foxglove_bridge'):
+        spec = plan.node(name)
+        procs.append(launch(spec.command(gr.executable_path(spec.package, spec.executable)), name=name))
+    ros_tf = []
+    ros.node.create_subscription(TFMessage, '/tf', ros_tf.append, 100)
+    cmd = ros.node.create_publisher(Twist, f'{NS}/cmd_vel', 10)
+    forward = Twist()
+    forward.linear.x = 0.1
+    ros.node.create_timer(0.2, lambda: cmd.publish(forward))
+    port_file = tmp_path / 'foxglove.port'
+    ros.spin_until(lambda: port_file.exists() and port_file.read_text().strip() and ros_tf, 120,
+                   'the bridge to bind and /tf')
+    url = f'ws://127.0.0.1:{int(port_file.read_text())}'
+    leg_links = set(LINKS) - {BASE_LINK, IMU_LINK}
+
+    async def client():
+        async with websockets.connect(url, subprotocols=SUBS, max_size=1 << 24) as ws:
+            await ws.recv()                                                  # serverInfo
+            chans = await advertised(ws, ['/tf', '/tf_static', f'{NS}/robot_description'])
+            tf, static, desc = chans['/tf'], chans['/tf_static'], chans[f'{NS}/robot_description']
+            assert tf['schemaName'] == static['schemaName'] == 'tf2_msgs/msg/TFMessage'
+            assert 'MSG: geometry_msgs/TransformStamped' in tf['schema']
+            sub = {'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': tf['id']},
+                                                        {'id': 2, 'channelId': static['id']},
+                                                        {'id': 3, 'channelId': desc['id']}]}
+            await ws.send(json.dumps(sub))
+            got = await messages(ws, {1: 1, 2: 1, 3: 1}, subscribe=sub, timeout=60.0)
+            decode = decoder(tf)
+            assert decoder(desc)(got[3][0]).data == urdf_text()
+            fixed = {(t.header.frame_id, t.child_frame_id) for t in decoder(static)(got[2][0]).transforms}
+            assert fixed == {(BASE_LINK, IMU_LINK)}
+            # /tf until its stamps span 4 s of sim time of walking
+            first = {}
+            last = {}
+            t0 = None
+            while True:
+                more = await messages(ws, {1: 20}, timeout=120.0)
+                for payload in more[1]:
+                    for t in decode(payload).transforms:
+                        stamp = t.header.stamp.sec + t.header.stamp.nanosec * 1e-9
+                        t0 = stamp if t0 is None else t0
+                        r, p = t.transform.rotation, t.transform.translation
+                        pose = (t.header.frame_id, stamp, (p.x, p.y, p.z), (r.x, r.y, r.z, r.w))
+                        first.setdefault(t.child_frame_id, pose)
+                        last[t.child_frame_id] = pose
+                if last and last[BASE_LINK][1] - t0 >= 4.0:
+                    return first, last
+
+    with Spinner(ros):
+        first, last = asyncio.run(client())
+    for p in procs:
+        assert p.proc.poll() is None, f'{p.name} died'
+    assert set(last) >= leg_links | {BASE_LINK, GROUND_TRUTH_FRAME}, sorted(set(last))
+    assert last[BASE_LINK][0] == ODOM_FRAME and last[GROUND_TRUTH_FRAME][0] == ODOM_FRAME
+    moved = {f: angle_between(first[f][3], last[f][3]) for f in leg_links}
+    hips = [f'coxa1_{leg}' for leg in (1, 2, 3, 4)]
+    walked = math.dist(first[BASE_LINK][2], last[BASE_LINK][2])
+    truth = math.dist(first[GROUND_TRUTH_FRAME][2], last[GROUND_TRUTH_FRAME][2])
+    print(f'\n/tf over {last[BASE_LINK][1] - first[BASE_LINK][1]:.1f} s of sim time: odom -> base_link moved '
+          f'{walked:.3f} m (truth {truth:.3f} m); hips turned {[round(moved[h], 3) for h in hips]} rad')
+    assert all(moved[h] > 0.0 for h in hips), moved                     # every hip link moves
+    assert walked > 0.0 and truth > 0.0
+    # the same frames on the ROS side, for RViz and the bags
+    frames = {t.child_frame_id for m in ros_tf for t in m.transforms}
+    assert frames >= leg_links | {BASE_LINK}
+
+
 def test_the_shipped_layout_names_panels_and_topics_that_exist():
     """config/foxglove_layout.json: every panel of the layout tree is configured, and every topic it
     plots is one of the graph's (docs/interfaces.md) or /tf, /tf_static, /rosout."""
@@ -233,3 +320,7 @@ def test_the_shipped_layout_names_panels_and_topics_that_exist():
         NS + '/' + t for t in re.findall(r'^\| `([a-z_/]+)`', interfaces, re.M)}
     used = set(re.findall(r'"(/[a-z_/]+?)(?:\.|")', json.dumps(layout)))
     assert used and used <= known, sorted(used - known)
+    robot = layout['configById']['3D!robot']          # the robot model placed by the TF tree, moving with it
+    assert robot['layers']['urdf']['topic'] == NS + '/robot_description'
+    assert {'/tf', '/tf_static'} <= set(robot['topics']) and robot['followTf'] == BASE_LINK
+    assert robot['layers']['grid']['frameId'] == ODOM_FRAME
