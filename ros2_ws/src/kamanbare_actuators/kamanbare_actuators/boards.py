@@ -1,6 +1,6 @@
 """The four per-leg motor boards (MSP430 + L298 on the real robot), ROS-free.
 
-Each of the 16 channels (``robot_names.CHANNELS``: j11, j12, j13, claw1, j21, ...) runs a position
+Each of the 16 channels (``kamanbare_description.names.CHANNELS``: j11, j12, j13, claw1, j21, ...) runs a position
 loop from its joint reference and its potentiometer reading to a PWM duty in [-1, 1]:
 
     e = ref - pos

@@ -8,9 +8,9 @@ passed on as the CDR bytes DDS delivered (raw subscriptions): nothing is decoded
 
 * A ROS subscription exists only while some Foxglove client subscribes to its channel, so
   unwatched topics cost nothing; the subscription's QoS follows the publishers' offers as the
-  recorder's does (transient local publishers such as ``robot_description`` give a transient local
-  subscription, kept for the node's lifetime; its last message is sent again whenever a client
-  subscribes, so every client gets the URDF).
+  recorder's does (transient local publishers such as ``robot_description`` and ``/tf_static`` give
+  a transient local subscription, kept for the node's lifetime; its last message is sent again
+  whenever a client subscribes, so every client gets the URDF and the static transforms).
 * One executor wake-up passes on every message queued on every subscription (as the recorder does),
   not one callback per message.
 * Read-only: the server advertises no client-publish, parameter or service capability, so a

@@ -61,7 +61,7 @@ def lift_profile(theta: np.ndarray, duty_factor: float) -> np.ndarray:
 
 
 def joint_references(h, hdot, omega: float, p: LegMappingParams, hip_gain=None):
-    """Return (names, positions, lift) for the 16 channels in ``robot_names.CHANNELS`` order.
+    """Return (names, positions, lift) for the 16 channels in ``kamanbare_description.names.CHANNELS`` order.
 
     ``hip_gain`` (one per leg) overrides ``p.hip_gain``, for steering and walking backwards.
     """
