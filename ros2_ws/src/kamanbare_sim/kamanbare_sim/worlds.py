@@ -27,6 +27,8 @@ import math
 import numpy as np
 import pybullet as pb
 
+from kamanbare_description.model import BODY
+
 WORLDS = ('flat', 'slope', 'wall', 'tree')
 
 
@@ -108,7 +110,7 @@ def validate(params: WorldParams) -> None:
 
 # with every joint at 0 the body box is the robot's foremost part: its front face is BODY_FRONT ahead
 # of the base, the front feet's centres 0.03 m behind that face (hips at +-0.11 m, legs straight out)
-BODY_FRONT = 0.14
+BODY_FRONT = BODY.x / 2      # 0.14 m
 
 
 def _on_ground(params: WorldParams, face_x: float, h0: float) -> tuple:
