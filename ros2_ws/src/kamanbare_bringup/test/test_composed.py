@@ -96,7 +96,7 @@ def test_unknown_node_or_parameter_is_a_clear_error():
 
 
 def test_runner_composed_runs_the_walk_mission_in_one_process(tmp_path):
-    """scripts/run --composed: one 'composed' child (plus the recorder) instead of six node processes."""
+    """scripts/run --composed: one 'composed' child (plus the recorder) instead of seven node processes."""
     import json
     out = tmp_path / 'run'
     r = subprocess.run([sys.executable, '-m', 'kamanbare_bringup.runner', '--composed', '--scenario', 'walk',
@@ -109,4 +109,4 @@ def test_runner_composed_runs_the_walk_mission_in_one_process(tmp_path):
     commands = (out / 'commands.txt').read_text().splitlines()
     assert len(commands) == 1 and '--scenario walk' in commands[0] and '--set record=false' in commands[0]
     log = (out / 'logs' / 'composed.log').read_text()
-    assert '6 nodes in one process' in log, log[-2000:]
+    assert '7 nodes in one process' in log, log[-2000:]

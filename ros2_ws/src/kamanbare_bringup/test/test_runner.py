@@ -188,7 +188,7 @@ def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
                     name='runner-idle', env=child_env(), start_new_session=True)
     started = wait_output(runner, r'^\[run\] started (.*)$', 60)
     pids = [int(p) for p in re.findall(r'\((\d+)\)', started.group(1))]
-    assert len(pids) == 6                                     # no recorder with --no-record
+    assert len(pids) == 7                                     # no recorder with --no-record
     assert all(os.getpgid(p) != os.getpgid(runner.pid) for p in pids)
     wait_output(runner, r'^\[run\] every node is ready', 120)
     t0 = time.monotonic()
