@@ -1,9 +1,6 @@
-import os
-
 from setuptools import find_packages, setup
 
 package_name = 'kamanbare_sim'
-urdf = os.path.join('..', '..', '..', 'urdf', 'kamanbare.urdf')
 
 setup(
     name=package_name,
@@ -12,7 +9,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'README.md']),
-    ] + ([('share/' + package_name + '/urdf', [urdf])] if os.path.isfile(urdf) else []),
+    ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='Kamanbare developers',

@@ -165,19 +165,32 @@ def __getattr__(name):
 
 
 def main(args=None) -> int:
+    """Run the node until SIGINT or SIGTERM; exit code 0, or 2 with one line on a bad start.
+
+    The first signal stops it; later ones are ignored (Ctrl-C in a terminal reaches the node and
+    ros2 launch sends it SIGINT as well), so the shutdown itself is never interrupted."""
+    import signal
+
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
     try:
         cls = make_node_class()
     except ImportError as e:
         print(f'state_publisher: {e} (build the workspace: scripts/setup)', file=sys.stderr)
         return 2
-    rclpy.init(args=args)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = cls()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (FileNotFoundError, ValueError, ParameterException) as e:   # no URDF or no tree, a bad parameter
         print(f'state_publisher: {e}', file=sys.stderr)
         return 2
@@ -188,7 +201,6 @@ def main(args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
-
 
 if __name__ == '__main__':
     sys.exit(main())

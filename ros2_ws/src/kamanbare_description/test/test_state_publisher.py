@@ -2,6 +2,7 @@
 odom -> base_link and the ground-truth frame, bad input, a bad URDF."""
 
 import math
+import signal
 import subprocess
 
 from nav_msgs.msg import Odometry
@@ -76,7 +77,10 @@ def test_state_publisher_publishes_the_description_and_every_link(launch, ros):
     ros.spin_until(lambda: len(tf) > n + 3, 30, '/tf after bad input')
     assert node.proc.poll() is None
     assert 'input rejected' in node.output()
-    assert node.stop() == 0
+    # Ctrl-C in a terminal under ros2 launch: SIGINT from the terminal and again from launch
+    node.proc.send_signal(signal.SIGINT)
+    node.proc.send_signal(signal.SIGINT)
+    assert node.proc.wait(30) == 0, node.output()[-2000:]
 
 
 def test_a_missing_urdf_ends_the_start_with_one_line(tmp_path):
