@@ -6,8 +6,8 @@
   positions, for the TF tree (``state_publisher``); a test checks that both give the same feet.
 
 Geometry (the URDF's, generated from :mod:`kamanbare_description.model`; ``geometry_from_urdf``
-reads it back): the hip
-joint jk1 turns the leg about the body normal; coxa1 (``a1``) reaches outward to jk2, which lifts
+reads it back): the hip joint jk1 turns the leg about the body normal; coxa1 (``a1``) reaches
+outward to jk2, which lifts
 coxa2 (``a2``, positive up); at its end jk3 swings the canela (``a3``, pointing down at 0;
 positive flexes the knee, foot towards the body); the foot sphere (``foot_radius``) is at the
 canela's tip. In the hip frame (x forward along the body, y outward from the body side, z along
