@@ -4,7 +4,10 @@ of its pose in ``odom`` (REP 105), and the sim's ground truth on a frame of its 
 ``odom -> base_link`` is the robot's own estimate, continuous and drifting, as REP 105 asks:
 
 * **Position: leg odometry.** A leg supports the body while its claw is not open (claw position at
-  or below ``claw_support_max_rad``, the rule of Mission Control's gait odometry). Its foot then
+  or below ``claw_support_max_rad``, the rule of Mission Control's gait odometry) and its foot is
+  not lifted: no more than ``lift_margin_m`` farther from the surface, along the body normal, than
+  the lowest such foot (a gait that keeps the claws closed through the swing, the walk on flat
+  ground, lifts the swinging foot instead; 0 turns this test off). Its foot then
   stays where it is on the surface, so between two ``joint_states`` the body moves by minus the
   mean displacement of the supporting feet, computed in base_link with the one leg kinematics
   (:func:`kamanbare_description.kinematics.foot_in_base`), when at least ``min_stance_legs`` legs
@@ -76,6 +79,7 @@ class OdometryParams:
     claw_support_max_rad: float = 0.7   # as Mission Control's gait odometry: the swing opens to 0.8 rad
     min_stance_legs: int = 2
     max_foot_step_m: float = 0.05       # a supporting foot moving farther between two messages: a glitch
+    lift_margin_m: float = 0.005        # a foot this much above the lowest supporting one is in the swing
 
 
 class LegOdometry:
@@ -109,6 +113,10 @@ class LegOdometry:
                 q1, q2, q3, claw = (positions[n] for n in names)
                 out[leg] = (np.array(foot_in_base(leg, q1, q2, q3, self.g), float),
                             claw <= self.p.claw_support_max_rad)
+        closed = [foot[2] for foot, ok in out.values() if ok]
+        if closed and self.p.lift_margin_m > 0.0:
+            lowest = min(closed)
+            out = {leg: (foot, ok and foot[2] <= lowest + self.p.lift_margin_m) for leg, (foot, ok) in out.items()}
         return out
 
     def update_joints(self, positions: dict) -> bool:

@@ -69,7 +69,9 @@ def make_node_class():
                                        'below this opening [rad] (leg odometry)', 0.0, 3.2),
                 min_stance_legs=p('min_stance_legs', 2, 'legs that must support for the body to move', 1, 4),
                 max_foot_step_m=p('max_foot_step_m', 0.05, 'a supporting foot moving farther between two '
-                                  'joint_states is a glitch [m]', 0.001, 1.0))
+                                  'joint_states is a glitch [m]', 0.001, 1.0),
+                lift_margin_m=p('lift_margin_m', 0.005, 'a foot this much farther from the surface than the '
+                                'lowest supporting one is in the swing [m] (0 = claws only)', 0.0, 1.0))
             self.publish_odom = p('publish_odom', True, 'publish odom -> base_link (the leg odometry)')
             truth = p('ground_truth_topic', 'ground_truth/odom', "the sim's true pose for "
                       "odom -> ground_truth/base_link ('' = none)")

@@ -116,3 +116,20 @@ def test_throttle_by_message_time():
     assert due == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])
     assert th.due(0.0)                                             # time went back (a restarted sim): publish
     assert all(Throttle(0.0).due(t) for t in (0.0, 0.0, 0.001))
+
+
+def test_a_lifted_foot_is_in_the_swing_even_with_its_claw_closed():
+    """The walk on flat ground keeps the claws closed: the swinging feet (lifted, moving forward) must not count."""
+    def run(params):
+        odo = LegOdometry(G, params)
+        body = np.zeros(3)
+        step = np.array([0.001, 0.0, 0.0])
+        for k in range(31):
+            feet = {leg: home(leg) - body for leg in (2, 3)}                      # supporting
+            for leg in (1, 4):                                                     # swinging: lifted, forward
+                feet[leg] = home(leg) + np.array([0.002 * k - 0.03, 0.0, 0.03])
+            odo.update_joints(stance(feet, {}))
+            body = body + step
+        return odo.position[0]
+    assert run(OdometryParams()) == pytest.approx(0.030)
+    assert run(OdometryParams(lift_margin_m=0.0)) < 0.005                        # counted as support: cancelled
