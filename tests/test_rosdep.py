@@ -48,7 +48,7 @@ def database():
 def test_every_dependency_key_resolves_with_the_rosdistro_database(database):
     system, released = database
     workspace = {ET.parse(p).getroot().findtext('name') for p in package_files()}
-    assert len(workspace) == 6
+    assert len(workspace) == len(package_files()) >= 7     # distinct names, kamanbare_interfaces among them
     bad = []
     for path in package_files():
         for tag, key in dependencies(path):
