@@ -50,8 +50,10 @@ def database():
 def test_every_dependency_key_resolves_with_the_rosdistro_database(database):
     system, released = database
     workspace = {ET.parse(p).getroot().findtext('name') for p in package_files()}
-    assert {'kamanbare_description', 'kamanbare_sim', 'kamanbare_actuators', 'kamanbare_general_control',
-            'kamanbare_mission', 'kamanbare_bringup', 'kamanbare_tuning', 'tf2_msgs'} <= workspace
+    assert len(workspace) == len(package_files())                     # distinct names
+    assert {'kamanbare_description', 'kamanbare_interfaces', 'kamanbare_sim', 'kamanbare_actuators',
+            'kamanbare_general_control', 'kamanbare_mission', 'kamanbare_bringup', 'kamanbare_tuning',
+            'tf2_msgs'} <= workspace
     bad = []
     for path in package_files():
         for tag, key in dependencies(path):
