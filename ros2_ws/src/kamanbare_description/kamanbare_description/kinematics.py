@@ -160,10 +160,10 @@ def quat_mul(a, b) -> np.ndarray:
 
 def quat_rotate(q, v) -> np.ndarray:
     """The vector ``v`` rotated by the unit quaternion ``q`` (x, y, z, w)."""
-    u, w = np.asarray(q[:3], float), float(q[3])
-    v = np.asarray(v, float)
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    x, y, z, w = (float(c) for c in q)
+    vx, vy, vz = (float(c) for c in v)
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)   # 2 u x v
+    return np.array([vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx])
 
 
 @dataclass(frozen=True)

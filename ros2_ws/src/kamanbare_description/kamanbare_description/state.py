@@ -10,7 +10,7 @@ of its pose in ``odom`` (REP 105), and the sim's ground truth on a frame of its 
   ground, lifts the swinging foot instead; 0 turns this test off). Its foot then
   stays where it is on the surface, so between two ``joint_states`` the body moves by minus the
   mean displacement of the supporting feet, computed in base_link with the one leg kinematics
-  (:func:`kamanbare_description.kinematics.foot_in_base`), when at least ``min_stance_legs`` legs
+  (``forward`` and ``foot_in_base`` of :mod:`kamanbare_description.kinematics`), when at least ``min_stance_legs`` legs
   support in both messages; a foot that jumps farther than ``max_foot_step_m`` is a glitch and left
   out. The displacement is turned into ``odom`` with the attitude below and summed.
 * **Attitude: the IMU.** The ``imu`` orientation (``imu_link`` in the IMU's reference frame, z up
@@ -34,10 +34,15 @@ import math
 
 import numpy as np
 
-from .kinematics import LegGeometry, foot_in_base, quat_mul, quat_rotate
+from . import model
+from .kinematics import LegGeometry, forward, quat_mul, quat_rotate
 from .names import claw_name, joint_name
 
 MAX_NAMES = 64     # a JointState longer than this is rejected (the robot has 16 channels)
+LEG_CHANNELS = tuple((leg, (joint_name(leg, 1), joint_name(leg, 2), joint_name(leg, 3), claw_name(leg)))
+                     for leg in (1, 2, 3, 4))
+FRONT = np.array([0.0] + [model.LEG_SIDES[leg][0] for leg in (1, 2, 3, 4)])   # indexed by leg 1..4
+SIDE = np.array([0.0] + [model.LEG_SIDES[leg][1] for leg in (1, 2, 3, 4)])
 
 
 def joint_positions(names, positions) -> tuple[dict, str]:
@@ -106,18 +111,23 @@ class LegOdometry:
 
     def feet(self, positions: dict) -> dict:
         """leg -> (foot in base_link, supporting) for every leg whose three joints and claw are given."""
-        out = {}
-        for leg in (1, 2, 3, 4):
-            names = (joint_name(leg, 1), joint_name(leg, 2), joint_name(leg, 3), claw_name(leg))
-            if all(n in positions for n in names):
-                q1, q2, q3, claw = (positions[n] for n in names)
-                out[leg] = (np.array(foot_in_base(leg, q1, q2, q3, self.g), float),
-                            claw <= self.p.claw_support_max_rad)
-        closed = [foot[2] for foot, ok in out.values() if ok]
-        if closed and self.p.lift_margin_m > 0.0:
-            lowest = min(closed)
-            out = {leg: (foot, ok and foot[2] <= lowest + self.p.lift_margin_m) for leg, (foot, ok) in out.items()}
-        return out
+        legs, q = [], []
+        for leg, names in LEG_CHANNELS:
+            try:
+                q.append([positions[n] for n in names])
+            except KeyError:
+                continue
+            legs.append(leg)
+        if not legs:
+            return {}
+        q = np.array(q, float)
+        x, y, z = forward(q[:, 0], q[:, 1], q[:, 2], self.g)             # every leg in one call
+        fx, side = FRONT[legs], SIDE[legs]
+        feet = np.column_stack([fx * self.g.hip_x + x, side * (self.g.hip_y + y), z])
+        ok = q[:, 3] <= self.p.claw_support_max_rad
+        if ok.any() and self.p.lift_margin_m > 0.0:
+            ok &= feet[:, 2] <= feet[ok, 2].min() + self.p.lift_margin_m
+        return {leg: (feet[i], bool(ok[i])) for i, leg in enumerate(legs)}
 
     def update_joints(self, positions: dict) -> bool:
         """Take one joint_states (name -> position); True when the body was moved."""
@@ -125,18 +135,16 @@ class LegOdometry:
         prev, self._prev = self._prev, feet
         if prev is None:
             return False
-        moves = []
-        for leg, (foot, support) in feet.items():
-            before = prev.get(leg)
-            if before is not None and support and before[1]:
-                step = foot - before[0]
-                if float(np.linalg.norm(step)) <= self.p.max_foot_step_m:
-                    moves.append(-step)
-        if len(moves) < max(1, self.p.min_stance_legs):
+        both = [leg for leg, (_, support) in feet.items() if support and leg in prev and prev[leg][1]]
+        if not both:
             return False
-        d = quat_rotate(self.orientation, np.mean(moves, axis=0))
+        steps = np.array([feet[leg][0] - prev[leg][0] for leg in both])
+        steps = steps[np.einsum('ij,ij->i', steps, steps) <= self.p.max_foot_step_m ** 2]
+        if len(steps) < max(1, self.p.min_stance_legs):
+            return False
+        d = quat_rotate(self.orientation, -steps.mean(axis=0))
         self.position = self.position + d
-        self.distance += float(np.linalg.norm(d))
+        self.distance += math.sqrt(float(d @ d))
         self.updates += 1
         return True
 
