@@ -11,6 +11,7 @@ wheels), plus the robot's ``odom -> base_link`` (REP 105):
   stamp, at most ``publish_rate`` times per second of message time; ``odom -> base_link`` from the
   robot's own estimate (leg odometry with the IMU's attitude, :mod:`kamanbare_description.state`),
   in the same message; in the sim ``odom -> ground_truth/base_link`` from ``ground_truth/odom``.
+  ``imu`` and ``ground_truth/odom`` are read at the /tf rate (their latest message), not per message.
 * Frame names get ``frame_prefix`` (robot_state_publisher's parameter; for a second robot).
 * Inputs are checked: a JointState with non-finite entries loses those entries, one longer than 64
   or with mismatched lengths is dropped; each rejection is counted and logged (rate limited).
@@ -103,9 +104,14 @@ def make_node_class():
                 transform(stamp, self.f(j.parent), self.f(j.child), *self.tree.joint_transform(j.name))
                 for j in self.tree.joints if j.type == 'fixed']))
             self.create_subscription(JointState, 'joint_states', self.on_joints, qos_profile_sensor_data)
-            self.create_subscription(Imu, 'imu', self.on_imu, qos_profile_sensor_data)
-            if truth:
-                self.create_subscription(Odometry, truth, self.on_truth, qos_profile_sensor_data)
+            # imu (every tick) and the ground truth are read only when /tf goes out: their subscriptions
+            # belong to a node that is never spun (no executor wake-up per message), keep only the
+            # latest message, and are taken from in on_joints
+            self.inputs = Node('state_publisher_inputs', namespace=self.get_namespace(), context=self.context)
+            latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.sub_imu = self.inputs.create_subscription(Imu, 'imu', lambda _m: None, latest)
+            self.sub_truth = (self.inputs.create_subscription(Odometry, truth, lambda _m: None, latest)
+                              if truth else None)
             self.get_logger().info(
                 f'state publisher ready: URDF {self.urdf_file} ({len(self.tree.links)} links, '
                 f'{len(self.tree.moving)} moving joints, {len(self.tree.fixed)} fixed), /tf at most '
@@ -135,15 +141,34 @@ def make_node_class():
                 return
             self.truth_tf = transform(msg.header.stamp, self.f(ODOM_FRAME), self.f(GROUND_TRUTH_FRAME), *pose)
 
+        @staticmethod
+        def latest(sub):
+            """The newest message queued on ``sub`` (a subscription of the unspun node), or None."""
+            last = None
+            with sub.handle:
+                while True:
+                    got = sub.handle.take_message(sub.msg_type, False)
+                    if got is None:
+                        return last
+                    last = got[0]
+
         def on_joints(self, msg):
             positions, problem = joint_positions(msg.name, msg.position)
             if problem:
                 self.reject(f'joint_states: {problem}')
             if not positions:
                 return
-            self.odometry.update_joints(positions)
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            if not self.throttle.due(t):
+            due = self.throttle.due(t)
+            if due:
+                imu = self.latest(self.sub_imu)
+                if imu is not None:
+                    self.on_imu(imu)
+                truth = self.latest(self.sub_truth) if self.sub_truth is not None else None
+                if truth is not None:
+                    self.on_truth(truth)
+            self.odometry.update_joints(positions)
+            if not due:
                 return
             out = [transform(msg.header.stamp, self.f(parent), self.f(child), xyz, q)
                    for parent, child, xyz, q in self.tree.transforms(positions).values()]
@@ -153,6 +178,10 @@ def make_node_class():
             if self.truth_tf is not None:
                 out.append(self.truth_tf)
             self.pub_tf.publish(TFMessage(transforms=out))
+
+        def destroy_node(self):
+            self.inputs.destroy_node()
+            super().destroy_node()
 
     return StatePublisher
 
