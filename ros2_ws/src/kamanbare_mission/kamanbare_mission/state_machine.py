@@ -114,6 +114,8 @@ class MissionStateMachine:
     on_surface: bool = True             # on the bark (climbing possible) or on the ground (mount first)
     transition_requested: str | None = None   # 'mount' / 'dismount': the node reads and clears this
     transition_stop: bool = False        # the node reads and clears this: stop General Control's sequence
+    # the last end of a goal-like command (goals.py): (sequence, command, ok, message)
+    goal_event: tuple = (0, None, False, '')
 
     def __post_init__(self):
         if self.speed is None:
@@ -130,6 +132,10 @@ class MissionStateMachine:
         self.state, self.reason = state, reason
         if state not in MOVING:
             self.target_height = None if state != INSPECTING else self.target_height
+
+    def _ended(self, command: str, ok: bool, message: str):
+        """A climb_to/descend target reached, an inspection or a mount/dismount sequence over."""
+        self.goal_event = (self.goal_event[0] + 1, command, ok, message)
 
     def _fault(self, cause: str, message: str):
         self.faults[cause] = message
@@ -267,8 +273,10 @@ class MissionStateMachine:
             self.on_surface = kind == 'mount'
             self.height, self.height_restart = 0.0, 0.0   # heights count from where the robot got on (off)
             self._go(IDLE, f'{kind}ed: {message}' if message else f'{kind}ed')
+            self._ended(kind, True, self.reason)
         else:
             self._fault('general_control', f'general_control: {kind} failed: {message}')
+            self._ended(kind, False, self.reason)
 
     def _cmd_stop(self) -> Outcome:
         self.inspection_requested = False
@@ -394,6 +402,7 @@ class MissionStateMachine:
         self.now = now
         if self.state == INSPECTING:
             self._go(self._inspect_return, ('inspection done' if ok else 'inspection failed') + f': {message}'[:200])
+            self._ended('inspect', ok, self.reason)
 
     def tick(self, now: float, height: float | None = None):
         """Advance time: silence checks, inspection timeout, targets reached."""
@@ -420,11 +429,13 @@ class MissionStateMachine:
         tol = c.height_tolerance_m
         if self.state == CLIMBING and self.target_height is not None and self.height >= self.target_height - tol:
             self._go(HOLDING, f'reached {self.target_height:g} m')
+            self._ended('climb_to', True, f'{self.reason} (estimated {self.height:.3f} m)')
         elif self.state == DESCENDING and self.target_height is not None and self.height <= self.target_height + tol:
             if self.target_height <= tol:
                 self._go(IDLE, 'on the ground')
             else:
                 self._go(HOLDING, f'reached {self.target_height:g} m')
+            self._ended('descend', True, f'{self.reason} (estimated {self.height:.3f} m)')
 
     CHECKPOINT_KEYS = ('state', 'reason', 'target_height', 'height', 'gait', 'speed', 'faults', 'height_valid',
                        'height_invalid_reason', 'fall', 'history')
