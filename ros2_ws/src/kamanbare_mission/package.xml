@@ -18,6 +18,9 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- the mission actions, the gait and command services, typed status -->
+  <exec_depend>kamanbare_interfaces</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
   <!-- input_guard: the edge checks shared by every node of the graph -->
   <exec_depend>kamanbare_general_control</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

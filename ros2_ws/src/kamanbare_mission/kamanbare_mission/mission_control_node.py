@@ -45,6 +45,7 @@ from kamanbare_general_control.input_guard import guard_node, oversized
 from . import protocol
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams
+from .mission_actions import MissionActions
 from .odometry import GaitOdometry
 from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
@@ -131,6 +132,8 @@ class MissionControl(Node):
         self.create_service(Trigger, 'mission/get_status', self._srv_status)
         for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
             self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
+        self.transition_stage = ''       # General Control's last 'general_control: mount' message
+        self.actions = MissionActions(self, p('feedback_rate_hz', 5.0, 'action feedback rate [Hz]', 0.1, 100.0))
         self.create_timer(1.0 / self.rate_hz, self._on_tick)
         self.create_timer(1.0 / status_hz, self._publish_status)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -223,6 +226,8 @@ class MissionControl(Node):
             for source in MONITORED:
                 if s.name == source or s.name.startswith(source + ':'):
                     self.sm.heard(source, now)
+            if s.name == 'general_control: mount':
+                self.transition_stage = s.message
             if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('mounted'):
                 self._after(lambda t, m=s.message: self.sm.on_transition('mount', True, m, t))
             if s.name == 'general_control' or s.name.startswith('general_control:'):
@@ -305,19 +310,22 @@ class MissionControl(Node):
         self._publish_replies([self._reply_object(req, outcome)], batch=False)
 
     def _set_gait(self, req):
-        """A gait change is General Control's 'gait' parameter: set it, then answer.
+        self.set_gait(req.args, lambda outcome: self._reply(req, outcome))
+
+    def set_gait(self, args: dict, reply):
+        """A gait change is General Control's 'gait' parameter: set it, then answer ``reply(Outcome)``.
 
         The answer comes within gait_timeout_s: General Control's parameter service can be
         discovered before its node spins (a slow start), and the caller must not wait forever. A
         late success still updates the gait Mission Control reports (General Control's is the truth).
         """
-        refusal = self.sm.precheck_set_gait(**req.args)
+        refusal = self.sm.precheck_set_gait(**args)
         if refusal is None and not self.gait_client.service_is_ready():
             refusal = 'general_control is not available to change the gait'
         if refusal is not None:
-            self._reply(req, Outcome(False, self.sm.state, refusal))
+            reply(Outcome(False, self.sm.state, refusal))
             return
-        gait, speed = req.args['gait'], req.args.get('speed')
+        gait, speed = args['gait'], args.get('speed')
         param = Parameter(name='gait', value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=gait))
         future = self.gait_client.call_async(SetParameters.Request(parameters=[param]))
         pending = {'answered': False, 'timer': None}
@@ -328,7 +336,7 @@ class MissionControl(Node):
                 pending['timer'] = None
             if not pending['answered']:
                 pending['answered'] = True
-                self._reply(req, outcome)
+                reply(outcome)
 
         def timed_out():
             finish(Outcome(False, self.sm.state, f'general_control did not answer within {self.gait_timeout_s:g} s '
@@ -388,6 +396,8 @@ class MissionControl(Node):
             self._write_checkpoint()
             if self.sm.state == FAULT:
                 self._publish_diagnostics()
+        if hasattr(self, 'actions'):
+            self.actions.update()          # goals that ended with this change
 
     # ---- periodic --------------------------------------------------------------------------
     def _on_tick(self):
@@ -397,6 +407,7 @@ class MissionControl(Node):
             self._apply_resume(seconds(self))
         self._apply_height_restart()
         self._after(lambda now: self.sm.tick(now, self.odometry.height_m))
+        self.actions.tick(seconds(self))
         if self.sm.inspection_requested:
             self.sm.inspection_requested = False
             self._start_inspection()
