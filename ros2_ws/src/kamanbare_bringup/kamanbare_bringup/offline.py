@@ -602,7 +602,7 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
 
     from kamanbare_general_control.robot_names import CHANNELS
 
-    from .runner_mission import MissionDriver
+    from .runner_mission import LocalMissionClient, MissionDriver
     names = {n.name for n in plan.nodes}
     for needed in ('sim', 'general_control', 'actuators_control'):
         if needed not in names:
@@ -618,7 +618,8 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
     mc = LocalMissionControl(node_parameters(plan.node('mission_control')) if 'mission_control' in names else {},
                              ctl, inspection)
     rec = Recording(ns=plan.namespace, names={'joint_references': list(CHANNELS), 'joint_states': list(CHANNELS)})
-    driver = MissionDriver(plan.mission, lambda text: mc.command(text, core.t), log=lambda m: log(f'mission {m}'))
+    client = LocalMissionClient(mc)       # goals and commands as Mission Control's actions and services take them
+    driver = MissionDriver(plan.mission, client, log=lambda m: log(f'mission {m}'))
     core = SimCore(str(URDF), simp)
     wall0 = time.perf_counter()
     ended_by = None
@@ -651,9 +652,10 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
                 rec.diag.append((t, *mc.diagnostics()))
             if k % mc_every == 0:
                 mc.tick(t)
+                client.update(t)
                 if t >= MISSION_START_S - 1e-9:
                     statuses, mc.new_statuses = mc.new_statuses, []
-                    driver.update(t, statuses, mc.replies)
+                    driver.update(t, statuses)
                 ctl.set_cmd_vel(*mc.cmd_vel(), t)          # Mission Control's cmd_vel, every tick
             out = ctl.update(t)
             boards.set_references(out.names, out.positions, t)

@@ -95,7 +95,7 @@ def child_environment(base: dict, domain: int) -> dict:
 
 
 class Monitor:
-    """The runner's own rclpy node: readiness, mission commands and replies, progress."""
+    """The runner's own rclpy node: readiness, the mission client (actions, services), progress."""
 
     def __init__(self, plan: gr.Plan):
         import rclpy
@@ -116,7 +116,6 @@ class Monitor:
         self.battery_v = None
         self.status = None
         self.new_statuses: list = []
-        self.replies: dict = {}
         self.warnings: dict = {}              # (name, message) -> count, for live fault lines
         self.new_faults: list = []
         self._topic_ready = {}
@@ -140,7 +139,6 @@ class Monitor:
         latched = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(String, 'mission/status', self._on_status, latched)
-        self.node.create_subscription(String, 'mission/reply', self._on_reply, QoSProfile(depth=1000))
         # the 200 Hz odometry (and the claws) are only sampled: a second node that no executor spins
         # holds keep-last-1 subscriptions that poll() takes from, so no callback runs per message
         self.probe = rclpy.create_node('kamanbare_runner_probe', namespace=plan.namespace)
@@ -149,8 +147,8 @@ class Monitor:
         self._claws_sub = self.probe.create_subscription(JointState, 'ground_truth/claws', lambda m: None, last1)
         self.node.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
-        self.pub_cmd = self.node.create_publisher(String, 'mission/command', QoSProfile(depth=1000))
-        self._String = String
+        from .mission_client import RosMissionClient
+        self.client = RosMissionClient(self.node)      # Mission Control's actions and services
         self._sampled = 0.0
 
     def _mark(self, names):
@@ -166,15 +164,6 @@ class Monitor:
             self.status = s
             self.new_statuses.append(s)
             self._mark(self._topic_ready.get('mission/status', []))
-
-    def _on_reply(self, msg):
-        try:
-            data = json.loads(msg.data)
-        except ValueError:
-            return
-        for r in data if isinstance(data, list) else [data]:
-            if isinstance(r, dict) and 'id' in r:
-                self.replies[r['id']] = r
 
     def _on_odom(self, msg):
         st = msg.header.stamp
@@ -226,11 +215,8 @@ class Monitor:
             self._sampled = now
             self.sample()
 
-    def send(self, text: str):
-        self.pub_cmd.publish(self._String(data=text))
-
     def commander_ready(self) -> bool:
-        return self.pub_cmd.get_subscription_count() > 0
+        return self.client.ready()
 
     def progress(self, driver: MissionDriver | None, t_start) -> str:
         s = self.status or {}
@@ -375,7 +361,8 @@ def run(args) -> int:
                 outcome['ready'] = True
                 break
             if time.monotonic() > deadline:
-                say(f'[run] error: not ready after {args.ready_timeout:g} s: {", ".join(missing) or "mission/command"}')
+                say(f'[run] error: not ready after {args.ready_timeout:g} s: '
+                    + (', '.join(missing) or "Mission Control's actions and services (mission/climb_to, ...)"))
                 break
         if outcome['ready']:
             missing = undeclared_parameters(mon, plan)
@@ -391,7 +378,7 @@ def run(args) -> int:
                     f'(other shells: export ROS_DOMAIN_ID={domain} to see the topics)')
             for line in viewer_lines(out):
                 say(line)
-            driver = MissionDriver(plan.mission, mon.send, log=lambda m: say(f'[run] mission {m}'))
+            driver = MissionDriver(plan.mission, mon.client, log=lambda m: say(f'[run] mission {m}'))
             t_mission = mon.sim_time
             wall_mission = time.monotonic()
             last_print, last_sim, last_sim_wall = 0.0, mon.sim_time, time.monotonic()
@@ -404,7 +391,7 @@ def run(args) -> int:
                 if t_mission is None:
                     t_mission = mon.sim_time           # the first sampled odometry after ready
                 statuses, mon.new_statuses = mon.new_statuses, []
-                driver.update(now, statuses, mon.replies)
+                driver.update(now, statuses)
                 for f in mon.new_faults:
                     say(f'[run] diagnostics: {f}')
                 mon.new_faults.clear()

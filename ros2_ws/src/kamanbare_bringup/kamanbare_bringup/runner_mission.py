@@ -1,49 +1,74 @@
-"""The scenario's mission, step by step, through Mission Control (without ROS).
+"""The scenario's mission, step by step, through Mission Control (without ROS), as an action client.
 
-A step is a Mission Control command (kamanbare_mission PROTOCOL.md) sent as a request object on
-``mission/command``; it succeeds when Mission Control accepts it (``mission/reply``) and, if the step
-has ``until``, when ``mission/status`` then shows one of those states (with at least
-``inspections`` more inspection samples) within ``timeout`` sim seconds. A refused command, a fault
-or a time-out fails the step; after a failure only the ``always`` steps (the safe ending: descend,
-stop) still run. A step with ``target_tolerance`` (climb_to, descend) also needs Mission Control's
-height estimate within that of its ``height``: Mission Control holds short of the target when
-General Control reports a problem (support point not found, obstacle), and then the step is sent
-again up to ``retries`` times before it fails. A request without any reply for ``resend_after`` sim
-seconds (Mission Control was down: a restarted one resumes from its checkpoint but never saw the
-request) is sent again with a new id, up to ``MAX_RESENDS`` times within the step's timeout; the
-first reply to any of the step's ids decides.
+Like Nav2's simple commander: a step that is a long-running goal (``climb_to``, ``descend``,
+``inspect``, ``mount``, ``dismount``) is sent as a goal of Mission Control's action
+(kamanbare_interfaces ClimbTo, Descend, Inspect, Mount, Dismount) and ends with its result; the
+other steps (``set_gait``, ``stop``, ``hold``, ``reset``) are service calls (``mission/set_gait``,
+``mission/control``) and end with their response. The ``client`` does the talking
+(:class:`kamanbare_bringup.mission_client.RosMissionClient` over ROS,
+:class:`LocalMissionClient` in process for the offline loop); this module only decides:
+
+* a goal that succeeds ends the step (a step with ``target_tolerance`` also needs the final height
+  within that of its ``height``); a rejected or refused goal, a fault, a cancel fail it, with
+  Mission Control's reason;
+* a climb or descent aborted while the mission *holds* (General Control reported a problem: a
+  support point not found, an obstacle) is sent again after ``retry_delay`` up to ``retries``
+  times before the step fails;
+* a service step succeeds when accepted and, with ``until``, when the state it answers is one of
+  those;
+* a step still running after ``timeout`` sim seconds is canceled and fails; a request with no
+  answer for ``resend_after`` sim seconds (Mission Control was down: a restarted one resumes from
+  its checkpoint but never saw the request) is sent again, up to ``MAX_RESENDS`` times within the
+  step's timeout; the first answer to any of them decides.
+
+After a failure only the ``always`` steps (the safe ending: descend, stop) still run.
 """
 
 from __future__ import annotations
 
-import json
+from dataclasses import dataclass, field
+import math
 
 MAX_RESENDS = 3
+GOAL_COMMANDS = ('climb_to', 'descend', 'inspect', 'mount', 'dismount')
+SUCCEEDED, ABORTED, CANCELED, REJECTED = 'succeeded', 'aborted', 'canceled', 'rejected'
+
+
+@dataclass
+class Call:
+    """One goal or service request and what came back so far (the client fills it in)."""
+    command: str
+    args: dict
+    sent_at: float
+    accepted: bool | None = None      # None until the goal/service response arrives
+    done: bool = False                # the result (a service: its response) is in
+    status: str = ''                  # SUCCEEDED, ABORTED, CANCELED or REJECTED once done
+    message: str = ''
+    state: str = ''                   # the mission state at the answer / the end
+    height: float = math.nan          # the estimated height at the end (goals)
+    feedback: dict | None = None      # the last feedback (goals): state, height, ...
+    cancel_sent: bool = False
+    handle: object = field(default=None, repr=False)    # the client's own
 
 
 class MissionDriver:
-    def __init__(self, steps: list, send, log=print, retry_delay: float = 2.0, resend_after: float = 5.0):
-        """``send(request_json: str)`` publishes on mission/command; ``log(str)`` reports progress."""
+    def __init__(self, steps: list, client, log=print, retry_delay: float = 2.0, resend_after: float = 5.0):
+        """``client.send_goal(command, args, now)`` / ``client.call(command, args, now)`` return a
+        :class:`Call` the client updates; ``client.cancel(call)``; ``log(str)`` reports progress."""
         self.steps = steps
-        self.send = send
+        self.client = client
         self.log = log
         self.index = 0
         self.phase = 'send'
         self.failed = False
         self.results: list = []
-        self._id = 0
-        self._sent_at = 0.0
-        self._inspections0 = 0
-        self._left = False
-        self._pending: list = []
-        self._reply_state = None
-        self._tries = 0
-        self._retry_at = 0.0
         self.retry_delay = retry_delay
         self.resend_after = resend_after
-        self._ids: list = []              # the current step's request ids, in sending order
-        self._last_send = 0.0
-        self.status: dict | None = None
+        self.calls: list = []             # the current step's requests, in sending order
+        self._sent_at = 0.0
+        self._tries = 0
+        self._retry_at = 0.0
+        self.status: dict | None = None   # Mission Control's latest status (for the progress line)
 
     @property
     def done(self) -> bool:
@@ -73,15 +98,16 @@ class MissionDriver:
         self.index += 1
         self.phase = 'send'
         self._tries = 0
+        self.calls = []
 
-    def update(self, now: float, statuses: list, replies: dict):
-        """Advance with the sim time, the Mission Control status dicts received since the last call (in
-        order) and every reply so far (id -> reply dict)."""
+    def _send(self, st, now: float):
+        send = self.client.send_goal if st.command in GOAL_COMMANDS else self.client.call
+        self.calls.append(send(st.command, dict(st.args), now))
+
+    def update(self, now: float, statuses: list = ()):
+        """Advance with the sim time and the Mission Control status dicts received since the last call."""
         if statuses:
             self.status = statuses[-1]
-            if self.phase in ('reply', 'until'):
-                self._pending.extend(statuses)
-        status = self.status
         while not self.done:
             st = self.steps[self.index]
             if self.phase == 'send':
@@ -92,83 +118,119 @@ class MissionDriver:
                                          'ok': None, 'message': 'skipped after a failed step'})
                     self.index += 1
                     continue
-                self._id += 1
-                self._sent_at = self._last_send = now
-                self._ids = [f'run-{self._id}']
-                self._inspections0 = int((status or {}).get('inspections') or 0)
-                self._left = False
-                self._pending = []
-                self.send(json.dumps({'id': self._ids[-1], 'command': st.command, 'args': st.args}))
-                self.log(f'{self.describe()}: sent')
-                self.phase = 'reply'
+                if self._tries == 0:
+                    self._sent_at = now
+                self.calls = []
+                self._send(st, now)
+                self.log(f'{self.describe()}: sent' + (' (a goal)' if st.command in GOAL_COMMANDS else ''))
+                self.phase = 'wait'
                 return
+            call = next((c for c in self.calls if c.accepted is not None), None)
             if now - self._sent_at > st.timeout:
-                self._finish(False, now, f'timed out after {st.timeout:g} s of sim time'
-                             + (f' (state {status.get("state")}, height {float(status.get("height_m") or 0):.3f} m)'
-                                if status else ''))
+                if call is not None and call.accepted and not call.done and not call.cancel_sent:
+                    call.cancel_sent = True
+                    self.client.cancel(call)
+                fb = (call.feedback if call is not None else None) or {}
+                where = (f' (state {fb.get("state")}, height {float(fb.get("height", math.nan)):.3f} m)'
+                         if fb else '')
+                self._finish(False, now, f'timed out after {st.timeout:g} s of sim time{where}')
                 continue
-            if self.phase == 'reply':
-                reply = next((replies[i] for i in self._ids if i in replies), None)
-                if reply is None:
-                    if now - self._last_send > self.resend_after and len(self._ids) <= MAX_RESENDS:
-                        self._id += 1
-                        self._ids.append(f'run-{self._id}')
-                        self._last_send = now
-                        self.send(json.dumps({'id': self._ids[-1], 'command': st.command, 'args': st.args}))
-                        self.log(f'{self.describe()}: no reply within {self.resend_after:g} s of sim time: sent '
-                                 f'again ({len(self._ids) - 1}/{MAX_RESENDS})')
-                    return
-                if 'error' in reply:
-                    err = reply['error']
-                    self._finish(False, now, f'refused: {err.get("message", err) if isinstance(err, dict) else err}')
-                    continue
-                if not st.until:
-                    self._finish(True, now, (reply.get('result') or {}).get('message', 'accepted'))
-                    continue
-                self._reply_state = (reply.get('result') or {}).get('state')
-                if self._reply_state in st.until and not st.inspections:
-                    self._finish(True, now, f'{self._reply_state}')   # stop -> idle at once
-                    continue
-                self.phase = 'until'
-            if self.phase == 'until':
-                ended = False
-                for s in self._pending:
-                    state = s.get('state')
-                    if state == 'fault' and 'fault' not in st.until:
-                        self._finish(False, now, f'fault: {s.get("reason", "")}')
-                        ended = True
-                        break
-                    if not self._left:
-                        # statuses from before the command still show the old state: wait until the
-                        # command's own state (or any state that does not end the step) shows up
-                        self._left = state == self._reply_state or state not in st.until
-                        if not self._left:
-                            continue
-                    more = int(s.get('inspections') or 0) - self._inspections0
-                    if state in st.until and more >= st.inspections:
-                        height = float(s.get('height_m') or 0)
-                        target = st.args.get('height')
-                        if st.target_tolerance is not None and target is not None \
-                                and abs(height - float(target)) > st.target_tolerance:
-                            # Mission Control stopped short (a General Control report holds it)
-                            why = f'{state} at {height:.3f} m, target {float(target):g} m: {s.get("reason", "")}'
-                            if self._tries < st.retries:
-                                self._tries += 1
-                                self.log(f'{self.describe()}: {why}; retrying ({self._tries}/{st.retries}) in '
-                                         f'{self.retry_delay:g} s')
-                                self.phase = 'send'
-                                self._retry_at = now + self.retry_delay
-                                ended = True
-                                break
-                            self._finish(False, now, why)
-                            ended = True
-                            break
-                        self._finish(True, now, f'{state}' + (f', {more} inspection(s)' if st.inspections else '')
-                                     + f', height {height:.3f} m' + (f' after {self._tries} retries' if self._tries
-                                                                      else ''))
-                        ended = True
-                        break
-                self._pending = []
-                if ended:
-                    continue
+            if call is None:
+                last = self.calls[-1]
+                if now - last.sent_at > self.resend_after and len(self.calls) <= MAX_RESENDS:
+                    self._send(st, now)
+                    self.log(f'{self.describe()}: no answer within {self.resend_after:g} s of sim time: sent '
+                             f'again ({len(self.calls) - 1}/{MAX_RESENDS})')
                 return
+            if not call.accepted:
+                word = 'rejected' if st.command in GOAL_COMMANDS else 'refused'
+                self._finish(False, now, f'{word}: {call.message}' if call.message else word)
+                continue
+            if not call.done:
+                return
+            if st.command not in GOAL_COMMANDS:
+                if st.until and call.state not in st.until:
+                    self._finish(False, now, f'{call.state}: {call.message}')
+                else:
+                    self._finish(True, now, call.message or call.state)
+                continue
+            self._goal_ended(st, call, now)
+
+    def _goal_ended(self, st, call, now: float):
+        target = st.args.get('height')
+        tries = f' after {self._tries} retries' if self._tries else ''
+        if call.status == SUCCEEDED:
+            if st.target_tolerance is not None and target is not None and \
+                    not abs(call.height - float(target)) <= st.target_tolerance:
+                self._finish(False, now, f'{call.state} at {call.height:.3f} m, target {float(target):g} m: '
+                             f'{call.message}')
+                return
+            at = f', height {call.height:.3f} m' if math.isfinite(call.height) else ''
+            self._finish(True, now, f'{call.state}{at}{tries}: {call.message}')
+            return
+        if call.status == ABORTED and call.state == 'holding' and st.command in ('climb_to', 'descend') \
+                and self._tries < st.retries:
+            self._tries += 1
+            self.log(f'{self.describe()}: {call.message} at {call.height:.3f} m; retrying '
+                     f'({self._tries}/{st.retries}) in {self.retry_delay:g} s')
+            self.phase = 'send'
+            self._retry_at = now + self.retry_delay
+            return
+        self._finish(False, now, f'{call.status}: {call.message}')
+
+
+class LocalMissionClient:
+    """The driver's client for an in-process Mission Control (the offline loop's
+    ``LocalMissionControl``: its ``command(request_json, now)``, ``replies`` and state machine ``sm``).
+    Goals are tracked with kamanbare_mission's GoalTracker, the logic behind Mission Control's
+    actions; call :meth:`update` after each Mission Control tick."""
+
+    def __init__(self, mc):
+        from kamanbare_mission.goals import GoalTracker
+        self.mc = mc
+        self.tracker = GoalTracker(mc.sm)
+        self._id = 0
+        self._goals: dict = {}            # goal serial -> Call
+
+    def _command(self, command: str, args: dict, now: float):
+        import json
+
+        from kamanbare_mission.state_machine import Outcome
+        self._id += 1
+        rid = f'offline-{self._id}'
+        self.mc.command(json.dumps({'id': rid, 'command': command, 'args': args}), now)
+        reply = self.mc.replies.get(rid) or {}
+        if 'error' in reply:
+            return Outcome(False, self.mc.sm.state, str(reply['error'].get('message', reply['error'])))
+        res = reply.get('result') or {}
+        return Outcome(bool(res.get('accepted')), str(res.get('state', self.mc.sm.state)), str(res.get('message', '')))
+
+    def call(self, command: str, args: dict, now: float) -> Call:
+        out = self._command(command, args, now)
+        c = Call(command, args, now, accepted=out.ok, done=True, message=out.message, state=out.state,
+                 status=SUCCEEDED if out.ok else REJECTED)
+        self.update(now)
+        return c
+
+    def send_goal(self, command: str, args: dict, now: float) -> Call:
+        goal = self.tracker.begin(command, args, self._command(command, args, now), now)
+        c = Call(command, args, now, accepted=True, handle=goal)
+        self._goals[goal.serial] = c
+        self.update(now)
+        return c
+
+    def cancel(self, call: Call):
+        command = self.tracker.cancel(call.handle)
+        if command is not None:
+            self._command(command, {}, self.mc.now)
+
+    def update(self, now: float):
+        self.tracker.update(now)
+        for serial, c in list(self._goals.items()):
+            goal = c.handle
+            if goal.active:
+                c.feedback = self.tracker.feedback(goal, now)
+                continue
+            end = goal.end
+            c.done, c.status, c.message, c.state, c.height = True, end.status, end.message, end.state, end.height
+            del self._goals[serial]

@@ -1,7 +1,6 @@
 """The runner's process supervision, log prefixing and mission stepping, with small stand-in processes."""
 
 import io
-import json
 import os
 import signal
 import sys
@@ -10,7 +9,7 @@ import time
 import pytest
 
 from kamanbare_bringup.graph import RestartPolicy, Step
-from kamanbare_bringup.runner_mission import MissionDriver
+from kamanbare_bringup.runner_mission import ABORTED, SUCCEEDED, Call, MissionDriver
 from kamanbare_bringup.runner_procs import Child, LinePrefixer, Supervisor, describe_exit
 
 PY = sys.executable
@@ -183,72 +182,153 @@ def test_children_die_with_a_killed_runner(tmp_path):
 
 # ---- mission driver --------------------------------------------------------------------------
 
-def status(state, t, inspections=0, height=0.0):
-    return {'state': state, 'stamp': t, 'inspections': inspections, 'height_m': height, 'reason': ''}
+class FakeClient:
+    """Mission Control's actions and services as the driver sees them: every request is kept, and the
+    test answers it by filling in its Call."""
+
+    def __init__(self):
+        self.sent, self.canceled = [], []
+
+    def send_goal(self, command, args, now):
+        self.sent.append(Call(command, args, now))
+        return self.sent[-1]
+
+    call = send_goal
+
+    def cancel(self, call):
+        self.canceled.append(call)
 
 
-def reply(sent, state, ok=True):
-    rid = json.loads(sent)['id']
-    if ok:
-        return {rid: {'id': rid, 'result': {'accepted': True, 'state': state, 'message': 'fine'}}}
-    return {rid: {'id': rid, 'error': {'code': 'refused', 'message': 'no way'}}}
+def accept(call, **end):
+    call.accepted = True
+    if end:
+        call.done = True
+        for k, v in end.items():
+            setattr(call, k, v)
 
 
-def test_mission_driver_waits_for_the_commands_own_state_change():
-    sent = []
-    steps = [Step('climb_to', {'height': 0.2}, ('holding',), timeout=50.0),
+def test_mission_driver_goals_and_service_steps():
+    c = FakeClient()
+    steps = [Step('set_gait', {'gait': 'walk', 'speed': 0.05}, timeout=5.0),
+             Step('climb_to', {'height': 0.2}, ('holding',), timeout=50.0, target_tolerance=0.05),
              Step('inspect', {}, ('holding',), inspections=1, timeout=10.0),
              Step('stop', {}, ('idle',), timeout=5.0, always=True)]
-    d = MissionDriver(steps, sent.append, log=lambda m: None)
-    replies = {}
-    d.update(10.0, [status('holding', 9.9, height=0.1)], replies)
-    assert json.loads(sent[-1]) == {'id': 'run-1', 'command': 'climb_to', 'args': {'height': 0.2}}
-    replies.update(reply(sent[-1], 'climbing'))
-    d.update(10.1, [status('holding', 10.05, height=0.1)], replies)       # a status from before the command
-    assert d.index == 0
-    d.update(11.0, [status('climbing', 10.2), status('holding', 12.0, height=0.2)], replies)
-    assert d.index == 1 and d.results[0]['ok'] and len(sent) == 2
-    replies.update(reply(sent[-1], 'inspecting'))
-    d.update(12.5, [status('holding', 12.4, inspections=0)], replies)     # still the old holding
-    assert d.index == 1
-    d.update(12.6, [status('inspecting', 12.5), status('holding', 12.7, inspections=1)], replies)
-    assert d.index == 2
-    replies.update(reply(sent[-1], 'idle'))
-    d.update(12.8, [], replies)
-    assert d.done and not d.failed and [r['ok'] for r in d.results] == [True, True, True]
+    d = MissionDriver(steps, c, log=lambda m: None)
+    d.update(10.0)
+    assert [(x.command, x.args) for x in c.sent] == [('set_gait', {'gait': 'walk', 'speed': 0.05})]
+    accept(c.sent[-1], status=SUCCEEDED, message='gait walk at 0.05 m/s')
+    d.update(10.1)
+    assert d.index == 1 and c.sent[-1].command == 'climb_to' and c.sent[-1].args == {'height': 0.2}
+    accept(c.sent[-1])
+    c.sent[-1].feedback = {'state': 'climbing', 'height': 0.1}
+    d.update(11.0)
+    assert d.index == 1                                   # accepted, still running
+    accept(c.sent[-1], status=SUCCEEDED, state='holding', height=0.19, message='reached 0.2 m')
+    d.update(12.0)
+    assert d.index == 2 and d.results[1]['ok'] and 'height 0.190 m' in d.results[1]['message']
+    accept(c.sent[-1], status=SUCCEEDED, state='holding', message='inspection done: sample taken')
+    d.update(12.5)
+    accept(c.sent[-1], status=SUCCEEDED, state='idle', message='standing still')
+    d.update(12.6)
+    assert d.done and not d.failed and [r['ok'] for r in d.results] == [True, True, True, True]
 
 
-def test_mission_driver_failure_skips_to_the_always_steps():
-    sent = []
+def test_mission_driver_failure_keeps_the_reason_and_skips_to_the_always_steps():
+    c = FakeClient()
     steps = [Step('climb_to', {'height': 1.0}, ('holding',), timeout=5.0),
              Step('inspect', {}, ('holding',), inspections=1),
              Step('descend', {'height': 0.0}, ('idle',), timeout=5.0, always=True),
              Step('stop', {}, ('idle',), always=True)]
-    d = MissionDriver(steps, sent.append, log=lambda m: None)
-    replies = {}
-    d.update(0.0, [status('idle', 0.0)], replies)
-    replies.update(reply(sent[-1], 'climbing'))
-    d.update(1.0, [status('climbing', 0.5)], replies)
-    d.update(6.0, [status('climbing', 5.9)], replies)                     # timed out
-    assert d.results[0]['ok'] is False and 'timed out' in d.results[0]['message']
-    assert d.results[1]['ok'] is None                                     # inspect skipped
-    assert json.loads(sent[-1])['command'] == 'descend'
-    replies.update(reply(sent[-1], 'idle', ok=False))                     # refused
-    d.update(6.1, [], replies)
-    assert d.results[2]['ok'] is False and 'no way' in d.results[2]['message']
-    replies.update(reply(sent[-1], 'idle'))
-    d.update(6.2, [], replies)
-    assert d.done and d.failed and [r['command'] for r in d.results] == ['climb_to', 'inspect', 'descend', 'stop']
+    d = MissionDriver(steps, c, log=lambda m: None)
+    d.update(0.0)
+    accept(c.sent[-1])
+    c.sent[-1].feedback = {'state': 'climbing', 'height': 0.25}
+    d.update(1.0)
+    d.update(6.0)                                         # timed out: the goal is canceled
+    assert c.canceled == [c.sent[0]]
+    assert d.results[0]['ok'] is False and 'timed out' in d.results[0]['message'] and '0.250 m' in d.results[0][
+        'message']
+    assert d.results[1]['ok'] is None                     # inspect skipped
+    assert c.sent[-1].command == 'descend'
+    accept(c.sent[-1], status=ABORTED, state='idle', message="refused: on the ground: nothing to descend")
+    d.update(6.1)
+    assert d.results[2]['ok'] is False and d.results[2]['message'] == \
+        'aborted: refused: on the ground: nothing to descend'
+    c.sent[-1].accepted, c.sent[-1].done, c.sent[-1].message = False, True, 'in fault (battery critical)'
+    d.update(6.2)
+    assert d.done and d.failed and d.results[3]['message'] == 'refused: in fault (battery critical)'
+    assert [r['command'] for r in d.results] == ['climb_to', 'inspect', 'descend', 'stop']
 
 
-def test_mission_driver_fault_fails_the_step():
-    sent = []
-    d = MissionDriver([Step('climb_to', {'height': 1.0}, ('holding',), timeout=50.0)], sent.append, log=lambda m: None)
-    replies = {}
-    d.update(0.0, [], replies)
-    replies.update(reply(sent[-1], 'climbing'))
-    d.update(1.0, [status('climbing', 0.5), dict(status('fault', 0.9), reason='general_control silent')], replies)
-    assert d.done and d.failed and 'general_control silent' in d.results[0]['message']
+def test_mission_driver_rejected_goal_and_fault():
+    c = FakeClient()
+    d = MissionDriver([Step('climb_to', {'height': 1.0}, ('holding',), timeout=50.0)], c, log=lambda m: None)
+    d.update(0.0)
+    c.sent[-1].accepted, c.sent[-1].message = False, 'out of bounds'
+    d.update(0.1)
+    assert d.done and d.failed and d.results[0]['message'] == 'rejected: out of bounds'
+    c = FakeClient()
+    d = MissionDriver([Step('climb_to', {'height': 1.0}, ('holding',), timeout=50.0, retries=2)], c,
+                      log=lambda m: None)
+    d.update(0.0)
+    accept(c.sent[-1], status=ABORTED, state='fault', message='fault: general_control silent for 1.2 s')
+    d.update(1.0)
+    assert d.done and d.failed and 'general_control silent' in d.results[0]['message'] and len(c.sent) == 1
+
+
+def test_mission_driver_retries_a_climb_that_mission_control_held_short():
+    c = FakeClient()
+    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0, target_tolerance=0.05, retries=1)
+    d = MissionDriver([st], c, log=lambda m: None, retry_delay=2.0)
+    d.update(0.0)
+    accept(c.sent[-1], status=ABORTED, state='holding', height=0.21,
+           message='holding: general_control: support: searching')
+    d.update(3.0)
+    assert not d.done and len(c.sent) == 1                # held short: a retry after the delay
+    d.update(4.0)
+    assert len(c.sent) == 1
+    d.update(5.1)
+    assert len(c.sent) == 2 and c.sent[-1].command == 'climb_to'
+    accept(c.sent[-1], status=SUCCEEDED, state='holding', height=0.29, message='reached 0.3 m')
+    d.update(9.0)
+    assert d.done and not d.failed and 'after 1 retries' in d.results[0]['message']
+
+
+def test_mission_driver_fails_a_climb_held_short_after_its_retries():
+    c = FakeClient()
+    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0, target_tolerance=0.05, retries=0)
+    d = MissionDriver([st], c, log=lambda m: None)
+    d.update(0.0)
+    accept(c.sent[-1], status=ABORTED, state='holding', height=0.2, message='holding: general_control: obstacle')
+    d.update(3.0)
+    assert d.done and d.failed and d.results[0]['message'] == 'aborted: holding: general_control: obstacle'
+    # a success outside the step's tolerance fails it too
+    c = FakeClient()
+    d = MissionDriver([st], c, log=lambda m: None)
+    d.update(0.0)
+    accept(c.sent[-1], status=SUCCEEDED, state='holding', height=0.2, message='reached 0.3 m')
+    d.update(1.0)
+    assert d.failed and d.results[0]['message'] == 'holding at 0.200 m, target 0.3 m: reached 0.3 m'
+
+
+def test_mission_driver_sends_a_request_again_that_got_no_answer():
+    """Mission Control was down when the request went out (restarted, it resumed but never saw it)."""
+    c = FakeClient()
+    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0)
+    d = MissionDriver([st], c, log=lambda m: None, resend_after=5.0)
+    d.update(0.0)
+    d.update(4.0)
+    assert len(c.sent) == 1
+    d.update(5.5)
+    assert len(c.sent) == 2 and c.sent[1].command == 'climb_to'
+    accept(c.sent[-1], status=SUCCEEDED, state='holding', height=0.3, message='reached 0.3 m')
+    d.update(9.0)
+    assert d.done and not d.failed
+    c2 = FakeClient()
+    d2 = MissionDriver([st], c2, log=lambda m: None, resend_after=1.0)
+    for t in range(0, 60):                       # never more than MAX_RESENDS, then the step's timeout
+        d2.update(float(t))
+    assert len(c2.sent) == 1 + 3 and d2.done and d2.failed and 'timed out' in d2.results[0]['message']
 
 
 def test_cpu_accounting_of_a_busy_child(tmp_path):
@@ -261,53 +341,3 @@ def test_cpu_accounting_of_a_busy_child(tmp_path):
     assert 0.8 <= sup.cpu_report()["busy"] <= 6.0, sup.cpu_report()  # sampled each second: a lower bound
 
 
-def test_mission_driver_retries_a_climb_that_mission_control_held_short():
-    sent = []
-    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0, target_tolerance=0.05, retries=1)
-    d = MissionDriver([st], sent.append, log=lambda m: None, retry_delay=2.0)
-    replies = {}
-    d.update(0.0, [status('holding', 0.0, height=0.1)], replies)
-    replies.update(reply(sent[-1], 'climbing'))
-    short = dict(status('holding', 3.0, height=0.21), reason='general_control: support: searching')
-    d.update(3.0, [status('climbing', 1.0), short], replies)
-    assert not d.done and len(sent) == 1                      # held short: a retry after the delay
-    d.update(4.0, [], replies)
-    assert len(sent) == 1
-    d.update(5.1, [], replies)
-    assert len(sent) == 2 and json.loads(sent[-1])['command'] == 'climb_to'
-    replies.update(reply(sent[-1], 'climbing'))
-    d.update(6.0, [status('climbing', 5.5), status('holding', 9.0, height=0.29)], replies)
-    assert d.done and not d.failed and 'after 1 retries' in d.results[0]['message']
-
-
-def test_mission_driver_fails_a_climb_held_short_after_its_retries():
-    sent = []
-    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0, target_tolerance=0.05, retries=0)
-    d = MissionDriver([st], sent.append, log=lambda m: None)
-    replies = {}
-    d.update(0.0, [], replies)
-    replies.update(reply(sent[-1], 'climbing'))
-    d.update(3.0, [status('climbing', 1.0), dict(status('holding', 3.0, height=0.2), reason='obstacle')], replies)
-    assert d.done and d.failed
-    assert d.results[0]['message'] == 'holding at 0.200 m, target 0.3 m: obstacle'
-
-
-def test_mission_driver_sends_a_request_again_that_got_no_reply():
-    """Mission Control was down when the request went out (restarted, it resumed but never saw it)."""
-    sent = []
-    st = Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0)
-    d = MissionDriver([st], sent.append, log=lambda m: None, resend_after=5.0)
-    replies = {}
-    d.update(0.0, [status('holding', 0.0, height=0.1)], replies)
-    d.update(4.0, [], replies)
-    assert len(sent) == 1
-    d.update(5.5, [], replies)
-    assert len(sent) == 2 and json.loads(sent[1])['id'] == 'run-2' and json.loads(sent[1])['command'] == 'climb_to'
-    replies.update(reply(sent[-1], 'climbing'))
-    d.update(6.0, [status('climbing', 5.8), status('holding', 9.0, height=0.3)], replies)
-    assert d.done and not d.failed
-    d2 = MissionDriver([st], sent.append, log=lambda m: None, resend_after=1.0)
-    n = len(sent)
-    for t in range(0, 60):                       # never more than MAX_RESENDS, then the step's timeout
-        d2.update(float(t), [], {})
-    assert len(sent) - n == 1 + 3 and d2.done and d2.failed and 'timed out' in d2.results[0]['message']
