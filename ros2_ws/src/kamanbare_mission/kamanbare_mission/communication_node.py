@@ -2,7 +2,10 @@
 
 Threads: the asyncio event loop (the TCP server) runs in the main thread; rclpy spins a
 SingleThreadedExecutor in a second thread. ROS callbacks hand data to the loop only through
-``loop.call_soon_threadsafe``; the loop publishes the validated commands on ``mission/command``.
+``loop.call_soon_threadsafe``; the loop hands the validated mission requests to the executor thread
+through a queue and a guard condition, where :class:`kamanbare_mission.mission_bridge.MissionBridge`
+sends them as goals of Mission Control's actions or calls of its services and turns the answers
+into protocol replies (JSON exists only on the TCP side).
 The first SIGINT/SIGTERM stops the event loop (rclpy's own signal handlers are not installed), which
 closes the server, then shuts rclpy down and joins the spin thread; later signals are ignored.
 
@@ -16,6 +19,7 @@ shutdown (:mod:`kamanbare_mission.auth_token`). The token itself is never logged
 from __future__ import annotations
 
 import asyncio
+import collections
 import pathlib
 import sys
 import threading
@@ -23,13 +27,14 @@ import threading
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from kamanbare_general_control.input_guard import guard_node
 
+from . import protocol
 from .auth_token import TokenError, default_token_path, load_token, new_token, write_token
+from .mission_bridge import MissionBridge
 from .ros_util import LATCHED, ShutdownSignals, declare, spin
 from .server import CommServer, ServerConfig
 
@@ -82,9 +87,9 @@ class Communication(Node):
         self._stop: asyncio.Event | None = None
         self._stop_requested = False
         self.server: CommServer | None = None
-        self.pub_command = self.create_publisher(String, 'mission/command', QoSProfile(depth=1000))
-        self.create_subscription(String, 'mission/reply', lambda m: self._to_loop('on_reply', m.data),
-                                 QoSProfile(depth=1000))
+        self.bridge = MissionBridge(self, self._answer, self._push)
+        self._requests = collections.deque()       # from the event loop to the executor thread
+        self._wake = self.create_guard_condition(self._take_requests)
         self.create_subscription(String, 'mission/status', lambda m: self._to_loop('on_status', m.data), LATCHED)
         self.create_subscription(String, 'mission/inspection', lambda m: self._to_loop('on_inspection', m.data), 50)
 
@@ -102,12 +107,36 @@ class Communication(Node):
                 pass
 
     def send_to_mission(self, lines: list):
-        """One request as an object, several as a JSON array (Mission Control accepts both)."""
-        data = lines[0] if len(lines) == 1 else b'[' + b','.join(lines) + b']'
-        self.pub_command.publish(String(data=data.decode()))
+        """The server's validated mission requests (called in the event loop): to the executor thread."""
+        self._requests.extend(lines)
+        self._wake.trigger()
+
+    def _take_requests(self):
+        while self._requests:
+            for req in protocol.parse_batch(self._requests.popleft()):
+                if isinstance(req, protocol.ProtocolError):      # not possible from the server: say so
+                    self._answer(protocol.reply_object(req.id, error=(protocol.INTERNAL, req.message)))
+                else:
+                    self.bridge.request(req.id, req.command, req.args)
+
+    def _answer(self, reply: dict):
+        loop, server = self.loop, self.server
+        if loop is not None and server is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(server.on_reply_object, reply)
+            except RuntimeError:       # the loop closed meanwhile (shutdown)
+                pass
+
+    def _push(self, stream: str, data: dict):
+        loop, server = self.loop, self.server
+        if loop is not None and server is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(server.push_stream, stream, data)
+            except RuntimeError:
+                pass
 
     def mission_available(self) -> bool:
-        return self.pub_command.get_subscription_count() > 0
+        return self.bridge.available()
 
     def stop(self):
         """End :meth:`serve`, also before it started (from a signal handler or another thread)."""

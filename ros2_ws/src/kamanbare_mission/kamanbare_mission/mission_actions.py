@@ -24,6 +24,7 @@ import math
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
 from kamanbare_interfaces.action import ClimbTo, Descend, Dismount, Inspect, Mount
@@ -34,6 +35,7 @@ from . import protocol
 from .goals import CANCELED, SUCCEEDED, GoalTracker
 from .ros_util import seconds
 
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 ACTIONS = {'climb_to': ClimbTo, 'descend': Descend, 'inspect': Inspect, 'mount': Mount, 'dismount': Dismount}
 CONTROL_COMMANDS = ('stop', 'hold', 'reset')
 
@@ -88,9 +90,11 @@ class MissionActions:
                                      goal_callback=lambda g, c=command: self._on_goal(c, g),
                                      cancel_callback=self._on_cancel)
                         for command, action in ACTIONS.items()]
-        node.create_service(MissionCommand, 'mission/control', self._srv_control)
+        # deep service queues: a base station may send hundreds of requests at once (the default
+        # keep-last-10 would drop requests and responses of a burst)
+        node.create_service(MissionCommand, 'mission/control', self._srv_control, qos_profile=SERVICE_QOS)
         # a coroutine callback: rclpy's own create_service (the input guard's wrapper is for plain functions)
-        Node.create_service(node, SetGait, 'mission/set_gait', self._srv_set_gait)
+        Node.create_service(node, SetGait, 'mission/set_gait', self._srv_set_gait, qos_profile=SERVICE_QOS)
 
     # ---- goals -------------------------------------------------------------------------------
     def _executor_of(self, command):

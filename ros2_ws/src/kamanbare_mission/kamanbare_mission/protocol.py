@@ -24,7 +24,7 @@ MAX_ID_INT = 2 ** 53                # ids must survive a round trip through any 
 MAX_HEIGHT_M = 100.0                # absolute sanity bound; Mission Control has its own max_height_m
 MAX_SPEED_MPS = 0.5
 GAITS = ('walk', 'trot', 'pace', 'bound')   # General Control's gait parameter (kamanbare_general_control GAITS)
-STREAMS = ('telemetry', 'inspection')
+STREAMS = ('telemetry', 'inspection', 'goals')
 
 # error codes (PROTOCOL.md lists what each means and whether the connection stays open)
 PARSE_ERROR = 'parse_error'

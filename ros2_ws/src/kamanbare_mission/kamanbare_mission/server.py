@@ -273,20 +273,28 @@ class CommServer:
 
     # ---- data from Mission Control (call in the loop) ----------------------------------------
     def on_reply(self, text: str):
-        """Mission Control's reply message: one reply object or an array of them."""
+        """A reply message as JSON text: one reply object or an array of them."""
         try:
             obj = json.loads(text)
         except (ValueError, RecursionError):
             return
         for item in obj if isinstance(obj, list) else [obj]:
-            if not isinstance(item, dict):
-                continue
-            try:
-                fut = self.pending.get(item.get('id'))
-            except TypeError:                       # an unhashable id: not one of ours
-                continue
-            if fut is not None and not fut.done():
-                fut.set_result(item)
+            self.on_reply_object(item)
+
+    def on_reply_object(self, item):
+        """One reply object ({"id", "result"} or {"id", "error"}) to the request it answers."""
+        if not isinstance(item, dict):
+            return
+        try:
+            fut = self.pending.get(item.get('id'))
+        except TypeError:                       # an unhashable id: not one of ours
+            return
+        if fut is not None and not fut.done():
+            fut.set_result(item)
+
+    def push_stream(self, stream: str, data: dict):
+        """A record for the clients subscribed to ``stream`` (goal feedback and results: 'goals')."""
+        self._push(stream, data)
 
     def _queue_for_mission(self, request: bytes):
         """Requests made in one event-loop pass go to Mission Control as one message (a JSON array)."""

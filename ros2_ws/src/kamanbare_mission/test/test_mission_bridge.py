@@ -1,0 +1,40 @@
+"""Communication's translation of goal answers into protocol replies and pushes, without ROS."""
+
+import math
+
+from kamanbare_interfaces.action import ClimbTo, Mount
+from kamanbare_interfaces.msg import ClawState
+from kamanbare_mission import protocol
+from kamanbare_mission.mission_bridge import control_reply, feedback_push, goal_reply, result_push
+
+
+def test_first_feedback_accepts_and_a_refusal_keeps_its_reason():
+    fb = ClimbTo.Feedback(state='climbing', height=0.05, target_height=0.3, remaining=0.25)
+    assert goal_reply(7, 'climb_to', feedback=fb) == {
+        'id': 7, 'result': {'accepted': True, 'state': 'climbing', 'message': 'climb_to goal accepted'}}
+    refused = ClimbTo.Result(success=False, state='idle', height=0.0,
+                             message='refused: on the ground: mount first')
+    assert goal_reply('a', 'climb_to', result=refused, status=6) == {
+        'id': 'a', 'error': {'code': protocol.REFUSED, 'message': 'on the ground: mount first'}}
+    done = Mount.Result(success=True, state='idle', message='mounted: four claws grip', on_surface=True)
+    rep = goal_reply('b', 'mount', result=done, status=4)
+    assert rep['result'] == {'accepted': True, 'state': 'idle', 'message': 'mounted: four claws grip',
+                             'goal': 'succeeded'}
+
+
+def test_pushes_are_json_safe():
+    fb = ClimbTo.Feedback(state='climbing', height=math.nan, target_height=0.3, remaining=math.nan,
+                          claws=[ClawState(name='claw1', angle=0.2, closed=True)], elapsed=1.5)
+    push = feedback_push('g1', 'climb_to', fb)
+    assert push['height_m'] is None and push['remaining_m'] is None and push['claws']['claw1']['closed'] is True
+    assert protocol.encode_push('goals', push).endswith(b'\n')
+    res = ClimbTo.Result(success=False, state='holding', height=0.21, message='holding: general_control: obstacle')
+    assert result_push('g1', 'climb_to', 6, res) == {
+        'goal': 'g1', 'command': 'climb_to', 'event': 'result', 'status': 'aborted', 'success': False,
+        'message': 'holding: general_control: obstacle', 'state': 'holding', 'height_m': 0.21}
+
+
+def test_control_replies():
+    assert control_reply(1, True, 'idle', 'standing still')['result']['state'] == 'idle'
+    assert control_reply(2, False, 'idle', 'no mission to hold: idle')['error'] == {
+        'code': 'refused', 'message': 'no mission to hold: idle'}
