@@ -399,7 +399,7 @@ def test_launch_the_graph_run_a_mission_ctrl_c_and_read_the_bag(ros2, ros, tmp_p
         r = ros2.run(line.cmd, tmp_path, timeout=120)
         assert r.returncode == 0, f'{line.cmd}: exit code {r.returncode}\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}'
         check_prints(line, r)
-        if 'mission/command' in line.cmd:
+        if 'mission/command' in line.cmd or 'mission/climb_to' in line.cmd:
             sent.append(line.cmd)
     assert launch is not None and sent, 'the README launch block must start the launch and send a command'
     out_arg = re.search(r'out:=(\S+)', launch.cmd)
@@ -415,7 +415,7 @@ def test_launch_the_graph_run_a_mission_ctrl_c_and_read_the_bag(ros2, ros, tmp_p
                     for c, _, raw in reader.messages(connections=[topics['/kamanbare/mission/command']])]
         counted = sum(1 for _ in reader.messages())
         assert counted == reader.message_count
-    assert [c for c in commands if c in ('set_gait', 'climb_to')] == ['set_gait', 'climb_to']
+    assert [c for c in commands if c in ('set_gait', 'climb_to')] == ['set_gait']    # climb_to: the action
 
 
 def test_launch_without_the_recorder_restarts_on_failure_only_and_ends_with_the_sim(ros2, ros, tmp_path):

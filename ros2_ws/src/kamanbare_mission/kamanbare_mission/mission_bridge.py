@@ -38,9 +38,9 @@ def goal_reply(rid, command: str, feedback=None, result=None, status: int | None
         if message.startswith(REFUSED_PREFIX):
             return protocol.reply_object(rid, error=(protocol.REFUSED, message[len(REFUSED_PREFIX):]))
         return protocol.reply_object(rid, {'accepted': True, 'state': result.state, 'message': message,
-                                           'goal': STATUS_NAMES.get(status, 'aborted')})
+                                           'goal': str(rid), 'status': STATUS_NAMES.get(status, 'aborted')})
     return protocol.reply_object(rid, {'accepted': True, 'state': feedback.state,
-                                       'message': f'{command} goal accepted'})
+                                       'message': f'{command} goal accepted', 'goal': str(rid)})
 
 
 def feedback_push(gid, command: str, fb) -> dict:
