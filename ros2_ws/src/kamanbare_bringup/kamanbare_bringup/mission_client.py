@@ -28,6 +28,22 @@ class RosMissionClient:
         self.MissionCommand, self.SetGait = MissionCommand, SetGait
         self.control = node.create_client(MissionCommand, 'mission/control')
         self.gait = node.create_client(SetGait, 'mission/set_gait')
+        self._active: set = set()         # accepted goals without a result yet
+
+    def available(self, command: str) -> bool:
+        """Whether Mission Control's action (or service) for ``command`` is there now."""
+        if command in self.actions:
+            return self.actions[command].server_is_ready()
+        return (self.gait if command == 'set_gait' else self.control).service_is_ready()
+
+    def poll(self):
+        """Goals accepted by a Mission Control that has gone since (killed, restarting) are lost."""
+        for call in list(self._active):
+            if call.done:
+                self._active.discard(call)
+            elif not self.actions[call.command].server_is_ready():
+                call.lost = True
+                self._active.discard(call)
 
     def ready(self) -> bool:
         """Mission Control's action servers and services are discovered."""
@@ -61,6 +77,7 @@ class RosMissionClient:
             call.message = f'Mission Control rejected the {call.command} goal {call.args} (out of bounds)'
             return
         call.accepted = True
+        self._active.add(call)
         handle.get_result_async().add_done_callback(lambda f: self._result(call, f))
 
     @staticmethod

@@ -391,6 +391,7 @@ def run(args) -> int:
                 if t_mission is None:
                     t_mission = mon.sim_time           # the first sampled odometry after ready
                 statuses, mon.new_statuses = mon.new_statuses, []
+                mon.client.poll()                      # goals of a Mission Control that went away
                 driver.update(now, statuses)
                 for f in mon.new_faults:
                     say(f'[run] diagnostics: {f}')

@@ -19,7 +19,9 @@ other steps (``set_gait``, ``stop``, ``hold``, ``reset``) are service calls (``m
 * a step still running after ``timeout`` sim seconds is canceled and fails; a request with no
   answer for ``resend_after`` sim seconds (Mission Control was down: a restarted one resumes from
   its checkpoint but never saw the request) is sent again, up to ``MAX_RESENDS`` times within the
-  step's timeout; the first answer to any of them decides.
+  step's timeout; the first answer to any of them decides. So is a goal Mission Control accepted
+  and then lost (it restarted: its action server went away before the result), once Mission
+  Control is back (a resumed climb then takes the same goal again).
 
 After a failure only the ``always`` steps (the safe ending: descend, stop) still run.
 """
@@ -30,11 +32,12 @@ from dataclasses import dataclass, field
 import math
 
 MAX_RESENDS = 3
+RESUMED = 'resumed after a restart'          # Mission Control's status reason after a restart
 GOAL_COMMANDS = ('climb_to', 'descend', 'inspect', 'mount', 'dismount')
 SUCCEEDED, ABORTED, CANCELED, REJECTED = 'succeeded', 'aborted', 'canceled', 'rejected'
 
 
-@dataclass
+@dataclass(eq=False)        # one object per request (kept in sets)
 class Call:
     """One goal or service request and what came back so far (the client fills it in)."""
     command: str
@@ -48,13 +51,15 @@ class Call:
     height: float = math.nan          # the estimated height at the end (goals)
     feedback: dict | None = None      # the last feedback (goals): state, height, ...
     cancel_sent: bool = False
+    lost: bool = False                # accepted, then Mission Control went away before the result
     handle: object = field(default=None, repr=False)    # the client's own
 
 
 class MissionDriver:
     def __init__(self, steps: list, client, log=print, retry_delay: float = 2.0, resend_after: float = 5.0):
         """``client.send_goal(command, args, now)`` / ``client.call(command, args, now)`` return a
-        :class:`Call` the client updates; ``client.cancel(call)``; ``log(str)`` reports progress."""
+        :class:`Call` the client updates; ``client.cancel(call)``; ``client.available(command)``
+        whether Mission Control can take it now; ``log(str)`` reports progress."""
         self.steps = steps
         self.client = client
         self.log = log
@@ -69,6 +74,7 @@ class MissionDriver:
         self._tries = 0
         self._retry_at = 0.0
         self.status: dict | None = None   # Mission Control's latest status (for the progress line)
+        self._last_reason = ''
 
     @property
     def done(self) -> bool:
@@ -108,6 +114,14 @@ class MissionDriver:
         """Advance with the sim time and the Mission Control status dicts received since the last call."""
         if statuses:
             self.status = statuses[-1]
+            # a restarted Mission Control (its status says it resumed) knows no goal of the old one
+            for s in statuses:
+                reason = str(s.get('reason', ''))
+                resumed, self._last_reason = reason.startswith(RESUMED) and reason != self._last_reason, reason
+                if resumed:
+                    for c in self.calls:
+                        if c.accepted and not c.done and float(s.get('stamp') or 0.0) >= c.sent_at:
+                            c.lost = True
         while not self.done:
             st = self.steps[self.index]
             if self.phase == 'send':
@@ -125,7 +139,7 @@ class MissionDriver:
                 self.log(f'{self.describe()}: sent' + (' (a goal)' if st.command in GOAL_COMMANDS else ''))
                 self.phase = 'wait'
                 return
-            call = next((c for c in self.calls if c.accepted is not None), None)
+            call = next((c for c in self.calls if c.accepted is not None and not c.lost), None)
             if now - self._sent_at > st.timeout:
                 if call is not None and call.accepted and not call.done and not call.cancel_sent:
                     call.cancel_sent = True
@@ -137,10 +151,12 @@ class MissionDriver:
                 continue
             if call is None:
                 last = self.calls[-1]
-                if now - last.sent_at > self.resend_after and len(self.calls) <= MAX_RESENDS:
+                waited = now - last.sent_at > self.resend_after or last.lost
+                if waited and len(self.calls) <= MAX_RESENDS and self.client.available(st.command):
                     self._send(st, now)
-                    self.log(f'{self.describe()}: no answer within {self.resend_after:g} s of sim time: sent '
-                             f'again ({len(self.calls) - 1}/{MAX_RESENDS})')
+                    why = ('Mission Control lost the goal (restarted)' if last.lost else
+                           f'no answer within {self.resend_after:g} s of sim time')
+                    self.log(f'{self.describe()}: {why}: sent again ({len(self.calls) - 1}/{MAX_RESENDS})')
                 return
             if not call.accepted:
                 word = 'rejected' if st.command in GOAL_COMMANDS else 'refused'
@@ -218,6 +234,9 @@ class LocalMissionClient:
         self._goals[goal.serial] = c
         self.update(now)
         return c
+
+    def available(self, command: str) -> bool:
+        return True
 
     def cancel(self, call: Call):
         command = self.tracker.cancel(call.handle)

@@ -198,6 +198,11 @@ class FakeClient:
     def cancel(self, call):
         self.canceled.append(call)
 
+    def available(self, command):
+        return self.up
+
+    up = True
+
 
 def accept(call, **end):
     call.accepted = True
@@ -329,6 +334,30 @@ def test_mission_driver_sends_a_request_again_that_got_no_answer():
     for t in range(0, 60):                       # never more than MAX_RESENDS, then the step's timeout
         d2.update(float(t))
     assert len(c2.sent) == 1 + 3 and d2.done and d2.failed and 'timed out' in d2.results[0]['message']
+
+
+def test_mission_driver_sends_a_lost_goal_again_once_mission_control_is_back():
+    c = FakeClient()
+    d = MissionDriver([Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0)], c, log=lambda m: None)
+    d.update(0.0)
+    accept(c.sent[-1])
+    d.update(1.0)
+    c.sent[-1].lost, c.up = True, False                 # Mission Control killed: its goal is gone
+    d.update(2.0)
+    assert len(c.sent) == 1                             # nothing to send it to yet
+    c.up = True
+    d.update(3.0)
+    assert len(c.sent) == 2 and c.sent[-1].args == {'height': 0.3}
+    accept(c.sent[-1], status=SUCCEEDED, state='holding', height=0.3, message='reached 0.3 m')
+    d.update(9.0)
+    assert d.done and not d.failed
+    # the restart seen in Mission Control's status (its action server may look alive for a while)
+    c = FakeClient()
+    d = MissionDriver([Step('climb_to', {'height': 0.3}, ('holding',), timeout=50.0)], c, log=lambda m: None)
+    d.update(0.0)
+    accept(c.sent[-1])
+    d.update(4.0, [{'state': 'climbing', 'stamp': 3.5, 'reason': 'resumed after a restart (climb_to 0.3 m)'}])
+    assert len(c.sent) == 2
 
 
 def test_cpu_accounting_of_a_busy_child(tmp_path):
