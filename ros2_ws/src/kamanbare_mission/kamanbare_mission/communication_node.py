@@ -3,9 +3,11 @@
 Threads: the asyncio event loop (the TCP server) runs in the main thread; rclpy spins a
 SingleThreadedExecutor in a second thread. ROS callbacks hand data to the loop only through
 ``loop.call_soon_threadsafe``; the loop hands the validated mission requests to the executor thread
-through a queue and a guard condition, where :class:`kamanbare_mission.mission_bridge.MissionBridge`
-sends them as goals of Mission Control's actions or calls of its services and turns the answers
-into protocol replies (JSON exists only on the TCP side).
+through a queue that a 5 ms steady-clock timer empties (a guard condition would wake it at once, but
+the EventsExecutor of the composed mode does not support them), where
+:class:`kamanbare_mission.mission_bridge.MissionBridge` sends them as goals of Mission Control's
+actions or calls of its services and turns the answers into protocol replies (JSON exists only on
+the TCP side).
 The first SIGINT/SIGTERM stops the event loop (rclpy's own signal handlers are not installed), which
 closes the server, then shuts rclpy down and joins the spin thread; later signals are ignored.
 
@@ -25,6 +27,7 @@ import sys
 import threading
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -37,6 +40,8 @@ from .auth_token import TokenError, default_token_path, load_token, new_token, w
 from .mission_bridge import MissionBridge
 from .ros_util import LATCHED, ShutdownSignals, declare, spin
 from .server import CommServer, ServerConfig
+
+REQUEST_POLL_S = 0.005      # how often the executor thread takes the requests queued by the event loop
 
 
 class Communication(Node):
@@ -89,7 +94,7 @@ class Communication(Node):
         self.server: CommServer | None = None
         self.bridge = MissionBridge(self, self._answer, self._push)
         self._requests = collections.deque()       # from the event loop to the executor thread
-        self._wake = self.create_guard_condition(self._take_requests)
+        self.create_timer(REQUEST_POLL_S, self._take_requests, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(String, 'mission/status', lambda m: self._to_loop('on_status', m.data), LATCHED)
         self.create_subscription(String, 'mission/inspection', lambda m: self._to_loop('on_inspection', m.data), 50)
 
@@ -109,7 +114,6 @@ class Communication(Node):
     def send_to_mission(self, lines: list):
         """The server's validated mission requests (called in the event loop): to the executor thread."""
         self._requests.extend(lines)
-        self._wake.trigger()
 
     def _take_requests(self):
         while self._requests:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -34,6 +35,7 @@ from kamanbare_interfaces.srv import MissionCommand, SetGait
 from . import protocol
 from .goals import CANCELED, SUCCEEDED, GoalTracker
 from .ros_util import seconds
+from .state_machine import Outcome
 
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 ACTIONS = {'climb_to': ClimbTo, 'descend': Descend, 'inspect': Inspect, 'mount': Mount, 'dismount': Dismount}
@@ -93,8 +95,24 @@ class MissionActions:
         # deep service queues: a base station may send hundreds of requests at once (the default
         # keep-last-10 would drop requests and responses of a burst)
         node.create_service(MissionCommand, 'mission/control', self._srv_control, qos_profile=SERVICE_QOS)
-        # a coroutine callback: rclpy's own create_service (the input guard's wrapper is for plain functions)
-        Node.create_service(node, SetGait, 'mission/set_gait', self._srv_set_gait, qos_profile=SERVICE_QOS)
+        # SetGait waits for General Control: a coroutine callback, which rclpy's EventsExecutor (the
+        # composed mode's) cannot run; the service is made once the node spins and its executor is known
+        self._gait_timer = node.create_timer(0.01, self._make_gait_service,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _make_gait_service(self):
+        node = self.node
+        if self._gait_timer is None:
+            return
+        node.destroy_timer(self._gait_timer)
+        self._gait_timer = None
+        events = type(node.executor).__name__ == 'EventsExecutor'
+        if events:
+            node.get_logger().info('mission/set_gait under the EventsExecutor: a gait change is answered when '
+                                   "requested from general_control (its confirmation is not awaited)")
+        # rclpy's own create_service: the input guard's wrapper is for plain functions
+        Node.create_service(node, SetGait, 'mission/set_gait', self._srv_set_gait_now if events else
+                            self._srv_set_gait, qos_profile=SERVICE_QOS)
 
     # ---- goals -------------------------------------------------------------------------------
     def _executor_of(self, command):
@@ -209,6 +227,27 @@ class MissionActions:
             return response
         outcome = self.node._run(command, args)
         response.accepted, response.state, response.message = outcome.ok, outcome.state, outcome.message
+        return response
+
+    def _srv_set_gait_now(self, request, response):
+        """SetGait without waiting for General Control (an executor without coroutine services)."""
+        raw = {'gait': request.gait}
+        if request.speed != 0.0:
+            raw['speed'] = float(request.speed)
+        try:
+            args = protocol.validate_args('set_gait', raw)
+            if args['gait'] == self.node.sm.gait:
+                outcome = self.node._run('set_gait', args)
+            else:
+                answers = []
+                self.node.set_gait(args, answers.append)
+                outcome = answers[0] if answers else Outcome(True, self.node.sm.state,
+                                                             f"gait {args['gait']} requested from general_control")
+            ok, message = outcome.ok, outcome.message
+        except Exception as e:  # noqa: BLE001 - a failure answers the request, never ends the node
+            ok, message = False, str(e)[:300]
+        response.success, response.message = ok, message
+        response.gait, response.speed = self.node.sm.gait, float(self.node.sm.speed)
         return response
 
     async def _srv_set_gait(self, request, response):
