@@ -162,7 +162,7 @@ class MissionActions:
         if command in ('climb_to', 'descend'):
             result.height, result.elapsed = float(end.height), float(end.elapsed)
         elif command == 'inspect':
-            result.sample = sample_message(node.last_inspection if end.success else None)
+            result.sample = sample_message(node.requested_sample if end.success else None)
         else:
             result.on_surface = bool(node.sm.on_surface)
         return result

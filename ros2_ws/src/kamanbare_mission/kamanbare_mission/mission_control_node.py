@@ -112,6 +112,7 @@ class MissionControl(Node):
             initial_height_m=p('initial_height_m', 0.0, 'height at start [m]', -10.0, 100.0))
         self.joints: dict = {}
         self.last_inspection = None
+        self.requested_sample = None     # the sample of the last inspect command (inspection/sample_now's answer)
         self.inspections = 0
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
         self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
@@ -463,6 +464,12 @@ class MissionControl(Node):
                 ok, message = bool(res.success), res.message
             except Exception as e:  # noqa: BLE001 - any failure of the call ends the inspection
                 ok, message = False, str(e)
+            if ok:                 # the answer carries the sample (the Inspect action's result)
+                try:
+                    record = json.loads(message)
+                    self.requested_sample = dict(record, mission_state='inspecting')
+                except (ValueError, TypeError, RecursionError):
+                    self.requested_sample = None
             self._after(lambda now: self.sm.inspection_done(ok, 'sample taken' if ok else message, now))
         future.add_done_callback(done)
 

@@ -1,5 +1,6 @@
 """mission_control's actions and typed services, on a real process; the test process plays the robot
-(robot_stub.FakeRobot) and is the action client."""
+(robot_stub.FakeRobot) and is the action client. Silence is not tested here: a long silence_timeout_s
+keeps a loaded machine's late heartbeats from faulting the mission in the middle of a goal."""
 
 import importlib.util
 import math
@@ -7,6 +8,7 @@ import pathlib
 
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
+from std_srvs.srv import Trigger
 
 from conftest import executable
 from kamanbare_interfaces.action import ClimbTo, Descend, Inspect, Mount
@@ -16,7 +18,7 @@ _spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file
 stub = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(stub)
 
-PARAMS = ['--ros-args', '-p', 'speed_mps:=0.1', '-p', 'startup_grace_s:=5.0', '-p', 'silence_timeout_s:=0.6',
+PARAMS = ['--ros-args', '-p', 'speed_mps:=0.1', '-p', 'startup_grace_s:=10.0', '-p', 'silence_timeout_s:=5.0',
           '-p', 'status_rate_hz:=5.0', '-p', 'feedback_rate_hz:=10.0']
 
 
@@ -117,3 +119,21 @@ def test_control_and_gait_services(launch, ros):
     res = ros.call(gait, SetGait.Request(gait='walk', speed=0.05))
     assert res.success and res.speed == 0.05
     assert proc.stop() == 0
+
+
+def test_inspect_goal_returns_the_sample(launch, ros):
+    proc, robot, clients = start(launch, ros)
+    inspection = launch(executable('kamanbare_mission', 'environmental_inspection') + [
+        '--ros-args', '-p', 'sample_period_s:=0.0', '-p', 'sample_every_m:=0.0'])
+    stub.Sensors(ros.node)
+    sample_now = ros.node.create_client(Trigger, 'inspection/sample_now')
+    ros.spin_until(lambda: sample_now.service_is_ready(), 20, 'environmental_inspection')
+    ros.spin_for(1.5)                       # a few readings of each sensor, so the checks can pass
+    g = Goal(ros, clients['inspect'], Inspect.Goal())
+    status, result = g.wait(20)
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result
+    assert result.state == 'idle' and 'sample taken' in result.message
+    s = result.sample
+    assert s.trigger == 'request' and s.seq >= 1 and s.mission_state == 'inspecting'
+    assert abs(s.temperature - 21.0) < 0.5 and 0.0 <= s.relative_humidity <= 1.0
+    assert proc.stop() == 0 and inspection.stop() == 0
