@@ -1,7 +1,10 @@
 """Mission Control node: the state machine of :mod:`kamanbare_mission.state_machine` wired to ROS.
 
-Commands arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
-validated again here by :func:`kamanbare_mission.protocol.parse_request`) and are answered on
+The long-running commands are actions (``mission/climb_to``, ``mission/descend``, ``mission/inspect``,
+``mission/mount``, ``mission/dismount``; :mod:`kamanbare_mission.mission_actions`), the others the
+``mission/control`` and ``mission/set_gait`` services (kamanbare_interfaces). For scripts, commands
+also arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
+validated again here by :func:`kamanbare_mission.protocol.parse_request`), answered on
 ``mission/reply``; the no-argument commands are also std_srvs/Trigger services. The status is
 kept on the latched ``mission/status`` topic, on /diagnostics and behind ``mission/get_status``.
 README.md of this package lists every topic and parameter.
