@@ -87,6 +87,7 @@ class MissionActions:
         self.by_uuid: dict = {}            # goal uuid bytes -> Goal
         self.feedback_period = 1.0 / feedback_rate_hz
         self._last_feedback = -math.inf
+        self._fed = 0                      # the goal whose first feedback (the acceptance) went out
         self.servers = [ActionServer(node, action, f'mission/{command}',
                                      execute_callback=self._executor_of(command),
                                      goal_callback=lambda g, c=command: self._on_goal(c, g),
@@ -201,8 +202,11 @@ class MissionActions:
 
     def _feedback(self, goal, handle):
         fb = self.tracker.feedback(goal, seconds(self.node))
+        first = goal.serial != self._fed
+        self._fed = goal.serial
         msg = ACTIONS[goal.command].Feedback(state=fb['state'], height=float(fb['height']), claws=self.claws(),
-                                             elapsed=float(fb['elapsed']))
+                                             elapsed=float(fb['elapsed']),
+                                             message=(goal.outcome.message if first else self.node.sm.reason)[:500])
         if goal.command in ('climb_to', 'descend'):
             msg.target_height, msg.remaining = float(fb['target_height']), float(fb['remaining'])
         elif goal.command in ('mount', 'dismount'):

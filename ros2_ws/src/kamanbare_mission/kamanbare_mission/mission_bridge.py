@@ -40,11 +40,12 @@ def goal_reply(rid, command: str, feedback=None, result=None, status: int | None
         return protocol.reply_object(rid, {'accepted': True, 'state': result.state, 'message': message,
                                            'goal': str(rid), 'status': STATUS_NAMES.get(status, 'aborted')})
     return protocol.reply_object(rid, {'accepted': True, 'state': feedback.state,
-                                       'message': f'{command} goal accepted', 'goal': str(rid)})
+                                       'message': feedback.message or f'{command} goal accepted', 'goal': str(rid)})
 
 
 def feedback_push(gid, command: str, fb) -> dict:
-    out = {'goal': gid, 'command': command, 'event': 'feedback', 'state': fb.state, 'height_m': _num(fb.height),
+    out = {'goal': gid, 'command': command, 'event': 'feedback', 'state': fb.state, 'message': fb.message,
+           'height_m': _num(fb.height),
            'elapsed_s': _num(fb.elapsed)}
     if hasattr(fb, 'remaining'):
         out.update(target_height_m=_num(fb.target_height), remaining_m=_num(fb.remaining))

@@ -59,6 +59,7 @@ def test_climb_descend_cancel_and_refusals(launch, ros):
     assert result.success and result.state == 'holding' and abs(result.height - 0.3) < 0.05
     assert 'reached 0.3 m' in result.message
     assert g.feedback and all(f.state == 'climbing' and f.target_height == 0.3 for f in g.feedback)
+    assert g.feedback[0].message.startswith('climbing to 0.3 m from ')          # the acceptance
     heights = [f.height for f in g.feedback]
     assert heights[-1] > heights[0] and g.feedback[-1].remaining < 0.3
     assert [c.name for c in g.feedback[-1].claws] == ['claw1', 'claw2', 'claw3', 'claw4']

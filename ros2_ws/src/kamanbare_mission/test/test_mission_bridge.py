@@ -9,9 +9,11 @@ from kamanbare_mission.mission_bridge import control_reply, feedback_push, goal_
 
 
 def test_first_feedback_accepts_and_a_refusal_keeps_its_reason():
-    fb = ClimbTo.Feedback(state='climbing', height=0.05, target_height=0.3, remaining=0.25)
+    fb = ClimbTo.Feedback(state='climbing', message='climbing to 0.3 m from 0.050 m', height=0.05,
+                          target_height=0.3, remaining=0.25)
     assert goal_reply(7, 'climb_to', feedback=fb) == {
-        'id': 7, 'result': {'accepted': True, 'state': 'climbing', 'message': 'climb_to goal accepted', 'goal': '7'}}
+        'id': 7, 'result': {'accepted': True, 'state': 'climbing', 'message': 'climbing to 0.3 m from 0.050 m',
+                            'goal': '7'}}
     refused = ClimbTo.Result(success=False, state='idle', height=0.0,
                              message='refused: on the ground: mount first')
     assert goal_reply('a', 'climb_to', result=refused, status=6) == {
