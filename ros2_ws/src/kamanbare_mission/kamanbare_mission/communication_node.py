@@ -34,10 +34,11 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from kamanbare_general_control.input_guard import guard_node
+from kamanbare_interfaces.msg import InspectionSample
 
 from . import protocol
 from .auth_token import TokenError, default_token_path, load_token, new_token, write_token
-from .mission_bridge import MissionBridge
+from .mission_bridge import MissionBridge, sample_dict
 from .ros_util import LATCHED, ShutdownSignals, declare, spin
 from .server import CommServer, ServerConfig
 
@@ -96,7 +97,7 @@ class Communication(Node):
         self._requests = collections.deque()       # from the event loop to the executor thread
         self.create_timer(REQUEST_POLL_S, self._take_requests, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(String, 'mission/status', lambda m: self._to_loop('on_status', m.data), LATCHED)
-        self.create_subscription(String, 'mission/inspection', lambda m: self._to_loop('on_inspection', m.data), 50)
+        self.create_subscription(InspectionSample, 'mission/inspection', self._on_sample, 50)
 
     MAX_FORWARD = 1 << 20     # bytes: Mission Control's messages are a few kB; larger is not one of them
 
@@ -108,6 +109,15 @@ class Communication(Node):
         if loop is not None and server is not None and not loop.is_closed():
             try:
                 loop.call_soon_threadsafe(getattr(server, method), data)
+            except RuntimeError:       # the loop closed meanwhile (shutdown)
+                pass
+
+    def _on_sample(self, msg):
+        """A typed inspection sample, as the protocol's record, to the event loop."""
+        loop, server = self.loop, self.server
+        if loop is not None and server is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(server.on_inspection_record, sample_dict(msg))
             except RuntimeError:       # the loop closed meanwhile (shutdown)
                 pass
 

@@ -65,6 +65,15 @@ def result_push(gid, command: str, status: int | None, result) -> dict:
     return out
 
 
+def sample_dict(m) -> dict:
+    """An InspectionSample as the protocol's inspection record (PROTOCOL.md, the inspection stream)."""
+    return {'seq': int(m.seq), 'stamp': m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, 'trigger': m.trigger,
+            'height_m': _num(m.height), 'height_method': m.height_method, 'height_valid': bool(m.height_valid),
+            'temperature_c': _num(m.temperature), 'relative_humidity': _num(m.relative_humidity),
+            'illuminance_lux': _num(m.illuminance), 'faults': {kv.key: kv.value for kv in m.faults},
+            'valid': bool(m.valid), 'mission_state': m.mission_state}
+
+
 def control_reply(rid, accepted: bool, state: str, message: str) -> dict:
     if accepted:
         return protocol.reply_object(rid, {'accepted': True, 'state': state, 'message': message})

@@ -44,11 +44,12 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from kamanbare_general_control.input_guard import guard_node, oversized
+from kamanbare_interfaces.msg import InspectionSample
 
 from . import protocol
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams
-from .mission_actions import MissionActions
+from .mission_actions import MissionActions, sample_message
 from .odometry import GaitOdometry
 from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
@@ -121,7 +122,7 @@ class MissionControl(Node):
         self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
         self.pub_status = self.create_publisher(String, 'mission/status', LATCHED)
         self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
-        self.pub_inspection = self.create_publisher(String, 'mission/inspection', 50)
+        self.pub_inspection = self.create_publisher(InspectionSample, 'mission/inspection', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
         self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
@@ -251,8 +252,7 @@ class MissionControl(Node):
             return
         self.last_inspection = record
         self.inspections += 1
-        forwarded = dict(record, mission_state=self.sm.state)
-        self.pub_inspection.publish(String(data=json.dumps(forwarded)))
+        self.pub_inspection.publish(sample_message(dict(record, mission_state=self.sm.state)))
 
     MAX_DRAIN = 200       # messages taken from the queue at once (each at most 64 requests)
 

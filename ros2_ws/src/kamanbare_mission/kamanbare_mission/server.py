@@ -317,8 +317,12 @@ class CommServer:
     def on_inspection(self, text: str):
         obj = self._parse_record(text)
         if obj is not None:
-            self.inspections.append(obj)
-            self._push('inspection', obj)
+            self.on_inspection_record(obj)
+
+    def on_inspection_record(self, obj: dict):
+        """An inspection sample as the protocol's record (mission_bridge.sample_dict)."""
+        self.inspections.append(obj)
+        self._push('inspection', obj)
 
     @staticmethod
     def _parse_record(text):

@@ -5,7 +5,8 @@ import math
 from kamanbare_interfaces.action import ClimbTo, Mount
 from kamanbare_interfaces.msg import ClawState
 from kamanbare_mission import protocol
-from kamanbare_mission.mission_bridge import control_reply, feedback_push, goal_reply, result_push
+from kamanbare_mission.mission_actions import sample_message
+from kamanbare_mission.mission_bridge import control_reply, feedback_push, goal_reply, result_push, sample_dict
 
 
 def test_first_feedback_accepts_and_a_refusal_keeps_its_reason():
@@ -40,3 +41,17 @@ def test_control_replies():
     assert control_reply(1, True, 'idle', 'standing still')['result']['state'] == 'idle'
     assert control_reply(2, False, 'idle', 'no mission to hold: idle')['error'] == {
         'code': 'refused', 'message': 'no mission to hold: idle'}
+
+
+def test_inspection_samples_round_trip_through_the_typed_message():
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from kamanbare_interfaces.msg import InspectionSample
+    record = {'seq': 3, 'stamp': 12.25, 'trigger': 'request', 'height_m': 0.3, 'height_method': 'gait odometry',
+              'height_valid': True, 'temperature_c': 21.5, 'relative_humidity': None, 'illuminance_lux': 900.0,
+              'faults': {'humidity': 'stuck for 5 s'}, 'valid': False, 'mission_state': 'inspecting'}
+    msg = deserialize_message(serialize_message(sample_message(record)), InspectionSample)
+    assert math.isnan(msg.relative_humidity)
+    assert sample_dict(msg) == record
+    invalid = sample_dict(sample_message(dict(record, height_m=None, height_valid=False)))
+    assert invalid['height_m'] is None and invalid['height_valid'] is False
