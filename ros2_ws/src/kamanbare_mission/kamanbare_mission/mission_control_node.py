@@ -1,7 +1,10 @@
 """Mission Control node: the state machine of :mod:`kamanbare_mission.state_machine` wired to ROS.
 
-Commands arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
-validated again here by :func:`kamanbare_mission.protocol.parse_request`) and are answered on
+The long-running commands are actions (``mission/climb_to``, ``mission/descend``, ``mission/inspect``,
+``mission/mount``, ``mission/dismount``; :mod:`kamanbare_mission.mission_actions`), the others the
+``mission/control`` and ``mission/set_gait`` services (kamanbare_interfaces). For scripts, commands
+also arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
+validated again here by :func:`kamanbare_mission.protocol.parse_request`), answered on
 ``mission/reply``; the no-argument commands are also std_srvs/Trigger services. The status is
 kept on the latched ``mission/status`` topic, on /diagnostics and behind ``mission/get_status``.
 README.md of this package lists every topic and parameter.
@@ -41,10 +44,12 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from kamanbare_general_control.input_guard import guard_node, oversized
+from kamanbare_interfaces.msg import InspectionSample
 
 from . import protocol
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams
+from .mission_actions import MissionActions, sample_message
 from .odometry import GaitOdometry
 from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
@@ -108,12 +113,13 @@ class MissionControl(Node):
             initial_height_m=p('initial_height_m', 0.0, 'height at start [m]', -10.0, 100.0))
         self.joints: dict = {}
         self.last_inspection = None
+        self.requested_sample = None     # the sample of the last inspect command (inspection/sample_now's answer)
         self.inspections = 0
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
         self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
         self.pub_status = self.create_publisher(String, 'mission/status', LATCHED)
         self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
-        self.pub_inspection = self.create_publisher(String, 'mission/inspection', 50)
+        self.pub_inspection = self.create_publisher(InspectionSample, 'mission/inspection', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
         self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
@@ -128,6 +134,8 @@ class MissionControl(Node):
         self.create_service(Trigger, 'mission/get_status', self._srv_status)
         for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
             self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
+        self.transition_stage = ''       # General Control's last 'general_control: mount' message
+        self.actions = MissionActions(self, p('feedback_rate_hz', 5.0, 'action feedback rate [Hz]', 0.1, 100.0))
         self.create_timer(1.0 / self.rate_hz, self._on_tick)
         self.create_timer(1.0 / status_hz, self._publish_status)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -220,6 +228,8 @@ class MissionControl(Node):
             for source in MONITORED:
                 if s.name == source or s.name.startswith(source + ':'):
                     self.sm.heard(source, now)
+            if s.name == 'general_control: mount':
+                self.transition_stage = s.message
             if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('mounted'):
                 self._after(lambda t, m=s.message: self.sm.on_transition('mount', True, m, t))
             if s.name == 'general_control' or s.name.startswith('general_control:'):
@@ -239,8 +249,7 @@ class MissionControl(Node):
             return
         self.last_inspection = record
         self.inspections += 1
-        forwarded = dict(record, mission_state=self.sm.state)
-        self.pub_inspection.publish(String(data=json.dumps(forwarded)))
+        self.pub_inspection.publish(sample_message(dict(record, mission_state=self.sm.state)))
 
     MAX_DRAIN = 200       # messages taken from the queue at once (each at most 64 requests)
 
@@ -302,19 +311,22 @@ class MissionControl(Node):
         self._publish_replies([self._reply_object(req, outcome)], batch=False)
 
     def _set_gait(self, req):
-        """A gait change is General Control's 'gait' parameter: set it, then answer.
+        self.set_gait(req.args, lambda outcome: self._reply(req, outcome))
+
+    def set_gait(self, args: dict, reply):
+        """A gait change is General Control's 'gait' parameter: set it, then answer ``reply(Outcome)``.
 
         The answer comes within gait_timeout_s: General Control's parameter service can be
         discovered before its node spins (a slow start), and the caller must not wait forever. A
         late success still updates the gait Mission Control reports (General Control's is the truth).
         """
-        refusal = self.sm.precheck_set_gait(**req.args)
+        refusal = self.sm.precheck_set_gait(**args)
         if refusal is None and not self.gait_client.service_is_ready():
             refusal = 'general_control is not available to change the gait'
         if refusal is not None:
-            self._reply(req, Outcome(False, self.sm.state, refusal))
+            reply(Outcome(False, self.sm.state, refusal))
             return
-        gait, speed = req.args['gait'], req.args.get('speed')
+        gait, speed = args['gait'], args.get('speed')
         param = Parameter(name='gait', value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=gait))
         future = self.gait_client.call_async(SetParameters.Request(parameters=[param]))
         pending = {'answered': False, 'timer': None}
@@ -325,7 +337,7 @@ class MissionControl(Node):
                 pending['timer'] = None
             if not pending['answered']:
                 pending['answered'] = True
-                self._reply(req, outcome)
+                reply(outcome)
 
         def timed_out():
             finish(Outcome(False, self.sm.state, f'general_control did not answer within {self.gait_timeout_s:g} s '
@@ -385,6 +397,8 @@ class MissionControl(Node):
             self._write_checkpoint()
             if self.sm.state == FAULT:
                 self._publish_diagnostics()
+        if hasattr(self, 'actions'):
+            self.actions.update()          # goals that ended with this change
 
     # ---- periodic --------------------------------------------------------------------------
     def _on_tick(self):
@@ -394,6 +408,7 @@ class MissionControl(Node):
             self._apply_resume(seconds(self))
         self._apply_height_restart()
         self._after(lambda now: self.sm.tick(now, self.odometry.height_m))
+        self.actions.tick(seconds(self))
         if self.sm.inspection_requested:
             self.sm.inspection_requested = False
             self._start_inspection()
@@ -449,6 +464,12 @@ class MissionControl(Node):
                 ok, message = bool(res.success), res.message
             except Exception as e:  # noqa: BLE001 - any failure of the call ends the inspection
                 ok, message = False, str(e)
+            if ok:                 # the answer carries the sample (the Inspect action's result)
+                try:
+                    record = json.loads(message)
+                    self.requested_sample = dict(record, mission_state='inspecting')
+                except (ValueError, TypeError, RecursionError):
+                    self.requested_sample = None
             self._after(lambda now: self.sm.inspection_done(ok, 'sample taken' if ok else message, now))
         future.add_done_callback(done)
 
