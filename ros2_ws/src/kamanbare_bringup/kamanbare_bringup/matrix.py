@@ -2,10 +2,12 @@
 
     python -m kamanbare_bringup.matrix --scenarios wall trunk --speeds 0.05 -0.05 --seeds 0 1 2
     python -m kamanbare_bringup.matrix --scenarios wall --speeds 0.02 0.05 0.08 --turns 0 0.3 --json out.json
+    python -m kamanbare_bringup.matrix --scenarios wall --set surface_from=references --set max_stride=0.12
 
 Each run is ``offline.run`` (sim core + motor boards + General Control in one process, lockstep,
-deterministic for a seed) for ``--duration`` s of sim time, the command starting after 0.5 s (a case's
-optional ``controller`` dict goes to ``offline.run``: controller, foot path and claw settings); the
+deterministic for a seed) for ``--duration`` s of sim time, the command starting after 0.5 s (``--set
+NAME=VALUE``, repeatable, changes a controller, foot path or claw setting for every run; it goes to
+``offline.run`` as the case's ``controller`` dict); the
 runs are spread over ``--jobs`` processes. Per group (scenario, speed, turn) the table gives the
 runs that fell (fewer than two claws on the bark at some instant, sim ground truth), that stopped
 with a support report, the fewest claws seen gripping, slips, and the mean distance along the
@@ -41,6 +43,34 @@ def one(case: dict) -> dict:
             'falls': len(metrics.falls(odom)), 'min_gripping_claws': metrics.min_gripping_claws(claws)}
 
 
+def parse_settings(items) -> dict:
+    """``NAME=VALUE`` strings to controller settings (numbers, true/false, or text), names checked
+    against the controller, foot path and claw settings."""
+    from dataclasses import fields
+
+    from kamanbare_general_control.climbing import ClawParams, FootPathParams
+    from kamanbare_general_control.controller import ControllerParams
+    known = {f.name: f for cls in (ControllerParams, FootPathParams, ClawParams) for f in fields(cls)}
+    out = {}
+    for item in items or ():
+        name, sep, text = item.partition('=')
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f'--set wants NAME=VALUE, got {item!r}')
+        if name not in known:
+            raise ValueError(f'--set: unknown setting {name!r}')
+        low = text.strip().lower()
+        if low in ('true', 'false'):
+            value = low == 'true'
+        else:
+            try:
+                value = float(text)
+            except ValueError:
+                value = text.strip()
+        out[name] = value
+    return out
+
+
 def table(rows: list) -> str:
     groups: dict = {}
     for r in rows:
@@ -68,14 +98,20 @@ def main(argv=None) -> int:
     ap.add_argument('--duration', type=float, default=20.0)
     ap.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
     ap.add_argument('--json', help='also write every run to this file')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='a controller, foot path or claw setting for every run (repeatable)')
     a = ap.parse_args(argv)
+    try:
+        settings = parse_settings(a.set)
+    except ValueError as e:
+        ap.error(str(e))
     from kamanbare_bringup import offline
     bad = [s for s in a.scenarios if s not in offline.SCENARIOS]
     if bad:
         ap.error(f'unknown scenario(s) {bad}; known: {sorted(offline.SCENARIOS)}')
     if not a.duration > 0.5:
         ap.error('--duration must be more than 0.5 s')
-    cases = [dict(scenario=s, speed=v, turn=w, seed=k, missing=m, duration=a.duration)
+    cases = [dict(scenario=s, speed=v, turn=w, seed=k, missing=m, duration=a.duration, controller=settings or None)
              for s in a.scenarios for v in a.speeds for w in a.turns for m in a.missing for k in a.seeds]
     with ProcessPoolExecutor(max(1, a.jobs)) as ex:
         rows = list(ex.map(one, cases))

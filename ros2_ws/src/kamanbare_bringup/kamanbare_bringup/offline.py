@@ -321,7 +321,7 @@ def controller_from(params: dict) -> GeneralController:
     v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
              integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
              start_on_ground=False, control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5,
-             output_rate=0.0, speed_compensation=True, upper_hold=True)
+             output_rate=0.0, speed_compensation=True, upper_hold=True, surface_from='filtered')
     unknown = sorted(set(params) - set(v))
     if unknown:
         raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')

@@ -66,7 +66,9 @@ class ControllerParams:
     # is off the bark the other alone carries the weight's moment, and body motion would add to its pull
     upper_hold: bool = True
     claw_close_rate: float = 0.0      # rad/s: fastest closing of a claw's reference on bark (0: at once)
-    surface_from: str = 'references'  # the surface is fitted to the gripped feet's 'references' or 'measured'
+    surface_from: str = 'filtered'    # the surface is fitted to the gripped feet's references plus their measured
+    #                                   offset, low-passed ('filtered'), or to 'measured' or 'references' alone
+    fit_filter: float = 0.2           # s: time constant of the measured offset 'filtered' adds to the references
     start_on_ground: bool = False     # surface 'bark': the robot starts on the ground in front of it (mount first)
 
     def validate(self):
@@ -74,6 +76,10 @@ class ControllerParams:
             raise ValueError(f"leg_mapping must be 'paper' or 'foot', got {self.leg_mapping!r}")
         if self.surface not in ('ground', 'bark'):
             raise ValueError(f"surface must be 'ground' or 'bark', got {self.surface!r}")
+        if self.surface_from not in ('measured', 'references', 'filtered'):
+            raise ValueError(f"surface_from must be 'measured', 'references' or 'filtered', got {self.surface_from!r}")
+        if not (math.isfinite(self.fit_filter) and self.fit_filter > 0.0):
+            raise ValueError(f'fit_filter must be > 0 s, got {self.fit_filter}')
         if self.surface == 'bark' and self.leg_mapping != 'foot':
             raise ValueError("surface 'bark' needs leg_mapping 'foot': with the paper mapping gripped feet pull "
                              'against each other and the claws slip')
@@ -121,6 +127,8 @@ class GeneralController:
         self.hold_start = None
         self._reaching = np.zeros(4, bool)
         self._reach_z = np.zeros(4)
+        self._fit_offset = None            # filtered measured-minus-reference offset of each foot (hip frame)
+        self._fit_support = np.zeros(4, bool)
         self.efforts = None               # the motors' drive (PWM duty), when the host provides it
         self._reach_drive = np.zeros(4)
         self._reach_drive_set = np.zeros(4, bool)
@@ -526,7 +534,21 @@ class GeneralController:
         self.tracker.feet[reaching, 2] = self._reach_z[reaching] - self.claws.reached[reaching]
         support = [self.claws.gripping[j] and self.claws.state[j] == LegState.STANCE for j in range(4)]
         radius = self.foot.surface_radius + self.geometry.foot_radius if self.foot.surface_radius > 0.0 else 0.0
-        feet = self.tracker.feet if self.p.surface_from == 'references' else measured
+        if self.p.surface_from == 'filtered':
+            # where a gripped foot really is relative to its reference changes slowly (it sinks in, the leg
+            # lags under load); the potentiometers' noise on it does not: low-pass the offset
+            off = measured - self.tracker.feet
+            if self._fit_offset is None:
+                self._fit_offset = off.copy()
+            a = min(1.0, dt / self.p.fit_filter)
+            sup = np.array(support)
+            fresh = ~sup | ~self._fit_support
+            self._fit_offset[fresh] = off[fresh]
+            self._fit_offset[~fresh] += a * (off[~fresh] - self._fit_offset[~fresh])
+            self._fit_support = sup
+            feet = self.tracker.feet + self._fit_offset
+        else:
+            feet = self.tracker.feet if self.p.surface_from == 'references' else measured
         plane = fit_surface(hip_to_body(feet, self.geometry), support, radius) if gated else None
         self.tracker.update(self.claws.swing_u, swinging, lin, ang, ds, duty * period, self._search_offsets(lin, ang),
                             retry, self.claws.gripping, dt, measured, plane=plane)

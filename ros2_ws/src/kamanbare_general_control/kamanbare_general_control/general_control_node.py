@@ -146,6 +146,8 @@ FLOAT_PARAMS = {
     'touch_press': (0.001, 'bark: a landed foot, claw closing, is held this far into the surface [m]',
                     (-0.005, 0.005)),
     'claw_close_rate': (0.0, 'bark: fastest closing of a claw reference [rad/s] (0: at once)', (0.0, 50.0)),
+    'fit_filter': (0.2, "bark, surface_from 'filtered': time constant of the gripped feet's measured offset from "
+                   'their references [s]', (0.005, 10.0)),
     'attitude_rate': (0.1, 'foot mapping: rate at which supporting feet turn the body back parallel to the '
                       'surface [rad/s]', (0.0, 1.0)),
     'joint_margin': (0.1, 'foot mapping: foot targets keep every joint this far inside its range [rad]',
@@ -181,6 +183,10 @@ class GeneralControl(Node):
         self.declare_parameter('surface', 'ground', ParameterDescriptor(
             description="'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
             type=ParameterType.PARAMETER_STRING, additional_constraints='one of ground, bark'))
+        self.declare_parameter('surface_from', 'filtered', ParameterDescriptor(
+            description="bark: where the gripped feet are for the surface fit: 'filtered' (references plus the "
+                        "measured offset, low-passed), 'measured' (joint sensors) or 'references'",
+            type=ParameterType.PARAMETER_STRING, additional_constraints='one of filtered, measured, references'))
         self.declare_parameter('upper_hold', True, ParameterDescriptor(
             description='bark: the body moves only while both front (upper) claws grip (one upper claw alone '
                         'carries the weight\'s moment)', type=ParameterType.PARAMETER_BOOL))

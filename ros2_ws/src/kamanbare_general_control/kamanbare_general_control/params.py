@@ -23,9 +23,10 @@ CLAW_KEYS = {'min_grips': 'min_grips', 'max_tries': 'max_tries', 'search_step': 
 CLAW_INT = ('min_grips', 'max_tries')
 # node parameter -> ControllerParams field (float)
 CONTROLLER_FLOATS = ('integration_step', 'max_catchup', 'cmd_vel_timeout', 'stand_transition', 'stretch_gain',
-                     'touch_press', 'probe_height', 'probe_depth', 'arrive_tolerance', 'claw_close_rate')
+                     'touch_press', 'probe_height', 'probe_depth', 'arrive_tolerance', 'claw_close_rate',
+                     'fit_filter')
 CONTROLLER_BOOLS = ('feedback', 'speed_compensation', 'upper_hold', 'start_on_ground')
-CONTROLLER_STRS = ('leg_mapping', 'surface')
+CONTROLLER_STRS = ('leg_mapping', 'surface', 'surface_from')
 
 
 def controller_params(value) -> ControllerParams:
