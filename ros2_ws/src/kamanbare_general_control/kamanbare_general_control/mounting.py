@@ -15,10 +15,15 @@ angles found none below about 40 degrees of body pitch). So the robot first rear
 1. ``rear_up``: front feet pressed down and drawn back, rear legs lifted: the body pitches nose up
    (about 43 degrees in the sim), its rear edge on the ground, its nose at the surface.
 2. ``reach LEG1``: the leg lifts, swings to its reach point, then goes on along its approach until
-   the joint sensors show the foot blocked by the surface (it lags its reference by
-   ``contact_depth`` for ``contact_frames`` frames) or ``reach_depth`` further; the claw closes and
-   must be judged gripping within ``close_timeout``; a claw that shuts on nothing (end switch)
-   reopens and tries again ``retry_step`` further, up to ``max_tries``.
+   the joint sensors show the foot blocked by the surface (its lag behind its reference along the
+   approach grows at ``block_rate`` of the reach speed or more over the last ``block_window``, and is
+   ``contact_depth`` more than at the start of the reach, for ``contact_frames`` frames: a leg
+   reaching out lags more and more under its own weight too, but slowly), or the reach pushes the
+   body (a gripped foot's tracking error changes by ``strain_limit`` since the reach began: the
+   push levers the other claws off the bark; a swing that pushes the body by ``swing_strain``, two
+   claws or more gripping, stops where it is and closes there), or it has gone ``reach_depth``
+   further; the claw closes and must be judged gripping within ``close_timeout``; a claw that
+   shuts on nothing (end switch) reopens and tries again ``retry_step`` further, up to ``max_tries``.
 3. ``pull``: the gripped front leg draws the nose up.
 4. ``reach LEG2``: aimed at the mirror image of the gripped front foot (measured), as in 2.
 5. ``pull_up``: both front feet draw the body ``pull_up`` forward: it pitches to about 60 degrees.
@@ -75,6 +80,10 @@ class MountParams:
     reach_depth: float = 0.03      # m: the furthest it goes on before the claw closes all the same
     contact_depth: float = 0.002   # m: a foot this far behind its reference along the approach is blocked
     contact_frames: int = 3        # successive sensor frames blocked
+    block_window: float = 0.15     # s: the lag's growth rate is fitted over this window
+    block_rate: float = 0.6        # blocked: the lag grows at this fraction of reach_speed or more
+    strain_limit: float = 0.003    # m: a gripped foot pushed this far off where it was when a reach began
+    swing_strain: float = 0.006    # m: ... when a swing began (the swing's own motion rocks the body a little)
     close_timeout: float = 1.0     # s for a closing claw to be judged gripping
     max_tries: int = 4             # reaches per leg before the sequence stops
     retry_step: float = 0.01       # m: each new try reaches this much further
@@ -95,7 +104,8 @@ class MountParams:
 
     def validate(self):
         for name in ('rear_up_time', 'settle_time', 'swing_time', 'pull_time', 'reach_speed', 'reach_depth',
-                     'contact_depth', 'close_timeout', 'retry_step', 'stage_timeout', 'claw_open'):
+                     'contact_depth', 'close_timeout', 'retry_step', 'stage_timeout', 'claw_open', 'block_window',
+                     'block_rate', 'strain_limit', 'swing_strain'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'mount: {name} must be a finite value >= 0, got {v}')
@@ -296,14 +306,29 @@ class Mounting:
                 self._aim(self.tries, self.fixed_direction)
                 to[k] = self.point + self.direction * ((self.tries // len(self.points)) * p.retry_step)
                 self._start_move(t, to, p.swing_time / 2.0, 'swing')
+                self.err0 = {j: (self.feet[j] - self.measured[j]).copy() for j in self.held}
         elif self.sub == 'swing':
+            if len(self.held - {k}) >= 2 and self._pushed(k, p.swing_strain):
+                # the swinging foot met the surface (or something) on its way and pushes the body: it stops
+                # where it is and closes there (judged only with two claws holding: on a single claw the
+                # body swings with the leg's own motion)
+                self.feet[k] = self.measured[k]
+                self.claw_cmd[k] = 0.0
+                self._sub('close', t)
+                return
             if not self._moving(t):
                 self.reached, self.blocked = 0.0, 0
                 self.reach_start = self.feet[k].copy()
+                self.lags = []
+                self.lag_start = None
+                self.err0 = {j: (self.feet[j] - self.measured[j]).copy() for j in self.held}
                 self._sub('press', t)
         elif self.sub == 'press':
             lag = float((self.feet[k] - self.measured[k]) @ self.direction)
-            self.blocked = self.blocked + 1 if lag > p.contact_depth else 0
+            self.lags.append((t, lag))
+            while self.lags and self.lags[0][0] < t - p.block_window:
+                self.lags.pop(0)
+            self.blocked = self.blocked + 1 if (self._blocked(lag) or self._pushed(k)) else 0
             if self.blocked >= p.contact_frames or self.reached >= p.reach_depth:
                 self.claw_cmd[k] = 0.0
                 self._sub('close', t)
@@ -324,6 +349,28 @@ class Mounting:
                 to = self.feet.copy()
                 to[k] = self.lift_point
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
+
+    def _pushed(self, k: int, limit: float | None = None) -> bool:
+        """Leg k's move pushes the body: a gripped foot's tracking error has changed by ``limit``
+        (``strain_limit``) since the move began."""
+        limit = self.p.strain_limit if limit is None else limit
+        return any(float(np.linalg.norm(self.feet[j] - self.measured[j] - e)) > limit
+                   for j, e in self.err0.items() if j != k)
+
+    def _blocked(self, lag: float) -> bool:
+        """The reaching foot is held back by the surface: its lag grows nearly as fast as the reference
+        moves on (a least-squares slope over ``block_window``) and has grown ``contact_depth`` since the
+        press began."""
+        p = self.p
+        if len(self.lags) < 3 or self.lags[-1][0] - self.lags[0][0] < 0.8 * p.block_window:
+            return False
+        ts = np.array([x[0] for x in self.lags])
+        ls = np.array([x[1] for x in self.lags])
+        ts = ts - ts.mean()
+        slope = float(ts @ (ls - ls.mean()) / max(float(ts @ ts), 1e-12))
+        if not hasattr(self, 'lag_start') or self.lag_start is None:
+            self.lag_start = float(ls[:3].mean())
+        return slope >= p.block_rate * p.reach_speed and lag - self.lag_start > p.contact_depth
 
     def _gripped(self, t: float, gripping):
         k = self.leg
