@@ -26,3 +26,11 @@ def test_one_short_run_with_a_setting():
                             controller={'surface_from': 'references'}))]
     assert rows[0]['min_gripping'] >= 3 and not rows[0]['fell']
     assert '| wall | +0.050 |' in matrix.table(rows)
+
+
+def test_controller_settings_are_validated():
+    from kamanbare_general_control.controller import ControllerParams
+    for bad in (dict(felt_depth=-0.001), dict(fit_filter=0.0), dict(surface_from='guess')):
+        with pytest.raises(ValueError):
+            ControllerParams(leg_mapping='foot', surface='bark', **bad).validate()
+    ControllerParams(leg_mapping='foot', surface='bark', felt_depth=0.0, surface_from='measured').validate()

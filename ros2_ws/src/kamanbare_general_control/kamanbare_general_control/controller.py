@@ -69,6 +69,8 @@ class ControllerParams:
     claw_close_rate: float = 0.0      # rad/s: fastest closing of a claw's reference on bark (0: at once)
     surface_from: str = 'filtered'    # the surface is fitted to the gripped feet's references plus their measured
     #                                   offset, low-passed ('filtered'), or to 'measured' or 'references' alone
+    felt_depth: float = 1.0           # m: a landed foot its leg felt is held at most this much deeper than it is,
+    #                                   toward a deeper fit (1 m: as deep as the fit; 0: where the leg felt it)
     fit_filter: float = 0.2           # s: time constant of the measured offset 'filtered' adds to the references
     start_on_ground: bool = False     # surface 'bark': the robot starts on the ground in front of it (mount first)
 
@@ -79,6 +81,8 @@ class ControllerParams:
             raise ValueError(f"surface must be 'ground' or 'bark', got {self.surface!r}")
         if self.surface_from not in ('measured', 'references', 'filtered'):
             raise ValueError(f"surface_from must be 'measured', 'references' or 'filtered', got {self.surface_from!r}")
+        if not (math.isfinite(self.felt_depth) and self.felt_depth >= 0.0):
+            raise ValueError(f'felt_depth must be >= 0 m, got {self.felt_depth}')
         if not (math.isfinite(self.fit_filter) and self.fit_filter > 0.0):
             raise ValueError(f'fit_filter must be > 0 s, got {self.fit_filter}')
         if self.surface == 'bark' and self.leg_mapping != 'foot':
@@ -525,9 +529,14 @@ class GeneralController:
         reaching = np.array([st == LegState.REACH for st in self.claws.state])
         landed = self._reaching & ~reaching & ~swinging
         # a foot that has reached the surface stops pushing: its reference goes back to where it is
-        # (``touch_press`` into it), so the reach does not lever the body off the other claws
+        # (``touch_press`` into it), so the reach does not lever the body off the other claws; at the fitted
+        # surface when that lies deeper, for a foot its own leg felt no deeper than ``felt_depth`` (a fit
+        # deeper than a felt foot presses it into the bark: about 15 N per millimetre, on the other claws'
+        # pull-off)
         with np.errstate(invalid='ignore'):
-            floor = np.where(self.tracker._planed, np.fmin(measured[:, 2], self.tracker.surface_z), measured[:, 2])
+            deeper = np.where(self.tracker._planed, np.fmin(measured[:, 2], self.tracker.surface_z), measured[:, 2])
+            felt_floor = np.fmax(deeper, measured[:, 2] - p.felt_depth)
+            floor = np.where(self.claws.model_contact, deeper, felt_floor)
         self.tracker.feet[landed, 2] = floor[landed] - p.touch_press
         start = reaching & ~self._reaching
         self._reach_z[start] = self.tracker.feet[start, 2]
