@@ -5,6 +5,7 @@ keeps a loaded machine's late heartbeats from faulting the mission in the middle
 import importlib.util
 import math
 import pathlib
+import time
 
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
@@ -130,8 +131,15 @@ def test_inspect_goal_returns_the_sample(launch, ros):
     sample_now = ros.node.create_client(Trigger, 'inspection/sample_now')
     ros.spin_until(lambda: sample_now.service_is_ready(), 20, 'environmental_inspection')
     ros.spin_for(1.5)                       # a few readings of each sensor, so the checks can pass
-    g = Goal(ros, clients['inspect'], Inspect.Goal())
-    status, result = g.wait(20)
+    # Mission Control discovers the inspection service on its own: until it has, the goal is refused
+    # with that reason; then it must succeed
+    deadline = time.monotonic() + 30.0
+    while True:
+        g = Goal(ros, clients['inspect'], Inspect.Goal())
+        status, result = g.wait(20)
+        if 'environmental_inspection is not available' not in result.message or time.monotonic() > deadline:
+            break
+        ros.spin_for(0.5)
     assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result
     assert result.state == 'idle' and 'sample taken' in result.message
     s = result.sample
