@@ -44,7 +44,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -120,7 +120,10 @@ class ActuatorsControl(Node):
         self.pub_cmd = self.create_publisher(JointState, 'motor_commands', 100)
         self.pub_js = self.create_publisher(JointState, 'joint_states', 100)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # keep all: in lockstep each of these messages is the one a tick waits for; with a bounded
+        # history a flood from another publisher on the topic (a stray node, a bag played into the
+        # graph) would push it out and stall the tick for the timeout
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
         self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
         self.create_subscription(JointState, 'hardware/potentiometers', self._on_pots, 10)
         self.create_subscription(JointState, 'hardware/switches', self._on_switches, 10)
@@ -260,9 +263,9 @@ class ActuatorsControl(Node):
         self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), np.where(np.isfinite(sw), sw, 0.0))
 
     def _frame(self, stamp, pos, switches):
-        if switches is not None:
-            self.switches = switches
         if not self.lockstep:
+            if switches is not None:
+                self.switches = switches
             self._answer(stamp, pos)
             return
         t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -273,6 +276,8 @@ class ActuatorsControl(Node):
                 for pub, m in zip((self.pub_js, self.pub_cmd), self.answer):
                     pub.publish(m)        # the same frame offered again: the same answer
             return
+        if switches is not None:
+            self.switches = switches      # (only a frame of a tick to answer: an old one changes nothing)
         if self.pending is not None:
             p_stamp = self.pending[0]
             if p_stamp.sec * 1_000_000_000 + p_stamp.nanosec == t_ns:

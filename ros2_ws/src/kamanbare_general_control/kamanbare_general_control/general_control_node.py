@@ -42,7 +42,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
@@ -65,6 +65,7 @@ TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stam
 MAX_CMD_SPEED = 2.0           # m/s: cmd_vel beyond this is no command for this robot (nominal_speed's top)
 MAX_CMD_YAW = 10.0            # rad/s
 MAX_JOINT_ANGLE = 2 * np.pi   # rad: no potentiometer of a revolute joint reads beyond one turn
+MAX_JOINT_SPEED = 1e4         # rad/s: beyond any finite difference of two readings one control tick apart
 CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
 _ORDER_CACHE: dict = {}
 
@@ -269,6 +270,7 @@ class GeneralControl(Node):
         self.last_frame_ns = None         # lockstep: the last frame taken
         self.last_refs = None             # lockstep: the references published for it
         self.js_ns = None                 # stamp of the last joint_states
+        self.newest_frame_ns = None       # lockstep: the newest valid frame received (taken or waiting)
         self._vel = np.zeros(16)          # velocity estimate of the last joint_states (CHANNELS order)
         self.frames = self.lock_waits = self.lock_timeouts = 0
         self._lock_reported = 0
@@ -280,7 +282,10 @@ class GeneralControl(Node):
         self.pub_refs = self.create_publisher(JointState, 'joint_references', 100)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # keep all: in lockstep each of these messages is the one a tick waits for; with a bounded
+        # history a flood from another publisher on the topic (a stray node, a bag played into the
+        # graph) would push it out and stall the tick for the timeout
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
         if self.lockstep:
             self.create_subscription(JointState, 'joint_states', self._on_joint_states_lockstep, reliable)
             self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
@@ -413,12 +418,23 @@ class GeneralControl(Node):
         if idx is None or len(msg.velocity) != len(CHANNELS):
             self.guard.reject('topic joint_states', 'not the 16 channels with velocities')
             return
+        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        # the boards answer the frames in order: joint_states older than the last ones, or of a tick no
+        # frame has been seen for, are no answer of theirs (a stray or replayed stream) and must not
+        # move the tick bookkeeping back or ahead
+        if self.js_ns is not None and t_ns < self.js_ns:
+            self.guard.reject('topic joint_states', f'stamp {t_ns * 1e-9:.3f} s is older than the last '
+                              f'({self.js_ns * 1e-9:.3f} s)')
+            return
+        if self.newest_frame_ns is None or t_ns > self.newest_frame_ns:
+            self.guard.reject('topic joint_states', f'stamp {t_ns * 1e-9:.3f} s is past the newest sensor frame')
+            return
         vel = np.asarray(msg.velocity, float)[idx]
-        if not np.all(np.isfinite(vel)):
-            self.guard.reject('topic joint_states', 'velocity not finite')
+        if not np.all(np.abs(vel) <= MAX_JOINT_SPEED):     # also NaN
+            self.guard.reject('topic joint_states', f'a velocity not finite or beyond {MAX_JOINT_SPEED:g} rad/s')
         else:
             self._vel = vel
-            self.js_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self.js_ns = t_ns
             self._try_frame()
 
     def _on_frame(self, msg: JointState):
@@ -446,6 +462,7 @@ class GeneralControl(Node):
             return
         if any(f[0] >= t_ns for f in self.pending):
             return                              # the same frame offered again while it waits
+        self.newest_frame_ns = t_ns
         if not self.pending:
             self.pending_since = time.monotonic()
         # frames are taken in order; below the sim's rate (control_rate lower) more than one can wait

@@ -49,7 +49,7 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
@@ -188,7 +188,10 @@ class SimNode(Node):
         self.pub_diag = pub(DiagnosticArray, '/diagnostics')
         self.pub_desc = pub(String, 'robot_description', latched)
         self.pub_desc.publish(String(data=path.read_text()))
-        self.create_subscription(JointState, 'motor_commands', self._on_command, reliable)
+        # keep all: the tick waits for this one command; a flood from another publisher must not push it out
+        self.create_subscription(JointState, 'motor_commands', self._on_command,
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                            history=HistoryPolicy.KEEP_ALL))
 
         self.pending = None          # duties answering the current tick
         self.first_seen = False      # a valid command has arrived (the controller is up)
