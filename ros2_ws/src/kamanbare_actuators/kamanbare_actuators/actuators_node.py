@@ -5,13 +5,14 @@ takes one 16-channel PWM frame per control tick (lockstep), so a single node ans
 potentiometer frame with one complete command keeps the loop deterministic. The ROS-free board
 logic (``boards.py``) is the same per channel either way.
 
-Subscribes the sensor frame ``hardware/frame`` (position = potentiometers, effort = end switches;
-from the sim), or, until such a frame arrives, ``hardware/potentiometers`` and ``hardware/switches``
-(separate sensor topics, e.g. of real boards or a replay); ``joint_references`` (from
-general_control) and the transient-local ``robot_description`` (joint limits; or the ``urdf_path``
-parameter). For every sensor frame it publishes ``joint_states`` (position = potentiometer angle,
-velocity = estimate, effort = commanded duty) and then ``motor_commands`` (JointState, effort = PWM
-duty), both stamped with the frame's stamp. ``/diagnostics``: one status per board
+Subscribes the sensor frame ``hardware/frame`` (``kamanbare_general_control.sensor_frame``:
+potentiometers and end switches; from the sim), or, until such a frame arrives,
+``hardware/potentiometers`` and ``hardware/switches`` (separate sensor topics, e.g. of real boards
+or a replay); ``joint_references`` (from general_control) and the transient-local
+``robot_description`` (joint limits; or the ``urdf_path`` parameter). For every sensor frame it
+publishes ``motor_commands`` (JointState, effort = PWM duty) and then ``joint_states`` (position =
+potentiometer angle, velocity = estimate, effort = commanded duty), both stamped with the frame's
+stamp: the command first, since the sim steps on it. ``/diagnostics``: one status per board
 (``actuators_control: LEG1 board`` ...) and ``actuators_control: lockstep``. Service ``enable``
 (std_srvs/SetBool).
 
@@ -52,6 +53,8 @@ from std_srvs.srv import SetBool
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import spin_node
 from kamanbare_general_control.robot_names import CHANNELS, LEGS
+from kamanbare_general_control.sensor_frame import TOPIC as FRAME_TOPIC
+from kamanbare_general_control.sensor_frame import FrameMsg, doubles, read_frame
 
 from .boards import INDEX, KINDS, BoardParams, Gains, MotorBoards, default_gains
 from .urdf_limits import channel_limits
@@ -119,9 +122,10 @@ class ActuatorsControl(Node):
         # depth 100 on the per-tick topics: a slow reader (a recorder) must not be overrun
         self.pub_cmd = self.create_publisher(JointState, 'motor_commands', 100)
         self.pub_js = self.create_publisher(JointState, 'joint_states', 100)
+        self._js_msg, self._cmd_msg = JointState(name=list(CHANNELS)), JointState(name=list(CHANNELS))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
+        self.create_subscription(FrameMsg, FRAME_TOPIC, self._on_frame, reliable)
         self.create_subscription(JointState, 'hardware/potentiometers', self._on_pots, 10)
         self.create_subscription(JointState, 'hardware/switches', self._on_switches, 10)
         self.create_subscription(JointState, 'joint_references', self._on_refs, reliable)
@@ -250,14 +254,13 @@ class ActuatorsControl(Node):
             return
         self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), None)
 
-    def _on_frame(self, msg: JointState):
-        why = oversized(msg)
+    def _on_frame(self, msg: FrameMsg):
+        t_ns, pos, sw, why = read_frame(msg)
         if why:
             self.guard.reject('topic hardware/frame', why)
             return
         self.frame_seen = True
-        sw = self._ordered(msg.name, msg.effort)
-        self._frame(msg.header.stamp, self._ordered(msg.name, msg.position), np.where(np.isfinite(sw), sw, 0.0))
+        self._frame(msg.header.stamp, pos, np.where(np.isfinite(sw), sw, 0.0))
 
     def _frame(self, stamp, pos, switches):
         if switches is not None:
@@ -330,21 +333,20 @@ class ActuatorsControl(Node):
             vel = self.boards.vel
         self.last_t = t
         self.frames += 1
-        js = JointState()
-        js.header.stamp = stamp
-        js.name = list(CHANNELS)
+        js, cmd = self._js_msg, self._cmd_msg      # reused (only the answer of the last frame is kept)
         if self.boards is not None and self.boards.pos is not None and self.boards.t == t:
             pos = self.boards.pos          # the readings the boards accepted (a rejected one: the last good)
-        js.position = [float(x) if np.isfinite(x) else 0.0 for x in pos]
-        js.velocity = [float(x) for x in vel]
-        js.effort = [float(x) for x in duty]
-        cmd = JointState()
+        effort = doubles(np.asarray(duty, dtype=np.float64))
         cmd.header.stamp = stamp
-        cmd.name = list(CHANNELS)
-        cmd.effort = js.effort
-        # joint_states first: general_control's next tick waits for them, the sim for the command
-        self.pub_js.publish(js)
+        cmd.effort = effort
+        # the command first: the sim steps on it (the lockstep chain's critical path); general_control
+        # needs these joint_states only with the next frame, after the sim's step
         self.pub_cmd.publish(cmd)
+        js.header.stamp = stamp
+        js.position = doubles(np.where(np.isfinite(pos), pos, 0.0))
+        js.velocity = doubles(np.asarray(vel, dtype=np.float64))
+        js.effort = effort
+        self.pub_js.publish(js)
         return js, cmd
 
     def _publish_diagnostics(self):

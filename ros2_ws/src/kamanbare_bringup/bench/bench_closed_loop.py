@@ -4,8 +4,9 @@ chain, as fast as they can, against the same loop in one process without ROS
 
 * three processes, with the graph file's parameters (lockstep, message rates) of the walk scenario;
 * the same three nodes composed in one process (kamanbare_bringup.composed --only ...), once per
-  executor: rclpy's SingleThreadedExecutor and the experimental EventsExecutor (a run that does
-  not advance within the deadline is reported as hung, not as a figure);
+  executor: rclpy's SingleThreadedExecutor, MultiThreadedExecutor and the experimental
+  EventsExecutor (a run that does not advance within the deadline is reported as hung, not as a
+  figure);
 * baseline: the in-process loop's real-time factor.
 
 Figures: real-time factor (sim seconds per wall second from /clock, after the start-up), CPU cores
@@ -24,6 +25,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[4]
 sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_bringup'))
 WALL_SECONDS = 15.0
 CORE = ('sim', 'actuators_control', 'general_control')
+EXECUTORS = ('single', 'multi', 'events')
 
 
 def cpu_seconds(pid):
@@ -129,7 +131,7 @@ def main():
         os.environ['ROS_DOMAIN_ID'] = str(dom)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         results['processes'] = graph_rtf(commands())
-        for ex in ('single', 'events'):
+        for ex in EXECUTORS:
             results[ex] = graph_rtf(commands(ex), deadline_s=60.0)
     print('load average after: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
     print(f'in-process loop (no ROS): {offline_rtf:.2f}x real time, {offline_cpu:.3f} CPU s per sim s')
@@ -152,7 +154,7 @@ def main():
         row(figure='closed loop, 3 processes: CPU seconds per sim second', value=round(per, 3), unit='CPU s',
             baseline=round(offline_cpu, 3), baseline_name='same loop in one process, no ROS',
             ratio=round(offline_cpu / per, 2), target='ratio >= 0.8', met=offline_cpu / per >= 0.8)
-    for ex in ('single', 'events'):
+    for ex in EXECUTORS:
         rtf, cpu = results[ex]
         if rtf is not None:
             per = sum(cpu.values()) / rtf

@@ -7,7 +7,7 @@
   figure: its real-time factor over the mission, from summary.json (mission sim time over the
   mission's wall time). Ratio full / core (1.0 = the four extra
   processes cost nothing).
-* the default scenario (trunk) for the same sim time as processes and composed (``--composed``);
+* the default scenario (the graph file's, ``wall``) for the same sim time as processes and composed (``--composed``);
   figures: their real-time factors against real time, and CPU per process;
 * start-up: wall seconds from the runner's start to every node ready; stop: SIGTERM to every
   process gone (from the runner's own "stopped in" line); the report from the bag: wall seconds.
@@ -132,24 +132,27 @@ def full_graph(tmp, scenario='walk', extra=(), tag='run') -> dict:
 
 
 def main():
-    if 'ROS_DOMAIN_ID' not in os.environ:
-        os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
-    with tempfile.TemporaryDirectory() as tmp:
+    from domain_coordinator import domain_id
+
+    from kamanbare_bringup import graph as gr
+    scenario = gr.load_graph().get('default_scenario') or 'wall'
+    with tempfile.TemporaryDirectory() as tmp, domain_id() as dom:
+        os.environ['ROS_DOMAIN_ID'] = str(dom)
         print('load average at the start: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
         core = core_graph_rtf(tmp)
         full = full_graph(tmp)
-        default = full_graph(tmp, 'trunk', tag='trunk')
-        composed = full_graph(tmp, 'trunk', ['--composed'], tag='trunk-composed')
+        default = full_graph(tmp, scenario, tag=scenario)
+        composed = full_graph(tmp, scenario, ['--composed'], tag=f'{scenario}-composed')
     load = os.getloadavg()[0]
     print(f'load average at the end: {load:.1f} on {os.cpu_count()} cores (other work skews the figures)')
-    for name, r in (('walk', full), ('trunk (default)', default), ('trunk, composed', composed)):
+    for name, r in (('walk', full), (f'{scenario} (default)', default), (f'{scenario}, composed', composed)):
         wall = r['wall'] or 1.0
-        print(f'{name}: {r["rtf"]:.2f}x real time; CPU cores per process over the run: '
+        print(f'{name}: {r["rtf"]:.2f}x real time; CPU cores per process over the run (start-up included): '
               + ', '.join(f'{k} {v / wall:.2f}' for k, v in r['cpu'].items()))
-    row(figure=f'full default graph (trunk, {SIM_SECONDS:g} s, 7 processes, recording) real-time factor',
+    row(figure=f'full default graph ({scenario}, {SIM_SECONDS:g} s, 7 processes, recording) real-time factor',
         value=round(default['rtf'], 3), unit='sim s / wall s', baseline=1.0, baseline_name='real time',
         ratio=round(default['rtf'], 3), target='>= 2x', met=default['rtf'] >= 2.0)
-    row(figure=f'composed mode (trunk, {SIM_SECONDS:g} s, one process + recorder) real-time factor',
+    row(figure=f'composed mode ({scenario}, {SIM_SECONDS:g} s, one process + recorder) real-time factor',
         value=round(composed['rtf'], 3), unit='sim s / wall s', baseline=round(default['rtf'], 3),
         baseline_name='the same graph as processes', ratio=round(composed['rtf'] / default['rtf'], 3),
         target='>= 3x real time', met=composed['rtf'] >= 3.0)

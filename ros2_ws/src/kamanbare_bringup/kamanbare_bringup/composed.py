@@ -9,10 +9,12 @@ due); the communication node's TCP server runs its asyncio loop in the main thre
 takes SIGINT/SIGTERM.
 
 Executors (``--executor``): ``events`` (rclpy.experimental's EventsExecutor, the default: the
-fastest measured, and it ran the whole graph and its tests without hanging) or ``single``
-(rclpy's SingleThreadedExecutor). Parameters: each node gets the ``ros__parameters``
-of its parameter files (sections ``/**``, ``<name>`` or ``<namespace>/<name>``) and the graph's
-parameters, written to one parameter file keyed by each node's full name.
+fastest measured, and it ran the whole graph and its tests without hanging), ``single`` (rclpy's
+SingleThreadedExecutor) or ``multi`` (rclpy's MultiThreadedExecutor, two threads; each node's
+callbacks stay one at a time, and one Python process gains nothing from more threads). Parameters:
+each node gets the ``ros__parameters`` of its parameter files (sections ``/**``, ``<name>`` or
+``<namespace>/<name>``) and the graph's parameters, written to one parameter file keyed by each
+node's full name.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ NODE_CLASSES = {
         ('kamanbare_mission.inspection_node', 'EnvironmentalInspection'),
     ('kamanbare_mission', 'communication'): ('kamanbare_mission.communication_node', 'Communication'),
 }
-EXECUTORS = ('single', 'events')
+EXECUTORS = ('single', 'multi', 'events')
 DEFAULT_EXECUTOR = 'events'     # measured: see the README's benchmarks (bench_closed_loop)
 READY_LINE = 'nodes in one process'
 

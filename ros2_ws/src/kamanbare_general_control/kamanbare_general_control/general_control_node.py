@@ -58,6 +58,8 @@ from .network import GAITS, LEGS, PRESETS, CpgConfig
 from .node_main import spin_node
 from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
 from .robot_names import CHANNELS
+from .sensor_frame import TOPIC as FRAME_TOPIC
+from .sensor_frame import FrameMsg, channel_order, doubles, read_frame
 
 DEFAULT = PRESETS['paper-tuned']
 TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stamps are whole microseconds)
@@ -65,22 +67,6 @@ MAX_CMD_SPEED = 2.0           # m/s: cmd_vel beyond this is no command for this 
 MAX_CMD_YAW = 10.0            # rad/s
 MAX_JOINT_ANGLE = 2 * np.pi   # rad: no potentiometer of a revolute joint reads beyond one turn
 CHANNEL_INDEX = {c: i for i, c in enumerate(CHANNELS)}
-_ORDER_CACHE: dict = {}
-
-
-def channel_order(names):
-    """Indices that put a 16-channel message's values in CHANNELS order (cached per name list), or
-    None when the names are not exactly the 16 channels."""
-    if len(names) != len(CHANNELS):
-        return None
-    key = tuple(names)
-    if key not in _ORDER_CACHE:
-        if sorted(key) != sorted(CHANNELS):
-            return None
-        if len(_ORDER_CACHE) >= 64:           # orders seen are few; a flood of permutations must not grow it
-            _ORDER_CACHE.clear()
-        _ORDER_CACHE[key] = np.array([key.index(c) for c in CHANNELS])
-    return _ORDER_CACHE[key]
 
 # name: (default, description, (min, max) or None)
 FLOAT_PARAMS = {
@@ -271,18 +257,19 @@ class GeneralControl(Node):
         self.pub_output = self.create_publisher(JointState, 'cpg/output', 100)
         self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 100)
         self.pub_refs = self.create_publisher(JointState, 'joint_references', 100)
+        self._refs_msg, self._refs_names = JointState(), ()     # reused at every tick
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         if self.lockstep:
             self.create_subscription(JointState, 'joint_states', self._on_joint_states_lockstep, reliable)
-            self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
+            self.create_subscription(FrameMsg, FRAME_TOPIC, self._on_frame, reliable)
             self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(min(0.05, self.lock_timeout / 2), self._check_wait, clock=self.steady)
         else:
             self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos_profile_sensor_data)
             self.create_subscription(JointState, 'hardware/switches', self._on_switches, qos_profile_sensor_data)
-            self.create_subscription(JointState, 'hardware/frame', self._on_frame_switches, qos_profile_sensor_data)
+            self.create_subscription(FrameMsg, FRAME_TOPIC, self._on_frame_switches, qos_profile_sensor_data)
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
@@ -395,10 +382,10 @@ class GeneralControl(Node):
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             self.ctl.observe(t, pos, vel, self._switches, eff)
 
-    def _on_frame_switches(self, msg: JointState):
-        idx = channel_order(msg.name)
-        if idx is not None and len(msg.effort) == len(CHANNELS):
-            self._switches = np.asarray(msg.effort, float)[idx]
+    def _on_frame_switches(self, msg: FrameMsg):
+        t_ns, _, sw, _ = read_frame(msg)
+        if t_ns is not None:
+            self._switches = sw
 
     # -- lockstep: one tick per sensor frame ----------------------------------------------------
     def _on_joint_states_lockstep(self, msg: JointState):
@@ -414,22 +401,15 @@ class GeneralControl(Node):
             self.js_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             self._try_frame()
 
-    def _on_frame(self, msg: JointState):
-        why = oversized(msg)
+    def _on_frame(self, msg: FrameMsg):
+        t_ns, pos, sw, why = read_frame(msg)
         if why:
             self.guard.reject('topic hardware/frame', why)
             return
-        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if self.last_frame_ns is not None and t_ns <= self.last_frame_ns:
             if t_ns == self.last_frame_ns and self.last_refs is not None:
                 self.pub_refs.publish(self.last_refs)     # the same frame offered again: the same answer
             return
-        idx = channel_order(msg.name)
-        if idx is None or len(msg.position) != len(CHANNELS) or len(msg.effort) != len(CHANNELS):
-            self.guard.reject('topic hardware/frame', 'not the 16 channels with position and effort')
-            return
-        pos = np.asarray(msg.position, float)[idx]
-        sw = np.asarray(msg.effort, float)[idx]
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(sw))):
             self.guard.reject('topic hardware/frame', 'not finite')
             return
@@ -547,11 +527,13 @@ class GeneralControl(Node):
         if out is None:
             return None      # the foot mapping waits for its first joint sensor frame
         sec, nsec = divmod(t_ns, 1_000_000_000)
-        refs = JointState()
+        refs = self._refs_msg
+        names = tuple(out.names)
+        if names != self._refs_names:      # set once (the channel names do not change)
+            refs.name, self._refs_names = list(names), names
         refs.header.stamp.sec, refs.header.stamp.nanosec = sec, nsec
-        refs.name = list(out.names)
-        refs.position = out.positions.tolist()
-        self.pub_refs.publish(refs)
+        refs.position = doubles(out.positions)
+        self.pub_refs.publish(refs)      # the lockstep chain's critical path: first
         nxt = self.next_output_ns
         if nxt is not None and nxt - self.output_period_ns - TICK_TOLERANCE_NS <= t_ns < nxt - TICK_TOLERANCE_NS:
             return refs      # not yet due (a clock that jumped back publishes at once)

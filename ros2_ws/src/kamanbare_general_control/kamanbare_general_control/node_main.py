@@ -53,13 +53,15 @@ class ShutdownSignals:
         for s in self.SIGNALS:
             signal.signal(s, signal.SIG_IGN)
 
-EXECUTORS = ('events', 'single')
+EXECUTORS = ('events', 'single', 'multi')
 
 
 def make_executor(kind: str | None = None, context=None):
     """The experimental EventsExecutor ('events', the default: about 40 % less CPU per tick than
-    the SingleThreadedExecutor in the lockstep loop, measured) or rclpy's SingleThreadedExecutor
-    ('single'); default: $KAMANBARE_EXECUTOR, else 'events'. ValueError for another name.
+    the SingleThreadedExecutor in the lockstep loop, measured), rclpy's SingleThreadedExecutor
+    ('single') or MultiThreadedExecutor ('multi', two threads: each node's callbacks still one at a
+    time, in its default callback group); default: $KAMANBARE_EXECUTOR, else 'events'. ValueError
+    for another name.
 
     Spin it with ``spin_once`` in a loop: rclpy 7.1.6's ``EventsExecutor.spin()`` was seen to hang
     (a node spun that way never took its first message)."""
@@ -70,6 +72,9 @@ def make_executor(kind: str | None = None, context=None):
     if kind == 'single':
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor(context=context)
+    if kind == 'multi':
+        from rclpy.executors import MultiThreadedExecutor
+        return MultiThreadedExecutor(num_threads=2, context=context)
     raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r} (KAMANBARE_EXECUTOR)')
 
 

@@ -4,8 +4,9 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 
 * in  ``motor_commands`` (sensor_msgs/JointState): ``effort`` = PWM duty in [-1, 1] per channel
   by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
-* out ``hardware/frame`` every control period: the tick's sensor frame (sensor_msgs/JointState,
-  the 16 channels; ``position`` = potentiometer readings, ``effort`` = end-switch states);
+* out ``hardware/frame`` every control period: the tick's sensor frame
+  (``kamanbare_general_control.sensor_frame``: today a sensor_msgs/JointState of the 16 channels,
+  ``position`` = potentiometer readings, ``effort`` = end-switch states), published first;
   ``/clock`` at ``clock_rate``; ``hardware/potentiometers`` and ``hardware/switches`` at
   ``sensor_topics_rate`` (for users and tools; the controllers read the frame); ``imu`` at
   ``imu_rate`` (default every tick);
@@ -57,6 +58,8 @@ from std_msgs.msg import String
 
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import ShutdownSignals
+from kamanbare_general_control.sensor_frame import TOPIC as FRAME_TOPIC
+from kamanbare_general_control.sensor_frame import FrameMsg, fill_frame, new_frame
 
 from . import worlds
 from .battery import BatteryParams
@@ -190,7 +193,7 @@ class SimNode(Node):
             return self.create_publisher(t, topic, qos, event_callbacks=quiet)
 
         self.pub_clock = pub(Clock, '/clock')
-        self.pub_frame = pub(JointState, 'hardware/frame')
+        self.pub_frame = pub(FrameMsg, FRAME_TOPIC)
         self.pub_pots = pub(JointState, 'hardware/potentiometers')
         self.pub_sw = pub(JointState, 'hardware/switches')
         self.pub_imu = pub(Imu, 'imu')
@@ -358,7 +361,7 @@ class SimNode(Node):
     def _make_messages(self):
         """Message objects reused at every tick (only their fields change)."""
         self.m_clock = Clock()
-        self.m_frame = JointState(name=list(CHANNELS))
+        self.m_frame = new_frame()
         self.m_pots = JointState(name=list(CHANNELS))
         self.m_sw = JointState(name=list(CHANNELS))
         self.m_imu = Imu()
@@ -372,27 +375,27 @@ class SimNode(Node):
         self.m_odom.child_frame_id = 'base_link'
 
     def _publish_tick(self):
+        """The tick's messages, the frame first: the controllers answer it while the rest goes out
+        (the frame is the lockstep chain's critical path; /clock, the per-sensor topics and the
+        imu are not on it)."""
         c = self.core
-        st = _stamp(c.t)
+        t_ns = self._now_ns()
         first = c.ticks == 0
+        pots = c.potentiometers()
+        switches = c.switch_states()
+        self.pub_frame.publish(fill_frame(self.m_frame, t_ns, pots, switches))
+        st = _stamp(c.t)
         if first or c.ticks % self.clock_every == 0:
             self.m_clock.clock = st
             self.pub_clock.publish(self.m_clock)
-        pots = c.potentiometers().tolist()
-        switches = c.switch_states().tolist()
-        fr = self.m_frame
-        fr.header.stamp = st
-        fr.position = pots
-        fr.effort = switches
-        self.pub_frame.publish(fr)
         if first or c.ticks % self.sensor_every == 0:
             sw = self.m_sw
             sw.header.stamp = st
-            sw.position = switches
+            sw.position = self.m_frame.effort
             self.pub_sw.publish(sw)
             js = self.m_pots
             js.header.stamp = st
-            js.position = pots
+            js.position = self.m_frame.position
             self.pub_pots.publish(js)
         if not (first or c.ticks % self.imu_every == 0):
             self._publish_odom(st)

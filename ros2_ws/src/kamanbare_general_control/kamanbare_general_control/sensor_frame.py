@@ -1,0 +1,89 @@
+"""The sensor frame of one control tick (``hardware/frame``): its message type, and the one place
+that writes and reads it.
+
+The sim publishes one frame per control tick; general_control and actuators_control tick on it
+(docs/interfaces.md, "The sensor frame"). Every publisher and subscriber of the frame takes the
+type from here (``FrameMsg``) and goes through :func:`new_frame`, :func:`fill_frame` and
+:func:`read_frame`, so the wire type is one import: today a ``sensor_msgs/JointState`` (``name`` =
+the 16 channels in ``CHANNELS`` order, ``position`` = potentiometer readings [rad], ``effort`` =
+end-switch states -1/0/+1), a standard type every ROS tool shows. A typed frame message replaces
+it by changing this module only.
+
+:func:`read_frame` checks the structure (size, the 16 channels, one value each) and puts the
+values in ``CHANNELS`` order; the nodes check the values' meaning (finite, plausible) themselves.
+"""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from sensor_msgs.msg import JointState as FrameMsg
+
+from .input_guard import oversized
+from .robot_names import CHANNELS
+
+TOPIC = 'hardware/frame'
+N = len(CHANNELS)
+_ORDER_CACHE: dict = {}
+
+__all__ = ['FrameMsg', 'TOPIC', 'channel_order', 'fill_frame', 'new_frame', 'read_frame', 'stamp_ns', 'doubles']
+
+
+def doubles(values) -> array.array:
+    """A float64 field value (array.array 'd') from a numpy array or a sequence of floats: rclpy's
+    generated setters take it as is, without checking every element in Python."""
+    if isinstance(values, np.ndarray):
+        out = array.array('d')
+        out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+        return out
+    return array.array('d', values)
+
+
+def channel_order(names):
+    """Indices that put a 16-channel message's values in ``CHANNELS`` order (cached per name list),
+    or None when the names are not exactly the 16 channels."""
+    if len(names) != N:
+        return None
+    key = tuple(names)
+    idx = _ORDER_CACHE.get(key)
+    if idx is None:
+        if sorted(key) != sorted(CHANNELS):
+            return None
+        if len(_ORDER_CACHE) >= 64:       # orders seen are few; a flood of permutations must not grow it
+            _ORDER_CACHE.clear()
+        idx = _ORDER_CACHE[key] = np.array([key.index(c) for c in CHANNELS])
+    return idx
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def new_frame() -> FrameMsg:
+    """A frame message to fill at every tick (the channel names set once)."""
+    return FrameMsg(name=list(CHANNELS))
+
+
+def fill_frame(msg: FrameMsg, t_ns: int, potentiometers, switches) -> FrameMsg:
+    """Write tick ``t_ns``'s readings (``CHANNELS`` order) into ``msg`` (from :func:`new_frame`)."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+    msg.position = doubles(potentiometers)
+    msg.effort = doubles(switches)
+    return msg
+
+
+def read_frame(msg):
+    """``(t_ns, potentiometers, switches, None)`` in ``CHANNELS`` order (numpy arrays), or
+    ``(None, None, None, reason)`` for a message that is not a frame of the 16 channels."""
+    why = oversized(msg)
+    if why:
+        return None, None, None, why
+    idx = channel_order(msg.name)
+    if idx is None or len(msg.position) != N or len(msg.effort) != N:
+        return None, None, None, 'not the 16 channels with position and effort'
+    pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(msg.position, array.array) \
+        else np.asarray(msg.position, dtype=np.float64)
+    sw = np.frombuffer(msg.effort, dtype=np.float64) if isinstance(msg.effort, array.array) \
+        else np.asarray(msg.effort, dtype=np.float64)
+    return stamp_ns(msg), pos[idx], sw[idx], None
