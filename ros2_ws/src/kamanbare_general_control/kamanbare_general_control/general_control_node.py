@@ -35,6 +35,7 @@ from collections import deque
 import sys
 import time
 
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 import numpy as np
@@ -531,7 +532,7 @@ class GeneralControl(Node):
         names = tuple(out.names)
         if names != self._refs_names:      # set once (the channel names do not change)
             refs.name, self._refs_names = list(names), names
-        refs.header.stamp.sec, refs.header.stamp.nanosec = sec, nsec
+        refs.header.stamp = TimeMsg(sec=sec, nanosec=nsec)   # new objects: a reader may keep them
         refs.position = doubles(out.positions)
         self.pub_refs.publish(refs)      # the lockstep chain's critical path: first
         nxt = self.next_output_ns

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import array
 
+from builtin_interfaces.msg import Time as TimeMsg
 import numpy as np
 from sensor_msgs.msg import JointState as FrameMsg
 
@@ -65,9 +66,15 @@ def new_frame() -> FrameMsg:
     return FrameMsg(name=list(CHANNELS))
 
 
-def fill_frame(msg: FrameMsg, t_ns: int, potentiometers, switches) -> FrameMsg:
-    """Write tick ``t_ns``'s readings (``CHANNELS`` order) into ``msg`` (from :func:`new_frame`)."""
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+def fill_frame(msg: FrameMsg, t_ns: int, potentiometers, switches, tick: int = 0,
+               control_period: float = 0.0) -> FrameMsg:
+    """Write tick ``t_ns``'s readings (``CHANNELS`` order) into ``msg`` (from :func:`new_frame`).
+
+    ``tick`` (index k) and ``control_period`` are what a typed frame carries besides the stamp;
+    the JointState has no field for them (its stamp alone identifies the tick)."""
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    # new field objects, never changed in place: a reader in the same process may keep them
+    msg.header.stamp = TimeMsg(sec=sec, nanosec=nanosec)
     msg.position = doubles(potentiometers)
     msg.effort = doubles(switches)
     return msg

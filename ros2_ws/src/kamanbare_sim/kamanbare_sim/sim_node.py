@@ -383,7 +383,7 @@ class SimNode(Node):
         first = c.ticks == 0
         pots = c.potentiometers()
         switches = c.switch_states()
-        self.pub_frame.publish(fill_frame(self.m_frame, t_ns, pots, switches))
+        self.pub_frame.publish(fill_frame(self.m_frame, t_ns, pots, switches, c.ticks, self.control_dt))
         st = _stamp(c.t)
         if first or c.ticks % self.clock_every == 0:
             self.m_clock.clock = st
