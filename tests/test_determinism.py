@@ -3,11 +3,12 @@ processes competing for the cores, gives the same ground-truth trajectory, bit f
 
 sim, actuators_control and general_control run as separate processes in lockstep (sim frame ->
 general_control's references for the tick -> actuators_control's command for the tick -> the sim
-steps), walking on flat ground at the nominal speed from the start (no command from outside the
-chain, so nothing arrives at a time that depends on the machine). The lockstep timeouts are far
-longer than any wait the load can cause: no tick is ever skipped, and the test checks that none
-was. The competing load is two busy-looping processes the test starts before and ends after its
-second run.
+steps), with the commands and parameters the graph file gives them in the walk scenario (message
+rates, lockstep, control rates), walking on flat ground at the nominal speed from the start (no
+command from outside the chain, so nothing arrives at a time that depends on the machine). The
+lockstep timeouts are set far longer than any wait the load can cause: no tick is ever skipped, and
+the test checks that none was. The competing load is two busy-looping processes the test starts
+before and ends after its second run (by their PIDs, as every process a test starts).
 """
 
 from __future__ import annotations
@@ -19,9 +20,13 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from conftest import executable
+from kamanbare_bringup import graph as gr
 
 NS = '/kamanbare'
+# walk from the start (no cmd_vel from outside the chain); waits no load reaches; diagnostics often
+OVERRIDES = {'sim': {'lockstep_timeout': 60.0, 'diagnostics_period': 0.5},
+             'actuators_control': {'lockstep_timeout': 30.0},
+             'general_control': {'stand_until_cmd_vel': False, 'lockstep_timeout': 30.0}}
 SIM_SECONDS = 4.0
 BUSY = 'import time\nend = time.monotonic() + 600\nwhile time.monotonic() < end:\n    pass\n'
 
@@ -30,8 +35,22 @@ def stamp_ns(m):
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
+def graph_commands():
+    """{node: command} of the walk scenario's three core nodes, as the graph file has them."""
+    plan = gr.resolve(gr.load_graph(), 'walk', {'record': False, 'comm_port': 0})
+    assert plan.namespace == NS
+    cmds = {}
+    for n in plan.nodes:
+        if n.name in OVERRIDES:
+            assert n.parameters.get('lockstep') is True, f'{n.name}: the graph file runs it in lockstep'
+            n.parameters.update(OVERRIDES[n.name])
+            cmds[n.name] = n.command(gr.executable_path(n.package, n.executable))
+    assert sorted(cmds) == sorted(OVERRIDES)
+    return cmds
+
+
 def one_run(launch, ros, tag):
-    ros_args = ['--ros-args', '-r', f'__ns:={NS}']
+    cmds = graph_commands()
     odom, diag, frames = {}, {}, []
 
     def on_odom(m):
@@ -47,22 +66,12 @@ def one_run(launch, ros, tag):
     subs = [ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', on_odom, reliable),
             ros.node.create_subscription(JointState, f'{NS}/hardware/frame', frames.append, reliable),
             ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)]
-    procs = [launch(executable('kamanbare_sim', 'sim') + ros_args + [
-        '-p', 'world:=flat', '-p', 'real_time_factor:=0.0',
-        '-p', 'lockstep_timeout:=60.0', '-p', 'diagnostics_period:=0.5'], name=f'sim-{tag}')]
+    procs = [launch(cmds['sim'], name=f'sim-{tag}')]
     # the sim holds t = 0 (offering its frame again) until the controllers answer: the probe is
     # matched before the run starts, so it sees the whole trajectory
     ros.spin_until(lambda: frames, 120, f'the sim ({tag})')
     ros.spin_for(0.5)
-    procs += [
-        launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + [
-            '-p', 'use_sim_time:=true', '-p', 'lockstep:=true', '-p', 'lockstep_timeout:=30.0'],
-            name=f'actuators_control-{tag}'),
-        launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
-            '-p', 'use_sim_time:=true', '-p', 'lockstep:=true', '-p', 'lockstep_timeout:=30.0',
-            '-p', 'output_rate:=20.0'],
-            name=f'general_control-{tag}'),
-    ]
+    procs += [launch(cmds[name], name=f'{name}-{tag}') for name in ('actuators_control', 'general_control')]
     end_ns = int(SIM_SECONDS * 1e9)
     ros.spin_until(lambda: odom and max(odom) >= end_ns, 600, f'{SIM_SECONDS:g} s of sim time ({tag})')
     ros.spin_for(1.0)        # the diagnostics after the end

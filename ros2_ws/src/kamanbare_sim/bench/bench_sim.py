@@ -36,6 +36,7 @@ from kamanbare_sim import model  # noqa: E402
 from kamanbare_sim.core import CHANNELS, SimCore, SimParams  # noqa: E402
 
 PHYSICS_DT, CONTROL_DT = 0.001, 0.005
+GRAPH_RATES = ('clock_rate:=40.0', 'sensor_topics_rate:=20.0')   # config/graph.yaml's sim
 
 
 def row(**kw):
@@ -99,7 +100,7 @@ def cpu_seconds(pid):
     return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int, float]:
+def node_rtf(lockstep: bool, seconds: float, params=()) -> tuple[float, int, float]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
@@ -109,7 +110,8 @@ def node_rtf(lockstep: bool, seconds: float) -> tuple[float, int, float]:
     env = dict(os.environ)
     env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
     proc = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/bench', '-p', 'real_time_factor:=0.0',
-                             '-p', f'lockstep:={str(lockstep).lower()}', '-p', 'lockstep_timeout:=0.5'],
+                             '-p', f'lockstep:={str(lockstep).lower()}', '-p', 'lockstep_timeout:=0.5',
+                             *[x for kv in params for x in ('-p', kv)]],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
@@ -210,6 +212,14 @@ def main():
                 row(figure='sim node step (lockstep, its CPU per tick) / bare PyBullet step', value=round(cost, 3),
                     unit='x bare', baseline=round(bare_cpu, 3), baseline_name='bare PyBullet CPU s per sim s',
                     ratio=round(1 / cost, 3), target='<= 1.1x bare', met=cost <= 1.1)
+                # the same with the graph file's topic rates (/clock at 40 Hz instead of every tick)
+                _, _, graph_cpu = node_rtf(True, 8.0, GRAPH_RATES)
+                cost = graph_cpu / bare_cpu
+                print(f'sim node CPU with the graph file\'s rates: {graph_cpu:.3f} s per sim s')
+                row(figure="sim node step (lockstep, the graph file's topic rates) / bare PyBullet step",
+                    value=round(cost, 3), unit='x bare', baseline=round(bare_cpu, 3),
+                    baseline_name='bare PyBullet CPU s per sim s', ratio=round(1 / cost, 3), target='<= 1.1x bare',
+                    met=cost <= 1.1)
 
     print('load average after the run: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
 
