@@ -18,9 +18,9 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 
 from kamanbare_bringup import graph as gr
+from kamanbare_general_control.sensor_frame import FrameMsg
 
 NS = '/kamanbare'
 # walk from the start (no cmd_vel from outside the chain); waits no load reaches; diagnostics often
@@ -64,7 +64,7 @@ def one_run(launch, ros, tag):
                     diag[(s.name, kv.key)] = int(kv.value)
     reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     subs = [ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', on_odom, reliable),
-            ros.node.create_subscription(JointState, f'{NS}/hardware/frame', frames.append, reliable),
+            ros.node.create_subscription(FrameMsg, f'{NS}/hardware/frame', frames.append, reliable),
             ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)]
     procs = [launch(cmds['sim'], name=f'sim-{tag}')]
     # the sim holds t = 0 (offering its frame again) until the controllers answer: the probe is

@@ -40,6 +40,7 @@ from std_msgs.msg import String
 
 from conftest import child_env, executable
 from kamanbare_general_control.robot_names import CHANNELS
+from kamanbare_general_control.sensor_frame import FrameMsg
 
 pytestmark = pytest.mark.faults
 NS = '/kamanbare'
@@ -66,6 +67,18 @@ def joint_junk():
         ('oversized', js(ch * 6250, [0.0] * 100_000, [0.0] * 100_000, [0.0] * 100_000)),
         ('empty', js([], [], [], [])),
     ]
+
+
+def frame_junk():
+    """The same bad payloads as sensor frames (switches as many as the positions, a switch state
+    outside -1..1 for the one-end-beyond case)."""
+    out = []
+    for reason, m in joint_junk():
+        f = FrameMsg(name=list(m.name), position=list(m.position))
+        f.header = m.header
+        f.switches = [5 if reason == '1e308' else 0] * len(m.position)
+        out.append(f)
+    return out
 
 
 def param(name, kind, value):
@@ -148,7 +161,7 @@ def test_bad_inputs_at_every_edge_are_refused_without_a_crash_or_motion(launch, 
             ros.spin_for(0.02)
 
     junk = [m for _, m in joint_junk()]
-    send('hardware/frame (general_control, actuators_control)', 'hardware/frame', JointState, junk, 5)
+    send('hardware/frame (general_control, actuators_control)', 'hardware/frame', FrameMsg, frame_junk(), 5)
     send('joint_states (general_control, mission_control)', 'joint_states', JointState, junk, 5)
     # stray references: a flood at stamps that are not the lockstep tick, with values that would move the robot
     stray = [js(CHANNELS, [0.9, -0.5, 0.8, 1.2] * 4, stamp_ns=k * 7) for k in range(100)]        # long past

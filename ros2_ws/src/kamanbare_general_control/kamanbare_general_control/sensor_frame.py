@@ -4,10 +4,12 @@ that writes and reads it.
 The sim publishes one frame per control tick; general_control and actuators_control tick on it
 (docs/interfaces.md, "The sensor frame"). Every publisher and subscriber of the frame takes the
 type from here (``FrameMsg``) and goes through :func:`new_frame`, :func:`fill_frame` and
-:func:`read_frame`, so the wire type is one import: today a ``sensor_msgs/JointState`` (``name`` =
-the 16 channels in ``CHANNELS`` order, ``position`` = potentiometer readings [rad], ``effort`` =
-end-switch states -1/0/+1), a standard type every ROS tool shows. A typed frame message replaces
-it by changing this module only.
+:func:`read_frame`, so the wire type is one import: ``kamanbare_interfaces/SensorFrame`` (``name`` = the 16 channels in
+``CHANNELS`` order, ``position`` = potentiometer readings [rad], ``switches`` = end-switch states
+``SwitchStates`` LOWER -1 / OPEN 0 / UPPER +1, ``tick`` and ``control_period``, ``imu`` = the
+body IMU of the tick, ``battery`` = the last battery reading; ``velocity`` and ``effort`` empty:
+the potentiometers measure neither; ``claws`` empty: the sim's grip states are ground truth,
+which no controller reads, and the claw angles are in ``position``).
 
 :func:`read_frame` checks the structure (size, the 16 channels, one value each) and puts the
 values in ``CHANNELS`` order; the nodes check the values' meaning (finite, plausible) themselves.
@@ -19,7 +21,8 @@ import array
 
 from builtin_interfaces.msg import Time as TimeMsg
 import numpy as np
-from sensor_msgs.msg import JointState as FrameMsg
+
+from kamanbare_interfaces.msg import SensorFrame as FrameMsg
 
 from .input_guard import oversized
 from .robot_names import CHANNELS
@@ -67,30 +70,35 @@ def new_frame() -> FrameMsg:
 
 
 def fill_frame(msg: FrameMsg, t_ns: int, potentiometers, switches, tick: int = 0,
-               control_period: float = 0.0) -> FrameMsg:
-    """Write tick ``t_ns``'s readings (``CHANNELS`` order) into ``msg`` (from :func:`new_frame`).
-
-    ``tick`` (index k) and ``control_period`` are what a typed frame carries besides the stamp;
-    the JointState has no field for them (its stamp alone identifies the tick)."""
+               control_period: float = 0.0, imu=None, battery=None) -> FrameMsg:
+    """Write tick ``t_ns`` (index ``tick``)'s readings (``CHANNELS`` order; switches -1/0/+1) into
+    ``msg`` (from :func:`new_frame`); ``imu`` and ``battery`` messages when given."""
     sec, nanosec = divmod(int(t_ns), 1_000_000_000)
     # new field objects, never changed in place: a reader in the same process may keep them
     msg.header.stamp = TimeMsg(sec=sec, nanosec=nanosec)
+    msg.tick = int(tick)
+    msg.control_period = float(control_period)
     msg.position = doubles(potentiometers)
-    msg.effort = doubles(switches)
+    sw = array.array('b')
+    sw.frombytes(np.clip(np.rint(np.asarray(switches, dtype=np.float64)), -1, 1).astype(np.int8).tobytes())
+    msg.switches = sw
+    if imu is not None:
+        msg.imu = imu
+    if battery is not None:
+        msg.battery = battery
     return msg
 
 
 def read_frame(msg):
     """``(t_ns, potentiometers, switches, None)`` in ``CHANNELS`` order (numpy arrays), or
     ``(None, None, None, reason)`` for a message that is not a frame of the 16 channels."""
-    why = oversized(msg)
+    why = oversized(msg) or (f'switches has {len(msg.switches)} entries' if len(msg.switches) > 64 else None)
     if why:
         return None, None, None, why
     idx = channel_order(msg.name)
-    if idx is None or len(msg.position) != N or len(msg.effort) != N:
-        return None, None, None, 'not the 16 channels with position and effort'
+    if idx is None or len(msg.position) != N or len(msg.switches) != N:
+        return None, None, None, 'not the 16 channels with position and switches'
     pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(msg.position, array.array) \
         else np.asarray(msg.position, dtype=np.float64)
-    sw = np.frombuffer(msg.effort, dtype=np.float64) if isinstance(msg.effort, array.array) \
-        else np.asarray(msg.effort, dtype=np.float64)
+    sw = np.asarray(msg.switches, dtype=np.float64)
     return stamp_ns(msg), pos[idx], sw[idx], None

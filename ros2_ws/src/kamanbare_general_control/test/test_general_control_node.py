@@ -199,7 +199,8 @@ def test_lockstep_one_tick_per_frame_at_the_control_rate(launch, ros):
     launch(executable('kamanbare_general_control', 'general_control') + [
         '--ros-args', '-r', f'__ns:={NS}', '-p', 'lockstep:=true', '-p', 'control_rate:=100.0',
         '-p', 'lockstep_timeout:=1.0', '-p', 'diagnostics_period:=0.2'], name='general_control')
-    frames = ros.node.create_publisher(JointState, f'{NS}/hardware/frame', 10)
+    from kamanbare_general_control.sensor_frame import FrameMsg
+    frames = ros.node.create_publisher(FrameMsg, f'{NS}/hardware/frame', 10)
     states = ros.node.create_publisher(JointState, f'{NS}/joint_states', 10)
     refs, diags = [], []
     ros.node.create_subscription(JointState, f'{NS}/joint_references', refs.append, 50)
@@ -208,13 +209,13 @@ def test_lockstep_one_tick_per_frame_at_the_control_rate(launch, ros):
     ros.spin_for(0.5)
 
     def msg(ms, velocity=False):
-        m = JointState()
+        m = JointState() if velocity else FrameMsg()
         m.header.stamp = Time(sec=1 + ms // 1000, nanosec=(ms % 1000) * 1_000_000)
         m.name = list(CHANNELS)
         if velocity:
             m.position, m.velocity = [0.0] * 16, [0.0] * 16
         else:
-            m.position, m.effort = [0.0] * 16, [0.0] * 16
+            m.position, m.switches = [0.0] * 16, [0] * 16
         return m
     stamp_ms = lambda m: (m.header.stamp.sec - 1) * 1000 + m.header.stamp.nanosec // 1_000_000  # noqa: E731
     frames.publish(msg(0))

@@ -13,30 +13,36 @@ from kamanbare_general_control.robot_names import CHANNELS
 def test_a_filled_frame_reads_back_bit_for_bit():
     rng = np.random.default_rng(3)
     pots, sw = rng.normal(0.0, 1.0, 16), rng.choice([-1.0, 0.0, 1.0], 16)
-    msg = sf.fill_frame(sf.new_frame(), 12_345_000_000 + 5_000_000, pots, sw)
-    assert list(msg.name) == list(CHANNELS)
-    assert isinstance(msg.position, array.array) and isinstance(msg.effort, array.array)
+    msg = sf.fill_frame(sf.new_frame(), 12_345_000_000 + 5_000_000, pots, sw, tick=2470, control_period=0.005)
+    assert list(msg.name) == list(CHANNELS) and (msg.tick, msg.control_period) == (2470, 0.005)
+    assert isinstance(msg.position, array.array) and list(msg.switches) == [int(v) for v in sw]
     t_ns, p, s, why = sf.read_frame(msg)
     assert why is None and t_ns == 12_350_000_000
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 350_000_000)
     assert p.tobytes() == pots.tobytes() and s.tobytes() == sw.tobytes()
+    # and through the wire: the typed message's serialization keeps every bit
+    from rclpy.serialization import deserialize_message, serialize_message
+    back = deserialize_message(serialize_message(msg), sf.FrameMsg)
+    t2, p2, s2, _ = sf.read_frame(back)
+    assert t2 == t_ns and p2.tobytes() == pots.tobytes() and s2.tobytes() == sw.tobytes()
 
 
 def test_a_frame_from_another_publisher_in_another_order_is_reordered():
     order = list(reversed(CHANNELS))
     values = [float(i) for i in range(16)]
-    msg = sf.FrameMsg(name=order, position=values, effort=[-v for v in values])
+    msg = sf.FrameMsg(name=order, position=values, switches=[(i % 3) - 1 for i in range(16)])
     _, p, s, why = sf.read_frame(msg)
     assert why is None
     assert p.tolist() == [values[order.index(c)] for c in CHANNELS]
-    assert s.tolist() == [-values[order.index(c)] for c in CHANNELS]
+    assert s.tolist() == [float((order.index(c) % 3) - 1) for c in CHANNELS]
 
 
 @pytest.mark.parametrize('fields, reason', [
-    ({'name': list(CHANNELS[:15]), 'position': [0.0] * 15, 'effort': [0.0] * 15}, 'not the 16 channels'),
-    ({'name': list(CHANNELS[:15]) + ['j99'], 'position': [0.0] * 16, 'effort': [0.0] * 16}, 'not the 16 channels'),
+    ({'name': list(CHANNELS[:15]), 'position': [0.0] * 15, 'switches': [0] * 15}, 'not the 16 channels'),
+    ({'name': list(CHANNELS[:15]) + ['j99'], 'position': [0.0] * 16, 'switches': [0] * 16}, 'not the 16 channels'),
     ({'name': list(CHANNELS), 'position': [0.0] * 16}, 'not the 16 channels'),
-    ({'name': ['x'] * 100, 'position': [0.0] * 100, 'effort': [0.0] * 100}, 'at most'),
+    ({'name': ['x'] * 100, 'position': [0.0] * 100, 'switches': [0] * 100}, 'at most'),
+    ({'name': list(CHANNELS), 'position': [0.0] * 16, 'switches': [0] * 100}, 'switches has 100'),
 ])
 def test_what_is_not_a_frame_is_refused_with_the_reason(fields, reason):
     t_ns, p, s, why = sf.read_frame(sf.FrameMsg(**fields))

@@ -135,7 +135,8 @@ def node_rtf(lockstep: bool, seconds: float, params=()) -> tuple[float, int, flo
         state['clock'] = m.clock.sec + m.clock.nanosec * 1e-9
         state['ticks'] += 1
 
-    node.create_subscription(JointState, '/bench/hardware/frame', on_pots, 10)
+    from kamanbare_general_control.sensor_frame import FrameMsg
+    node.create_subscription(FrameMsg, '/bench/hardware/frame', on_pots, 10)
     node.create_subscription(Clock, '/clock', on_clock, 10)
     try:
         deadline = time.monotonic() + 60

@@ -5,8 +5,9 @@ Topics (relative names resolve under the robot namespace; see docs/interfaces.md
 * in  ``motor_commands`` (sensor_msgs/JointState): ``effort`` = PWM duty in [-1, 1] per channel
   by ``name`` (all 16 channels, any order); ``header.stamp`` = the tick it answers.
 * out ``hardware/frame`` every control period: the tick's sensor frame
-  (``kamanbare_general_control.sensor_frame``: today a sensor_msgs/JointState of the 16 channels,
-  ``position`` = potentiometer readings, ``effort`` = end-switch states), published first;
+  (``kamanbare_general_control.sensor_frame``: kamanbare_interfaces/SensorFrame, the 16 channels'
+  potentiometer readings and end switches, the tick's IMU and the last battery reading), published
+  first;
   ``/clock`` at ``clock_rate``; ``hardware/potentiometers`` and ``hardware/switches`` at
   ``sensor_topics_rate`` (for users and tools; the controllers read the frame); ``imu`` at
   ``imu_rate`` (default every tick);
@@ -59,7 +60,7 @@ from std_msgs.msg import String
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_general_control.node_main import ShutdownSignals
 from kamanbare_general_control.sensor_frame import TOPIC as FRAME_TOPIC
-from kamanbare_general_control.sensor_frame import FrameMsg, fill_frame, new_frame
+from kamanbare_general_control.sensor_frame import FrameMsg, doubles, fill_frame, new_frame
 
 from . import worlds
 from .battery import BatteryParams
@@ -223,6 +224,7 @@ class SimNode(Node):
         self.measured_rtf = 0.0
         self.last_spin = 0.0
         self._make_messages()
+        self.m_batt = self._battery_msg(_stamp(self.core.t))   # the frame carries the last battery reading
         self._publish_tick()
         self._publish_slow(force=True)
         self.create_timer(self.diag_period, self._diag_timer, clock=self.steady)
@@ -383,33 +385,40 @@ class SimNode(Node):
         first = c.ticks == 0
         pots = c.potentiometers()
         switches = c.switch_states()
-        self.pub_frame.publish(fill_frame(self.m_frame, t_ns, pots, switches, c.ticks, self.control_dt))
         st = _stamp(c.t)
+        imu = self.m_imu = self._imu_msg(st)     # the last reading (offered again while holding t = 0)
+        self.pub_frame.publish(fill_frame(self.m_frame, t_ns, pots, switches, c.ticks, self.control_dt, imu,
+                                          self.m_batt))
         if first or c.ticks % self.clock_every == 0:
             self.m_clock.clock = st
             self.pub_clock.publish(self.m_clock)
         if first or c.ticks % self.sensor_every == 0:
             sw = self.m_sw
             sw.header.stamp = st
-            sw.position = self.m_frame.effort
+            sw.position = doubles(switches)
             self.pub_sw.publish(sw)
             js = self.m_pots
             js.header.stamp = st
             js.position = self.m_frame.position
             self.pub_pots.publish(js)
-        if not (first or c.ticks % self.imu_every == 0):
-            self._publish_odom(st)
-            return
-        orn, gyro, acc = c.imu()
-        imu = self.m_imu
-        imu.header.stamp = st
+        if first or c.ticks % self.imu_every == 0:
+            self.pub_imu.publish(imu)
+        self._publish_odom(st)
+
+    def _imu_msg(self, st) -> Imu:
+        """The tick's IMU reading (a new message: the frame keeps it)."""
+        orn, gyro, acc = self.core.imu()
+        imu = Imu()
+        imu.header.stamp, imu.header.frame_id = st, 'imu_link'
+        imu.orientation_covariance = self.m_imu.orientation_covariance
+        imu.angular_velocity_covariance = self.m_imu.angular_velocity_covariance
+        imu.linear_acceleration_covariance = self.m_imu.linear_acceleration_covariance
         q = imu.orientation
         q.x, q.y, q.z, q.w = (float(v) for v in orn)
         av, la = imu.angular_velocity, imu.linear_acceleration
         av.x, av.y, av.z = (float(v) for v in gyro)
         la.x, la.y, la.z = (float(v) for v in acc)
-        self.pub_imu.publish(imu)
-        self._publish_odom(st)
+        return imu
 
     def _publish_odom(self, st):
         c = self.core
@@ -426,29 +435,34 @@ class SimNode(Node):
             tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in ang)
             self.pub_odom.publish(od)
 
+    def _battery_msg(self, st) -> BatteryState:
+        """The battery reading now (a new message: the frames keep it until the next one)."""
+        b = self.core.battery
+        m = BatteryState()
+        m.header.stamp = st
+        m.header.frame_id = 'base_link'
+        m.voltage = float(b.voltage)
+        m.current = -float(b.current)           # negative: discharging (BatteryState convention)
+        m.charge = float(b.soc * b.p.capacity_ah)
+        m.capacity = m.design_capacity = float(b.p.capacity_ah)
+        m.percentage = float(b.soc)
+        m.temperature = math.nan
+        m.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+        m.power_supply_health = (BatteryState.POWER_SUPPLY_HEALTH_DEAD if b.empty
+                                 else BatteryState.POWER_SUPPLY_HEALTH_GOOD)
+        m.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
+        m.present = True
+        m.cell_voltage = [float(b.voltage / b.p.cells)] * b.p.cells
+        m.cell_temperature = [math.nan] * b.p.cells
+        m.location = 'body'
+        return m
+
     def _publish_slow(self, force=False):
         c = self.core
         st = _stamp(c.t)
         if force or c.ticks % self.battery_every == 0 or c.grip_events:
-            b = c.battery
-            m = BatteryState()
-            m.header.stamp = st
-            m.header.frame_id = 'base_link'
-            m.voltage = float(b.voltage)
-            m.current = -float(b.current)           # negative: discharging (BatteryState convention)
-            m.charge = float(b.soc * b.p.capacity_ah)
-            m.capacity = m.design_capacity = float(b.p.capacity_ah)
-            m.percentage = float(b.soc)
-            m.temperature = math.nan
-            m.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
-            m.power_supply_health = (BatteryState.POWER_SUPPLY_HEALTH_DEAD if b.empty
-                                     else BatteryState.POWER_SUPPLY_HEALTH_GOOD)
-            m.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
-            m.present = True
-            m.cell_voltage = [float(b.voltage / b.p.cells)] * b.p.cells
-            m.cell_temperature = [math.nan] * b.p.cells
-            m.location = 'body'
-            self.pub_batt.publish(m)
+            self.m_batt = self._battery_msg(st)
+            self.pub_batt.publish(self.m_batt)
             cl = JointState()
             cl.header.stamp = st
             cl.name = [CHANNELS[i] for i in c.claw_idx]

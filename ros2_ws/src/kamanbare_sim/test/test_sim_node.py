@@ -15,6 +15,7 @@ from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, Relative
 from std_msgs.msg import String
 
 from kamanbare_general_control.robot_names import CHANNELS
+from kamanbare_general_control.sensor_frame import FrameMsg
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[4]))
 from conftest import child_env, executable  # noqa: E402
@@ -44,7 +45,7 @@ class Probe:
         self.diags = []
         self.duty = None
         self.override = None          # a raw JointState to send instead of the duty (bad input)
-        n.create_subscription(JointState, f'{NS}/hardware/frame', self._on_pots, 10)
+        n.create_subscription(FrameMsg, f'{NS}/hardware/frame', self._on_pots, 10)
         n.create_subscription(Clock, '/clock', self._on_clock, 10)
         n.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diags.extend(m.status), 10)
 
@@ -53,7 +54,7 @@ class Probe:
         self.clocks += 1
 
     def _on_pots(self, m):
-        """The tick's sensor frame: position = potentiometers, effort = end switches."""
+        """The tick's sensor frame: position = potentiometers, switches = end switches."""
         self.pots = self.switches = m
         if self.override is not None:
             msg = self.override
@@ -72,7 +73,7 @@ class Probe:
         return self.pots.position[list(self.pots.name).index(name)]
 
     def switch(self, name):
-        return self.switches.effort[list(self.switches.name).index(name)]
+        return self.switches.switches[list(self.switches.name).index(name)]
 
     def drive(self, ticks, timeout=30.0, **duty):
         self.duty = duty
@@ -94,7 +95,7 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     p.drive(5)                                               # lockstep engaged
     frames, pots = {}, {}
     key = lambda m: m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec  # noqa: E731
-    ros.node.create_subscription(JointState, f'{NS}/hardware/frame', lambda m: frames.setdefault(key(m), m), 100)
+    ros.node.create_subscription(FrameMsg, f'{NS}/hardware/frame', lambda m: frames.setdefault(key(m), m), 100)
     ros.node.create_subscription(JointState, f'{NS}/hardware/potentiometers', lambda m: pots.setdefault(key(m), m),
                                  100)
     ros.spin_for(0.5)
@@ -113,7 +114,9 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     shared = [k for k in ticks if k in pots]
     assert 10 <= len(shared) <= 14 and all(k % 50_000_000 == 0 for k in shared), [k * 1e-9 for k in shared]
     assert all(list(pots[k].position) == list(frames[k].position) for k in shared)
-    assert len(frames[ticks[0]].effort) == 16
+    f0 = frames[ticks[0]]
+    assert len(f0.switches) == 16 and f0.tick == round(ticks[0] / 5_000_000) and f0.control_period == 0.005
+    assert f0.imu.header.stamp == f0.header.stamp and f0.battery.voltage > 0
     q1 = p.pot('j21')
     p.drive(120, j21=-0.5)
     ros.spin_until(lambda: p.pot('j21') < q1 - 0.2, 5.0, 'j21 moving back')
