@@ -37,8 +37,7 @@ nodes:
       lockstep_timeout: 2.0   # longer than the controllers' own waits, so theirs report first
       real_time_factor: '{real_time_factor}'
       sensor_topics_rate: 20.0  # hardware/potentiometers, hardware/switches for users; controllers read hardware/frame
-      clock_rate: 40.0          # /clock for the sim-time nodes' timers (the fastest: Mission Control's 20 Hz); the
-                                # controllers tick on frame stamps
+      clock_rate: 100.0         # /clock for the sim-time nodes' timers; the controllers tick on frame stamps
       # imu stays at every tick (imu_rate default): Mission Control's fall detection averages it
       seed: '{seed}'
       tree_radius: '{tree_radius}'

@@ -36,7 +36,7 @@ from kamanbare_sim import model  # noqa: E402
 from kamanbare_sim.core import CHANNELS, SimCore, SimParams  # noqa: E402
 
 PHYSICS_DT, CONTROL_DT = 0.001, 0.005
-GRAPH_RATES = ('clock_rate:=40.0', 'sensor_topics_rate:=20.0')   # config/graph.yaml's sim
+GRAPH_RATES = ('clock_rate:=100.0', 'sensor_topics_rate:=20.0')   # config/graph.yaml's sim
 
 
 def row(**kw):
@@ -213,7 +213,7 @@ def main():
                 row(figure='sim node step (lockstep, its CPU per tick) / bare PyBullet step', value=round(cost, 3),
                     unit='x bare', baseline=round(bare_cpu, 3), baseline_name='bare PyBullet CPU s per sim s',
                     ratio=round(1 / cost, 3), target='<= 1.1x bare', met=cost <= 1.1)
-                # the same with the graph file's topic rates (/clock at 40 Hz instead of every tick)
+                # the same with the graph file's topic rates (/clock at 100 Hz instead of every tick)
                 _, _, graph_cpu = node_rtf(True, 8.0, GRAPH_RATES)
                 cost = graph_cpu / bare_cpu
                 print(f'sim node CPU with the graph file\'s rates: {graph_cpu:.3f} s per sim s')
