@@ -407,15 +407,18 @@ class GeneralControl(Node):
             self.guard.reject('topic joint_states', 'not the 16 channels with velocities')
             return
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        # the boards answer the frames in order: joint_states older than the last ones, or of a tick no
-        # frame has been seen for, are no answer of theirs (a stray or replayed stream) and must not
-        # move the tick bookkeeping back or ahead
+        # the boards answer the frames in order: joint_states older than the last ones, or of a tick the
+        # sim cannot have reached yet, are no answer of theirs (a stray or replayed stream) and must not
+        # move the tick bookkeeping back or ahead. The sim stops at the next control tick due after the
+        # newest frame seen here (the boards answer the frames between at once, so their joint_states
+        # may come before those frames do)
         if self.js_ns is not None and t_ns < self.js_ns:
             self.guard.reject('topic joint_states', f'stamp {t_ns * 1e-9:.3f} s is older than the last '
                               f'({self.js_ns * 1e-9:.3f} s)')
             return
-        if self.newest_frame_ns is None or t_ns > self.newest_frame_ns:
-            self.guard.reject('topic joint_states', f'stamp {t_ns * 1e-9:.3f} s is past the newest sensor frame')
+        if self.newest_frame_ns is None or t_ns > self.newest_frame_ns + 2 * self.period_ns:
+            self.guard.reject('topic joint_states', f'stamp {t_ns * 1e-9:.3f} s is past any tick the sim can '
+                              'have reached')
             return
         vel = np.asarray(msg.velocity, float)[idx]
         if not np.all(np.abs(vel) <= MAX_JOINT_SPEED):     # also NaN
