@@ -8,6 +8,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from conftest import executable
@@ -233,6 +234,58 @@ def test_lockstep_one_tick_per_frame_at_the_control_rate(launch, ros):
     ros.spin_until(lambda: stamp_ms(refs[-1]) == 30, 10, 'the tick after the wait')
     ros.spin_until(lambda: any(s.name.endswith('cpg') and s.level == b'\x01' and 'lockstep' in s.message
                                for s in diags), 10, 'the lockstep WARN on /diagnostics')
+
+
+def test_lockstep_stray_joint_states_do_not_hold_the_ticks(launch, ros):
+    """lockstep: joint_states of an earlier tick, of a tick the sim cannot have reached, or with an
+    impossible velocity (a stray or replayed stream) are refused: the next frame is still answered at
+    once, and a frame still waits for the real joint_states of the tick before it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from kamanbare_description.names import CHANNELS
+    from kamanbare_general_control.sensor_frame import FrameMsg
+    launch(executable('kamanbare_general_control', 'general_control') + [
+        '--ros-args', '-r', f'__ns:={NS}', '-p', 'lockstep:=true', '-p', 'lockstep_timeout:=600.0',
+        '-p', 'diagnostics_period:=0.2'], name='general_control')
+    frames = ros.node.create_publisher(FrameMsg, f'{NS}/hardware/frame', 10)
+    states = ros.node.create_publisher(JointState, f'{NS}/joint_states', 10)
+    refs, inputs = [], {}
+    ros.node.create_subscription(JointState, f'{NS}/joint_references', refs.append, 50)
+
+    def on_diag(m):
+        for st in m.status:
+            if st.name.endswith('general_control: inputs'):
+                inputs.update({kv.key: kv.value for kv in st.values})
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    ros.spin_until(lambda: frames.get_subscription_count() and states.get_subscription_count(), 30, 'general_control')
+    ros.spin_for(0.5)
+
+    def at(ms):
+        return Time(sec=1 + ms // 1000, nanosec=(ms % 1000) * 1_000_000)
+
+    def frame(ms):
+        return FrameMsg(header=Header(stamp=at(ms)), name=list(CHANNELS), position=[0.0] * 16, switches=[0] * 16)
+
+    def state(stamp, v=0.0):
+        return JointState(header=Header(stamp=stamp), name=list(CHANNELS), position=[0.0] * 16, velocity=[v] * 16)
+    stamp_ms = lambda m: (m.header.stamp.sec - 1) * 1000 + m.header.stamp.nanosec // 1_000_000  # noqa: E731
+    frames.publish(frame(0))
+    ros.spin_until(lambda: refs, 10, 'the references for the first frame')
+    states.publish(state(at(0)))
+    frames.publish(frame(5))
+    ros.spin_until(lambda: stamp_ms(refs[-1]) == 5, 30, 'the references for t = 5 ms')
+    states.publish(state(at(5)))
+    for stray in (state(Time(sec=0)), state(at(5), 1e308), state(at(10_000))):   # past, impossible, far ahead
+        states.publish(stray)
+    frames.publish(frame(10))
+    # the wait for joint_states has no timeout that load could reach: only the real ones release a tick
+    ros.spin_until(lambda: stamp_ms(refs[-1]) == 10, 30, 'the references for t = 10 ms (stray joint_states ignored)')
+    frames.publish(frame(15))                     # its joint_states (t = 10 ms) not sent yet: it waits
+    ros.spin_for(1.0)
+    assert stamp_ms(refs[-1]) == 10, 'a frame was answered before the joint_states of the tick before it'
+    states.publish(state(at(10)))
+    ros.spin_until(lambda: stamp_ms(refs[-1]) == 15, 30, 'the references for t = 15 ms')
+    ros.spin_until(lambda: int(inputs.get('rejected.topic joint_states', 0)) >= 3, 10, 'the rejections reported')
 
 
 def test_unsafe_changes_on_bark_refused_with_the_reason(launch, ros):
