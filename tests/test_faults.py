@@ -286,7 +286,7 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     text = runner.output()
     summary = json.loads((out / 'summary.json').read_text())
     restarts = summary['processes']['restarts']
-    from kamanbare_bringup.bagformat import verify_bag
+    from kamanbare_bag.bagformat import verify_bag
     bag = verify_bag(str(out / 'bag'))                   # readable: every file's records, CRCs, footer
     gaps = summary['data_gaps']
     lost_s = sum(g['to_s'] - g['from_s'] for g in gaps)

@@ -23,6 +23,10 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>kamanbare_sim</test_depend>
+  <test_depend>kamanbare_testing</test_depend>
+  <test_depend>kamanbare_bag</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>python3-numpy</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

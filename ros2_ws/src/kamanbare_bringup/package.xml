@@ -4,13 +4,15 @@
   <name>kamanbare_bringup</name>
   <version>0.1.0</version>
   <description>
-    Bring-up tools of the Kamanbare climbing robot: kamanbare-bag, rosbag2-compatible MCAP bag
-    recording, replay, info and reindex without rosbag2.
+    Bring-up of the Kamanbare climbing robot's node graph: the graph description (config/graph.yaml
+    and its parser), the launch file, the composed mode and the Foxglove bridge.
   </description>
   <maintainer email="kamanbare@example.org">Kamanbare developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- the recorder of the graph, and the schemas and QoS of the Foxglove bridge -->
+  <exec_depend>kamanbare_bag</exec_depend>
   <!-- the mission client: Mission Control's actions and services -->
   <exec_depend>kamanbare_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

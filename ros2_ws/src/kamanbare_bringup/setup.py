@@ -16,12 +16,10 @@ setup(
     zip_safe=True,
     maintainer='Kamanbare developers',
     maintainer_email='kamanbare@example.org',
-    description='kamanbare-bag: rosbag2-compatible MCAP recording and replay without rosbag2',
+    description='Bring-up of the Kamanbare node graph: graph description, launch file, composed mode, Foxglove bridge',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'bag = kamanbare_bringup.cli:main',
-            'kamanbare-bag = kamanbare_bringup.cli:main',
             'kamanbare-run = kamanbare_bringup.runner:main',
             'composed = kamanbare_bringup.composed:main',
             'kamanbare-composed = kamanbare_bringup.composed:main',

@@ -21,6 +21,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>kamanbare_testing</test_depend>
+  <test_depend>kamanbare_bag</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -12,7 +12,7 @@ use_sim_time: true            # for every node unless it says otherwise; the sim
 nodes:
   # the bag recorder starts first (it picks up every topic as it appears) and stops last
   - name: recorder
-    package: kamanbare_bringup
+    package: kamanbare_bag
     executable: kamanbare-bag
     # --append: a restarted recorder continues the bag in a new file (the crashed file is reindexed up to
     # its last flush, every flush_interval = 1 s; the time from that flush to the restart is the gap)

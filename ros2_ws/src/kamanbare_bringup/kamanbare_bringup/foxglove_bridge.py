@@ -3,7 +3,7 @@
 Foxglove (the app, or any client of the published protocol ``foxglove.websocket.v1``) connects to
 ``ws://127.0.0.1:8765`` and sees every topic of the graph as a channel: message encoding ``cdr``,
 schema encoding ``ros2msg`` with the full concatenated message definition, the same text the bag
-recorder writes into MCAP (:class:`kamanbare_bringup.bagformat.MsgDefinitions`). Messages are
+recorder writes into MCAP (:class:`kamanbare_bag.bagformat.MsgDefinitions`). Messages are
 passed on as the CDR bytes DDS delivered (raw subscriptions): nothing is decoded or re-encoded.
 
 * A ROS subscription exists only while some Foxglove client subscribes to its channel, so
@@ -30,8 +30,8 @@ import sys
 import threading
 import time
 
-from . import bagformat as bf
-from .record import import_type, qos_dict, rclpy_qos
+from kamanbare_bag import bagformat as bf
+from kamanbare_bag.record import import_type, qos_dict, rclpy_qos
 
 
 class Subscriptions:

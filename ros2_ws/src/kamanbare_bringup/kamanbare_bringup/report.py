@@ -1,6 +1,6 @@
 """The run report from a recorded bag: ``summary.json`` and PNG plots (works on any old bag too).
 
-Read with the project's own bag reader (:class:`kamanbare_bringup.bagformat.BagReader`) and
+Read with the project's own bag reader (:class:`kamanbare_bag.bagformat.BagReader`) and
 rclpy's CDR deserializer. Every time axis is sim time from the messages' own stamps (header.stamp,
 or the ``stamp`` field of the JSON status), starting at the first robot message.
 
@@ -95,8 +95,8 @@ class BagData:
     def __init__(self, bag_dir, namespace: str | None = None):
         from rclpy.serialization import deserialize_message
 
-        from .bagformat import BagReader
-        from .record import import_type
+        from kamanbare_bag.bagformat import BagReader
+        from kamanbare_bag.record import import_type
         self.reader = BagReader(str(bag_dir), partial=True)      # a recording cut off by a crash: what it has
         topics = self.reader.topics
         self.counts = {name: t['count'] for name, t in topics.items()}
@@ -544,7 +544,7 @@ def main(argv=None) -> int:
     ap.add_argument('--namespace')
     args = ap.parse_args(argv)
     out = args.out or str(pathlib.Path(args.bag).resolve().parent)
-    from .bagformat import BagError
+    from kamanbare_bag.bagformat import BagError
     try:
         make_report(args.bag, out, namespace=args.namespace)
     except BagError as e:

@@ -103,7 +103,7 @@ class Monitor:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from std_msgs.msg import String
 
-        from .record import import_type
+        from kamanbare_bag.record import import_type
         self.rclpy = rclpy
         self.node = rclpy.create_node('kamanbare_runner', namespace=plan.namespace)
         self.executor = SingleThreadedExecutor()
@@ -271,7 +271,8 @@ def build_plan(args):
 
 def run(args) -> int:
     if args.report_only:
-        from .bagformat import BagError
+        from kamanbare_bag.bagformat import BagError
+
         from .report import make_report
         out = args.out or pathlib.Path(args.report_only).resolve().parent
         try:

@@ -9,29 +9,21 @@ recorded ones. (Actuators Control: test_replay_actuators.py.)
 
 import pathlib
 import sys
-import time
 
 import numpy as np
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from kamanbare_bag.bagformat import flushed_counts
+from kamanbare_testing import executable, wait_for
+
 HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[3]))
-from conftest import executable  # noqa: E402
+BAG = executable('kamanbare_bag', 'kamanbare-bag')
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 # max_catchup 10 s: a tick that comes late because the node was descheduled (a loaded machine) is
 # integrated, not skipped, so the CPG's state depends only on the replayed clock
 GC_ARGS = ['--ros-args', '-p', 'use_sim_time:=true', '-p', 'max_catchup:=10.0']
-
-
-def wait_for(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
 
 def stamp_ns(m):
@@ -45,7 +37,7 @@ def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
 
     # --- run 1, recorded
     bag = tmp_path / 'run'
-    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '/clock', '/cmd_vel', '/cpg/output',
+    rec = launch(BAG + ['record', '/clock', '/cmd_vel', '/cpg/output',
                                                            '/joint_references', '-o', str(bag)], name='rec')
     wait_for(lambda: 'Recording to' in rec.output(), 30, 'the recorder')
     gc1 = launch(executable('kamanbare_general_control', 'general_control') + GC_ARGS, name='gc1')
@@ -54,7 +46,10 @@ def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
     driver = launch([sys.executable, str(HERE / 'clock_driver.py'), '--ticks', '360', '--wait-subs', '2'],
                     name='driver')
     wait_for(lambda: 'DONE' in driver.output(), 60, 'the clock driver')
-    time.sleep(0.5)
+    # every input on disk (the recorder flushes every second): the outputs, a few ms behind, are received
+    inputs_sent = {'/clock': 360, '/cmd_vel': 1}
+    wait_for(lambda: all(flushed_counts(str(bag)).get(t, 0) >= n for t, n in inputs_sent.items()), 30,
+             'the recorder to flush every input')
     assert rec.stop() == 0
     gc1.stop()
     recorded = {'/cpg/output': {}, '/joint_references': {}}
@@ -84,13 +79,14 @@ def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
                                                                                  + m.clock.nanosec),
                                  QoSProfile(depth=1000))
     gc2 = launch(executable('kamanbare_general_control', 'general_control') + GC_ARGS, name='gc2')
-    ros.spin_until(lambda: ros.node.count_publishers('/joint_references') > 0, 40, 'general_control (replay)')
-    ros.spin_for(1.0)
-    player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(bag), '--topics', '/clock', '/cmd_vel',
+    ros.spin_until(lambda: ros.node.count_publishers('/joint_references') > 0
+                   and ros.node.count_subscribers('/clock') >= 2 and ros.node.count_subscribers('/cmd_vel') >= 1,
+                   40, 'general_control (replay) and its subscriptions')
+    player = launch(BAG + ['play', str(bag), '--topics', '/clock', '/cmd_vel',
                                                               '--wait-for-subscribers', '20', '--delay', '1.0'],
                     name='play')
     ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
-    ros.spin_for(0.5)
+    ros.spin_until(lambda: replayed_clock and replayed_clock[-1] == clock_values[-1], 10, 'the last replayed /clock')
     assert player.proc.returncode == 0
     gc2.stop()
     # every input replayed, in order: the test's own listener may be matched a moment after the

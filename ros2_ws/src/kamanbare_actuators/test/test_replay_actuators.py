@@ -10,29 +10,21 @@ the recorded ones.
 
 import pathlib
 import sys
-import time
 
 import numpy as np
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from kamanbare_bag.bagformat import flushed_counts
+from kamanbare_testing import executable, wait_for
+
 HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[3]))
-from conftest import executable  # noqa: E402
+BAG = executable('kamanbare_bag', 'kamanbare-bag')
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 INPUTS = ['/robot_description', '/joint_references', '/hardware/switches', '/hardware/potentiometers']
 OUTPUTS = ['/motor_commands', '/joint_states']
 AC_ARGS = ['--ros-args', '-p', 'watchdog_timeout:=10.0']  # references are sent once, before the frames
-
-
-def wait_for(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
 
 def key(m):
@@ -48,14 +40,17 @@ def test_replay_into_actuators_control_reproduces_outputs(launch, ros, tmp_path)
     from sensor_msgs.msg import JointState
 
     bag = tmp_path / 'run'
-    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', *INPUTS, *OUTPUTS, '-o', str(bag)], name='rec')
+    rec = launch(BAG + ['record', *INPUTS, *OUTPUTS, '-o', str(bag)], name='rec')
     wait_for(lambda: 'Recording to' in rec.output(), 30, 'the recorder')
     ac1 = launch(executable('kamanbare_actuators', 'actuators_control') + AC_ARGS, name='ac1')
     wait_for(lambda: all(f"Subscribed to topic '{t}'" in rec.output() for t in OUTPUTS), 40,
              'the recorder to see actuators_control')
     driver = launch([sys.executable, str(HERE / 'sensor_driver.py'), '--wait-subs', '2'], name='driver')
     wait_for(lambda: 'DONE' in driver.output(), 60, 'the sensor driver')
-    time.sleep(0.5)
+    # every input on disk (the recorder flushes every second): the outputs, a few ms behind, are received
+    inputs_sent = {'/hardware/potentiometers': 300}
+    wait_for(lambda: all(flushed_counts(str(bag)).get(t, 0) >= n for t, n in inputs_sent.items()), 30,
+             'the recorder to flush every input')
     assert rec.stop() == 0
     ac1.stop()
     recorded = {t: {} for t in OUTPUTS}
@@ -78,13 +73,14 @@ def test_replay_into_actuators_control_reproduces_outputs(launch, ros, tmp_path)
     ros.node.create_subscription(JointState, '/hardware/potentiometers', lambda m: replayed_pots.append(key(m)),
                                  QoSProfile(depth=1000))
     ac2 = launch(executable('kamanbare_actuators', 'actuators_control') + AC_ARGS, name='ac2')
-    ros.spin_until(lambda: ros.node.count_publishers('/motor_commands') > 0, 40, 'actuators_control (replay)')
-    ros.spin_for(1.0)
-    player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(bag), '--topics', *INPUTS,
+    ros.spin_until(lambda: ros.node.count_publishers('/motor_commands') > 0
+                   and all(ros.node.count_subscribers(t) >= 1 + (t == '/hardware/potentiometers') for t in INPUTS),
+                   40, 'actuators_control (replay) and its subscriptions')
+    player = launch(BAG + ['play', str(bag), '--topics', *INPUTS,
                                                               '--wait-for-subscribers', '20', '--delay', '1.0'],
                     name='play')
     ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
-    ros.spin_for(0.5)
+    ros.spin_until(lambda: len(replayed_pots) >= len(pots), 10, 'every replayed frame')
     assert player.proc.returncode == 0
     ac2.stop()
     assert replayed_pots == pots

@@ -1,4 +1,6 @@
-"""``kamanbare-bag`` (also ``ros2 run kamanbare_bringup bag``): record, play, info, reindex.
+"""``kamanbare-bag``: record, play, info, reindex.
+
+``ros2 run kamanbare_bag record|play|info|reindex ...`` runs the same commands (one executable each).
 
 Bad input ends with one ``kamanbare-bag: error: ...`` line naming the file (and byte offset where it
 applies) and exit code 2, never with a traceback.
@@ -61,6 +63,20 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return 130
     return 0
+
+
+def _command(name):
+    def run(argv=None) -> int:
+        return main([name, *(sys.argv[1:] if argv is None else argv)])
+    run.__name__ = f'{name}_main'
+    run.__doc__ = f'``ros2 run kamanbare_bag {name} ...``: ``kamanbare-bag {name} ...``.'
+    return run
+
+
+record_main = _command('record')
+play_main = _command('play')
+info_main = _command('info')
+reindex_main = _command('reindex')
 
 
 if __name__ == '__main__':

@@ -7,7 +7,6 @@ import pathlib
 import signal
 import subprocess
 import sys
-import time
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -15,25 +14,20 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from kamanbare_bringup import bagformat as bf
+from kamanbare_bag import bagformat as bf
+from kamanbare_testing import executable, wait_for
 
 HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[3]))
-from conftest import executable  # noqa: E402
+BAG = executable('kamanbare_bag', 'kamanbare-bag')
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 TALKER = [sys.executable, str(HERE / 'talker.py')]
 JS = 'sensor_msgs/msg/JointState'
 
 
-def wait_for(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+def on_disk(bag) -> int:
+    """Messages in the bag's files as far as written to disk (complete chunks), while recording."""
+    return sum(bf.flushed_counts(str(bag)).values())
 
 
 def check_joint_state(m, i):
@@ -62,14 +56,14 @@ def mcap_ros2_messages(bag):
 
 def test_record_all_topics_read_back_by_rosbags_and_mcap_ros2(launch, tmp_path):
     bag = tmp_path / 'run'
-    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '-a', '-x', '^/(rosout|parameter_events)$',
+    rec = launch(BAG + ['record', '-a', '-x', '^/(rosout|parameter_events)$',
                                                            '-o', str(bag), '--compression', 'zstd'], name='rec')
     wait_for(lambda: 'Recording to' in rec.output(), 30, 'the recorder to start')
     talker = launch(TALKER + ['--count', '400', '--rate', '400', '--latched', '--late-topic', 'late',
                               '--late-after', '0.5'], name='talker')
     wait_for(lambda: 'PUBLISHED /late 5' in talker.output(), 40, 'the talker to finish')
     wait_for(lambda: "Subscribed to topic '/late'" in rec.output(), 10, 'the late topic')
-    time.sleep(1.0)
+    wait_for(lambda: on_disk(bag) >= 406, 30, 'every message flushed to the bag')
     assert rec.stop() == 0
     out = rec.output()
     assert 'Recorded 406 messages on 3 topics' in out, out
@@ -96,18 +90,18 @@ def test_record_all_topics_read_back_by_rosbags_and_mcap_ros2(launch, tmp_path):
 
 def test_kill9_keeps_flushed_messages_and_reindex_rebuilds(launch, tmp_path):
     bag = tmp_path / 'crash'
-    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '/js', '-o', str(bag), '--ros-args', '-p',
+    rec = launch(BAG + ['record', '/js', '-o', str(bag), '--ros-args', '-p',
                                                            'flush_interval:=0.2'], name='rec')
     wait_for(lambda: 'flush every 0.2 s' in rec.output(), 30, 'the recorder to start')
     talker = launch(TALKER + ['--count', '1000', '--rate', '1000'], name='talker')
     wait_for(lambda: 'PUBLISHED /js 1000' in talker.output(), 40, 'the talker to finish')
-    time.sleep(1.0)  # several flush periods
+    wait_for(lambda: on_disk(bag) >= 1000, 30, 'every message flushed to the bag')
     os.kill(rec.pid, signal.SIGKILL)
     rec.proc.wait(10)
-    r = subprocess.run(executable('kamanbare_bringup', 'bag') + ['play', str(bag)],
+    r = subprocess.run(BAG + ['play', str(bag)],
                                      capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and 'truncated' in r.stderr and 'reindex' in r.stderr, r.stderr
-    r = subprocess.run(executable('kamanbare_bringup', 'bag') + ['reindex', str(bag)],
+    r = subprocess.run(BAG + ['reindex', str(bag)],
                                      capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'Reindexed' in r.stdout and '1000 messages' in r.stdout, r.stdout
@@ -120,13 +114,13 @@ def test_kill9_keeps_flushed_messages_and_reindex_rebuilds(launch, tmp_path):
 
 def test_sigterm_split_by_size(launch, tmp_path):
     bag = tmp_path / 'split'
-    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '--regex', '^/js$', '-o', str(bag),
+    rec = launch(BAG + ['record', '--regex', '^/js$', '-o', str(bag),
                                                            '--max-bag-size', '60000', '--chunk-size', '20000'],
                  name='rec')
     wait_for(lambda: 'Recording to' in rec.output(), 30, 'the recorder to start')
     talker = launch(TALKER + ['--count', '600', '--rate', '1000'], name='talker')
     wait_for(lambda: 'PUBLISHED /js 600' in talker.output(), 40, 'the talker to finish')
-    time.sleep(0.5)
+    wait_for(lambda: on_disk(bag) >= 600, 30, 'every message flushed to the bag')
     rec.proc.send_signal(signal.SIGTERM)
     assert rec.proc.wait(15) == 0
     files = bf.mcap_files(str(bag))
@@ -196,7 +190,7 @@ def test_play_timing_contents_remap_and_clock(launch, ros, tmp_path):
     for attempt in range(3):
         got.clear()
         clocks.clear()
-        player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(tmp_path / 'p'), '--rate', '2',
+        player = launch(BAG + ['play', str(tmp_path / 'p'), '--rate', '2',
                                                                   '--topics', '/js', '--remap', '/js:=/replayed',
                                                                   '--clock', '50', '--wait-for-subscribers', '20'],
                         name=f'play{attempt}')
@@ -204,7 +198,7 @@ def test_play_timing_contents_remap_and_clock(launch, ros, tmp_path):
         assert player.proc.wait(20) == 0
         assert [g[0] for g in got] == sent  # byte for byte, in order
         assert 'Played 60 messages' in player.output()
-        ros.spin_for(0.2)
+        ros.spin_until(lambda: len(clocks) >= 20, 10, '20 /clock messages')
         assert len(clocks) >= 20 and clocks == sorted(clocks)
         assert T0 <= clocks[0] and clocks[-1] <= T0 + times[-1] * 10**6 + 50 * 10**6
         ok, report = _timing_ok(times, [g[1] for g in got])
@@ -218,7 +212,7 @@ def test_play_pause_service_start_offset_and_loop(launch, ros, tmp_path):
     from std_srvs.srv import SetBool
     sent = make_play_bag(tmp_path / 'q', [i * 10 for i in range(20)])
     got = _subscribe(ros, '/js')
-    player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(tmp_path / 'q'), '--start-paused',
+    player = launch(BAG + ['play', str(tmp_path / 'q'), '--start-paused',
                                                               '--start-offset', '0.1', '--loop', '--topics', '/js'],
                     name='play')
     client = ros.node.create_client(SetBool, '/kamanbare_bag_player/set_paused')
@@ -259,64 +253,12 @@ def test_play_keeps_recorded_qos(launch, ros, tmp_path):
     ros.node.create_subscription(JointState, '/be', lambda m: reliable.append(m), QoSProfile(depth=100))
     ros.node.create_subscription(JointState, '/be', lambda m: best.append(m),
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
-    player = launch(executable('kamanbare_bringup', 'bag') + ['play', str(bag), '--wait-for-subscribers', '20',
+    player = launch(BAG + ['play', str(bag), '--wait-for-subscribers', '20',
                                                               '--delay', '0.3'], name='play')
     ros.spin_until(lambda: player.proc.poll() is not None, 30, 'the player to finish')
-    ros.spin_for(0.3)
+    ros.spin_until(lambda: len(best) >= 40, 10, 'the 40 best-effort messages')
     assert player.proc.returncode == 0
     assert len(best) == 40 and reliable == []
-
-
-def _js_cdr(t, names, positions):
-    c = TS.types
-    m = c[JS](header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=int(t), nanosec=0),
-                                             frame_id=''),
-              name=list(names), position=np.array(positions, dtype=float),
-              velocity=np.array([], dtype=float), effort=np.array([], dtype=float))
-    return bytes(TS.serialize_cdr(m, JS))
-
-
-def test_report_on_malformed_messages_skips_and_says_so(tmp_path, capsys):
-    """A bag whose joint messages are malformed (a joint missing, NaN, undecodable bytes): the report is
-    written from the good ones and names what it skipped, instead of a KeyError."""
-    from kamanbare_bringup import report
-    bag = tmp_path / 'bag'
-    w = bf.BagWriter(str(bag))
-    defs = bf.MsgDefinitions()
-    refs = w.add_topic('/kamanbare/joint_references', JS, defs.full_text(JS), [bf.qos_profile()])
-    js = w.add_topic('/kamanbare/joint_states', JS, defs.full_text(JS), [bf.qos_profile()])
-    names = ['j11', 'j12', 'j13', 'j14']
-    bad = 0
-    for i in range(40):
-        t = 1_000_000_000 + i * 50_000_000
-        if i == 7:
-            w.write(refs, _js_cdr(i, names[1:], [0.1, 0.2, 0.3]), t)             # j11 missing
-            bad += 1
-        else:
-            w.write(refs, _js_cdr(i, names, [0.1 * i, 0.2, 0.3, 0.4]), t)
-        if i == 9:
-            w.write(js, b'\x00\x01\x00\x00\xff\xff\xff\x7f', t + 1)                  # does not decode
-            bad += 1
-        elif i == 11:
-            w.write(js, _js_cdr(i, names, [float('nan'), 0.2, 0.3, 0.4]), t + 1)   # not finite
-            bad += 1
-        elif i == 13:
-            w.write(js, _js_cdr(i, names, [0.1, 0.2]), t + 1)                      # lengths differ
-            bad += 1
-        else:
-            w.write(js, _js_cdr(i, names, [0.1 * i, 0.2, 0.3, 0.4]), t + 1)
-    w.close()
-    out = tmp_path / 'out'
-    assert report.main([str(bag), '--out', str(out)]) == 0
-    text = capsys.readouterr().out
-    assert f'skipped {bad} malformed message(s)' in text and 'j11 missing' in text, text
-    assert (out / 'summary.json').is_file()
-    # a bag the reader refuses: one line, exit 2
-    (bag / 'metadata.yaml').write_bytes(b'\xff')
-    assert report.main([str(bag), '--out', str(out)]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith('report: error: ') and 'not UTF-8' in err and err.count('\n') == 1
-    print(f'\nreport: {bad} malformed messages in a bag of 80, skipped and named, report written; crashes 0')
 
 
 def _file_size_limit(limit):
@@ -330,7 +272,7 @@ def _file_size_limit(limit):
 def test_recorder_on_a_full_disk_names_the_file_and_keeps_the_bag_readable(launch, tmp_path):
     """A full disk, simulated by a file size limit on the recorder process (RLIMIT_FSIZE)."""
     bag = tmp_path / 'full'
-    rec = launch(executable('kamanbare_bringup', 'bag') + ['record', '/js', '-o', str(bag), '--ros-args', '-p',
+    rec = launch(BAG + ['record', '/js', '-o', str(bag), '--ros-args', '-p',
                                                            'flush_interval:=0.2'],
                  name='rec', preexec_fn=_file_size_limit(150_000))
     wait_for(lambda: 'flush every 0.2 s' in rec.output(), 30, 'the recorder to start')

@@ -1012,6 +1012,23 @@ def mcap_files(bag_dir: str) -> list[str]:
     return [os.path.join(bag_dir, n) for _, n in sorted(found)]
 
 
+def flushed_counts(bag_dir: str) -> dict:
+    """topic -> messages on disk in a bag being recorded (complete chunks of every file so far);
+    {} while the bag directory or its first file does not exist yet. For watching a live recording."""
+    counts: dict = {}
+    try:
+        files = mcap_files(bag_dir)
+    except BagError:
+        return counts
+    for path in files:
+        fs = scan_mcap(path, strict=False)
+        for cid, n in fs.topic_counts.items():
+            ch = fs.channels.get(cid)
+            if ch is not None:
+                counts[ch['topic']] = counts.get(ch['topic'], 0) + n
+    return counts
+
+
 class BagReader:
     """A validated bag directory. Construction scans every file (so no playback starts on a bag
     that would fail half way); ``messages()`` then streams them in log-time order."""

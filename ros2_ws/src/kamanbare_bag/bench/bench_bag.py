@@ -33,12 +33,12 @@ HERE = pathlib.Path(__file__).resolve().parent
 PKG = HERE.parent
 ROOT = PKG.parents[2]
 TALKER = [sys.executable, str(PKG / 'test' / 'talker.py')]
-BAG = [str(ROOT / 'ros2_ws' / 'install' / 'kamanbare_bringup' / 'lib' / 'kamanbare_bringup' / 'bag')]
+BAG = [str(ROOT / 'ros2_ws' / 'install' / 'kamanbare_bag' / 'lib' / 'kamanbare_bag' / 'kamanbare-bag')]
 
 sys.path.insert(0, str(PKG / 'test'))
 from talker import NAMES, serialized_joint_states  # noqa: E402
 
-from kamanbare_bringup import bagformat as bf  # noqa: E402
+from kamanbare_bag import bagformat as bf  # noqa: E402
 
 
 def row(**kw):

@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 import yaml
 
-from kamanbare_bringup import bagformat as bf
+from kamanbare_bag import bagformat as bf
 
 HERE = pathlib.Path(__file__).resolve().parent
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -311,10 +311,8 @@ def test_info_like_ros2_bag_info(tmp_path):
 # --- command line on bad input: one error line, exit 2, no traceback -------------------------------
 
 def _cli(*args):
-    if str(HERE.parents[3]) not in sys.path:
-        sys.path.insert(0, str(HERE.parents[3]))
-    from conftest import child_env, executable
-    return subprocess.run(executable('kamanbare_bringup', 'bag') + list(args), capture_output=True, text=True,
+    from kamanbare_testing import child_env, executable
+    return subprocess.run(executable('kamanbare_bag', 'kamanbare-bag') + list(args), capture_output=True, text=True,
                           env=child_env(), timeout=60)
 
 
@@ -384,7 +382,7 @@ def test_lean_mcap_writer_indexes_statistics_and_crcs(tmp_path):
 
 def _info(bag, capsys):
     """``kamanbare-bag info`` in this process: (exit code, stdout, stderr)."""
-    from kamanbare_bringup import cli
+    from kamanbare_bag import cli
     code = cli.main(['info', str(bag)])
     out = capsys.readouterr()
     return code, out.out, out.err
@@ -593,7 +591,7 @@ def test_reindex_in_place_is_atomic_on_a_write_error(tmp_path):
 import resource, signal, sys
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
-from kamanbare_bringup import bagformat as bf
+from kamanbare_bag import bagformat as bf
 try:
     bf.reindex({str(bag)!r}, log=lambda m: None)
 except bf.BagError as e:
@@ -612,7 +610,7 @@ WRITER_CHILD = '''
 import resource, signal, sys
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))
-from kamanbare_bringup import bagformat as bf
+from kamanbare_bag import bagformat as bf
 w = bf.BagWriter({bag!r})
 t = w.add_topic('/s', 'std_msgs/msg/String', 'string data', [bf.qos_profile()])
 flushed = 0
