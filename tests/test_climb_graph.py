@@ -11,7 +11,7 @@ import pytest
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from conftest import executable
+from kamanbare_testing import executable
 
 NS = '/kamanbare'
 

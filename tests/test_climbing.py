@@ -1,6 +1,6 @@
 """Climbing scenarios on the closed loop (sim core + motor boards + General Control, lockstep).
 
-Run in one process through ``kamanbare_bringup.offline`` (the same ROS-free objects the nodes
+Run in one process through ``kamanbare_evaluation.offline`` (the same ROS-free objects the nodes
 wrap); ``test_climb_graph.py`` checks the wall climb once with the three nodes as processes.
 Documented bounds (README, "Climbing"): 20 s of sim time at 0.05 m/s commanded.
 """
@@ -8,7 +8,7 @@ Documented bounds (README, "Climbing"): 20 s of sim time at 0.05 m/s commanded.
 import numpy as np
 import pytest
 
-from kamanbare_bringup import offline
+from kamanbare_evaluation import offline
 
 
 def no_slip(run):

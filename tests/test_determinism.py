@@ -19,7 +19,7 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from conftest import executable
+from kamanbare_testing import executable
 
 NS = '/kamanbare'
 SIM_SECONDS = 4.0

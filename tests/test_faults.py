@@ -38,8 +38,8 @@ from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 
-from conftest import child_env, executable
 from kamanbare_description.names import CHANNELS
+from kamanbare_testing import child_env, executable
 
 pytestmark = pytest.mark.faults
 NS = '/kamanbare'
@@ -250,7 +250,7 @@ def child_pid(parent: int, name: str):
 
 def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     out = tmp_path / 'run'
-    runner = launch([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', 'wall', '--set', 'height=0.2',
+    runner = launch([sys.executable, '-m', 'kamanbare_evaluation.runner', '--scenario', 'wall', '--set', 'height=0.2',
                      '--set', 'inspect_every=0.1', '--duration', '100', '--after-mission', '2',
                      '--out', str(out)], name='runner', env=child_env())
     started = wait_output(runner, r'^\[run\] started (.*)$', 120)

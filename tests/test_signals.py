@@ -11,7 +11,7 @@ from __future__ import annotations
 import signal
 import time
 
-from conftest import child_env, executable
+from kamanbare_testing import child_env, executable
 
 NS = '/sigtest'
 NODES = {

@@ -18,10 +18,10 @@ import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from conftest import executable
 from kamanbare_description.names import HIPS
 from kamanbare_general_control.analysis import analyse
 from kamanbare_general_control.network import GAITS
+from kamanbare_testing import executable
 
 NS = '/kamanbare'
 SIM_SECONDS = 20.0

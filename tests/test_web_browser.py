@@ -27,7 +27,7 @@ import time
 
 import pytest
 
-from conftest import child_env
+from kamanbare_testing import child_env
 
 NS = '/kamanbare'
 TOKEN = 'browser-test-token-7f3a9c'
@@ -86,7 +86,7 @@ def start_robot(launch, tmp_path):
         {'command': 'climb_to', 'args': {'height': 1.0}, 'until': 'holding', 'timeout': 3000.0}]
     graph_file = tmp_path / 'graph.yaml'
     graph_file.write_text(yaml.safe_dump(graph, sort_keys=False))
-    runner = launch([sys.executable, '-m', 'kamanbare_bringup.runner', '--graph', str(graph_file),
+    runner = launch([sys.executable, '-m', 'kamanbare_evaluation.runner', '--graph', str(graph_file),
                      '--scenario', 'wall', '--web', '--no-record', '--duration', '0', '--after-mission', '600',
                      '--out', str(tmp_path / 'run')], name='runner', env=child_env(KAMANBARE_TOKEN=TOKEN))
     line = wait(lambda: re.search(r'^\[run\] web base station: (http://127\.0\.0\.1:\d+/)', runner.output(), re.M),

@@ -13,28 +13,23 @@
   <exec_depend>rclpy</exec_depend>
   <!-- the recorder of the graph, and the schemas and QoS of the Foxglove bridge -->
   <exec_depend>kamanbare_bag</exec_depend>
-  <!-- the mission client: Mission Control's actions and services -->
-  <exec_depend>kamanbare_interfaces</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>kamanbare_description</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- zstd-compressed bags (kamanbare-bag record, compression zstd) need the pip package zstandard
-       (requirements.txt); the rosdep database has no key for it. -->
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- the composed mode: the node classes of the graph -->
   <exec_depend>kamanbare_sim</exec_depend>
   <exec_depend>kamanbare_actuators</exec_depend>
-  <exec_depend>kamanbare_description</exec_depend>
   <exec_depend>kamanbare_general_control</exec_depend>
   <exec_depend>kamanbare_mission</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>kamanbare_testing</test_depend>
+  <!-- test_composed also runs kamanbare_evaluation's runner in composed mode, which cannot be a
+       dependency here (kamanbare_evaluation depends on this package) -->
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>python3-websockets</test_depend>
+  <test_depend>nav_msgs</test_depend>
   <test_depend>sensor_msgs</test_depend>
   <test_depend>std_msgs</test_depend>
 

@@ -20,7 +20,6 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'kamanbare-run = kamanbare_bringup.runner:main',
             'composed = kamanbare_bringup.composed:main',
             'kamanbare-composed = kamanbare_bringup.composed:main',
             'foxglove_bridge = kamanbare_bringup.foxglove_bridge:main',

@@ -30,8 +30,8 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- the fall detector's tests run the in-process closed loop (sim, motor boards, General Control);
-       they also read kamanbare_bringup's offline scenarios, which cannot be a dependency here
-       (kamanbare_bringup depends on this package) -->
+       they also read kamanbare_evaluation's offline loop, which cannot be a dependency here
+       (kamanbare_evaluation depends on this package) -->
   <test_depend>kamanbare_sim</test_depend>
   <test_depend>kamanbare_actuators</test_depend>
 

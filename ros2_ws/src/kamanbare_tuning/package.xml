@@ -14,7 +14,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>kamanbare_general_control</exec_depend>
-  <exec_depend>kamanbare_bringup</exec_depend>
+  <exec_depend>kamanbare_evaluation</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -1,13 +1,13 @@
 """Step response of the tuned position loop on the sim's motor and robot model (no ROS).
 
 The sim's ROS-free core (PyBullet + motor, gearbox, H-bridge, potentiometer models) stands on flat
-ground; one joint gets a 0.3 rad step while the others hold (``kamanbare_bringup.offline``, which
+ground; one joint gets a 0.3 rad step while the others hold (``kamanbare_evaluation.offline``, which
 also draws the README's figure). The figures are in the README.
 """
 
 import pytest
 
-from kamanbare_bringup.offline import step_response
+from kamanbare_evaluation.offline import step_response
 
 
 @pytest.mark.parametrize('joint', ['j11', 'j12', 'j13', 'j41'])

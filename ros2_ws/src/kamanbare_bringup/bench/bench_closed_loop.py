@@ -1,6 +1,6 @@
 """Closed-loop speed: sim, actuators_control and general_control walking in lockstep through the
 chain, as fast as they can, against the same loop in one process without ROS
-(kamanbare_bringup.offline), all measured in this run.
+(kamanbare_evaluation.offline), all measured in this run.
 
 * three processes, with the graph file's parameters (lockstep, message rates) of the walk scenario;
 * the same three nodes composed in one process (kamanbare_bringup.composed --only ...), once per
@@ -118,7 +118,7 @@ def row(**kw):
 def main():
     from domain_coordinator import domain_id
 
-    from kamanbare_bringup import offline
+    from kamanbare_evaluation import offline
     print('load average before: ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()) + f' ({os.cpu_count()} cores)')
     cpu0 = time.process_time()
     r = offline.run('walk', duration=10.0, speed=0.1)

@@ -1,4 +1,4 @@
-# The Kamanbaré node graph, described once. Read by the runner (scripts/run, kamanbare_bringup.runner)
+# The Kamanbaré node graph, described once. Read by the runner (scripts/run, kamanbare_evaluation.runner)
 # and by launch/kamanbare.launch.py (ros2 launch kamanbare_bringup kamanbare.launch.py), both through
 # kamanbare_bringup.graph. See kamanbare_bringup/graph.py for the meaning of every key.
 #

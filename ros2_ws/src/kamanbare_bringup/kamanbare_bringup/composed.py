@@ -78,12 +78,12 @@ def component_nodes(plan: gr.Plan) -> list:
     return nodes
 
 
-def composed_child(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor: str = DEFAULT_EXECUTOR):
-    """The runner's child process that runs the plan's nodes composed (scripts/run --composed).
+def composed_command(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor: str = DEFAULT_EXECUTOR) -> list:
+    """The command line of one process that runs the plan's nodes composed (``scripts/run --composed``
+    starts it as a child; it prints ``READY_LINE`` once every node exists).
 
     With a recorder in the plan the nodes wait 3 s after they are created (``--hold``), so the
     recorder subscribes to their topics before the first tick."""
-    from .runner_procs import Child
     component_nodes(plan)      # a node without a component class is an error before anything starts
     hold = 3.0 if any(n.role == 'recorder' for n in plan.nodes) else 0.0
     cmd = [str(gr.executable_path('kamanbare_bringup', 'composed')), '--scenario', plan.scenario,
@@ -92,7 +92,7 @@ def composed_child(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor
         cmd += ['--graph', str(graph_path)]
     for k, v in overrides.items():
         cmd += ['--set', f'{k}={gr.format_param(v)}']
-    return Child('composed', cmd, policy=gr.RestartPolicy('never'), required=True, ready_log=READY_LINE)
+    return cmd
 
 
 def make_executor(kind: str, context=None):

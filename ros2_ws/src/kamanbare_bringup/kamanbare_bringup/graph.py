@@ -1,6 +1,6 @@
 """The node graph description (``config/graph.yaml``), without ROS: parsing, scenarios, commands.
 
-One file describes the graph; the runner (:mod:`kamanbare_bringup.runner`) and the launch file
+One file describes the graph; the runner (:mod:`kamanbare_evaluation.runner`) and the launch file
 (``launch/kamanbare.launch.py``) both read it through :func:`load_graph` and :func:`resolve`, so
 they start the same processes with the same parameters.
 

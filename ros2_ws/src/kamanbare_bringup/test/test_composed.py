@@ -13,10 +13,10 @@ import sys
 from nav_msgs.msg import Odometry
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from kamanbare_bringup import graph as gr
+from kamanbare_testing import child_env, executable
+
 HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[3]))
-from conftest import child_env, executable  # noqa: E402
-from kamanbare_bringup import graph as gr  # noqa: E402
 
 CORE = ('sim', 'actuators_control', 'general_control')
 SIM_SECONDS = 3.0
@@ -99,7 +99,7 @@ def test_runner_composed_runs_the_walk_mission_in_one_process(tmp_path):
     """scripts/run --composed: one 'composed' child (plus the recorder) instead of seven node processes."""
     import json
     out = tmp_path / 'run'
-    r = subprocess.run([sys.executable, '-m', 'kamanbare_bringup.runner', '--composed', '--scenario', 'walk',
+    r = subprocess.run([sys.executable, '-m', 'kamanbare_evaluation.runner', '--composed', '--scenario', 'walk',
                         '--set', 'distance=0.2', '--set', 'comm_port=0', '--no-record', '--quiet', '--out', str(out)],
                        capture_output=True, text=True, env=child_env(), timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]

@@ -29,10 +29,10 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from conftest import executable
 from kamanbare_bringup import graph as gr
 from kamanbare_description import urdf_text
 from kamanbare_description.names import BASE_LINK, GROUND_TRUTH_FRAME, IMU_LINK, LINKS, ODOM_FRAME
+from kamanbare_testing import executable
 
 websockets = pytest.importorskip('websockets')
 pytest.importorskip('foxglove')

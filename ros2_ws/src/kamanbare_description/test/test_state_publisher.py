@@ -11,9 +11,9 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
-from conftest import child_env, executable
 from kamanbare_description import urdf_text
 from kamanbare_description.names import BASE_LINK, CHANNELS, GROUND_TRUTH_FRAME, IMU_LINK, LINKS, ODOM_FRAME
+from kamanbare_testing import child_env, executable
 
 NS = '/kamanbare'
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)

@@ -1,4 +1,4 @@
-"""Climbing speed: offline closed-loop runs (kamanbare_bringup.offline, the sim's ground truth) of the
+"""Climbing speed: offline closed-loop runs (kamanbare_evaluation.offline, the sim's ground truth) of the
 wall, the 0.25 m trunk and the 45 degree bark slope at two commanded speeds, and a descent of each.
 
 Figures per run: the measured speed along the surface [m/s] and in body lengths per second, against
@@ -19,7 +19,7 @@ import time
 from kamanbare_description.model import BODY
 
 ROOT = pathlib.Path(__file__).resolve().parents[4]
-sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_bringup'))
+sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_evaluation'))
 BODY_LENGTH = BODY.x          # m, base_link box (kamanbare_description.model)
 DURATION = 20.0               # sim s per run
 START = 0.5                   # s of standing before the command
@@ -33,7 +33,7 @@ def along(r, incline_deg):
 
 
 def run(scenario, speed):
-    from kamanbare_bringup import offline
+    from kamanbare_evaluation import offline
     t0 = time.perf_counter()
     r = offline.run(scenario, duration=DURATION, speed=speed, start_delay=START)
     v = along(r, SCENARIOS[scenario]) / (DURATION - START)

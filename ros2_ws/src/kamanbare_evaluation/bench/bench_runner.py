@@ -106,7 +106,7 @@ def full_graph(tmp, scenario='walk', extra=(), tag='run') -> dict:
     t0 = time.monotonic()
     log = open(os.path.join(tmp, f'{tag}.log'), 'w+')
     values = ['--set', 'distance=10'] if scenario == 'walk' else []
-    p = subprocess.Popen([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', scenario, '--duration',
+    p = subprocess.Popen([sys.executable, '-m', 'kamanbare_evaluation.runner', '--scenario', scenario, '--duration',
                           f'{SIM_SECONDS:g}', '--set', 'comm_port=0', *values, '--out', str(out),
                           '--quiet', *extra], stdout=log, stderr=subprocess.STDOUT, env=env())
     ready = stopping = stopped = None

@@ -1,6 +1,6 @@
 """Regenerate the README's locomotion and climbing figures from offline closed-loop runs.
 
-    python -m kamanbare_bringup.figures --out docs/figures [--seeds 5] [--duration 20]
+    python -m kamanbare_evaluation.figures --out docs/figures [--seeds 5] [--duration 20]
 
 Writes gait diagrams (per leg, stance bars over time like the paper's Fig. 12, from the sim's foot
 contacts on the ground and claw grips on bark), and ``climbing.json`` / ``climbing.md`` with the

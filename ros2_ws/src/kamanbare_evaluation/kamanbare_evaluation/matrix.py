@@ -1,8 +1,8 @@
 """Climbing scenario matrix: offline runs of scenarios x speeds x turns x seeds, one table.
 
-    python -m kamanbare_bringup.matrix --scenarios wall trunk --speeds 0.05 -0.05 --seeds 0 1 2
-    python -m kamanbare_bringup.matrix --scenarios wall --speeds 0.02 0.05 0.08 --turns 0 0.3 --json out.json
-    python -m kamanbare_bringup.matrix --scenarios wall --set surface_from=references --set max_stride=0.12
+    python -m kamanbare_evaluation.matrix --scenarios wall trunk --speeds 0.05 -0.05 --seeds 0 1 2
+    python -m kamanbare_evaluation.matrix --scenarios wall --speeds 0.02 0.05 0.08 --turns 0 0.3 --json out.json
+    python -m kamanbare_evaluation.matrix --scenarios wall --set surface_from=references --set max_stride=0.12
 
 Each run is ``offline.run`` (sim core + motor boards + General Control in one process, lockstep,
 deterministic for a seed) for ``--duration`` s of sim time, the command starting after 0.5 s (``--set
@@ -29,7 +29,7 @@ BODY_LENGTH = BODY.x  # m, the model's body box
 
 
 def one(case: dict) -> dict:
-    from kamanbare_bringup import metrics, offline
+    from kamanbare_evaluation import metrics, offline
     r = offline.run(case['scenario'], duration=case['duration'], speed=case['speed'], turn=case['turn'],
                     seed=case['seed'], missing=case['missing'], controller=case.get('controller'))
     moving = max(r.duration - 0.5, 1e-9)
@@ -91,7 +91,7 @@ def table(rows: list) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='python -m kamanbare_bringup.matrix', description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(prog='python -m kamanbare_evaluation.matrix', description=__doc__.split('\n')[0])
     ap.add_argument('--scenarios', nargs='+', default=['wall', 'trunk'])
     ap.add_argument('--speeds', nargs='+', type=float, default=[0.05, -0.05])
     ap.add_argument('--turns', nargs='+', type=float, default=[0.0])
@@ -107,7 +107,7 @@ def main(argv=None) -> int:
         settings = parse_settings(a.set)
     except ValueError as e:
         ap.error(str(e))
-    from kamanbare_bringup import offline
+    from kamanbare_evaluation import offline
     bad = [s for s in a.scenarios if s not in offline.SCENARIOS]
     if bad:
         ap.error(f'unknown scenario(s) {bad}; known: {sorted(offline.SCENARIOS)}')

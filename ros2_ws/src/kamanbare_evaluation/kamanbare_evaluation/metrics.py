@@ -2,7 +2,7 @@
 
 One definition for both ways of running a scenario: the graph run reads its inputs from the bag
 (``ground_truth/odom``, ``ground_truth/claws``, ``mission/status``, ``/diagnostics``), the offline
-run records the same series in process (:mod:`kamanbare_bringup.offline`). Inputs, in sim seconds:
+run records the same series in process (:mod:`kamanbare_evaluation.offline`). Inputs, in sim seconds:
 
 * ``odom``: ``[(t, x, y, z, (qx, qy, qz, qw)), ...]``: the body's true pose (world frame, z up);
 * ``claws``: ``[(t, {claw name: state}), ...]``: the sim's claw states, 0 free, 1 gripping bark,

@@ -1,7 +1,7 @@
 """The mission driver's client over ROS: Mission Control's actions and services (kamanbare_interfaces).
 
 :class:`RosMissionClient` sends the driver's goals with ``rclpy.action.ActionClient`` (feedback and
-result callbacks fill in the driver's :class:`~kamanbare_bringup.runner_mission.Call`) and its other
+result callbacks fill in the driver's :class:`~kamanbare_evaluation.runner_mission.Call`) and its other
 commands to ``mission/control`` (MissionCommand: stop, hold, reset) and ``mission/set_gait``
 (SetGait). Nothing blocks: the runner's executor delivers the answers.
 """

@@ -4,9 +4,9 @@ Two entry points. :func:`run` steps a fixed speed command (parameter sweeps, the
 the climbing tests). :func:`run_plan` runs a scenario of ``config/graph.yaml`` as ``scripts/run
 --offline`` does: the same node parameters (read by :func:`sim_params`, :func:`controller_from`,
 :func:`mission_from`), the same mission steps driven by the runner's own
-:class:`kamanbare_bringup.runner_mission.MissionDriver` through an in-process Mission Control
+:class:`kamanbare_evaluation.runner_mission.MissionDriver` through an in-process Mission Control
 (:class:`LocalMissionControl`: ``kamanbare_mission``'s state machine, gait odometry and sensor
-checks), and the same report (:func:`kamanbare_bringup.report.write_report` on a
+checks), and the same report (:func:`kamanbare_evaluation.report.write_report` on a
 :class:`Recording` of the topics the graph run would have recorded).
 
 The same ROS-free objects the nodes wrap (``kamanbare_sim.core.SimCore``,
@@ -558,7 +558,7 @@ class LocalMissionControl:
 
 @dataclass
 class Recording:
-    """What the graph run's bag holds, as :class:`kamanbare_bringup.report.BagData` has it: the
+    """What the graph run's bag holds, as :class:`kamanbare_evaluation.report.BagData` has it: the
     same series (sim time stamps), so the report reads either."""
     ns: str = '/kamanbare'
     t0: float = 0.0

@@ -17,7 +17,7 @@ Plots (each only when its topics are in the bag):
 
 The CPG outputs are also written as numbers, ``cpg_output.csv`` (t, H1..H4).
 
-Usage: ``python -m kamanbare_bringup.report BAG [--out DIR]`` (the runner's ``--report-only BAG``).
+Usage: ``python -m kamanbare_evaluation.report BAG [--out DIR]`` (the runner's ``--report-only BAG``).
 """
 
 from __future__ import annotations
@@ -331,7 +331,7 @@ def summarize(d: BagData) -> dict:
                               'amplitude': list(res.amplitude), 'phase_lags': list(res.phase_lags)}
         except Exception as e:  # noqa: BLE001 - too few cycles (a short run): the figure says why
             summary['cpg'] = {'analysis': f'not available: {e}'}
-    # falls, grips, slips, unreported stalls, climb speeds: kamanbare_bringup.metrics
+    # falls, grips, slips, unreported stalls, climb speeds: kamanbare_evaluation.metrics
     summary.update(job_metrics(d.odom, d.claws, d.status, d.diag, t0=d.t0))
     if d.claws:
         summary['claw_states_end'] = {k: {0.0: 'free', 1.0: 'gripping', 2.0: 'slipped'}.get(v, v)
@@ -447,7 +447,7 @@ def make_report(bag_dir, out_dir, extra: dict | None = None, namespace: str | No
 
 
 def apply_mission_truth(summary: dict, d) -> None:
-    """``mission_ok`` = the mission steps' verdict and the ground truth's (kamanbare_bringup.metrics,
+    """``mission_ok`` = the mission steps' verdict and the ground truth's (kamanbare_evaluation.metrics,
     "Mission truth"); the steps' own verdict stays in ``mission_steps_ok``, the reasons of a failure in
     ``mission_failed_because``."""
     steps_ok = summary.get('mission_steps_ok', summary.get('mission_ok'))
@@ -468,7 +468,7 @@ def apply_mission_truth(summary: dict, d) -> None:
 
 def write_report(d, out: pathlib.Path, extra: dict | None = None, bag: str | None = None, log=print) -> dict:
     """summary.json, the plots and cpg_output.csv of ``d``: a :class:`BagData`, or anything with the
-    same series (the offline run's recording, :class:`kamanbare_bringup.offline.Recording`)."""
+    same series (the offline run's recording, :class:`kamanbare_evaluation.offline.Recording`)."""
     previous = {}
     if extra is None and (out / 'summary.json').is_file():
         # a report rebuilt in place keeps what only the run knew (mission steps, processes, ...)

@@ -10,7 +10,7 @@ A second Ctrl-C skips the report. A crashed node is reported and restarted where
 policy says so.
 
 ``--offline`` runs the same scenario in process instead (:func:`run_offline`,
-:func:`kamanbare_bringup.offline.run_plan`): no ROS graph, the same mission driver and summary keys.
+:func:`kamanbare_evaluation.offline.run_plan`): no ROS graph, the same mission driver and summary keys.
 ``--set NAME=VALUE`` values are checked against their declaration in the graph file (type, range,
 use by the scenario) in both modes; ``--list`` shows them.
 
@@ -31,7 +31,8 @@ import signal
 import sys
 import time
 
-from . import graph as gr
+from kamanbare_bringup import graph as gr
+
 from .runner_mission import MissionDriver
 from .runner_procs import Child, Supervisor
 
@@ -306,12 +307,14 @@ def run(args) -> int:
     if args.composed:
         import dataclasses
 
-        from .composed import composed_child
+        from kamanbare_bringup.composed import READY_LINE, composed_command
         # the viewers stay processes of their own (each serves from its own event loop)
         viewers = {'web_station': 'web', 'foxglove_bridge': 'foxglove'}
         inner = dataclasses.replace(plan, nodes=[n for n in plan.nodes if n.name not in viewers])
-        children = [c for c in children if c.role == 'recorder' or c.name in viewers] + [composed_child(
-            inner, {k: v for k, v in overrides.items() if k not in viewers.values()}, args.graph, out)]
+        inner_overrides = {k: v for k, v in overrides.items() if k not in viewers.values()}
+        cmd = composed_command(inner, inner_overrides, args.graph, out)
+        children = [c for c in children if c.role == 'recorder' or c.name in viewers] + [
+            Child('composed', cmd, policy=gr.RestartPolicy('never'), required=True, ready_log=READY_LINE)]
     (out / 'commands.txt').write_text(''.join(' '.join(c.cmd) + '\n' for c in children))
 
     domain, domain_cm, how = choose_domain(os.environ)
@@ -579,7 +582,7 @@ def summary_facts(plan: gr.Plan, *, ros_domain_id, ended_by, all_ready, ready_af
 
 
 def run_offline(args, graph, overrides) -> int:
-    """``--offline``: the scenario in process (kamanbare_bringup.offline.run_plan), no ROS graph; the
+    """``--offline``: the scenario in process (kamanbare_evaluation.offline.run_plan), no ROS graph; the
     same summary.json keys and the plots the recording allows."""
     from . import offline
     from .report import write_report

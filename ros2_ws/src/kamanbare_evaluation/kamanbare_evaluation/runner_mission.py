@@ -5,7 +5,7 @@ Like Nav2's simple commander: a step that is a long-running goal (``climb_to``, 
 (kamanbare_interfaces ClimbTo, Descend, Inspect, Mount, Dismount) and ends with its result; the
 other steps (``set_gait``, ``stop``, ``hold``, ``reset``) are service calls (``mission/set_gait``,
 ``mission/control``) and end with their response. The ``client`` does the talking
-(:class:`kamanbare_bringup.mission_client.RosMissionClient` over ROS,
+(:class:`kamanbare_evaluation.mission_client.RosMissionClient` over ROS,
 :class:`LocalMissionClient` in process for the offline loop); this module only decides:
 
 * a goal that succeeds ends the step (a step with ``target_tolerance`` also needs the final height

@@ -2,7 +2,7 @@
 
 import pytest
 
-from kamanbare_bringup import matrix
+from kamanbare_evaluation import matrix
 
 
 def test_settings_are_parsed_and_checked():

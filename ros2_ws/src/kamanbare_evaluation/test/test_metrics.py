@@ -1,10 +1,10 @@
-"""The run metrics (kamanbare_bringup.metrics) on synthetic series with known answers."""
+"""The run metrics (kamanbare_evaluation.metrics) on synthetic series with known answers."""
 
 import math
 
 import pytest
 
-from kamanbare_bringup import metrics as m
+from kamanbare_evaluation import metrics as m
 
 UP = (0.0, -math.sqrt(0.5), 0.0, math.sqrt(0.5))      # body x axis pointing up (+z): on a wall, head up
 FLAT = (0.0, 0.0, 0.0, 1.0)                           # body x axis along world +x
@@ -160,8 +160,8 @@ def test_mission_truth_a_fall_or_a_failed_step_fails_and_no_mission_is_none():
 
 def test_report_mission_ok_follows_the_ground_truth(tmp_path):
     """write_report, shared by the graph run and --offline: the steps said ok, the robot fell."""
-    from kamanbare_bringup.offline import Recording
-    from kamanbare_bringup.report import write_report
+    from kamanbare_evaluation.offline import Recording
+    from kamanbare_evaluation.report import write_report
 
     def z(t):
         return 0.5 + 0.02 * t if t < 10.0 else max(0.1, 0.7 - 0.5 * 9.81 * (t - 10.0) ** 2)

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from kamanbare_bringup import offline
+from kamanbare_evaluation import offline
 
 
 def grip_trace_ok(grips) -> bool:

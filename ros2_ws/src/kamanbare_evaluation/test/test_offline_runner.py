@@ -10,7 +10,7 @@ import json
 import pytest
 
 from kamanbare_bringup import graph as gr
-from kamanbare_bringup import offline, runner
+from kamanbare_evaluation import offline, runner
 from kamanbare_sim.core import SimParams
 
 NEW_FIELDS = ('falls', 'min_gripping_claws', 'slips', 'stalls_unreported', 'height_gain_m', 'climb_speed_mps',

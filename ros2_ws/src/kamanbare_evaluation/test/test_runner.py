@@ -19,7 +19,7 @@ import time
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from conftest import child_env
+from kamanbare_testing import child_env
 
 NS = '/kamanbare'
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -31,7 +31,7 @@ PLOTS = ['cpg_output.png', 'gait.png', 'joint_tracking.png', 'height.png']
 
 
 def runner_cmd(*args):
-    return [sys.executable, '-m', 'kamanbare_bringup.runner', *args]
+    return [sys.executable, '-m', 'kamanbare_evaluation.runner', *args]
 
 
 def wait_output(proc, pattern, timeout):
@@ -111,7 +111,7 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     assert summary['gait']['duty_factor']['LEG1'] > 0.5
     assert summary['final_state'] == 'idle'
     assert summary['mode'] == 'graph'
-    # the job metrics from the bag's ground truth (kamanbare_bringup.metrics)
+    # the job metrics from the bag's ground truth (kamanbare_evaluation.metrics)
     assert summary['min_gripping_claws'] is None and summary['slips'] == 0      # flat ground: no bark
     assert summary['falls'] == len(summary['fall_events'])
     assert summary['stalls_unreported'] == sum(not e['reported'] for e in summary['stall_events'])

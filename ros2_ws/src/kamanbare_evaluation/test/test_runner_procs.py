@@ -9,8 +9,9 @@ import time
 import pytest
 
 from kamanbare_bringup.graph import RestartPolicy, Step
-from kamanbare_bringup.runner_mission import ABORTED, SUCCEEDED, Call, MissionDriver
-from kamanbare_bringup.runner_procs import Child, LinePrefixer, Supervisor, describe_exit
+from kamanbare_evaluation.runner_mission import ABORTED, SUCCEEDED, Call, MissionDriver
+from kamanbare_evaluation.runner_procs import Child, LinePrefixer, Supervisor, describe_exit
+import kamanbare_testing as kt
 
 PY = sys.executable
 
@@ -49,14 +50,8 @@ def test_describe_exit():
 # ---- supervisor ------------------------------------------------------------------------------
 
 def wait_for(pred, timeout=20.0, what='condition', sup=None):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if sup is not None:
-            sup.poll()
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f'timed out waiting for {what}')
+    """kamanbare_testing.wait_for, polling the supervisor (restarts, exits) between checks."""
+    return kt.wait_for(pred, timeout, what, on_poll=None if sup is None else lambda: (time.sleep(0.05), sup.poll()))
 
 
 def test_output_is_prefixed_and_logged(tmp_path):
@@ -144,7 +139,7 @@ def test_stop_ends_nodes_first_then_the_recorder_and_escalates(tmp_path):
 
 def test_children_die_with_a_killed_runner(tmp_path):
     """PR_SET_PDEATHSIG: a SIGKILLed runner takes its children with it."""
-    code = ('import io, sys; from kamanbare_bringup.runner_procs import Child, Supervisor\n'
+    code = ('import io, sys; from kamanbare_evaluation.runner_procs import Child, Supervisor\n'
             f'child = Child("sleeper", [{PY!r}, "-c", "import time; time.sleep(60)"])\n'
             f'sup = Supervisor([child], {{}}, {str(tmp_path)!r})\n'
             'sup.start_all(); print(sup.children[0].pid, flush=True)\n'
@@ -361,7 +356,7 @@ def test_mission_driver_sends_a_lost_goal_again_once_mission_control_is_back():
 
 
 def test_cpu_accounting_of_a_busy_child(tmp_path):
-    from kamanbare_bringup.runner_procs import cpu_seconds
+    from kamanbare_evaluation.runner_procs import cpu_seconds
     assert cpu_seconds(2 ** 22 + 12345) is None
     busy = Child('busy', [PY, '-c', 'import time\nt = time.process_time()\nwhile time.process_time() - t < 2.0: pass'])
     sup = Supervisor([busy], env(), tmp_path, out=io.StringIO())

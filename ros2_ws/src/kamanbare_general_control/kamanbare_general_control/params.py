@@ -1,6 +1,6 @@
 """General Control's node parameters -> the controller's settings (ROS-free, one place).
 
-The node (``general_control_node``) and the in-process loop (``kamanbare_bringup.offline``) both
+The node (``general_control_node``) and the in-process loop (``kamanbare_evaluation.offline``) both
 build the controller's settings with these functions from a ``value(name)`` callable that returns
 the parameter's value, so a parameter means the same in a graph run and an offline run.
 """

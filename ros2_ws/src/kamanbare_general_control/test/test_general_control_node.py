@@ -10,9 +10,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from conftest import executable
 from kamanbare_general_control.analysis import analyse
 from kamanbare_general_control.network import GAITS
+from kamanbare_testing import executable
 
 NS = '/kamanbare'
 

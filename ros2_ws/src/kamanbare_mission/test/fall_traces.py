@@ -1,6 +1,6 @@
 """Test helpers: sensor traces of the in-process closed loop, with the sim's ground truth beside them.
 
-Not a test module (no ``test_`` prefix). The loop is the offline one (``kamanbare_bringup.offline``:
+Not a test module (no ``test_`` prefix). The loop is the offline one (``kamanbare_evaluation.offline``:
 SimCore + MotorBoards + GeneralController stepped in lockstep at the control period), recording
 every tick what the robot's own sensors give (``SimCore.imu()``: what the sim node publishes on
 ``imu``; the claw potentiometers and end switches) and, apart, the ground truth (base height and
@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from kamanbare_actuators.boards import BoardParams, MotorBoards
-from kamanbare_bringup import offline
+from kamanbare_evaluation import offline
 from kamanbare_general_control.climbing import ClawParams, FootPathParams
 from kamanbare_general_control.controller import ControllerParams, GeneralController
 from kamanbare_general_control.legs import LegMappingParams

@@ -8,7 +8,9 @@ import subprocess
 import sys
 import time
 
-from conftest import ROOT, child_env, executable
+from kamanbare_testing import child_env, executable
+
+ROOT = pathlib.Path(__file__).resolve().parents[4]          # the repository: scripts/base_station
 
 _spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
 stub = importlib.util.module_from_spec(_spec)

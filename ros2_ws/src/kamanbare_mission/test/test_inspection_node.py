@@ -9,7 +9,7 @@ from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
 
-from conftest import executable
+from kamanbare_testing import executable
 
 _spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
 stub = importlib.util.module_from_spec(_spec)

@@ -11,9 +11,9 @@ from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 from std_srvs.srv import Trigger
 
-from conftest import executable
 from kamanbare_interfaces.action import ClimbTo, Descend, Inspect, Mount
 from kamanbare_interfaces.srv import MissionCommand, SetGait
+from kamanbare_testing import executable
 
 _spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
 stub = importlib.util.module_from_spec(_spec)

@@ -1,10 +1,8 @@
 """The sim node as a real process: lockstep /clock, PWM drive, timeouts, bad PWM, claw switch, topics."""
 
 import math
-import pathlib
 import signal
 import subprocess
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -15,9 +13,7 @@ from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, Relative
 from std_msgs.msg import String
 
 from kamanbare_description.names import CHANNELS
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[4]))
-from conftest import child_env, executable  # noqa: E402
+from kamanbare_testing import child_env, executable
 
 NS = '/kamanbare'
 WARN = b'\x01'

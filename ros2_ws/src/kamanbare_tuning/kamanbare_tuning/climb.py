@@ -4,10 +4,10 @@ A candidate is a set of general_control settings (``DEFAULT_FREE``: stance strid
 the shortest gait period, claw settle time, touchdown reach speed, swing lift; or a chosen subset
 of ``SPACE``, which also has the touchdown reach depth and the stretch-reflex gain).
 It is evaluated by one offline run per scenario and seed (``kamanbare_tuning.sweep.run_case``, that
-is ``kamanbare_bringup.matrix.one``), all the runs of a generation mapped at once through the
+is ``kamanbare_evaluation.matrix.one``), all the runs of a generation mapped at once through the
 execution layer (local processes or Ray). Its **score** is the mean speed along the surface over
 those runs [m/s]; it is **feasible** when every run finished, had no fall
-(``kamanbare_bringup.metrics.falls``: the body dropping 0.10 m within 0.2 s) and never had fewer
+(``kamanbare_evaluation.metrics.falls``: the body dropping 0.10 m within 0.2 s) and never had fewer
 than three claws gripping (``metrics.min_gripping_claws`` >= 3). CMA-ES minimises ``-score`` for a
 feasible candidate and ``1 + falls + claw shortfalls + failed runs`` for one that is not, so any
 feasible candidate beats every infeasible one.

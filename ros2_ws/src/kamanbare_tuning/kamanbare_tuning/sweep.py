@@ -3,10 +3,10 @@
     scripts/sweep --scenarios wall trunk --seeds 0 1 --vary speed=0.02,0.05 --vary stride=0.06,0.08
     scripts/sweep --scenarios wall --vary stride=0.06,0.08 --vary duty_factor=0.8,0.85 --zip --ray auto
 
-Every case is one offline run, ``kamanbare_bringup.matrix.one`` (``offline.run``: sim core + motor
+Every case is one offline run, ``kamanbare_evaluation.matrix.one`` (``offline.run``: sim core + motor
 boards + General Control in one process, deterministic for a seed, the speed command after 0.5 s),
 which reports distance and speed along the surface, the sim's falls and fewest gripping claws
-(``kamanbare_bringup.metrics``), slips and a support stop. ``--vary NAME=V1,V2,...`` varies a run
+(``kamanbare_evaluation.metrics``), slips and a support stop. ``--vary NAME=V1,V2,...`` varies a run
 setting (speed, turn, missing) or a controller setting: any field of the controller's
 ControllerParams, FootPathParams (foot path and gait: stride, duty_factor, min_period, ...) or
 ClawParams (settle_time, reach_speed, ...), ``mapping_<field>`` for LegMappingParams, and the
@@ -97,7 +97,7 @@ def parse_vary(items) -> dict:
 def make_cases(scenarios, seeds, vary: dict | None = None, zipped: bool = False, duration: float = 10.0,
                fixed: dict | None = None) -> list:
     """Case dicts for ``matrix.one``: every scenario x value combination (or the zipped list) x seed."""
-    from kamanbare_bringup import offline
+    from kamanbare_evaluation import offline
     bad = [s for s in scenarios if s not in offline.SCENARIOS]
     if bad:
         raise ValueError(f'unknown scenario(s) {bad}; known: {sorted(offline.SCENARIOS)}')
@@ -126,8 +126,8 @@ def make_cases(scenarios, seeds, vary: dict | None = None, zipped: bool = False,
 
 
 def run_case(case: dict) -> dict:
-    """One offline run (``kamanbare_bringup.matrix.one``); the row of the result table."""
-    from kamanbare_bringup import matrix
+    """One offline run (``kamanbare_evaluation.matrix.one``); the row of the result table."""
+    from kamanbare_evaluation import matrix
     return matrix.one({k: v for k, v in case.items() if k != 'values'})
 
 
