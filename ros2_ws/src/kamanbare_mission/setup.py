@@ -1,3 +1,5 @@
+import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'kamanbare_mission'
@@ -10,6 +12,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'PROTOCOL.md', 'README.md']),
+        # missions as data (the graph description's scenarios name them)
+        ('share/' + package_name + '/missions', sorted(glob.glob('missions/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -202,8 +202,10 @@ values:
   inspect_every: {default: 0.1, min: 0.0, max: 30.0, help: 'inspect every this much height on the way up [m] (0 = only at the top)'}
   distance: {default: 1.0, min: 0.01, max: 30.0, help: 'walk: distance to walk [m] (gait odometry)'}
 
-# Scenarios: arguments, per-node parameter overrides and the mission, as data. Mission steps are
-# Mission Control commands (kamanbare_mission PROTOCOL.md) sent on mission/command; 'until' waits
+# Scenarios: arguments, per-node parameter overrides and the mission. A mission is named by its
+# file beside Mission Control (kamanbare_mission/missions/<name>.yaml, installed in its share and
+# found through the ament index) or given inline, as steps or a template. Mission steps are
+# Mission Control commands (kamanbare_mission PROTOCOL.md); 'until' waits
 # for Mission Control's state (and optionally for more inspection samples) within 'timeout' sim
 # seconds; 'target_tolerance' also needs the height estimate that close to args.height (else the
 # step is sent again, 'retries' times); 'always: true' steps run even after a failed step (the
@@ -213,11 +215,7 @@ scenarios:
     description: walk forward on flat ground (gait odometry counts the distance as 'height'), sample, stop
     duration: 40.0            # sim seconds at most
     arguments: {world: flat}
-    mission:
-      - {command: set_gait, args: {gait: walk, speed: '{speed}'}}
-      - {command: climb_to, args: {height: '{distance}'}, until: holding, timeout: 30.0, target_tolerance: 0.05}
-      - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
-      - {command: stop, until: idle, timeout: 5.0, always: true}
+    mission: walk             # kamanbare_mission/missions/walk.yaml
     values: {distance: 1.0, speed: 0.1}
 
   trunk:
@@ -228,12 +226,7 @@ scenarios:
       # on bark: foot-path mapping and sensor-gated claws (README, Climbing); the trunk's radius
       # makes angular.z go around the trunk and shapes the posture to it
       general_control: {leg_mapping: foot, surface: bark, surface_radius: '{tree_radius}', reach_depth: 0.025}
-    mission:
-      template: climb_inspect_descend
-      target_m: '{height}'
-      inspect_every_m: '{inspect_every}'
-      speed: '{speed}'
-      timeout_per_m: 150.0    # sim seconds allowed per metre of climbing (descent: descend_timeout_per_m, 1000)
+    mission: climb_inspect_descend   # kamanbare_mission/missions/climb_inspect_descend.yaml
     values: {height: 0.3, inspect_every: 0.1}
 
   wall:
@@ -243,12 +236,7 @@ scenarios:
     nodes:
       # on bark: foot-path mapping and sensor-gated claws (README, Climbing)
       general_control: {leg_mapping: foot, surface: bark}
-    mission:
-      template: climb_inspect_descend
-      target_m: '{height}'
-      inspect_every_m: '{inspect_every}'
-      speed: '{speed}'
-      timeout_per_m: 150.0
+    mission: climb_inspect_descend
     values: {height: 0.3, inspect_every: 0.1}
 
   mount_wall:
@@ -258,13 +246,7 @@ scenarios:
     nodes:
       general_control: {leg_mapping: foot, surface: bark, start_on_ground: true}
       mission_control: {start_on_ground: true}
-    mission:
-      template: climb_inspect_descend
-      target_m: '{height}'
-      inspect_every_m: '{inspect_every}'
-      speed: '{speed}'
-      timeout_per_m: 150.0
-      mount: true
+    mission: mount_climb_inspect_descend
     values: {height: 0.5, inspect_every: 0.1, start_on_ground: true, start_distance: 0.0}
 
   mount_trunk:
@@ -275,13 +257,7 @@ scenarios:
       general_control: {leg_mapping: foot, surface: bark, surface_radius: '{tree_radius}', reach_depth: 0.025,
                         start_on_ground: true}
       mission_control: {start_on_ground: true}
-    mission:
-      template: climb_inspect_descend
-      target_m: '{height}'
-      inspect_every_m: '{inspect_every}'
-      speed: '{speed}'
-      timeout_per_m: 150.0
-      mount: true
+    mission: mount_climb_inspect_descend
     values: {height: 0.5, inspect_every: 0.1, start_on_ground: true, start_distance: 0.0}
 
   slope:
@@ -291,12 +267,7 @@ scenarios:
     nodes:
       general_control: {duty_factor: 0.75}
       mission_control: {surface_pitch_rad: 0.349}
-    mission:
-      - {command: set_gait, args: {gait: walk, speed: '{speed}'}}
-      - {command: climb_to, args: {height: '{height}'}, until: holding, timeout: 50.0, target_tolerance: 0.05,
-         retries: 2}
-      - {command: inspect, until: holding, inspections: 1, timeout: 10.0}
-      - {command: stop, until: idle, timeout: 5.0, always: true}
+    mission: walk_uphill
     values: {height: 0.15, slope_angle: 20.0, ground_friction: 1.2}
 
   slope45:
@@ -306,12 +277,7 @@ scenarios:
     nodes:
       general_control: {leg_mapping: foot, surface: bark}
       mission_control: {surface_pitch_rad: 0.785}
-    mission:
-      template: climb_inspect_descend
-      target_m: '{height}'
-      inspect_every_m: '{inspect_every}'
-      speed: '{speed}'
-      timeout_per_m: 150.0
+    mission: climb_inspect_descend
     values: {height: 0.15, inspect_every: 0.05, slope_angle: 45.0, slope_bark: true}
 
   idle:

@@ -25,8 +25,12 @@ Keys of the file:
   against type, range and choices. A scenario's own ``values`` override the defaults.
 * ``scenarios``: per name ``description``, ``duration`` (sim seconds, 0 = until stopped),
   ``arguments``, ``nodes`` (per-node parameter overrides), ``values`` (default overrides) and
-  ``mission``: a list of steps ``{command, args, until, inspections, timeout, always}`` or a
-  template (``{template: climb_inspect_descend, target_m, inspect_every_m, speed, timeout_per_m}``).
+  ``mission``: the name of a mission file (``walk`` = ``missions/walk.yaml`` in Mission Control's
+  package share, ``kamanbare_mission``, found through the ament index; :func:`mission_path`), or
+  inline a list of steps ``{command, args, until, inspections, timeout, always}`` or a template
+  (``{template: climb_inspect_descend, target_m, inspect_every_m, speed, timeout_per_m}``). A mission
+  file holds ``description``, ``uses`` (the placeholders it takes, checked) and ``mission`` (steps
+  or a template, as inline).
 
 Placeholders ``{name}`` in parameter values and arguments take the arguments, the scenario's
 values, ``{run}``, ``{bag}`` and ``{ns}``; a value that is exactly one placeholder keeps the
@@ -42,6 +46,9 @@ import pathlib
 import re
 
 PACKAGE = 'kamanbare_bringup'
+MISSION_PACKAGE = 'kamanbare_mission'        # missions as data: <share>/missions/<name>.yaml
+MISSION_FILE_KEYS = {'description', 'uses', 'mission'}
+_MISSION_NAME = re.compile(r'[A-Za-z0-9_][A-Za-z0-9_-]*')
 RESTART_MODES = ('never', 'on-failure', 'always')
 ROLES = ('node', 'recorder')
 READY_KINDS = ('topic', 'diagnostic', 'log')
@@ -211,14 +218,69 @@ def executable_path(package: str, executable: str) -> pathlib.Path:
     return path
 
 
+def mission_dirs() -> list:
+    """Where mission files are looked for: the installed share of Mission Control's package (ament
+    index), else the source tree beside this package."""
+    dirs = []
+    prefix = package_prefix(MISSION_PACKAGE)
+    if prefix is not None:
+        dirs.append(prefix / 'share' / MISSION_PACKAGE / 'missions')
+    dirs.append(pathlib.Path(__file__).resolve().parents[2] / MISSION_PACKAGE / 'missions')
+    return dirs
+
+
+def mission_path(name: str) -> pathlib.Path:
+    """The file of the mission called ``name``; GraphError naming the directories when there is none."""
+    if not isinstance(name, str) or not _MISSION_NAME.fullmatch(name):
+        raise GraphError(f'mission name {name!r}: letters, digits, _ and - only')
+    dirs = mission_dirs()
+    for d in dirs:
+        if (d / f'{name}.yaml').is_file():
+            return d / f'{name}.yaml'
+    known = sorted({f.stem for d in dirs if d.is_dir() for f in d.glob('*.yaml')})
+    raise GraphError(f'no mission file {name}.yaml in {", ".join(str(d) for d in dirs)} (have: {", ".join(known)})')
+
+
+def load_mission(name: str):
+    """A mission file's ``mission`` (steps or a template), checked: its keys, and that ``uses`` lists
+    exactly the placeholders it takes."""
+    import yaml
+    path = mission_path(name)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise GraphError(f'{path}: {e}') from None
+    if not isinstance(data, dict) or 'mission' not in data or set(data) - MISSION_FILE_KEYS:
+        raise GraphError(f'{path}: a mission file is a mapping of mission and optionally {sorted(MISSION_FILE_KEYS)}')
+    uses = data.get('uses', [])
+    if not isinstance(uses, list) or set(uses) != placeholders(data['mission']):
+        raise GraphError(f'{path}: uses {uses} but the mission takes {sorted(placeholders(data["mission"]))}')
+    return data['mission']
+
+
+def load_missions(data, where: str = 'graph'):
+    """Replace every scenario's mission name by the mission of its file (in place)."""
+    if not isinstance(data, dict) or not isinstance(data.get('scenarios'), dict):
+        return data
+    for sname, sc in data['scenarios'].items():
+        if isinstance(sc, dict) and isinstance(sc.get('mission'), str):
+            try:
+                sc['mission'] = load_mission(sc['mission'])
+            except GraphError as e:
+                raise GraphError(f'{where}: scenario {sname}: {e}') from None
+    return data
+
+
 def load_graph(path=None) -> dict:
-    """Read and check the graph file; GraphError names what is wrong."""
+    """Read and check the graph file, with the mission files its scenarios name; GraphError names what
+    is wrong."""
     import yaml
     path = pathlib.Path(path) if path else default_graph_path()
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as e:
         raise GraphError(f'{path}: {e}') from None
+    load_missions(data, str(path))
     check_graph(data, str(path))
     return data
 
@@ -368,14 +430,19 @@ def check_graph(data, where: str = 'graph'):
             if node not in seen:
                 raise GraphError(f'{where}: scenario {sname} overrides unknown node {node}')
         mission = sc.get('mission', [])
+        if isinstance(mission, str):
+            try:
+                mission = load_mission(mission)
+            except GraphError as e:
+                raise GraphError(f'{where}: scenario {sname}: {e}') from None
         if isinstance(mission, list):
             for j, st in enumerate(mission):
                 if not isinstance(st, dict) or 'command' not in st or set(st) - STEP_KEYS:
                     raise GraphError(f'{where}: scenario {sname} mission[{j}] must be a mapping with a command '
                                      f'and only {sorted(STEP_KEYS)}')
         elif not (isinstance(mission, dict) and mission.get('template') in TEMPLATES):
-            raise GraphError(f'{where}: scenario {sname}: mission must be a list of steps or a template '
-                             f'({sorted(TEMPLATES)})')
+            raise GraphError(f'{where}: scenario {sname}: mission must be a mission file name, a list of steps '
+                             f'or a template ({sorted(TEMPLATES)})')
     specs = value_specs(data, where)
     for sname, sc in scenarios.items():
         for section in ('arguments', 'values'):
@@ -471,6 +538,8 @@ TEMPLATES = {'climb_inspect_descend': climb_inspect_descend}
 
 
 def _mission(mission, env: dict) -> list:
+    if isinstance(mission, str):
+        mission = load_mission(mission)
     mission = substitute(mission, env)
     if isinstance(mission, dict):
         kwargs = {k: v for k, v in mission.items() if k != 'template'}
@@ -559,4 +628,5 @@ def resolve(graph: dict, scenario: str | None = None, overrides: dict | None = N
 def used_values(graph: dict, sc: dict) -> set:
     """The value names a scenario uses: placeholders of the graph's nodes, its node overrides and its mission."""
     return placeholders([[n.get('parameters'), n.get('arguments'), n.get('ready')] for n in graph.get('nodes', [])]
-                        + [sc.get('nodes'), sc.get('mission')])
+                        + [sc.get('nodes'), load_mission(sc['mission']) if isinstance(sc.get('mission'), str)
+                           else sc.get('mission')])

@@ -147,3 +147,39 @@ def test_parameter_formatting():
     assert gr.format_param([0.0, 1.5]) == '[0.0,1.5]'
     assert gr.format_param('tree') == 'tree'
     assert gr.parse_value('1.5') == 1.5 and gr.parse_value('true') is True and gr.parse_value('tree') == 'tree'
+
+
+def test_scenario_missions_are_files_beside_mission_control(graph):
+    """The scenarios name missions in kamanbare_mission's share (found through the ament index);
+    load_graph puts the file's steps in place."""
+    path = gr.mission_path('walk')
+    assert path.parent.name == 'missions' and path.parent.parent.name == 'kamanbare_mission'
+    assert gr.mission_dirs()[0] == gr.package_prefix('kamanbare_mission') / 'share' / 'kamanbare_mission' / 'missions'
+    assert graph['scenarios']['walk']['mission'] == gr.load_mission('walk')
+    assert [st['command'] for st in graph['scenarios']['walk']['mission']] == ['set_gait', 'climb_to', 'inspect',
+                                                                                'stop']
+    assert graph['scenarios']['wall']['mission']['template'] == 'climb_inspect_descend'
+
+
+def test_bad_mission_files_are_refused_with_the_reason(graph, tmp_path, monkeypatch):
+    monkeypatch.setattr(gr, 'mission_dirs', lambda: [tmp_path])
+    g = copy.deepcopy(graph)
+    g['scenarios']['walk']['mission'] = 'nowhere'
+    with pytest.raises(gr.GraphError, match=r'scenario walk: no mission file nowhere.yaml in .*\(have: \)'):
+        gr.check_graph(g)
+    (tmp_path / 'sloppy.yaml').write_text("uses: [speed]\nmission:\n  - {command: set_gait, args: {speed: '{sped}'}}\n")
+    g['scenarios']['walk']['mission'] = 'sloppy'
+    with pytest.raises(gr.GraphError, match=r"uses \['speed'\] but the mission takes \['sped'\]"):
+        gr.check_graph(g)
+    (tmp_path / 'extra.yaml').write_text('mission: []\nauthor: me\n')
+    g['scenarios']['walk']['mission'] = 'extra'
+    with pytest.raises(gr.GraphError, match='a mission file is a mapping'):
+        gr.check_graph(g)
+    g['scenarios']['walk']['mission'] = '../etc/passwd'
+    with pytest.raises(gr.GraphError, match='letters, digits'):
+        gr.check_graph(g)
+    (tmp_path / 'short.yaml').write_text("uses: [speed]\nmission:\n  - {command: set_gait, args: {speed: '{speed}'}}\n"
+                                         "  - {command: stop, until: idle, timeout: 5.0, always: true}\n")
+    g['scenarios']['walk']['mission'] = 'short'
+    plan = gr.resolve(g, 'walk', resolve_files=False)
+    assert [s.command for s in plan.mission] == ['set_gait', 'stop'] and plan.mission[0].args['speed'] == 0.1

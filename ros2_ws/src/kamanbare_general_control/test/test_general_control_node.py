@@ -71,7 +71,7 @@ def set_params(ros, *params):
 
 def test_walk_lags_amplitude_and_live_period_change(node, ros):
     proc, rec = node
-    ros.spin_for(3.5)
+    ros.spin_until(lambda: rec.t[-1] - rec.t[0] >= 3.5, 60, '3.5 s of sim time of cpg/output')
     t, h = rec.window(rec.t[0])
     first = analyse(t, h)
     assert first.oscillating, first.notes
@@ -87,7 +87,8 @@ def test_walk_lags_amplitude_and_live_period_change(node, ros):
     n_before = len(rec.t)
     results = set_params(ros, double('tr', 0.2), double('ta', 0.25))
     assert all(r.successful for r in results)
-    ros.spin_for(6.0)
+    ros.spin_until(lambda: len(rec.t) > n_before and rec.t[-1] - rec.t[n_before] >= 6.0, 90,
+                   '6 s of sim time of cpg/output after the change')
     t_change = rec.t[n_before]
     t2, h2 = rec.window(t_change + 2.0)
     second = analyse(t2, h2)
@@ -296,5 +297,7 @@ def test_a_silent_supervisor_stands_the_robot_with_every_claw_closed(launch, ros
     pub.publish(go)
     ros.spin_until(lambda: cpg and cpg[-1].startswith('CPG running'), 30, 'walking')
     ros.spin_until(lambda: cpg[-1] == 'cmd_vel timed out: standing still', 30, 'the timeout')
-    ros.spin_for(1.0)                                   # stand_transition 0.5 s
+    # stand_transition 0.5 s: then every claw is closed
+    ros.spin_until(lambda: np.allclose(np.array(refs[-1].position)[3::4], 0.0, rtol=0, atol=1e-9), 30,
+                   'the stand transition to end')
     np.testing.assert_allclose(np.array(refs[-1].position)[3::4], 0.0, atol=1e-9)   # every claw closed
