@@ -11,7 +11,7 @@ import pytest
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from kamanbare_testing import executable
+from kamanbare_bringup import graph as gr
 
 NS = '/kamanbare'
 
@@ -19,19 +19,12 @@ NS = '/kamanbare'
 @pytest.mark.xfail(strict=False, reason='known defect (README, open points): with the honest grip model the climbing '
                    'controller falls or stops in some runs, and the sim time at which this test\'s cmd_vel arrives '
                    'depends on machine load, so the outcome is not yet reliable')
-def test_climbs_the_wall_as_a_process_graph(launch, ros):
-    ros_args = ['--ros-args', '-r', f'__ns:={NS}']
-    procs = [
-        launch(executable('kamanbare_sim', 'sim') + ros_args + [
-            '-p', 'world:=wall', '-p', 'real_time_factor:=0.0',
-            '-p', 'lockstep_timeout:=2.0'], name='sim'),
-        launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + [
-            '-p', 'use_sim_time:=true', '-p', 'lockstep:=true'], name='actuators_control'),
-        launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
-            '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'leg_mapping:=foot',
-            '-p', 'surface:=bark', '-p', 'lockstep:=true',
-            '-p', 'cmd_vel_timeout:=0.0'], name='general_control'),
-    ]
+def test_climbs_the_wall_as_a_process_graph(launch, ros, tmp_path):
+    # the control chain of the graph description's wall scenario, standing until the test's cmd_vel
+    plan = gr.resolve(gr.load_graph(), 'wall', {'record': False, 'real_time_factor': 0.0}, run_dir=tmp_path)
+    change = {'general_control': {'stand_until_cmd_vel': True, 'cmd_vel_timeout': 0.0}}
+    procs = [launch(cmd, name=name) for name, cmd in plan.commands(('sim', 'actuators_control', 'general_control'),
+                                                                    change)]
     odom, refs, support = [], [], []
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', odom.append, qos_profile_sensor_data)
     ros.node.create_subscription(JointState, f'{NS}/joint_references', refs.append, qos_profile_sensor_data)

@@ -32,7 +32,7 @@ def test_every_node_survives_repeated_sigint_during_shutdown(launch, ros, tmp_pa
         if name == 'communication':
             args += ['-p', f'port_file:={tmp_path / "run" / "communication.port"}']
         procs[name] = launch(executable(package, exe) + args, name=name, env=child_env())
-    procs['recorder'] = launch(executable('kamanbare_bringup', 'kamanbare-bag') + [
+    procs['recorder'] = launch(executable('kamanbare_bag', 'kamanbare-bag') + [
         'record', '--all', '--output', str(tmp_path / 'bag'), '--node-name', 'sig_recorder',
         '--ros-args', '-r', f'__ns:={NS}'], name='recorder', env=child_env())
     want = {f'{NS}/{n}' for n in NODES} | {f'{NS}/sig_recorder'}

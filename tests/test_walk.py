@@ -18,27 +18,24 @@ import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
+from kamanbare_bringup import graph as gr
 from kamanbare_description.names import HIPS
 from kamanbare_general_control.analysis import analyse
 from kamanbare_general_control.network import GAITS
-from kamanbare_testing import executable
 
 NS = '/kamanbare'
 SIM_SECONDS = 20.0
 
 
-def start_graph(launch, world='flat', extra_sim=()):
-    ros_args = ['--ros-args', '-r', f'__ns:={NS}']
-    sim = launch(executable('kamanbare_sim', 'sim') + ros_args + [
-        '-p', f'world:={world}', '-p', 'lockstep:=true', '-p', 'real_time_factor:=0.0',
-        '-p', 'lockstep_timeout:=2.0', *extra_sim], name='sim')
-    act = launch(executable('kamanbare_actuators', 'actuators_control') + ros_args + [
-        '-p', 'use_sim_time:=true', '-p', 'lockstep:=true'], name='actuators_control')
-    gc = launch(executable('kamanbare_general_control', 'general_control') + ros_args + [
-        '-p', 'use_sim_time:=true', '-p', 'stand_until_cmd_vel:=true', '-p', 'lockstep:=true',
-        '-p', 'cmd_vel_timeout:=0.0'],  # one command for the whole test (no supervisor)
-        name='general_control')
-    return sim, act, gc
+def start_graph(launch, tmp_path, scenario='walk'):
+    """The control chain of the graph description's scenario (sim, actuators_control, general_control
+    in lockstep, as fast as the machine can), standing until the test's one cmd_vel."""
+    plan = gr.resolve(gr.load_graph(), scenario, {'record': False, 'real_time_factor': 0.0}, run_dir=tmp_path)
+    assert plan.namespace == NS
+    # one command for the whole test (no supervisor)
+    change = {'general_control': {'stand_until_cmd_vel': True, 'cmd_vel_timeout': 0.0}}
+    return [launch(cmd, name=name) for name, cmd in plan.commands(('sim', 'actuators_control', 'general_control'),
+                                                                   change)]
 
 
 def yaw_roll_pitch(q):
@@ -49,8 +46,8 @@ def yaw_roll_pitch(q):
     return yaw, roll, pitch
 
 
-def test_the_robot_walks_forward(launch, ros):
-    procs = start_graph(launch)
+def test_the_robot_walks_forward(launch, ros, tmp_path):
+    procs = start_graph(launch, tmp_path)
     odom, joints, refs = [], [], []
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', odom.append, qos_profile_sensor_data)
     ros.node.create_subscription(JointState, f'{NS}/joint_states', joints.append, qos_profile_sensor_data)

@@ -27,6 +27,8 @@
   <test_depend>kamanbare_bag</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>python3-numpy</test_depend>
+  <!-- test_step_response also runs kamanbare_evaluation's offline loop, which cannot be a dependency
+       here (kamanbare_evaluation depends on this package) -->
 
   <export>
     <build_type>ament_python</build_type>

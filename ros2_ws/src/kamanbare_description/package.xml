@@ -23,6 +23,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pybullet-pip</test_depend>
+  <test_depend>kamanbare_testing</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -25,6 +25,10 @@
   <test_depend>kamanbare_bag</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>geometry_msgs</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -34,6 +34,9 @@
        (kamanbare_evaluation depends on this package) -->
   <test_depend>kamanbare_sim</test_depend>
   <test_depend>kamanbare_actuators</test_depend>
+  <test_depend>kamanbare_testing</test_depend>
+  <test_depend>python3-numpy</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -26,6 +26,9 @@
   <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- a test also drives the sim with kamanbare_actuators' motor boards, which cannot be a dependency
+       here (kamanbare_actuators' tests depend on this package) -->
+  <test_depend>kamanbare_testing</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

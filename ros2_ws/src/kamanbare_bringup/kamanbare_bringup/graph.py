@@ -147,6 +147,21 @@ class Plan:
                 return n
         raise KeyError(name)
 
+    def commands(self, names, parameters: dict | None = None) -> list:
+        """``(name, command)`` of the nodes ``names``, in the graph's start order, as the runner and the
+        launch file start them; ``parameters`` (``{node: {parameter: value}}``) over the graph's, for
+        starting a part of the graph with a few changes (tests, benchmarks)."""
+        names = list(names)
+        unknown = set(names) - {n.name for n in self.nodes}
+        if unknown:
+            raise GraphError(f'scenario {self.scenario}: no node {", ".join(sorted(unknown))} in the plan')
+        out = []
+        for n in self.nodes:
+            if n.name in names:
+                n.parameters.update((parameters or {}).get(n.name, {}))
+                out.append((n.name, n.command(executable_path(n.package, n.executable))))
+        return out
+
 
 def format_param(v) -> str:
     """A parameter value as rcl's ``-p name:=value`` parses it (YAML)."""

@@ -183,3 +183,14 @@ def test_bad_mission_files_are_refused_with_the_reason(graph, tmp_path, monkeypa
     g['scenarios']['walk']['mission'] = 'short'
     plan = gr.resolve(g, 'walk', resolve_files=False)
     assert [s.command for s in plan.mission] == ['set_gait', 'stop'] and plan.mission[0].args['speed'] == 0.1
+
+
+def test_plan_commands_start_a_part_of_the_graph_with_changes(graph, tmp_path):
+    plan = gr.resolve(graph, 'walk', {'record': False}, run_dir=tmp_path)
+    cmds = plan.commands(('general_control', 'sim'), {'general_control': {'cmd_vel_timeout': 0.0}})
+    assert [name for name, _ in cmds] == ['sim', 'general_control']                  # the graph's start order
+    gc = cmds[1][1]
+    assert gc[0].endswith('lib/kamanbare_general_control/general_control') and 'cmd_vel_timeout:=0.0' in gc
+    assert '__ns:=/kamanbare' in gc and 'use_sim_time:=true' in gc
+    with pytest.raises(gr.GraphError, match='no node ghost in the plan'):
+        plan.commands(('sim', 'ghost'))
