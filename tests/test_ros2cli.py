@@ -311,7 +311,10 @@ def test_ros2_knows_the_packages_and_the_launch_arguments(ros2, tmp_path):
             'kamanbare_mission environmental_inspection'} <= set(r.stdout.splitlines())
     r = ros2.run('ros2 pkg list', tmp_path)
     assert {'kamanbare_sim', 'kamanbare_actuators', 'kamanbare_general_control', 'kamanbare_mission',
-            'kamanbare_bringup'} <= set(r.stdout.split())
+            'kamanbare_bringup', 'kamanbare_bag', 'kamanbare_evaluation'} <= set(r.stdout.split())
+    r = ros2.run('ros2 pkg executables kamanbare_bag', tmp_path)
+    assert {'kamanbare_bag record', 'kamanbare_bag play', 'kamanbare_bag info',
+            'kamanbare_bag reindex'} <= set(r.stdout.splitlines()), r.stdout
     r = ros2.run('ros2 launch kamanbare_bringup kamanbare.launch.py --show-args', tmp_path)
     assert r.returncode == 0, r.stderr
     from kamanbare_bringup import graph as gr

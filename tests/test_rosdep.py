@@ -53,7 +53,7 @@ def test_every_dependency_key_resolves_with_the_rosdistro_database(database):
     assert len(workspace) == len(package_files())                     # distinct names
     assert {'kamanbare_description', 'kamanbare_interfaces', 'kamanbare_sim', 'kamanbare_actuators',
             'kamanbare_general_control', 'kamanbare_mission', 'kamanbare_bringup', 'kamanbare_tuning',
-            'tf2_msgs'} <= workspace
+            'kamanbare_bag', 'kamanbare_evaluation', 'kamanbare_testing', 'tf2_msgs'} <= workspace
     bad = []
     for path in package_files():
         for tag, key in dependencies(path):

@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 from nav_msgs.msg import Odometry
+import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from kamanbare_bringup import graph as gr
@@ -75,6 +76,7 @@ def trajectory(launch, ros, cmds, tag, until_ns=None):
     return odom
 
 
+@pytest.mark.graph
 def test_composed_nodes_give_the_same_trajectory_as_processes(launch, ros):
     ref = trajectory(launch, ros, process_commands(), 'processes')
     for executor in ('events', 'single'):
@@ -95,6 +97,7 @@ def test_unknown_node_or_parameter_is_a_clear_error():
         assert r.returncode == 2 and text in r.stderr, (args, r.returncode, r.stderr[-500:])
 
 
+@pytest.mark.graph
 def test_runner_composed_runs_the_walk_mission_in_one_process(tmp_path):
     """scripts/run --composed: one 'composed' child (plus the recorder) instead of seven node processes."""
     import json

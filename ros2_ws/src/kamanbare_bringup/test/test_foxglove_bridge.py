@@ -226,6 +226,7 @@ def angle_between(a, b) -> float:
     return 2.0 * math.acos(min(1.0, dot))
 
 
+@pytest.mark.graph
 def test_foxglove_sees_the_robot_move_on_tf_while_it_walks(launch, ros, tmp_path):
     from geometry_msgs.msg import Twist
     from tf2_msgs.msg import TFMessage

@@ -17,6 +17,7 @@ def grip_trace_ok(grips) -> bool:
     return bool(np.all(np.diff(before) >= 0) and (not len(three) or g[three[0]:].min() >= 3))
 
 
+@pytest.mark.graph
 def test_mount_a_wall_from_the_ground():
     """On the wall the mount succeeds on about half of the seeds (README, Mounting: 4 of seeds 0-7);
     every run either mounts (four claws, the body up the wall; from the third grip on never fewer than
@@ -35,6 +36,7 @@ def test_mount_a_wall_from_the_ground():
     assert mounted >= 2
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('radius', [0.5, 1.0])
 def test_mount_on_a_trunk_completes_or_stops_safely(radius):
     """On trunks the front claws do not all hook yet (README, Mounting): whatever the outcome, the

@@ -23,6 +23,7 @@ def run_offline(tmp_path, name, *args):
     return code, json.loads((out / 'summary.json').read_text()), out
 
 
+@pytest.mark.graph
 def test_offline_walk_runs_the_mission_and_writes_the_summary(tmp_path):
     code, s, out = run_offline(tmp_path, 'walk', '--scenario', 'walk', '--set', 'distance=0.2')
     assert code == 0
@@ -47,6 +48,7 @@ def test_offline_walk_runs_the_mission_and_writes_the_summary(tmp_path):
         assert s2[key] == s[key], key
 
 
+@pytest.mark.graph
 def test_offline_wall_reports_grips_and_climb_speed(tmp_path):
     code, s, _ = run_offline(tmp_path, 'wall', '--scenario', 'wall', '--duration', '6', '--set', 'height=0.05',
                              '--set', 'inspect_every=0.05')

@@ -16,6 +16,7 @@ import signal
 import sys
 import time
 
+import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
@@ -54,6 +55,7 @@ def gone(pid):
     return False
 
 
+@pytest.mark.graph
 def test_walk_scenario_end_to_end(launch, tmp_path):
     out = tmp_path / 'run'
     runner = launch(runner_cmd('--scenario', 'walk', '--duration', '0', '--set', 'comm_port=0', '--set',
@@ -180,6 +182,7 @@ def test_bad_arguments_fail_fast(launch, tmp_path):
     assert '--gui needs a display' in p.output()
 
 
+@pytest.mark.graph
 def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
     """Ctrl-C sends SIGINT to the terminal's foreground process group: the runner's. The nodes are in
     their own sessions, so only the runner gets it and stops them in order."""
