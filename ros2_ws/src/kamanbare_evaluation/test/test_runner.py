@@ -208,7 +208,9 @@ def test_ctrl_c_in_a_terminal_stops_the_graph(launch, tmp_path):
 def test_a_parameter_no_node_declares_is_an_error_not_ignored(launch, tmp_path):
     """ROS drops a -p parameter the node does not declare; the runner asks every node and refuses."""
     import yaml
-    graph = yaml.safe_load((pathlib.Path(__file__).resolve().parents[1] / 'config' / 'graph.yaml').read_text())
+
+    from kamanbare_bringup import graph as gr
+    graph = yaml.safe_load(gr.default_graph_path().read_text())           # the installed graph description
     graph['scenarios']['idle']['nodes'] = {'general_control': {'no_such_gain': 1.5}}
     path = tmp_path / 'graph.yaml'
     path.write_text(yaml.safe_dump(graph))
