@@ -41,7 +41,11 @@ def test_every_node_survives_repeated_sigint_during_shutdown(launch, ros, tmp_pa
         return {f'{ns.rstrip("/")}/{n}' for n, ns in ros.node.get_node_names_and_namespaces()}
 
     ros.spin_until(lambda: want <= seen(), 180.0, f'nodes {sorted(want - seen())}')
-    ros.spin_for(2.0)                          # past start-up: timers, lockstep and the recorder's subscriptions
+    # past start-up: the nodes publish (lockstep running), the recorder has subscribed, communication listens
+    topics = [f'{NS}/{t}' for t in ('hardware/frame', 'joint_references', 'motor_commands', 'mission/status')]
+    ros.spin_until(lambda: all(f"Subscribed to topic '{t}'" in procs['recorder'].output() for t in topics)
+                   and (tmp_path / 'run' / 'communication.port').is_file(), 180.0,
+                   'the recorder to subscribe to every node\'s topics')
     for gap in (None, 0.1, 0.3):
         if gap:
             time.sleep(gap)

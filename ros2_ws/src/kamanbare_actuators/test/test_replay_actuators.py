@@ -80,10 +80,13 @@ def test_replay_into_actuators_control_reproduces_outputs(launch, ros, tmp_path)
                                                               '--wait-for-subscribers', '20', '--delay', '1.0'],
                     name='play')
     ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
-    ros.spin_until(lambda: len(replayed_pots) >= len(pots), 10, 'every replayed frame')
+    ros.spin_until(lambda: replayed_pots and replayed_pots[-1] == pots[-1], 10, 'the last replayed frame')
     assert player.proc.returncode == 0
     ac2.stop()
-    assert replayed_pots == pots
+    # every frame replayed, in order: the test's own listener may be matched a moment after the node
+    # the player waits for, so it can miss the first frames, never a later one
+    assert len(replayed_pots) >= 0.9 * len(pots), (len(replayed_pots), len(pots))
+    assert replayed_pots == pots[len(pots) - len(replayed_pots):]
 
     # Frame k's output depends on frames 0..k (velocity filter, integrator). A run whose node
     # dropped a frame (descheduled longer than its queue of 10 lasts) differs from there on for a
