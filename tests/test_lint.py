@@ -4,6 +4,9 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.unit          # quick, and part of scripts/test --fast
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 

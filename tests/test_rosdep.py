@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit          # quick, and part of scripts/test --fast
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 ROSDEP = ROOT.parent / 'shared' / 'ros2cli' / 'rosdep'
 DEPEND_TAGS = ('depend', 'build_depend', 'buildtool_depend', 'build_export_depend', 'exec_depend', 'test_depend',
