@@ -20,7 +20,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from kamanbare_testing import child_env
+from kamanbare_testing import child_env, wait_for
 
 NS = '/kamanbare'
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -36,15 +36,13 @@ def runner_cmd(*args):
 
 
 def wait_output(proc, pattern, timeout):
-    deadline = time.monotonic() + timeout
     rx = re.compile(pattern, re.M)
-    while time.monotonic() < deadline:
+
+    def seen():
         m = rx.search(proc.output())
-        if m:
-            return m
-        assert proc.proc.poll() is None, f'the runner ended (code {proc.proc.returncode}) before {pattern!r}'
-        time.sleep(0.2)
-    raise AssertionError(f'no {pattern!r} in the runner output within {timeout:g} s')
+        assert m or proc.proc.poll() is None, f'the runner ended (code {proc.proc.returncode}) before {pattern!r}'
+        return m
+    return wait_for(seen, timeout, f'{pattern!r} in the runner output', poll=0.2)
 
 
 def gone(pid):
