@@ -25,6 +25,8 @@
   <test_depend>kamanbare_testing</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
+  <test_depend>tf2_msgs</test_depend>
+  <test_depend>nav_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

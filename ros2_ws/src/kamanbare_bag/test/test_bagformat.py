@@ -99,6 +99,22 @@ def test_schema_text_nested_types_sorted_and_once():
     assert 'geometry_msgs/msg/TwistWithCovariance' in types and 'builtin_interfaces/msg/Time' in types
 
 
+def test_schemas_of_any_installed_package_on_the_ament_prefixes(tmp_path, monkeypatch):
+    """No list of known packages: tf2_msgs (from the environment or built beside the workspace) and a
+    package that only exists on an ament prefix get their definitions the same way."""
+    text = DEFS.full_text('tf2_msgs/msg/TFMessage')
+    assert 'geometry_msgs/TransformStamped[] transforms' in text.split('=' * 80)[0]
+    assert 'MSG: geometry_msgs/TransformStamped' in text and 'MSG: geometry_msgs/Quaternion' in text
+    prefix = tmp_path / 'prefix'
+    (prefix / 'share' / 'robot_msgs' / 'msg').mkdir(parents=True)
+    (prefix / 'share' / 'robot_msgs' / 'msg' / 'Claw.msg').write_text('# a claw\nuint8 state\nrobot_msgs/Grip grip\n')
+    (prefix / 'share' / 'robot_msgs' / 'msg' / 'Grip.msg').write_text('float64 force\n')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', f'{prefix}:{os.environ.get("AMENT_PREFIX_PATH", "")}')
+    defs = bf.MsgDefinitions()
+    assert defs.full_text('robot_msgs/msg/Claw') == ('# a claw\nuint8 state\nrobot_msgs/Grip grip\n\n' + '=' * 80
+                                                     + '\nMSG: robot_msgs/Grip\nfloat64 force\n')
+
+
 def test_unknown_definition_is_a_clear_error():
     with pytest.raises(bf.BagError, match='no .msg definition of nosuch_msgs/msg/Thing'):
         DEFS.full_text('nosuch_msgs/msg/Thing')
