@@ -38,9 +38,9 @@ from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 
-from conftest import child_env, executable
 from kamanbare_description.names import CHANNELS
 from kamanbare_general_control.sensor_frame import FrameMsg
+from kamanbare_testing import child_env, executable
 
 pytestmark = pytest.mark.faults
 NS = '/kamanbare'
@@ -263,7 +263,7 @@ def child_pid(parent: int, name: str):
 
 def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     out = tmp_path / 'run'
-    runner = launch([sys.executable, '-m', 'kamanbare_bringup.runner', '--scenario', 'wall', '--set', 'height=0.2',
+    runner = launch([sys.executable, '-m', 'kamanbare_evaluation.runner', '--scenario', 'wall', '--set', 'height=0.2',
                      '--set', 'inspect_every=0.1', '--duration', '100', '--after-mission', '2',
                      '--out', str(out)], name='runner', env=child_env())
     started = wait_output(runner, r'^\[run\] started (.*)$', 120)
@@ -299,7 +299,7 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
     text = runner.output()
     summary = json.loads((out / 'summary.json').read_text())
     restarts = summary['processes']['restarts']
-    from kamanbare_bringup.bagformat import verify_bag
+    from kamanbare_bag.bagformat import verify_bag
     bag = verify_bag(str(out / 'bag'))                   # readable: every file's records, CRCs, footer
     gaps = summary['data_gaps']
     lost_s = sum(g['to_s'] - g['from_s'] for g in gaps)

@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit          # quick, and part of scripts/test --fast
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 ROSDEP = ROOT.parent / 'shared' / 'ros2cli' / 'rosdep'
 DEPEND_TAGS = ('depend', 'build_depend', 'buildtool_depend', 'build_export_depend', 'exec_depend', 'test_depend',
@@ -53,7 +54,7 @@ def test_every_dependency_key_resolves_with_the_rosdistro_database(database):
     assert len(workspace) == len(package_files())                     # distinct names
     assert {'kamanbare_description', 'kamanbare_interfaces', 'kamanbare_sim', 'kamanbare_actuators',
             'kamanbare_general_control', 'kamanbare_mission', 'kamanbare_bringup', 'kamanbare_tuning',
-            'tf2_msgs'} <= workspace
+            'kamanbare_bag', 'kamanbare_evaluation', 'kamanbare_testing', 'tf2_msgs'} <= workspace
     bad = []
     for path in package_files():
         for tag, key in dependencies(path):

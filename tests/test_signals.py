@@ -11,7 +11,7 @@ from __future__ import annotations
 import signal
 import time
 
-from conftest import child_env, executable
+from kamanbare_testing import child_env, executable
 
 NS = '/sigtest'
 NODES = {
@@ -32,7 +32,7 @@ def test_every_node_survives_repeated_sigint_during_shutdown(launch, ros, tmp_pa
         if name == 'communication':
             args += ['-p', f'port_file:={tmp_path / "run" / "communication.port"}']
         procs[name] = launch(executable(package, exe) + args, name=name, env=child_env())
-    procs['recorder'] = launch(executable('kamanbare_bringup', 'kamanbare-bag') + [
+    procs['recorder'] = launch(executable('kamanbare_bag', 'kamanbare-bag') + [
         'record', '--all', '--output', str(tmp_path / 'bag'), '--node-name', 'sig_recorder',
         '--ros-args', '-r', f'__ns:={NS}'], name='recorder', env=child_env())
     want = {f'{NS}/{n}' for n in NODES} | {f'{NS}/sig_recorder'}
@@ -41,7 +41,11 @@ def test_every_node_survives_repeated_sigint_during_shutdown(launch, ros, tmp_pa
         return {f'{ns.rstrip("/")}/{n}' for n, ns in ros.node.get_node_names_and_namespaces()}
 
     ros.spin_until(lambda: want <= seen(), 180.0, f'nodes {sorted(want - seen())}')
-    ros.spin_for(2.0)                          # past start-up: timers, lockstep and the recorder's subscriptions
+    # past start-up: the nodes publish (lockstep running), the recorder has subscribed, communication listens
+    topics = [f'{NS}/{t}' for t in ('hardware/frame', 'joint_references', 'motor_commands', 'mission/status')]
+    ros.spin_until(lambda: all(f"Subscribed to topic '{t}'" in procs['recorder'].output() for t in topics)
+                   and (tmp_path / 'run' / 'communication.port').is_file(), 180.0,
+                   'the recorder to subscribe to every node\'s topics')
     for gap in (None, 0.1, 0.3):
         if gap:
             time.sleep(gap)

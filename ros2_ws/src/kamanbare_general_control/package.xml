@@ -23,6 +23,14 @@
   <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>kamanbare_testing</test_depend>
+  <test_depend>kamanbare_bag</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>geometry_msgs</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -29,10 +29,10 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from conftest import executable
 from kamanbare_bringup import graph as gr
 from kamanbare_description import urdf_text
 from kamanbare_description.names import BASE_LINK, GROUND_TRUTH_FRAME, IMU_LINK, LINKS, ODOM_FRAME
+from kamanbare_testing import executable
 
 websockets = pytest.importorskip('websockets')
 pytest.importorskip('foxglove')
@@ -226,6 +226,7 @@ def angle_between(a, b) -> float:
     return 2.0 * math.acos(min(1.0, dot))
 
 
+@pytest.mark.graph
 def test_foxglove_sees_the_robot_move_on_tf_while_it_walks(launch, ros, tmp_path):
     from geometry_msgs.msg import Twist
     from tf2_msgs.msg import TFMessage

@@ -1,10 +1,8 @@
 """The sim node as a real process: lockstep /clock, PWM drive, timeouts, bad PWM, claw switch, topics."""
 
 import math
-import pathlib
 import signal
 import subprocess
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -16,9 +14,7 @@ from std_msgs.msg import String
 
 from kamanbare_description.names import CHANNELS
 from kamanbare_general_control.sensor_frame import FrameMsg
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[4]))
-from conftest import child_env, executable  # noqa: E402
+from kamanbare_testing import child_env, executable
 
 NS = '/kamanbare'
 WARN = b'\x01'
