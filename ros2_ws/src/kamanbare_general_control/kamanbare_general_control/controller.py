@@ -36,6 +36,7 @@ from .climbing import (
     leg_phases,
     surface_offsets,
 )
+from .dismounting import Dismounting
 from .legs import LegMappingParams, joint_references, stance_references
 from .locomotion import Gait, LocomotionParams, command_to_gait
 from .mounting import Mounting, MountParams
@@ -346,28 +347,42 @@ class GeneralController:
     # -- mount ------------------------------------------------------------------------------------
     def start_transition(self, kind: str, t: float | None = None) -> tuple:
         """'mount': from standing on the ground onto the bark surface in front (``mounting.Mounting``),
-        then the climbing gait. Returns (accepted, message)."""
-        if kind != 'mount':
-            return False, f'unknown transition {kind!r}: the controller has mount only'
-        if self.mode != 'ground':
-            return False, f'mount needs the robot on the ground, it is {self.mode}'
+        then the climbing gait; 'dismount': from standing on the bark at its foot back onto the ground
+        (``dismounting.Dismounting``). Returns (accepted, message)."""
+        if kind not in ('mount', 'dismount'):
+            return False, f'unknown transition {kind!r}: mount or dismount'
         if self.p.surface != 'bark' or self.sensors is None:
-            return False, 'mount needs surface bark and a joint sensor frame'
-        self.transition = Mounting(self.mount_params, self.geometry)
-        self.transition.start(self.sensors[0] if t is None else t, self.sensors[1])
-        self.mode = 'mounting'
+            return False, f'{kind} needs surface bark and a joint sensor frame'
+        now = self.sensors[0] if t is None else t
+        if kind == 'mount':
+            if self.mode != 'ground':
+                return False, f'mount needs the robot on the ground, it is {self.mode}'
+            self.transition = Mounting(self.mount_params, self.geometry)
+            self.transition.start(now, self.sensors[1])
+            self.mode = 'mounting'
+        else:
+            if self.mode != 'climbing':
+                return False, f'dismount needs the robot on the bark, it is {self.mode}'
+            if not self.standing or self.claws.swinging.any():
+                return False, 'dismount needs the robot standing still (no leg in swing)'
+            grips = int(sum(bool(x) for x in self.claws.gripping))
+            if grips < 4:
+                return False, f'dismount starts from four gripping claws, {grips} grip'
+            self.transition = Dismounting(self.mount_params, self.geometry)
+            self.transition.start(now, self.sensors[1], self.claws.gripping)
+            self.mode = 'dismounting'
         self.standing = True
-        self._event('info', 'mounting: rear_up')
-        return True, 'mounting'
+        self._event('info', self.transition.status())
+        return True, self.transition.status()
 
     def stop_transition(self, t: float | None = None) -> str:
-        """Stop a running mount where it is: the posture held, every claw closed."""
+        """Stop a running mount or dismount where it is: the posture held, every claw closed."""
         tr = self.transition
         if tr is None or tr.state != 'running':
-            return 'no mount running'
+            return 'no mount or dismount running'
         tr.abort(self.t if t is None else t, 'stopped by command')
         self.claws.claw_cmd[:] = tr.claw_cmd
-        self.transition_outcome = ('mount', False, tr.status())
+        self.transition_outcome = (tr.kind, False, tr.status())
         self.mount_report = tr.status()
         self._event('warn', tr.status())
         return tr.status()
@@ -386,9 +401,15 @@ class GeneralController:
         if (tr.state, tr.stage) != before:
             self._event('error' if tr.state == 'failed' else 'info', tr.status())
             if tr.state in ('done', 'failed'):
-                self.transition_outcome = ('mount', tr.state == 'done', tr.status())
+                self.transition_outcome = (tr.kind, tr.state == 'done', tr.status())
                 self.mount_report = tr.status()
-        if tr.state == 'done':
+        if tr.state == 'done' and tr.kind == 'dismount':
+            self.transition, self.mode = None, 'ground'
+            self.tracker.feet, self._t_feet = None, None   # standing on the ground from the measured posture
+            self.claws.state = [LegState.STANCE] * 4
+            self.claws._lost = [False] * 4
+            self.claws.due[:] = False
+        elif tr.state == 'done':
             self.transition, self.mode = None, 'climbing'
             self.tracker.feet, self._t_feet = None, None   # the gait starts from the measured posture, now
             self.claws.state = [LegState.STANCE] * 4

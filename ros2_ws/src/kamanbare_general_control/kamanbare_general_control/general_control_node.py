@@ -294,6 +294,7 @@ class GeneralControl(Node):
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
         self.create_service(SetBool, 'mount', self._on_mount)
+        self.create_service(SetBool, 'dismount', self._on_dismount)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if not self.lockstep:
             self.create_timer(1.0 / rate, self._tick)
@@ -529,6 +530,15 @@ class GeneralControl(Node):
     def _on_mount(self, request, response):
         if request.data:
             response.success, response.message = self.ctl.start_transition('mount')
+        else:
+            response.message = self.ctl.stop_transition()
+            response.success = True
+        self._log_events()
+        return response
+
+    def _on_dismount(self, request, response):
+        if request.data:
+            response.success, response.message = self.ctl.start_transition('dismount')
         else:
             response.message = self.ctl.stop_transition()
             response.success = True

@@ -101,11 +101,13 @@ class MountParams:
     step_ups: tuple = (0.03, 0.05, 0.07, 0.09)   # m: front feet steps up the surface tried for a straighten path
     step_rounds: int = 2           # front feet step up at most this many times
     claw_open: float = 0.8         # rad
+    probe_standoff: float = 0.015  # m: dismount: the probing rear foot goes down this far off the surface
+    probe_depth: float = 0.12      # m: ... and at most this far down it looking for the ground
 
     def validate(self):
         for name in ('rear_up_time', 'settle_time', 'swing_time', 'pull_time', 'reach_speed', 'reach_depth',
                      'contact_depth', 'close_timeout', 'retry_step', 'stage_timeout', 'claw_open', 'block_window',
-                     'block_rate', 'strain_limit', 'swing_strain'):
+                     'block_rate', 'strain_limit', 'swing_strain', 'probe_standoff', 'probe_depth'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'mount: {name} must be a finite value >= 0, got {v}')
@@ -156,6 +158,7 @@ class Mounting:
     ``update(t, positions, gripping, claw_tripped)`` returns the 16 joint references (claws
     included). ``state``: 'running', 'done' or 'failed' (``report`` says why)."""
 
+    kind = 'mount'
     STAGES = ('rear_up', 'reach LEG1', 'pull', 'reach LEG2', 'pull_up', 'reach LEG3', 'reach LEG4', 'restep LEG1',
               'restep LEG2', 'straighten')
 

@@ -131,6 +131,7 @@ class MissionControl(Node):
         self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
         self.gait_client = self.create_client(SetParameters, 'general_control/set_parameters')
         self.mount_client = self.create_client(SetBool, 'general_control/mount')
+        self.dismount_client = self.create_client(SetBool, 'general_control/dismount')
         self.create_service(Trigger, 'mission/get_status', self._srv_status)
         for name in ('stop', 'hold', 'inspect', 'descend', 'reset'):
             self.create_service(Trigger, f'mission/{name}', lambda req, resp, n=name: self._srv_command(n, resp))
@@ -232,6 +233,8 @@ class MissionControl(Node):
                 self.transition_stage = s.message
             if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('mounted'):
                 self._after(lambda t, m=s.message: self.sm.on_transition('mount', True, m, t))
+            if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('dismounted'):
+                self._after(lambda t, m=s.message: self.sm.on_transition('dismount', True, m, t))
             if s.name == 'general_control' or s.name.startswith('general_control:'):
                 level = level_of(s)
                 if level in (1, 2):
@@ -423,17 +426,16 @@ class MissionControl(Node):
         self.pub_height.publish(h)
 
     def _request_transition(self):
-        """mount: General Control's ``mount`` service (true starts its sequence, false stops it); the end
-        comes back as its ``general_control: mount`` status on /diagnostics."""
+        """mount / dismount: General Control's ``mount`` or ``dismount`` service (true starts its sequence,
+        false stops it); the end comes back as its ``general_control: mount`` status on /diagnostics."""
         kind, start = self.sm.transition_requested, not self.sm.transition_stop
         self.sm.transition_requested, self.sm.transition_stop = None, False
-        if kind == 'dismount' and start:
-            self._after(lambda t: self.sm.on_transition('dismount', False, 'general_control has no dismount sequence',
-                                                        t))
-            return
-        if not self.mount_client.service_is_ready():
+        if kind is None:
+            kind = 'dismount' if self.sm.state == 'dismounting' else 'mount'
+        client = self.dismount_client if kind == 'dismount' else self.mount_client
+        if not client.service_is_ready():
             if start:
-                self._after(lambda t: self.sm.on_transition('mount', False, 'general_control/mount not available', t))
+                self._after(lambda t: self.sm.on_transition(kind, False, f'general_control/{kind} not available', t))
             return
 
         def done(f):
@@ -444,8 +446,8 @@ class MissionControl(Node):
                 why = str(exc)
             if start and (r is None or not r.success):
                 why = r.message if r is not None else why
-                self._after(lambda t: self.sm.on_transition('mount', False, f'general_control refused: {why}', t))
-        self.mount_client.call_async(SetBool.Request(data=start)).add_done_callback(done)
+                self._after(lambda t: self.sm.on_transition(kind, False, f'general_control refused: {why}', t))
+        client.call_async(SetBool.Request(data=start)).add_done_callback(done)
 
     def _send_velocity(self):
         t = Twist()

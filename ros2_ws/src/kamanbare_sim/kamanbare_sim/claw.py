@@ -3,7 +3,8 @@
 A claw is FREE, GRIPPING or SLIPPED:
 
 * FREE -> GRIPPING when the claw is driven closed (its motor's drive torque after gearbox friction
-  < 0), is not yet (nearly) shut (above ``closed_angle``, 0.1 rad: below it the tip slides along
+  below ``-close_drive``: a claw held at its open reference that is pushed a little past it gets a
+  small closing torque from its position loop, which does not make it close), is not yet (nearly) shut (above ``closed_angle``, 0.1 rad: below it the tip slides along
   the surface rather than digging in) and its finger tip touches grippable bark: the
   tip's collision sphere within ``reach`` (a contact tolerance, 0.5 mm) of the wall or trunk, on a
   patch that is not missing. The sim then pins the tip where it touches (a point constraint, no
@@ -67,6 +68,11 @@ class ClawParams:
     # rad: at or below it the claw is (nearly) shut: its tip, pointing almost straight down, only slides
     # along the surface (it moves at 0.2 + q rad to the bark) and digs into nothing, so no grip
     closed_angle: float = 0.1
+    # N m (the motor's drive torque after gearbox friction): a claw closes only when driven closed by
+    # more than this. A closing claw meets the bark driven at about 0.6 N m (16 grips of a wall climb:
+    # 0.61-0.64); a claw pushed past its open reference by the bark it rests on gets 0.03-0.08 N m
+    # from its position loop, and must not grip
+    close_drive: float = 0.15
     # compatible alias of the former single limit: when > 0 it sets shear_force to this value and
     # pull_force to this value times the default pull/shear ratio (2/3), each only where that limit is
     # left at its default (an explicit shear_force or pull_force wins)
@@ -86,6 +92,8 @@ class ClawParams:
                 raise ValueError(f'claw: {name} must be a finite force > 0 N, got {v}')
         if not 0.0 <= self.reach <= 0.005:
             raise ValueError(f'claw: reach (contact tolerance) {self.reach} m outside 0..0.005')
+        if not (math.isfinite(self.close_drive) and self.close_drive >= 0.0):
+            raise ValueError(f'claw: close_drive must be a finite torque >= 0, got {self.close_drive}')
         if not 0 <= self.closed_angle < self.rearm_angle:
             raise ValueError('claw: need 0 <= closed_angle < rearm_angle')
         if not 0.0 <= self.load_filter <= 1.0:
@@ -152,4 +160,4 @@ class ClawGrip:
 
     def wants_surface(self, angle: float, drive: float) -> bool:
         """True when a surface distance would decide a grip (saves the caller a distance query)."""
-        return self.state == GripState.FREE and drive < 0 and angle > self.p.closed_angle
+        return self.state == GripState.FREE and drive < -self.p.close_drive and angle > self.p.closed_angle

@@ -1,0 +1,342 @@
+"""Dismounting: from the climbing posture at the foot of the bark surface back onto the ground (ROS-free).
+
+The mount sequence (``mounting``) run backwards, with the ground found by touch instead of assumed:
+
+1. ``probe LEG3``: a rear claw opens (the three others grip), its foot lifts ``probe_standoff`` off the
+   surface and goes down along it at ``reach_speed`` until the joint sensors show it blocked (the same lag
+   judgement as a mount's reach): that is the ground. None within ``probe_depth``: the sequence stops
+   (the foot back on the bark, claws closed) with the report to descend further first.
+2. The plan: the pitched posture the mount passes through after its pull-up (front feet drawn back by
+   ``pull_up`` from the ``PULL`` posture, rear feet at ``REAR_REACH``; the rear edge of the body on the
+   ground) is turned into foot places on the surface (the mount's straighten plan, front and rear feet
+   shifted up or down the surface until a path exists), placed on the measured surface plane at the
+   probed ground. A rigid path of the body from where it is to that posture (rotation interpolated, the
+   rear edge on a straight line down to the ground) keeps every joint within its limits and the rear
+   edge and knees above the ground, or the sequence stops and says so.
+3. ``step LEGk``: each foot in turn (the probing foot first, three claws gripping) steps to its place.
+4. ``tilt``: four claws gripping, the body moves along the path (the feet give way to strain as in the
+   mount's straighten): it pitches back from the surface until its rear edge rests on the ground.
+5. ``release LEG3``, ``release LEG4``: the rear claws open one at a time and the rear legs lift into the
+   mount's reared posture (``REAR_UP_REAR``); the body rests on its rear edge and hangs from the front claws.
+6. ``push_off``: the front feet push the body back ``pull_up`` (the mount's pull-up reversed); the body
+   pitches down.
+7. ``release LEG2``, ``release LEG1``: the front claws open one at a time, each leg reaching down to the
+   ground in the reared posture (``REAR_UP_FRONT``).
+8. ``sit``: every joint to the standing pose (all zero, claws closed): the robot stands on the ground.
+
+At least three claws grip until step 5; from there on the ground carries the body (as in a mount
+before its third grip). A claw judged lost while it should hold stops the sequence, claws closed.
+The ground is taken perpendicular to the surface (a wall, a trunk), as in the mount.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kamanbare_description.kinematics import LegGeometry
+
+from .climbing import body_to_hip, hip_to_body
+from .mounting import (JOINT_LIMITS, KNEE_HALF, PULL, REAR_EDGE, REAR_REACH, REAR_UP_FRONT, REAR_UP_REAR,
+                       Mounting, MountParams, _exp, _log, feet_of)
+
+SIDE = np.array([1.0, -1.0, 1.0, -1.0])     # +1 left legs (LEG1, LEG3), -1 right (the hip frames' y is outward)
+STAND = np.zeros((4, 3))                     # the standing pose on the ground: every joint zero
+
+
+def _hip_dir(k: int, d_body) -> np.ndarray:
+    """A direction in base_link as seen in leg k's hip frame (its y axis points outward)."""
+    return np.asarray(d_body, float) * np.array([1.0, SIDE[k], 1.0])
+
+
+class Dismounting(Mounting):
+    """The dismount sequence; the interface of :class:`Mounting` (``start``, ``update``, ``state``,
+    ``report``, ``status``, ``abort``, ``claw_cmd``)."""
+
+    kind = 'dismount'
+    STAGES = ('probe LEG3', 'step LEG3', 'step LEG4', 'step LEG1', 'step LEG2', 'tilt', 'release LEG3',
+              'release LEG4', 'push_off', 'release LEG2', 'release LEG1', 'sit')
+    STEP_ORDER = (2, 3, 0, 1)
+
+    def __init__(self, params: MountParams | None = None, geometry: LegGeometry | None = None):
+        super().__init__(params, geometry)
+        self.ground = None          # base_link point on the ground (probed)
+        self.ground_up = None       # the ground's normal (up the surface)
+
+    def _fail(self, t: float, why: str, gripping):
+        super()._fail(t, why, gripping)
+        n = int(sum(bool(x) for x in gripping))
+        self.report = f'dismount stopped at {self.stage}: {why}; claws closed, {n} gripping'
+        self.log[-1] = (t, self.report)
+
+    # -- start: the ground probe ---------------------------------------------------------------
+    def start(self, t: float, positions, gripping=(True,) * 4) -> None:
+        pos = np.asarray(positions, float)
+        self.measured = feet_of(np.column_stack([pos[0::4], pos[1::4], pos[2::4]]), self.g)
+        self.feet = self.measured.copy()
+        self.move_from = self.feet.copy()
+        self.claw_cmd[:] = 0.0
+        self.held = {j for j in range(4) if gripping[j]}
+        self.state = 'running'
+        self.report = ''
+        self.t_last = t
+        self.stage = 'probe LEG3'
+        if len(self.held) < 4:
+            self._fail(t, f'dismount starts from four gripping claws, {len(self.held)} grip', gripping)
+            return
+        self._begin_probe(t)
+
+    def _begin_probe(self, t: float):
+        k = 2
+        f, _c, n, x = self._surface_plane()
+        self.plane = (n, x)
+        self.leg = k
+        self.held.discard(k)
+        self.claw_cmd[k] = self.p.claw_open
+        self._enter(f'probe LEG{k + 1}', t, 'lift')
+        start = body_to_hip(np.tile(f[k] + n * self.p.probe_standoff, (4, 1)), self.g)[k]
+        to = self.feet.copy()
+        to[k] = start
+        self.direction = _hip_dir(k, -x)
+        self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
+
+    def _probe(self, t: float, gripping):
+        p, k = self.p, self.leg
+        if self.sub == 'lift':
+            if not self._moving(t):
+                self.reached = 0.0
+                self.blocked = 0
+                self.reach_start = self.feet[k].copy()
+                self.lags, self.lag_start = [], None
+                self.err0 = {j: (self.feet[j] - self.measured[j]).copy() for j in self.held}
+                self._sub('press', t)
+            return
+        lag = float((self.feet[k] - self.measured[k]) @ self.direction)
+        self.lags.append((t, lag))
+        while self.lags and self.lags[0][0] < t - p.block_window:
+            self.lags.pop(0)
+        self.blocked = self.blocked + 1 if self._blocked(lag) else 0
+        if self.blocked >= p.contact_frames:
+            n, x = self.plane
+            foot = hip_to_body(self.measured, self.g)[k]
+            self.ground = foot - x * self.g.foot_radius
+            self.ground_up = x
+            self.log.append((t, f'ground found {float((self.ground - REAR_EDGE) @ x) * 1000:.0f} mm below the '
+                                f'rear edge'))
+            if not self._plan(t, gripping):
+                return
+            self._next_step(0, t, gripping)
+            return
+        if self.reached >= p.probe_depth:
+            self.ground = None
+            self._fail(t, f'no ground within {p.probe_depth:g} m below the rear feet: descend further first',
+                       gripping)
+            # the probing foot goes back onto the bark; the claw closes there
+            self.feet[k] = self.reach_start - _hip_dir(k, self.plane[0]) * self.p.probe_standoff
+            return
+        self.reached += p.reach_speed * self.dt
+        self.feet[k] = self.reach_start + self.direction * self.reached
+
+    # -- the plan -------------------------------------------------------------------------------
+    def _pitched_feet(self):
+        """Hip-frame feet of the mount's pitched posture after its pull-up (front, front, rear, rear)."""
+        front = feet_of([PULL], self.g)[0] - np.array([self.p.pull_up, 0.0, 0.0])
+        rear = np.array(REAR_REACH, float)
+        return np.array([front, front, rear, rear])
+
+    def _plan(self, t: float, gripping) -> bool:
+        """Foot places on the surface and the path of the body to the pitched posture (``target_rot``,
+        ``target_origin`` in the current base_link, ``body_feet`` the foot places)."""
+        f, c, n, x = self._surface_plane()
+        planner = Mounting(self.p, self.g)
+        planner.measured = self._pitched_feet()
+        fp, _cp, n_p, x_p = planner._surface_plane()
+        for front_up in np.arange(0.0, 0.141, 0.01):
+            for rear_up in (0.0, 0.02, -0.02, 0.04, -0.04):
+                gp = fp.copy()
+                gp[:2] += x_p * front_up
+                gp[2:] += x_p * rear_up
+                if not planner._plan_straighten(gp, gp.mean(axis=0), n_p, x_p):
+                    continue
+                # the plan's parallel pose Q (in the pitched frame P): R_q, o_q; P in Q's coordinates
+                R_q = _exp(planner.target_rot)
+                o_q = planner.target_origin
+                feet_q = (gp - o_q) @ R_q
+                rear_q = (REAR_EDGE - o_q) @ R_q         # P's rear edge (on the ground) in Q
+                # Q placed on the current frame: its surface plane on the measured one, its ground on the probed
+                shift = n * (float(c @ n) - float(feet_q.mean(axis=0) @ np.array([0.0, 0.0, 1.0])))
+                shift = shift + x * float((self.ground - (rear_q + shift)) @ x)
+                feet_c = feet_q + shift
+                R_pc = R_q.T                              # P's axes in the current frame
+                origin_p = (np.zeros(3) - o_q) @ R_q + shift
+                self.body_feet = feet_c
+                self.target_rot = _log(R_pc)
+                self.target_origin = origin_p
+                if self._path_within_limits() and self._targets_within_limits(feet_c):
+                    self.places = feet_c
+                    self.log.append((t, f'dismount plan: front feet {front_up:.2f} m up, rear {rear_up:+.2f} m'))
+                    return True
+        self._fail(t, 'no path to the reared posture within the joint limits from here (the foot places '
+                   'searched up and down the surface)', gripping)
+        return False
+
+    def _targets_within_limits(self, feet_c) -> bool:
+        try:
+            q = self._ik(body_to_hip(feet_c, self.g))
+        except ValueError:
+            return False
+        m = self.p.limit_margin
+        return all(np.all((q[:, j] >= lo + m) & (q[:, j] <= hi - m)) for j, (lo, hi) in enumerate(JOINT_LIMITS))
+
+    def _low_points(self, s: float, q) -> np.ndarray:
+        """Heights above the probed ground of the rear edge and the rear knees at path fraction s."""
+        R, o = self._path_pose(s)
+        g = self.g
+        r = g.a1 + g.a2 * np.cos(q[2:, 1])
+        knees = hip_to_body(np.vstack([np.zeros((2, 3)), np.column_stack([r * np.sin(q[2:, 0]), r * np.cos(q[2:, 0]),
+                                                                          g.a2 * np.sin(q[2:, 1])])]), g)[2:]
+        pts = np.vstack([REAR_EDGE, knees]) @ R.T + o
+        return (pts - self.ground) @ self.ground_up - np.array([0.0, KNEE_HALF, KNEE_HALF])
+
+    def _path_within_limits(self) -> bool:
+        """Every joint within its limits on the path (or no further out than where it starts), the rear
+        edge and knees never below the ground."""
+        m = self.p.limit_margin
+        q0 = None
+        for s in np.linspace(0.0, 1.0, 21):
+            try:
+                q = self._ik(self._path_feet(float(s)))
+            except ValueError:
+                return False
+            q0 = q if q0 is None else q0
+            for j, (lo, hi) in enumerate(JOINT_LIMITS):
+                if np.any(q[:, j] < np.minimum(lo + m, q0[:, j])) or np.any(q[:, j] > np.maximum(hi - m, q0[:, j])):
+                    return False
+            if np.any(self._low_points(float(s), q) < -0.002):
+                return False
+        return True
+
+    # -- the steps -----------------------------------------------------------------------------
+    def _next_step(self, i: int, t: float, gripping):
+        here = hip_to_body(self.measured, self.g)
+        while i < len(self.STEP_ORDER):
+            k = self.STEP_ORDER[i]
+            # the probing foot always steps (it hangs off the surface); the others only when off their place
+            if k == 2 or np.linalg.norm(self.places[k] - here[k]) > self.p.settle_tolerance / 2.0:
+                self.step_index = i
+                self._step_place(k, t, gripping)
+                return
+            i += 1
+        self._begin_tilt(t)
+
+    def _step_place(self, k: int, t: float, gripping):
+        if sum(1 for j in range(4) if j != k and gripping[j]) < 3:
+            self._fail(t, f'LEG{k + 1} cannot step: fewer than three other claws grip', gripping)
+            return
+        n = self.plane[0]
+        target = self.places[k]
+        here = hip_to_body(self.measured, self.g)[k]
+        point = body_to_hip(np.tile(target + n * 0.01, (4, 1)), self.g)[k]
+        lift = body_to_hip(np.tile((here + target) / 2.0 + n * 0.03, (4, 1)), self.g)[k]
+        self._begin_reach(k, t, point, lift=lift, direction=_hip_dir(k, -n), name='step')
+
+    def _gripped(self, t: float, gripping):
+        k = self.leg
+        self.feet[k] = self.measured[k]
+        self.held.add(k)
+        self.log.append((t, f'LEG{k + 1} gripping'))
+        self._next_step(self.step_index + 1, t, gripping)
+
+    def _begin_tilt(self, t: float):
+        # the path from where the body is now (the feet may have landed a little off their places)
+        self.body_feet = hip_to_body(self.measured, self.g)
+        self.feet = self.measured.copy()
+        self._enter('tilt', t)
+        self.relief = np.zeros((4, 3))
+        # the surface's normal in the body frame once tilted (the releasing feet leave along it)
+        self.plane_after = _exp(self.target_rot).T @ self.plane[0]
+
+    # -- after the tilt: the mount backwards ---------------------------------------------------
+    def _release(self, k: int, t: float, posture, name: str = 'release'):
+        self.leg = k
+        self.held.discard(k)
+        self.claw_cmd[k] = self.p.claw_open
+        self._enter(f'{name} LEG{k + 1}', t, 'lift')
+        to = self.feet.copy()
+        # off the surface first (along its normal), then into the posture
+        to[k] = self.feet[k] + _hip_dir(k, self.plane_after) * 0.03
+        self.release_to = feet_of([posture], self.g)[0]
+        self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
+
+    def _releasing(self, t: float, after):
+        k = self.leg
+        if self.sub == 'lift':
+            if not self._moving(t):
+                to = self.feet.copy()
+                to[k] = self.release_to
+                self._start_move(t, to, self.p.swing_time, 'swing')
+        elif not self._moving(t):
+            self.claw_cmd[k] = 0.0      # shut once clear of the bark (open on the way: it would hook it again)
+            after(t)
+
+    def _step(self, t: float, gripping, tripped):
+        st = self.stage
+        if st.startswith('probe'):
+            self._probe(t, gripping)
+        elif st.startswith('step'):
+            self._reach(t, gripping, tripped)
+        elif st == 'tilt':
+            self._tilt(t, gripping)
+        elif st == 'release LEG3':
+            self._releasing(t, lambda t: self._release(3, t, REAR_UP_REAR))
+        elif st == 'release LEG4':
+            self._releasing(t, self._begin_push_off)
+        elif st == 'push_off':
+            if not self._moving(t):
+                self._release(1, t, REAR_UP_FRONT)
+        elif st == 'release LEG2':
+            self._releasing(t, lambda t: self._release(0, t, REAR_UP_FRONT))
+        elif st == 'release LEG1':
+            self._releasing(t, self._begin_sit)
+        elif st == 'sit':
+            if not self._moving(t):
+                self.state = 'done'
+                self.stage = 'done'
+                self.log.append((t, 'dismounted: standing on the ground'))
+
+    def _tilt(self, t: float, gripping):
+        self._straighten_motion(t)
+        if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
+            self._release(2, t, REAR_UP_REAR)
+
+    def _straighten_motion(self, t: float):
+        from .climbing import strain
+        s = min(1.0, max(0.0, (t - self.t_sub) / max(self.p.straighten_time, 1e-6)))
+        s = s * s * (3.0 - 2.0 * s)
+        if self.p.strain_relief > 0.0 and self.dt > 0.0:
+            e = strain(hip_to_body(self.feet, self.g), hip_to_body(self.measured, self.g), [True] * 4)
+            self.relief += min(1.0, self.dt / self.p.strain_relief) * e
+        self.feet = body_to_hip(hip_to_body(self._path_feet(s), self.g) + self.relief, self.g)
+
+    def _begin_push_off(self, t: float):
+        """The front feet push the body back: ``pull_up``, or less where that would take a joint past its
+        limits."""
+        self._enter('push_off', t)
+        for amount in np.linspace(self.p.pull_up, 0.0, 7):
+            to = self.feet.copy()
+            to[:2, 0] += amount
+            if self._targets_within_limits(hip_to_body(to, self.g)):
+                break
+        self.log.append((t, f'push_off {amount:.3f} m'))
+        self._start_move(t, to, self.p.pull_up_time)
+
+    def _begin_sit(self, t: float):
+        self._enter('sit', t)
+        self.claw_cmd[:] = 0.0
+        self._start_move(t, feet_of(STAND, self.g), self.p.rear_up_time)
+
+    def status(self) -> str:
+        if self.state == 'running':
+            return f'dismounting: {self.stage} ({self.sub})'
+        if self.state == 'failed':
+            return self.report
+        return 'dismounted: standing on the ground' if self.state == 'done' else 'idle'
