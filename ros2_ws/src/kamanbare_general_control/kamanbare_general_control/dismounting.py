@@ -36,8 +36,20 @@ import numpy as np
 from kamanbare_description.kinematics import LegGeometry
 
 from .climbing import body_to_hip, hip_to_body
-from .mounting import (JOINT_LIMITS, KNEE_HALF, PULL, REAR_EDGE, REAR_REACH, REAR_UP_FRONT, REAR_UP_REAR,
-                       Mounting, MountParams, _exp, _log, feet_of)
+from .mounting import (
+    JOINT_LIMITS,
+    KNEE_HALF,
+    PULL,
+    REAR_EDGE,
+    REAR_REACH,
+    REAR_UP_FRONT,
+    REAR_UP_REAR,
+    Mounting,
+    MountParams,
+    _exp,
+    _log,
+    feet_of,
+)
 
 SIDE = np.array([1.0, -1.0, 1.0, -1.0])     # +1 left legs (LEG1, LEG3), -1 right (the hip frames' y is outward)
 STAND = np.zeros((4, 3))                     # the standing pose on the ground: every joint zero

@@ -4,8 +4,9 @@ A claw is FREE, GRIPPING or SLIPPED:
 
 * FREE -> GRIPPING when the claw is driven closed (its motor's drive torque after gearbox friction
   below ``-close_drive``: a claw held at its open reference that is pushed a little past it gets a
-  small closing torque from its position loop, which does not make it close), is not yet (nearly) shut (above ``closed_angle``, 0.1 rad: below it the tip slides along
-  the surface rather than digging in) and its finger tip touches grippable bark: the
+  small closing torque from its position loop, which does not make it close), is not yet
+  (nearly) shut (above ``closed_angle``, 0.1 rad: below it the tip slides along the surface
+  rather than digging in) and its finger tip touches grippable bark: the
   tip's collision sphere within ``reach`` (a contact tolerance, 0.5 mm) of the wall or trunk, on a
   patch that is not missing. The sim then pins the tip where it touches (a point constraint, no
   air gap) and the bark in the claw stops it at that angle: the claw's micro switch stays open.
