@@ -252,7 +252,7 @@ scenarios:
     values: {height: 0.3, inspect_every: 0.1}
 
   mount_wall:
-    description: start on the ground in front of the bark wall, mount it, climb in 0.1 m stages inspecting at each, descend
+    description: start on the ground in front of the bark wall, mount it, climb in 0.1 m stages inspecting at each, descend, dismount
     duration: 400.0
     arguments: {world: wall}
     nodes:
@@ -265,10 +265,11 @@ scenarios:
       speed: '{speed}'
       timeout_per_m: 150.0
       mount: true
+      dismount: true
     values: {height: 0.5, inspect_every: 0.1, start_on_ground: true, start_distance: 0.0}
 
   mount_trunk:
-    description: start on the ground in front of the trunk, mount it, climb in 0.1 m stages inspecting at each, descend
+    description: start on the ground in front of the trunk, mount it, climb in 0.1 m stages inspecting at each, descend, dismount
     duration: 400.0
     arguments: {world: tree}
     nodes:
@@ -282,6 +283,7 @@ scenarios:
       speed: '{speed}'
       timeout_per_m: 150.0
       mount: true
+      dismount: true
     values: {height: 0.5, inspect_every: 0.1, start_on_ground: true, start_distance: 0.0}
 
   slope:

@@ -141,12 +141,15 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
 
 
 def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, duration: float = 60.0,
-          seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None) -> dict:
+          seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None,
+          dismount_after: float | None = None) -> dict:
     """Start on the ground ``distance`` in front of the wall or a trunk of ``radius``, mount, and (``climb``
-    > 0) climb at that speed once mounted, for ``duration`` s. Returns the outcome with the sim's ground
-    truth: ``grips`` (claws gripping bark, every tick), ``mode``, ``report`` (how the mount ended), ``fell``
-    (a grip count that fell to zero after a first grip, or the body dropping 5 cm), ``mounted_at`` [s],
-    ``pitch_deg`` at the end (body x against the horizontal), ``climbed_m`` after the mount."""
+    > 0) climb at that speed once mounted, or (``dismount_after``) dismount that many seconds after the
+    mount, for ``duration`` s. Returns the outcome with the sim's ground truth: ``grips`` (claws gripping
+    bark, every tick), ``mode``, ``report`` (how the last sequence ended), ``fell`` (a grip count that fell
+    to zero after a first grip while the robot was not dismounting, or the body dropping 5 cm),
+    ``mounted_at`` / ``dismounted_at`` [s], ``pitch_deg`` at the end (body x against the horizontal),
+    ``climbed_m`` after the mount, ``stages`` (every stage change of the sequences, with its time)."""
     name = 'tree' if world in ('tree', 'trunk') else world
     w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
     core = SimCore(str(URDF), SimParams(world=w, seed=seed))
@@ -160,8 +163,9 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
                                 foot=FootPathParams(**foot_kw))
         dt = core.p.control_dt
         grips, z = [], []
-        mounted_at = z_mounted = None
-        fell = False
+        mounted_at = z_mounted = dismounted_at = None
+        fell = dismounting = False
+        stages, last = [], None
         t = 0.0
         for k in range(int(round(duration / dt))):
             pots, sw = core.potentiometers(), core.switch_states()
@@ -174,20 +178,33 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
                 mounted_at, z_mounted = t, core.base_pos[2]
                 if climb:
                     ctl.set_cmd_vel(climb, 0.0, t)
+            if (dismount_after is not None and mounted_at is not None and not dismounting
+                    and ctl.mode == 'climbing' and t >= mounted_at + dismount_after):
+                ok, why = ctl.start_transition('dismount', t)
+                if not ok:
+                    raise RuntimeError(f'dismount refused: {why}')
+                dismounting = True
+            if dismounting and dismounted_at is None and ctl.mode == 'ground':
+                dismounted_at = t
+            tr = ctl.transition
+            if tr is not None and (tr.kind, tr.stage) != last:
+                last = (tr.kind, tr.stage)
+                stages.append((round(t, 2), tr.kind, tr.stage))
             out = ctl.update(t)
             if out is not None:
                 boards.set_references(out.names, out.positions, t)
             core.step(boards.update(t, pots, sw))
             t += dt
             n = sum(core.gripping())
-            fell |= bool(grips and max(grips) > 0 and n == 0)
+            # letting go of the bark is the dismount's job: from then on the ground carries the robot
+            fell |= bool(grips and max(grips) > 0 and n == 0 and not dismounting)
             grips.append(n)
             z.append(core.base_pos[2])
             back = int(round(0.5 / dt))
             fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
         r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
         return {'grips': np.array(grips), 'mode': ctl.mode, 'report': ctl.mount_report, 'fell': fell,
-                'mounted_at': mounted_at, 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
+                'mounted_at': mounted_at, 'dismounted_at': dismounted_at, 'stages': stages, 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
                 'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,
                 'final_gripping': core.gripping(), 'events': list(core.grip_events)}
     finally:

@@ -17,22 +17,39 @@ def grip_trace_ok(grips) -> bool:
     return bool(np.all(np.diff(before) >= 0) and (not len(three) or g[three[0]:].min() >= 3))
 
 
-def test_mount_a_wall_from_the_ground():
-    """On the wall the mount succeeds on about half of the seeds (README, Mounting: 4 of seeds 0-7);
-    every run either mounts (four claws, the body up the wall; from the third grip on never fewer than
-    three) or stops with a report, claws closed, and none falls (a slip can leave two claws holding)."""
-    mounted = 0
+def test_mount_a_wall_from_the_ground_and_dismount():
+    """On the wall the mount succeeds on about half of the seeds (README, Mounting): every run either
+    mounts (four claws, the body up the wall; from the third grip on never fewer than three) or stops
+    with a report, claws closed, and none falls (a slip can leave two claws holding). A mounted robot
+    is then told to dismount: it either ends standing level on the ground, no claw on the bark, or stops
+    with a report, claws closed; and never falls while three claws should hold it."""
+    mounted = dismounted = 0
     for seed in range(4):
-        r = offline.mount('wall', distance=0.0, duration=65.0, seed=seed)
+        r = offline.mount('wall', distance=0.0, duration=140.0, seed=seed, dismount_after=1.0)
         assert not r['fell'], (seed, r['report'])
-        if r['mode'] == 'climbing':
-            assert r['report'].startswith('mounted') and all(r['final_gripping'])
-            assert grip_trace_ok(r['grips'])
-            assert r['pitch_deg'] > 75.0                # the body stands up the wall
-            mounted += 1
-        else:
+        if r['mounted_at'] is None:
             assert r['report'].startswith('mount stopped at '), r['report']
+            continue
+        mounted += 1
+        g = np.asarray(r['grips'])
+        up = int(round(r['mounted_at'] / 0.005))
+        assert grip_trace_ok(g[:up + 1]), seed
+        stages = [s for _t, kind, s in r['stages'] if kind == 'dismount']
+        assert stages and stages[0] == 'probe LEG3', r['stages']
+        # until the rear claws are let go, three claws grip at every tick (ground truth)
+        t_release = next((t for t, kind, s in r['stages'] if kind == 'dismount' and s.startswith('release')), None)
+        end = int(round(t_release / 0.005)) if t_release is not None else len(g)
+        assert g[up + 1:end].min() >= 3, seed
+        if r['mode'] == 'ground':
+            dismounted += 1
+            assert r['report'].startswith('dismounted'), r['report']
+            assert abs(r['pitch_deg']) < 15.0              # level on the ground again
+            assert not any(r['final_gripping'])
+            assert stages[-1] == 'done' and 'sit' in stages
+        else:
+            assert r['report'].startswith('dismount stopped at '), r['report']
     assert mounted >= 2
+    assert dismounted >= 1
 
 
 @pytest.mark.parametrize('radius', [0.5, 1.0])

@@ -80,6 +80,17 @@ class Dismounting(Mounting):
         self.report = f'dismount stopped at {self.stage}: {why}; claws closed, {n} gripping'
         self.log[-1] = (t, self.report)
 
+    def _tolerated(self, lost, t: float, gripping):
+        """While the rear claws are being released (the body's rear edge on the ground, both front claws
+        gripping), the other rear claw letting go early is that claw's release come early: it is logged and
+        the sequence goes on; any other loss stops it."""
+        if self.stage == 'release LEG3' and gripping[0] and gripping[1]:
+            for j in [j for j in lost if j == 3]:
+                self.held.discard(j)
+                self.log.append((t, f'LEG{j + 1} let go early while LEG3 was released (front claws holding)'))
+            return [j for j in lost if j != 3]
+        return lost
+
     # -- start: the ground probe ---------------------------------------------------------------
     def start(self, t: float, positions, gripping=(True,) * 4) -> None:
         pos = np.asarray(positions, float)
@@ -149,9 +160,12 @@ class Dismounting(Mounting):
         self.feet[k] = self.reach_start + self.direction * self.reached
 
     # -- the plan -------------------------------------------------------------------------------
-    def _pitched_feet(self):
-        """Hip-frame feet of the mount's pitched posture after its pull-up (front, front, rear, rear)."""
-        front = feet_of([PULL], self.g)[0] - np.array([self.p.pull_up, 0.0, 0.0])
+    def _pitched_feet(self, lateral: float | None = None, forward: float = 0.0):
+        """Hip-frame feet of the mount's pitched posture after its pull-up (front, front, rear, rear); the
+        front feet ``lateral`` outward from their hips (default: as in the mount) and ``forward`` further."""
+        front = feet_of([PULL], self.g)[0] - np.array([self.p.pull_up - forward, 0.0, 0.0])
+        if lateral is not None:
+            front[1] = lateral
         rear = np.array(REAR_REACH, float)
         return np.array([front, front, rear, rear])
 
@@ -160,33 +174,41 @@ class Dismounting(Mounting):
         ``target_origin`` in the current base_link, ``body_feet`` the foot places)."""
         f, c, n, x = self._surface_plane()
         planner = Mounting(self.p, self.g)
-        planner.measured = self._pitched_feet()
-        fp, _cp, n_p, x_p = planner._surface_plane()
-        for front_up in np.arange(0.0, 0.141, 0.01):
-            for rear_up in (0.0, 0.02, -0.02, 0.04, -0.04):
-                gp = fp.copy()
-                gp[:2] += x_p * front_up
-                gp[2:] += x_p * rear_up
-                if not planner._plan_straighten(gp, gp.mean(axis=0), n_p, x_p):
-                    continue
-                # the plan's parallel pose Q (in the pitched frame P): R_q, o_q; P in Q's coordinates
-                R_q = _exp(planner.target_rot)
-                o_q = planner.target_origin
-                feet_q = (gp - o_q) @ R_q
-                rear_q = (REAR_EDGE - o_q) @ R_q         # P's rear edge (on the ground) in Q
-                # Q placed on the current frame: its surface plane on the measured one, its ground on the probed
-                shift = n * (float(c @ n) - float(feet_q.mean(axis=0) @ np.array([0.0, 0.0, 1.0])))
-                shift = shift + x * float((self.ground - (rear_q + shift)) @ x)
-                feet_c = feet_q + shift
-                R_pc = R_q.T                              # P's axes in the current frame
-                origin_p = (np.zeros(3) - o_q) @ R_q + shift
-                self.body_feet = feet_c
-                self.target_rot = _log(R_pc)
-                self.target_origin = origin_p
-                if self._path_within_limits() and self._targets_within_limits(feet_c):
-                    self.places = feet_c
-                    self.log.append((t, f'dismount plan: front feet {front_up:.2f} m up, rear {rear_up:+.2f} m'))
-                    return True
+        # the widest front stance first (the climbing posture's ``lateral``: a front leg stepping leaves the
+        # other front claw the longest lever against the body's weight), then the mount's own. The front
+        # feet keep the mount's place along the leg (PULL less pull_up): that sets how far the body tilts
+        # back from the surface (32.5 degrees; with the front feet 4 cm further forward it is 19, and in the
+        # sim the body then stood up on its rear edge when the front claws let go, seeds 1 and 4)
+        mount_lateral = float(feet_of([PULL], self.g)[0][1])
+        for lateral, front_up, rear_up in (
+                (lat, fu, ru) for lat in (self.p.lateral, (self.p.lateral + mount_lateral) / 2.0, mount_lateral)
+                for fu in np.arange(0.0, 0.141, 0.01) for ru in (0.0, 0.02, -0.02, 0.04, -0.04)):
+            planner.measured = self._pitched_feet(lateral)
+            fp, _cp, n_p, x_p = planner._surface_plane()
+            gp = fp.copy()
+            gp[:2] += x_p * front_up
+            gp[2:] += x_p * rear_up
+            if not planner._plan_straighten(gp, gp.mean(axis=0), n_p, x_p):
+                continue
+            # the plan's parallel pose Q (in the pitched frame P): R_q, o_q; P in Q's coordinates
+            R_q = _exp(planner.target_rot)
+            o_q = planner.target_origin
+            feet_q = (gp - o_q) @ R_q
+            rear_q = (REAR_EDGE - o_q) @ R_q         # P's rear edge (on the ground) in Q
+            # Q placed on the current frame: its surface plane on the measured one, its ground on the probed
+            shift = n * (float(c @ n) - float(feet_q.mean(axis=0) @ np.array([0.0, 0.0, 1.0])))
+            shift = shift + x * float((self.ground - (rear_q + shift)) @ x)
+            feet_c = feet_q + shift
+            R_pc = R_q.T                              # P's axes in the current frame
+            origin_p = (np.zeros(3) - o_q) @ R_q + shift
+            self.body_feet = feet_c
+            self.target_rot = _log(R_pc)
+            self.target_origin = origin_p
+            if self._path_within_limits() and self._targets_within_limits(feet_c):
+                self.places = feet_c
+                self.log.append((t, f'dismount plan: front feet {lateral:.3f} m outward, {front_up:.2f} m up, '
+                                    f'rear {rear_up:+.2f} m'))
+                return True
         self._fail(t, 'no path to the reared posture within the joint limits from here (the foot places '
                    'searched up and down the surface)', gripping)
         return False

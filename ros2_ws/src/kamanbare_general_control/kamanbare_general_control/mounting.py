@@ -240,6 +240,7 @@ class Mounting:
         self.t_last = t
         if self.state == 'running':
             lost = [j for j in self.held if not gripping[j] and not (self.stage.endswith(f'LEG{j + 1}'))]
+            lost = self._tolerated(lost, t, gripping)
             if lost:
                 self._fail(t, f'LEG{lost[0] + 1} lost its grip ({self.sub})', gripping)
             elif t - self.t_stage > self.p.stage_timeout:
@@ -352,6 +353,10 @@ class Mounting:
                 to = self.feet.copy()
                 to[k] = self.lift_point
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
+
+    def _tolerated(self, lost, t: float, gripping):
+        """The lost claws that stop the sequence (all of them here; the dismount lets some go)."""
+        return lost
 
     def _pushed(self, k: int, limit: float | None = None) -> bool:
         """Leg k's move pushes the body: a gripped foot's tracking error has changed by ``limit``
