@@ -204,7 +204,8 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
             fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
         r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
         return {'grips': np.array(grips), 'mode': ctl.mode, 'report': ctl.mount_report, 'fell': fell,
-                'mounted_at': mounted_at, 'dismounted_at': dismounted_at, 'stages': stages, 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
+                'mounted_at': mounted_at, 'dismounted_at': dismounted_at, 'stages': stages,
+                'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
                 'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,
                 'final_gripping': core.gripping(), 'events': list(core.grip_events)}
     finally:
@@ -378,7 +379,7 @@ def general_control_statuses(ctl: GeneralController) -> list:
 
 
 MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0,
-                     'battery_max_voltage': 30.0}
+                     'battery_max_voltage': 30.0, 'dismount_max_tilt_deg': 20.0}
 MISSION_NODE_ONLY_TEXT = ('checkpoint_file',)    # the node's restart checkpoint: nothing restarts in process
 
 
@@ -450,9 +451,10 @@ class LocalMissionControl:
     gait odometry from the joint sensors, General Control's reports, battery, inspections; its
     statuses as the node publishes them (``status_rate_hz`` and on every change)."""
 
-    def __init__(self, params: dict, ctl: GeneralController, inspection: LocalInspection):
+    def __init__(self, params: dict, ctl: GeneralController, inspection: LocalInspection, accel=None):
         self.sm, self.odometry, self.node = mission_from(params)
         self.ctl, self.inspection = ctl, inspection
+        self.accel = accel                # () -> the imu's specific force (body frame), read when a dismount ends
         self.replies: dict = {}
         self.statuses: list = []          # every status published, in order
         self.new_statuses: list = []      # since the driver last took them
@@ -518,7 +520,16 @@ class LocalMissionControl:
                 sm.on_transition(kind, False, f'general_control refused: {message}', now)
         outcome = self.ctl.take_transition_outcome()
         if outcome:
-            sm.on_transition(outcome[0], outcome[1], outcome[2], now)
+            kind, ok, message = outcome
+            if kind == 'dismount' and ok and self.accel is not None:
+                # as the node: done only with the body standing level (the imu, one reading at rest)
+                from kamanbare_mission.fall_detect import tilt_deg
+                tilt = tilt_deg(self.accel())
+                limit = float(self.node['dismount_max_tilt_deg'])
+                if tilt is not None and tilt > limit:
+                    ok, message = False, (f'the sequence ended with the body {tilt:.0f} deg from level (imu): '
+                                          f'not standing on the ground')
+            sm.on_transition(kind, ok, message, now)
         if sm.height_restart is not None:
             self.odometry.restart(sm.height_restart)
             sm.height_restart = None
@@ -633,7 +644,7 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
     inspection = LocalInspection(node_parameters(plan.node('environmental_inspection'))
                                  if 'environmental_inspection' in names else {})
     mc = LocalMissionControl(node_parameters(plan.node('mission_control')) if 'mission_control' in names else {},
-                             ctl, inspection)
+                             ctl, inspection, accel=lambda: core.imu()[2])     # the sim, made below
     rec = Recording(ns=plan.namespace, names={'joint_references': list(CHANNELS), 'joint_states': list(CHANNELS)})
     client = LocalMissionClient(mc)       # goals and commands as Mission Control's actions and services take them
     driver = MissionDriver(plan.mission, client, log=lambda m: log(f'mission {m}'))

@@ -182,6 +182,16 @@ class FallVerdict:
         return {'t': round(self.t, 4), 'cause': self.cause, 'reason': self.reason, **self.details}
 
 
+def tilt_deg(accel) -> float | None:
+    """The body normal's angle from the vertical [deg] from an accelerometer's specific force in the body
+    frame (at rest: gravity's reaction, +z when level), or None when it is too small to tell (free fall)."""
+    ax, ay, az = (float(v) for v in accel)
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    if not math.isfinite(norm) or norm < 1.0:
+        return None
+    return math.degrees(math.acos(max(-1.0, min(1.0, az / norm))))
+
+
 def claw_state(angle: float, p: FallParams, lower_switch: bool = False) -> str:
     """HOLDING, SHUT or OPEN for one claw angle [rad] (0 = closed) and its lower end switch."""
     if lower_switch or angle <= p.shut_max_rad:

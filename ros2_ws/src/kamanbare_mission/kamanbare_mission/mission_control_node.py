@@ -48,7 +48,7 @@ from kamanbare_interfaces.msg import InspectionSample
 
 from . import protocol
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
-from .fall_detect import FallDetector, FallParams
+from .fall_detect import FallDetector, FallParams, tilt_deg
 from .mission_actions import MissionActions, sample_message
 from .odometry import GaitOdometry
 from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
@@ -97,6 +97,9 @@ class MissionControl(Node):
             dismount_height_m=p('dismount_height_m', 0.05, 'dismount only this near the ground [m]', 0.0, 10.0),
             monitored=MONITORED)
         self.sm = MissionStateMachine(cfg)
+        self.dismount_max_tilt = p('dismount_max_tilt_deg', 20.0, 'a dismount counts as done only with the body '
+                                   'this level or better (the imu\'s gravity against the body normal) [deg]', 0.0, 90.0)
+        self._gravity = None            # low-passed imu acceleration (body frame): the body's attitude at rest
         self.battery_max_voltage = p('battery_max_voltage', 30.0, 'a battery reading above this is not possible: '
                                      'rejected [V] (the robot\'s battery is a 3-cell LiPo, 12.6 V full)', 1.0, 1000.0)
         checkpoint = p('checkpoint_file', '', 'state and height estimate kept here for a restart to resume '
@@ -233,8 +236,16 @@ class MissionControl(Node):
                 self.transition_stage = s.message
             if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('mounted'):
                 self._after(lambda t, m=s.message: self.sm.on_transition('mount', True, m, t))
-            if s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('dismounted'):
-                self._after(lambda t, m=s.message: self.sm.on_transition('dismount', True, m, t))
+            if (s.name == 'general_control: mount' and level_of(s) == 0 and s.message.startswith('dismounted')
+                    and self.sm.state == 'dismounting'):
+                tilt = self._tilt_deg()
+                if tilt is not None and tilt > self.dismount_max_tilt:
+                    # General Control's sequence ran to its end, but the body is not standing level
+                    why = (f'the sequence ended with the body {tilt:.0f} deg from level (imu): not standing on the '
+                           f'ground')
+                    self._after(lambda t, w=why: self.sm.on_transition('dismount', False, w, t))
+                else:
+                    self._after(lambda t, m=s.message: self.sm.on_transition('dismount', True, m, t))
             if s.name == 'general_control' or s.name.startswith('general_control:'):
                 level = level_of(s)
                 if level in (1, 2):
@@ -551,6 +562,8 @@ class MissionControl(Node):
             return
         now = seconds(self)
         self._imu_last = now
+        a = (la.x, la.y, la.z)
+        self._gravity = a if self._gravity is None else tuple(g + 0.05 * (x - g) for g, x in zip(self._gravity, a))
         if not self.fall_enabled or self.fall.fallen:
             return
         # REP 145: orientation_covariance[0] == -1 means no orientation estimate
@@ -559,6 +572,11 @@ class MissionControl(Node):
         if verdict is not None:
             self.get_logger().error(f'{verdict.reason} (height estimate {self.odometry.height_m:.3f} m now invalid)')
             self._after(lambda t: self.sm.on_fall(verdict.reason, t, verdict.as_dict()))
+
+    def _tilt_deg(self):
+        """The body normal's angle from the vertical [deg], from the low-passed imu acceleration (at rest:
+        gravity's reaction), or None without readings."""
+        return None if self._gravity is None else tilt_deg(self._gravity)
 
     def _apply_height_restart(self):
         """A reset with a height restarts the estimate there, and the fall detector afresh."""
