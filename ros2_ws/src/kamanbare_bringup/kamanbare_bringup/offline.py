@@ -149,7 +149,8 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
     bark, every tick), ``mode``, ``report`` (how the last sequence ended), ``fell`` (a grip count that fell
     to zero after a first grip while the robot was not dismounting, or the body dropping 5 cm),
     ``mounted_at`` / ``dismounted_at`` [s], ``pitch_deg`` at the end (body x against the horizontal),
-    ``climbed_m`` after the mount, ``stages`` (every stage change of the sequences, with its time)."""
+    ``climbed_m`` after the mount, ``stages`` (every stage change of the sequences, with its time),
+    ``imu_tilt_deg`` at the end (what Mission Control judges a dismount's end by)."""
     name = 'tree' if world in ('tree', 'trunk') else world
     w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
     core = SimCore(str(URDF), SimParams(world=w, seed=seed))
@@ -203,7 +204,9 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
             back = int(round(0.5 / dt))
             fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
         r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
-        return {'grips': np.array(grips), 'mode': ctl.mode, 'report': ctl.mount_report, 'fell': fell,
+        from kamanbare_mission.fall_detect import tilt_deg
+        return {'grips': np.array(grips), 'mode': ctl.mode,
+                'imu_tilt_deg': tilt_deg(core.imu()[2]), 'report': ctl.mount_report, 'fell': fell,
                 'mounted_at': mounted_at, 'dismounted_at': dismounted_at, 'stages': stages,
                 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
                 'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,

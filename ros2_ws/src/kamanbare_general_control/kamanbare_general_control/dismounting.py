@@ -23,6 +23,8 @@ The mount sequence (``mounting``) run backwards, with the ground found by touch 
 7. ``release LEG2``, ``release LEG1``: the front claws open one at a time, each leg reaching down to the
    ground in the reared posture (``REAR_UP_FRONT``).
 8. ``sit``: every joint to the standing pose (all zero, claws closed): the robot stands on the ground.
+   The joint sensors cannot tell a body standing level from one left leaning on its rear edge; Mission
+   Control counts the dismount done only when the imu shows the body level.
 
 At least three claws grip until step 5; from there on the ground carries the body (as in a mount
 before its third grip). A claw judged lost while it should hold stops the sequence, claws closed.
@@ -53,6 +55,9 @@ from .mounting import (
 
 SIDE = np.array([1.0, -1.0, 1.0, -1.0])     # +1 left legs (LEG1, LEG3), -1 right (the hip frames' y is outward)
 STAND = np.zeros((4, 3))                     # the standing pose on the ground: every joint zero
+# what the sequence can tell from its joint sensors: that it ran to its end; whether the body then stands
+# level is the imu's to say (Mission Control checks it before it counts the dismount done)
+DONE = 'dismounted: sequence complete (standing pose, claws closed)'
 
 
 def _hip_dir(k: int, d_body) -> np.ndarray:
@@ -335,7 +340,7 @@ class Dismounting(Mounting):
             if not self._moving(t):
                 self.state = 'done'
                 self.stage = 'done'
-                self.log.append((t, 'dismounted: standing on the ground'))
+                self.log.append((t, DONE))
 
     def _tilt(self, t: float, gripping):
         self._straighten_motion(t)
@@ -373,4 +378,4 @@ class Dismounting(Mounting):
             return f'dismounting: {self.stage} ({self.sub})'
         if self.state == 'failed':
             return self.report
-        return 'dismounted: standing on the ground' if self.state == 'done' else 'idle'
+        return DONE if self.state == 'done' else 'idle'

@@ -110,7 +110,7 @@ def test_the_whole_sequence_in_order_three_claws_until_the_rear_is_released():
     trace = []
     run(seq, climbing_positions(), 400.0, -0.18, trace=trace)
     assert seq.state == 'done', seq.report
-    assert seq.status().startswith('dismounted')
+    assert seq.status() == D.DONE
     order = []
     for _t, stage, _n in trace:
         if not order or order[-1] != stage:
