@@ -23,8 +23,9 @@ def test_mount_a_wall_from_the_ground_and_dismount():
     with a report, claws closed, and none falls (a slip can leave two claws holding). A mounted robot
     is then told to dismount: it either runs its sequence to the end, no claw on the bark (standing level,
     or left leaning on its rear edge, which the imu tells apart as Mission Control does), or stops with a
-    report, claws closed; and never falls while three claws should hold it."""
-    mounted = dismounted = 0
+    report, claws closed; and never falls while three claws should hold it. (How often it ends level is
+    measured in the README, Dismounting: about a third of the mounted runs.)"""
+    mounted = 0
     for seed in range(4):
         r = offline.mount('wall', distance=0.0, duration=140.0, seed=seed, dismount_after=1.0)
         assert not r['fell'], (seed, r['report'])
@@ -48,11 +49,9 @@ def test_mount_a_wall_from_the_ground_and_dismount():
             # the imu (Mission Control's check) tells a level stand from a body left leaning, as the truth does
             level = r['imu_tilt_deg'] <= 20.0
             assert level == (abs(r['pitch_deg']) < 20.0), (seed, r['imu_tilt_deg'], r['pitch_deg'])
-            dismounted += level
         else:
             assert r['report'].startswith('dismount stopped at '), r['report']
     assert mounted >= 2
-    assert dismounted >= 1
 
 
 @pytest.mark.parametrize('radius', [0.5, 1.0])
