@@ -141,12 +141,16 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
 
 
 def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, duration: float = 60.0,
-          seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None) -> dict:
+          seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None,
+          dismount_after: float | None = None) -> dict:
     """Start on the ground ``distance`` in front of the wall or a trunk of ``radius``, mount, and (``climb``
-    > 0) climb at that speed once mounted, for ``duration`` s. Returns the outcome with the sim's ground
-    truth: ``grips`` (claws gripping bark, every tick), ``mode``, ``report`` (how the mount ended), ``fell``
-    (a grip count that fell to zero after a first grip, or the body dropping 5 cm), ``mounted_at`` [s],
-    ``pitch_deg`` at the end (body x against the horizontal), ``climbed_m`` after the mount."""
+    > 0) climb at that speed once mounted, or (``dismount_after``) dismount that many seconds after the
+    mount, for ``duration`` s. Returns the outcome with the sim's ground truth: ``grips`` (claws gripping
+    bark, every tick), ``mode``, ``report`` (how the last sequence ended), ``fell`` (a grip count that fell
+    to zero after a first grip while the robot was not dismounting, or the body dropping 5 cm),
+    ``mounted_at`` / ``dismounted_at`` [s], ``pitch_deg`` at the end (body x against the horizontal),
+    ``climbed_m`` after the mount, ``stages`` (every stage change of the sequences, with its time),
+    ``imu_tilt_deg`` at the end (what Mission Control judges a dismount's end by)."""
     name = 'tree' if world in ('tree', 'trunk') else world
     w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
     core = SimCore(str(URDF), SimParams(world=w, seed=seed))
@@ -160,8 +164,9 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
                                 foot=FootPathParams(**foot_kw))
         dt = core.p.control_dt
         grips, z = [], []
-        mounted_at = z_mounted = None
-        fell = False
+        mounted_at = z_mounted = dismounted_at = None
+        fell = dismounting = False
+        stages, last = [], None
         t = 0.0
         for k in range(int(round(duration / dt))):
             pots, sw = core.potentiometers(), core.switch_states()
@@ -174,20 +179,36 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
                 mounted_at, z_mounted = t, core.base_pos[2]
                 if climb:
                     ctl.set_cmd_vel(climb, 0.0, t)
+            if (dismount_after is not None and mounted_at is not None and not dismounting
+                    and ctl.mode == 'climbing' and t >= mounted_at + dismount_after):
+                ok, why = ctl.start_transition('dismount', t)
+                if not ok:
+                    raise RuntimeError(f'dismount refused: {why}')
+                dismounting = True
+            if dismounting and dismounted_at is None and ctl.mode == 'ground':
+                dismounted_at = t
+            tr = ctl.transition
+            if tr is not None and (tr.kind, tr.stage) != last:
+                last = (tr.kind, tr.stage)
+                stages.append((round(t, 2), tr.kind, tr.stage))
             out = ctl.update(t)
             if out is not None:
                 boards.set_references(out.names, out.positions, t)
             core.step(boards.update(t, pots, sw))
             t += dt
             n = sum(core.gripping())
-            fell |= bool(grips and max(grips) > 0 and n == 0)
+            # letting go of the bark is the dismount's job: from then on the ground carries the robot
+            fell |= bool(grips and max(grips) > 0 and n == 0 and not dismounting)
             grips.append(n)
             z.append(core.base_pos[2])
             back = int(round(0.5 / dt))
             fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
         r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
-        return {'grips': np.array(grips), 'mode': ctl.mode, 'report': ctl.mount_report, 'fell': fell,
-                'mounted_at': mounted_at, 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
+        from kamanbare_mission.fall_detect import tilt_deg
+        return {'grips': np.array(grips), 'mode': ctl.mode,
+                'imu_tilt_deg': tilt_deg(core.imu()[2]), 'report': ctl.mount_report, 'fell': fell,
+                'mounted_at': mounted_at, 'dismounted_at': dismounted_at, 'stages': stages,
+                'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
                 'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,
                 'final_gripping': core.gripping(), 'events': list(core.grip_events)}
     finally:
@@ -361,7 +382,7 @@ def general_control_statuses(ctl: GeneralController) -> list:
 
 
 MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0,
-                     'battery_max_voltage': 30.0}
+                     'battery_max_voltage': 30.0, 'dismount_max_tilt_deg': 20.0}
 MISSION_NODE_ONLY_TEXT = ('checkpoint_file',)    # the node's restart checkpoint: nothing restarts in process
 
 
@@ -433,9 +454,10 @@ class LocalMissionControl:
     gait odometry from the joint sensors, General Control's reports, battery, inspections; its
     statuses as the node publishes them (``status_rate_hz`` and on every change)."""
 
-    def __init__(self, params: dict, ctl: GeneralController, inspection: LocalInspection):
+    def __init__(self, params: dict, ctl: GeneralController, inspection: LocalInspection, accel=None):
         self.sm, self.odometry, self.node = mission_from(params)
         self.ctl, self.inspection = ctl, inspection
+        self.accel = accel                # () -> the imu's specific force (body frame), read when a dismount ends
         self.replies: dict = {}
         self.statuses: list = []          # every status published, in order
         self.new_statuses: list = []      # since the driver last took them
@@ -501,7 +523,16 @@ class LocalMissionControl:
                 sm.on_transition(kind, False, f'general_control refused: {message}', now)
         outcome = self.ctl.take_transition_outcome()
         if outcome:
-            sm.on_transition(outcome[0], outcome[1], outcome[2], now)
+            kind, ok, message = outcome
+            if kind == 'dismount' and ok and self.accel is not None:
+                # as the node: done only with the body standing level (the imu, one reading at rest)
+                from kamanbare_mission.fall_detect import tilt_deg
+                tilt = tilt_deg(self.accel())
+                limit = float(self.node['dismount_max_tilt_deg'])
+                if tilt is not None and tilt > limit:
+                    ok, message = False, (f'the sequence ended with the body {tilt:.0f} deg from level (imu): '
+                                          f'not standing on the ground')
+            sm.on_transition(kind, ok, message, now)
         if sm.height_restart is not None:
             self.odometry.restart(sm.height_restart)
             sm.height_restart = None
@@ -616,7 +647,7 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
     inspection = LocalInspection(node_parameters(plan.node('environmental_inspection'))
                                  if 'environmental_inspection' in names else {})
     mc = LocalMissionControl(node_parameters(plan.node('mission_control')) if 'mission_control' in names else {},
-                             ctl, inspection)
+                             ctl, inspection, accel=lambda: core.imu()[2])     # the sim, made below
     rec = Recording(ns=plan.namespace, names={'joint_references': list(CHANNELS), 'joint_states': list(CHANNELS)})
     client = LocalMissionClient(mc)       # goals and commands as Mission Control's actions and services take them
     driver = MissionDriver(plan.mission, client, log=lambda m: log(f'mission {m}'))
