@@ -492,7 +492,7 @@ class LocalMissionControl:
         from kamanbare_description.names import CHANNELS
         self.sm.heard('actuators_control', self.now)
         self.joints = dict(zip(CHANNELS, (float(x) for x in positions)))
-        self.odometry.update(CHANNELS, positions)
+        self.odometry.update(CHANNELS, positions, count=self.sm.state not in ('mounting', 'dismounting'))
 
     def report(self, statuses: list, now: float):
         """General Control's /diagnostics statuses [(name, level, message)]."""

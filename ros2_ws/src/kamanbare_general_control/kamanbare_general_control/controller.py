@@ -171,6 +171,8 @@ class GeneralController:
         self.mode = 'climbing' if self.p.surface == 'bark' and not self.p.start_on_ground else 'ground'
         self.transition = None
         self.transition_outcome = None    # (kind, ok, message) once a sequence ends, until the host takes it
+        self.dismount_pending = None      # time a dismount was asked for, until the robot stands with four grips
+        self.dismount_wait = 10.0         # s: ... or until this long has passed (then it is refused with why)
         self.mount_report = ''            # how the last mount ended ('' before any)
         self.mount_params = MountParams()
         self.cpg = QuadrupedCpg(config, gait, method=method, init='paper')
@@ -338,6 +340,8 @@ class GeneralController:
                 elif self.held:
                     self.hold_time += dt
         self.t = t
+        if self.dismount_pending is not None:
+            self._start_pending_dismount(t)
         if self.transition is not None:
             return self._transition_references(t)
         out = self._references(t)
@@ -363,21 +367,43 @@ class GeneralController:
         else:
             if self.mode != 'climbing':
                 return False, f'dismount needs the robot on the bark, it is {self.mode}'
-            if not self.standing or self.claws.swinging.any():
-                return False, 'dismount needs the robot standing still (no leg in swing)'
-            grips = int(sum(bool(x) for x in self.claws.gripping))
-            if grips < 4:
-                return False, f'dismount starts from four gripping claws, {grips} grip'
-            self.transition = Dismounting(self.mount_params, self.geometry)
-            self.transition.start(now, self.sensors[1], self.claws.gripping)
-            self.mode = 'dismounting'
+            if self.dismount_pending is not None:
+                return False, 'a dismount is already waiting to start'
+            # the gait first comes to a stand: a step under way ends, its claw closes and grips
+            self.dismount_pending = now
+            self.standing = True
+            self._event('info', 'dismount: waiting for the robot to stand with four claws gripping')
+            return True, 'dismounting: waiting for the robot to stand with four claws gripping'
         self.standing = True
         self._event('info', self.transition.status())
         return True, self.transition.status()
 
+    def _start_pending_dismount(self, t: float) -> None:
+        """A requested dismount starts once the robot stands, no leg in swing, four claws gripping; after
+        ``dismount_wait`` it is given up with the reason."""
+        grips = int(sum(bool(x) for x in self.claws.gripping))
+        swinging = [f'LEG{k + 1}' for k in np.flatnonzero(self.claws.swinging)]
+        if self.standing and not swinging and grips == 4:
+            self.dismount_pending = None
+            self.transition = Dismounting(self.mount_params, self.geometry)
+            self.transition.start(t, self.sensors[1], self.claws.gripping)
+            self.mode = 'dismounting'
+            self._event('info', self.transition.status())
+        elif t - self.dismount_pending > self.dismount_wait:
+            self.dismount_pending = None
+            why = (f'dismount refused: after {self.dismount_wait:g} s {grips} claws grip'
+                   + (f', {" ".join(swinging)} in swing' if swinging else '') + ' (it starts from four, standing)')
+            self.transition_outcome = ('dismount', False, why)
+            self.mount_report = why
+            self._event('error', why)
+
     def stop_transition(self, t: float | None = None) -> str:
         """Stop a running mount or dismount where it is: the posture held, every claw closed."""
         tr = self.transition
+        if tr is None and self.dismount_pending is not None:
+            self.dismount_pending = None
+            self.transition_outcome = ('dismount', False, 'dismount stopped by command before it started')
+            return 'dismount stopped by command before it started'
         if tr is None or tr.state != 'running':
             return 'no mount or dismount running'
         tr.abort(self.t if t is None else t, 'stopped by command')

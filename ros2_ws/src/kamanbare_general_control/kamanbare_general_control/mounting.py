@@ -53,6 +53,7 @@ import math
 import numpy as np
 
 from kamanbare_description.kinematics import LegGeometry, forward, inverse
+from kamanbare_description.model import BODY
 
 from .climbing import body_to_hip, hip_to_body, strain
 
@@ -62,9 +63,10 @@ REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the 
 LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
 FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
 PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
-JOINT_LIMITS = ((-0.8, 0.8), (-1.2, 1.2), (-0.8, 1.4))   # rad, jk1 jk2 jk3: the URDF's (kamanbare_sim.model)
+_G = LegGeometry()
+JOINT_LIMITS = ((-_G.q1_limit, _G.q1_limit), tuple(_G.q2_limits), tuple(_G.q3_limits))   # rad, jk1 jk2 jk3: the URDF's
 KNEE_HALF = 0.012                      # m: the thigh (coxa2) box's half height at the knee, and a little
-REAR_EDGE = np.array([-0.14, 0.0, -0.03])   # the body box's rear lower edge (base_link; model.BODY)
+REAR_EDGE = np.array([-BODY.x / 2.0, 0.0, -BODY.z / 2.0])   # the body box's rear lower edge (base_link)
 REAR_REACH = (0.10, 0.14, -0.14)       # the rear legs' reach point: a foot point (hip frame) below the hip
 
 

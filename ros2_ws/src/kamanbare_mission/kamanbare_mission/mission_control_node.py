@@ -204,7 +204,8 @@ class MissionControl(Node):
         now = seconds(self)
         self.sm.heard('actuators_control', now)
         self.joints = {n: float(x) for n, x in zip(msg.name, msg.position)}
-        self.odometry.update(msg.name, msg.position)
+        # a mount or dismount sequence moves the legs its own way: not counted as climbing
+        self.odometry.update(msg.name, msg.position, count=self.sm.state not in ('mounting', 'dismounting'))
         self._fall_claws(msg)
 
     def _on_battery(self, msg):

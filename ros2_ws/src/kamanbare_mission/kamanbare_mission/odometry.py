@@ -55,8 +55,10 @@ class GaitOdometry:
     def height_m(self) -> float:
         return self.initial_height_m + self.distance_m * math.sin(self.surface_pitch_rad)
 
-    def update(self, names, positions) -> float:
-        """Feed one joint_states message (names and positions); return the height estimate [m]."""
+    def update(self, names, positions, count: bool = True) -> float:
+        """Feed one joint_states message (names and positions); return the height estimate [m].
+        ``count`` False: the legs' motion is not the gait's (a mount or dismount sequence moves the feet
+        and the body its own way): the posture is taken as the new reference, the estimate stays."""
         index = {n: i for i, n in enumerate(names)}
         try:
             legs = []
@@ -74,7 +76,7 @@ class GaitOdometry:
             self.ignored += 1
             return self.height_m
         self.samples += 1
-        if self._prev is not None:
+        if self._prev is not None and count:
             moves = []
             for k, ((q1, x, grip), (q1_0, x0, grip0)) in enumerate(zip(legs, self._prev)):
                 if grip and not grip0:

@@ -51,6 +51,27 @@ def test_odometry_integrates_stance_hip_motion():
     assert sum(odo.strides) > 10
 
 
+def test_odometry_does_not_count_what_it_is_told_is_not_the_gait():
+    """A mount or dismount moves the legs its own way: with count=False the estimate stays, and
+    counting resumes from the posture the legs then have (no jump)."""
+    odo = GaitOdometry(geometry=LegGeometry(a1=0.2, a2=0.0, a3=0.0))
+    gait = list(fake_gait(600))
+    for pos in gait[:200]:
+        odo.update(NAMES, pos)
+    h = odo.height_m
+    for pos in gait[200:400]:
+        assert odo.update(NAMES, pos, count=False) == h
+    for pos in gait[400:]:
+        odo.update(NAMES, pos)
+    assert odo.height_m > h
+    ref = GaitOdometry(geometry=LegGeometry(a1=0.2, a2=0.0, a3=0.0))
+    for pos in gait[:200] + gait[400:]:
+        ref.update(NAMES, pos)
+    # the first update after the pause takes the jump from gait[199] to gait[400] as a step: the paused one
+    # counts from gait[399] instead, so it counts no more than a run without the pause
+    assert odo.height_m <= ref.height_m + 1e-9
+
+
 def test_odometry_backwards_and_pitch():
     odo = GaitOdometry(geometry=LegGeometry(a1=0.2, a2=0.0, a3=0.0), surface_pitch_rad=math.pi / 6)
     for pos in fake_gait(500, dtheta=-0.01):
