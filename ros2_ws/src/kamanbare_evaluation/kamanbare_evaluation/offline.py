@@ -382,7 +382,7 @@ def general_control_statuses(ctl: GeneralController) -> list:
 
 
 MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0,
-                     'battery_max_voltage': 30.0, 'dismount_max_tilt_deg': 20.0}
+                     'battery_max_voltage': 30.0, 'dismount_max_tilt_deg': 20.0, 'service_wait_s': 5.0}
 MISSION_NODE_ONLY_TEXT = ('checkpoint_file',)    # the node's restart checkpoint: nothing restarts in process
 
 

@@ -100,6 +100,9 @@ class MissionControl(Node):
         self.dismount_max_tilt = p('dismount_max_tilt_deg', 20.0, 'a dismount counts as done only with the body '
                                    'this level or better (the imu\'s gravity against the body normal) [deg]', 0.0, 90.0)
         self._gravity = None            # low-passed imu acceleration (body frame): the body's attitude at rest
+        self.service_wait_s = p('service_wait_s', 5.0, "how long a mount or dismount waits for General Control's "
+                                'service to be there before it fails [s]', 0.0, 120.0)
+        self._transition_asked: dict = {}   # kind -> first time it was asked for while the service was missing
         self.battery_max_voltage = p('battery_max_voltage', 30.0, 'a battery reading above this is not possible: '
                                      'rejected [V] (the robot\'s battery is a 3-cell LiPo, 12.6 V full)', 1.0, 1000.0)
         checkpoint = p('checkpoint_file', '', 'state and height estimate kept here for a restart to resume '
@@ -446,9 +449,20 @@ class MissionControl(Node):
             kind = 'dismount' if self.sm.state == 'dismounting' else 'mount'
         client = self.dismount_client if kind == 'dismount' else self.mount_client
         if not client.service_is_ready():
-            if start:
-                self._after(lambda t: self.sm.on_transition(kind, False, f'general_control/{kind} not available', t))
+            if not start:
+                return
+            # General Control's service may not be discovered yet (a graph just started): ask again each
+            # tick, and give up with the reason after service_wait_s
+            now = seconds(self)
+            first = self._transition_asked.setdefault(kind, now)
+            if now - first < self.service_wait_s:
+                self.sm.transition_requested = kind
+                return
+            self._transition_asked.pop(kind, None)
+            self._after(lambda t: self.sm.on_transition(
+                kind, False, f'general_control/{kind} not available after {self.service_wait_s:g} s', t))
             return
+        self._transition_asked.pop(kind, None)
 
         def done(f):
             try:
