@@ -286,8 +286,8 @@ class GeneralControl(Node):
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
-        self.create_service(SetBool, 'mount', self._on_mount)
-        self.create_service(SetBool, 'dismount', self._on_dismount)
+        self.create_service(SetBool, '~/mount', self._on_mount)          # <ns>/general_control/mount
+        self.create_service(SetBool, '~/dismount', self._on_dismount)    # <ns>/general_control/dismount
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if not self.lockstep:
             self.create_timer(1.0 / rate, self._tick)
