@@ -382,7 +382,7 @@ def general_control_statuses(ctl: GeneralController) -> list:
 
 
 MISSION_NODE_ONLY = {'rate_hz': 20.0, 'status_rate_hz': 2.0, 'gait_timeout_s': 1.5, 'yaw_rate_rps': 0.0,
-                     'battery_max_voltage': 30.0, 'dismount_max_tilt_deg': 20.0}
+                     'battery_max_voltage': 30.0, 'dismount_max_tilt_deg': 20.0, 'service_wait_s': 5.0}
 MISSION_NODE_ONLY_TEXT = ('checkpoint_file',)    # the node's restart checkpoint: nothing restarts in process
 
 
@@ -492,7 +492,7 @@ class LocalMissionControl:
         from kamanbare_description.names import CHANNELS
         self.sm.heard('actuators_control', self.now)
         self.joints = dict(zip(CHANNELS, (float(x) for x in positions)))
-        self.odometry.update(CHANNELS, positions)
+        self.odometry.update(CHANNELS, positions, count=self.sm.state not in ('mounting', 'dismounting'))
 
     def report(self, statuses: list, now: float):
         """General Control's /diagnostics statuses [(name, level, message)]."""
