@@ -12,6 +12,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from conftest import executable
+from kamanbare_interfaces.msg import ClawState, ClawStates
 
 NS = '/kamanbare'
 
@@ -36,7 +37,7 @@ def test_climbs_the_wall_as_a_process_graph(launch, ros):
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', odom.append, qos_profile_sensor_data)
     ros.node.create_subscription(JointState, f'{NS}/joint_references', refs.append, qos_profile_sensor_data)
     claws = []
-    ros.node.create_subscription(JointState, f'{NS}/ground_truth/claws', claws.append, 10)
+    ros.node.create_subscription(ClawStates, f'{NS}/ground_truth/claws', claws.append, 10)
 
     def on_diag(msg):
         support.extend(s for s in msg.status if s.name.endswith('general_control: support'))
@@ -59,4 +60,4 @@ def test_climbs_the_wall_as_a_process_graph(launch, ros):
     # the controller's known limit, see the README's open points); any other ERROR fails
     errors = [s.message for s in support if s.level == DiagnosticStatus.ERROR]
     assert all('3 claws gripping (the robot is held)' in m for m in errors), errors
-    assert claws and all(2.0 not in m.position for m in claws)  # ground truth: 2 = a claw slipped
+    assert claws and all(c.grip != ClawState.SLIPPED for m in claws for c in m.claws)  # ground truth

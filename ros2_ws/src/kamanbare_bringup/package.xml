@@ -11,6 +11,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- node main, parameters, diagnostics, QoS, stamps -->
+  <exec_depend>kamanbare_common</exec_depend>
   <!-- the mission client: Mission Control's actions and services -->
   <exec_depend>kamanbare_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

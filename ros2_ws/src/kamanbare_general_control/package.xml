@@ -12,6 +12,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- node main, parameters, diagnostics, QoS, stamps -->
+  <exec_depend>kamanbare_common</exec_depend>
+  <exec_depend>kamanbare_interfaces</exec_depend>
   <exec_depend>kamanbare_description</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

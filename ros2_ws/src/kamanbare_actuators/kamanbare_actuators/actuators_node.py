@@ -38,31 +38,29 @@ from __future__ import annotations
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from kamanbare_common import diagnostics as diag
+from kamanbare_common.node import run_node
+from kamanbare_common.params import declare
+from kamanbare_common.qos import LATCHED
+from kamanbare_common.qos import reliable as reliable_qos
 from kamanbare_description.names import CHANNELS, LEGS
 from kamanbare_general_control.input_guard import guard_node, oversized
-from kamanbare_general_control.node_main import spin_node
+from kamanbare_interfaces.msg import SwitchStates
 
 from .boards import INDEX, KINDS, BoardParams, Gains, MotorBoards, default_gains
 from .urdf_limits import channel_limits
 
-LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
 TICK_TOLERANCE_NS = 100_000   # as general_control: a reference is due this close to its period
-
-
-def _desc(text, lo, hi):
-    return ParameterDescriptor(description=text, type=ParameterType.PARAMETER_DOUBLE,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
 
 
 class ActuatorsControl(Node):
@@ -73,31 +71,23 @@ class ActuatorsControl(Node):
         defaults = default_gains()
         for kind in KINDS:
             g = defaults[kind]
-            self.declare_parameter(f'{kind}.kp', g.kp, _desc(f'{kind} proportional gain [duty/rad]', 0.0, 200.0))
-            self.declare_parameter(f'{kind}.ki', g.ki, _desc(f'{kind} integral gain [duty/(rad s)]', 0.0, 500.0))
-            self.declare_parameter(f'{kind}.kd', g.kd, _desc(f'{kind} derivative gain [duty s/rad]', 0.0, 20.0))
-            self.declare_parameter(f'{kind}.i_limit', g.i_limit,
-                                   _desc(f'{kind} largest integral contribution [duty]', 0.0, 1.0))
+            declare(self, f'{kind}.kp', g.kp, f'{kind} proportional gain [duty/rad]', 0.0, 200.0, dynamic=True)
+            declare(self, f'{kind}.ki', g.ki, f'{kind} integral gain [duty/(rad s)]', 0.0, 500.0, dynamic=True)
+            declare(self, f'{kind}.kd', g.kd, f'{kind} derivative gain [duty s/rad]', 0.0, 20.0, dynamic=True)
+            declare(self, f'{kind}.i_limit', g.i_limit, f'{kind} largest integral contribution [duty]', 0.0, 1.0,
+                    dynamic=True)
         bp = BoardParams()
-        self.declare_parameter('watchdog_timeout', bp.watchdog_timeout,
-                               _desc('hold posture when references stop for this long [s]', 0.01, 10.0))
-        self.declare_parameter('vel_filter', bp.vel_filter, _desc('velocity estimate time constant [s]', 0.0, 1.0))
-        self.declare_parameter('tracking_warn', bp.tracking_warn,
-                               _desc('tracking error reported as WARN [rad]', 0.001, 3.0))
-        self.declare_parameter('lockstep', False, ParameterDescriptor(
-            description='answer a sensor frame only with the joint_references of its tick', read_only=True,
-            type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('lockstep_timeout', 0.5, ParameterDescriptor(
-            description='lockstep: longest wait for a tick\'s joint_references [wall s] once they have started',
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=3600.0, step=0.0)]))
-        self.declare_parameter('reference_rate', 200.0, ParameterDescriptor(
-            description="lockstep: general_control's control_rate (a reference is due every 1/rate s)",
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=2000.0, step=0.0)]))
-        self.declare_parameter('urdf_path', '', ParameterDescriptor(
-            description='URDF with the joint limits; empty: use the robot_description topic',
-            type=ParameterType.PARAMETER_STRING, read_only=True))
+        declare(self, 'watchdog_timeout', bp.watchdog_timeout, 'hold posture when references stop for this long [s]',
+                0.01, 10.0, dynamic=True)
+        declare(self, 'vel_filter', bp.vel_filter, 'velocity estimate time constant [s]', 0.0, 1.0, dynamic=True)
+        declare(self, 'tracking_warn', bp.tracking_warn, 'tracking error reported as WARN [rad]', 0.001, 3.0,
+                dynamic=True)
+        declare(self, 'lockstep', False, 'answer a sensor frame only with the joint_references of its tick')
+        declare(self, 'lockstep_timeout', 0.5,
+                "lockstep: longest wait for a tick's joint_references [wall s] once they have started", 0.001, 3600.0)
+        declare(self, 'reference_rate', 200.0,
+                "lockstep: general_control's control_rate (a reference is due every 1/rate s)", 1.0, 2000.0)
+        declare(self, 'urdf_path', '', 'URDF with the joint limits; empty: use the robot_description topic')
         self.boards = None
         self.switches = np.zeros(len(CHANNELS))
         self.last_t = None
@@ -120,16 +110,15 @@ class ActuatorsControl(Node):
         self.pub_cmd = self.create_publisher(JointState, 'motor_commands', 100)
         self.pub_js = self.create_publisher(JointState, 'joint_states', 100)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = reliable_qos(10)
         self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
         self.create_subscription(JointState, 'hardware/potentiometers', self._on_pots, 10)
-        self.create_subscription(JointState, 'hardware/switches', self._on_switches, 10)
+        self.create_subscription(SwitchStates, 'hardware/switches', self._on_switches, 10)
         self.create_subscription(JointState, 'joint_references', self._on_refs, reliable)
         if self.lockstep:
             self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(min(0.05, self.lock_timeout / 2), self._check_wait, clock=self.steady)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(String, 'robot_description', self._on_description, latched)
+        self.create_subscription(String, 'robot_description', self._on_description, LATCHED)
         self.create_service(SetBool, 'enable', self._on_enable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -203,10 +192,10 @@ class ActuatorsControl(Node):
                 out[i] = value
         return out
 
-    def _on_switches(self, msg: JointState):
-        if self.frame_seen or oversized(msg):
+    def _on_switches(self, msg: SwitchStates):
+        if self.frame_seen or oversized(msg) or len(msg.state) != len(msg.name):
             return
-        for name, value in zip(msg.name, msg.position):
+        for name, value in zip(msg.name, msg.state):
             i = INDEX.get(name)
             if i is not None:
                 self.switches[i] = value
@@ -351,34 +340,28 @@ class ActuatorsControl(Node):
         writers = self.count_publishers('joint_references')
         if writers > 1:          # a source check: general_control is the one publisher of the references
             self.guard.reject('topic joint_references', f'{writers} publishers (expected 1, general_control)')
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        name = self.get_name()
         if self.boards is None:
-            arr.status = [DiagnosticStatus(level=DiagnosticStatus.ERROR, name=f'{self.get_name()}: {leg} board',
-                                           hardware_id=f'motor_board_{k + 1}', message=self.limits_problem)
-                          for k, leg in enumerate(LEGS)]
+            statuses = [diag.status(f'{name}: {leg} board', diag.ERROR, self.limits_problem,
+                                    hardware_id=f'motor_board_{k + 1}') for k, leg in enumerate(LEGS)]
         else:
-            for k, (level, message, values) in enumerate(self.boards.board_status()):
-                arr.status.append(DiagnosticStatus(
-                    level=LEVELS[level], name=f'{self.get_name()}: {LEGS[k]} board',
-                    hardware_id=f'motor_board_{k + 1}', message=message,
-                    values=[KeyValue(key=a, value=b) for a, b in values.items()]))
+            statuses = [diag.status(f'{name}: {LEGS[k]} board', level, message, values,
+                                    hardware_id=f'motor_board_{k + 1}')
+                        for k, (level, message, values) in enumerate(self.boards.board_status())]
         if self.lockstep:
             late = self.lock_timeouts > self._lock_reported
             self._lock_reported = self.lock_timeouts
             waiting = self.refs_ns is None
-            arr.status.append(DiagnosticStatus(
-                level=DiagnosticStatus.WARN if late else DiagnosticStatus.OK, name=f'{self.get_name()}: lockstep',
-                hardware_id='kamanbare',
-                message=(f'{self.lock_timeouts} frames answered without their joint_references' if late
-                         else 'waiting for the first joint_references' if waiting else 'running'),
-                values=[KeyValue(key='frames', value=str(self.frames)),
-                        KeyValue(key='timeouts', value=str(self.lock_timeouts))]))
-        self.pub_diag.publish(arr)
+            statuses.append(diag.status(
+                f'{name}: lockstep', diag.WARN if late else diag.OK,
+                (f'{self.lock_timeouts} frames answered without their joint_references' if late
+                 else 'waiting for the first joint_references' if waiting else 'running'),
+                {'frames': self.frames, 'timeouts': self.lock_timeouts}))
+        self.pub_diag.publish(diag.array(self, statuses))
 
 
 def main(args=None):
-    return spin_node(ActuatorsControl, args, 'actuators_control')
+    return run_node(ActuatorsControl, args, 'actuators_control')
 
 
 if __name__ == '__main__':

@@ -77,11 +77,11 @@ nodes:
       stand_until_cmd_vel: true
       lockstep: true          # one control tick per sensor frame
       lockstep_timeout: 0.5
-      output_rate: 50.0       # cpg/output, cpg/state (plots, users); joint_references every tick
+      output_rate: 50.0       # cpg/output (plots, users); joint_references every tick
       diagnostics_period: 0.25  # Mission Control hears general_control by its /diagnostics
     restart: on-failure
     max_restarts: 3
-    ready: {topic: cpg/output, type: sensor_msgs/msg/JointState}
+    ready: {topic: cpg/output, type: kamanbare_interfaces/msg/CpgState}
 
   # robot_description (latched), /tf_static and /tf: every link from joint_states, odom -> base_link
   # from the robot's own estimate, ground_truth/base_link in the sim (kamanbare_description README)

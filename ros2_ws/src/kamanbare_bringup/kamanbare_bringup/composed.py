@@ -96,7 +96,7 @@ def composed_child(plan: gr.Plan, overrides: dict, graph_path, run_dir, executor
 
 
 def make_executor(kind: str, context=None):
-    from kamanbare_general_control.node_main import make_executor as make
+    from kamanbare_common.node import make_executor as make
     return make(kind, context)
 
 

@@ -63,7 +63,7 @@ def make_bridge_node():
     from foxglove.websocket import ServerListener
     from rclpy.node import Node
 
-    from kamanbare_mission.ros_util import declare
+    from kamanbare_common.params import declare
 
     class Listener(ServerListener):
         def __init__(self, subs: Subscriptions):
@@ -205,17 +205,14 @@ def make_bridge_node():
 
 
 def main(args=None):
-    from kamanbare_mission.ros_util import run_node
+    from kamanbare_common.node import run_node
     try:
         cls = make_bridge_node()
     except ImportError as e:
         print(f'foxglove_bridge: {e} (pip install the pinned requirements.txt: foxglove-sdk)', file=sys.stderr)
         return 2
-    try:
-        return run_node(cls, args)
-    except RuntimeError as e:        # the port is taken, or cannot be bound
-        print(f'foxglove_bridge: {e}', file=sys.stderr)
-        return 2
+    # RuntimeError: the port is taken, or cannot be bound
+    return run_node(cls, args, 'foxglove_bridge', executor='single', errors=(RuntimeError,))
 
 
 if __name__ == '__main__':

@@ -69,7 +69,17 @@ _JOINT_KINDS = ('cpg/output', 'joint_references', 'joint_states', 'ground_truth/
 
 
 def _malformed(kind: str, m, names: dict) -> str | None:
-    """Why a decoded message cannot be used by the report (None: it can)."""
+    """Why a decoded message cannot be used by the report (None: it can).
+
+    ``cpg/output`` is a kamanbare_interfaces/CpgState and ``ground_truth/claws`` a ClawStates; bags
+    recorded before these types have sensor_msgs/JointState there (position = H, or the claw state),
+    read the same way."""
+    if kind == 'cpg/output' and hasattr(m, 'output'):
+        if not all(math.isfinite(v) for v in m.output):
+            return 'a CPG output is not finite'
+        return f'{len(m.output)} CPG outputs (at least 4)' if len(m.output) < 4 else None
+    if kind == 'ground_truth/claws' and hasattr(m, 'claws'):
+        return None if all(c.name for c in m.claws) else 'a claw without a name'
     if kind in _JOINT_KINDS:
         pos = list(m.position)
         if kind != 'cpg/output' and len(m.name) != len(pos):
@@ -127,7 +137,7 @@ class BagData:
                     self.malformed_example = f'{topic} at log time {log_time} ns: {why}'
                 continue
             if kind == 'cpg/output':
-                self.cpg.append((_t(m.header.stamp), list(m.position)))
+                self.cpg.append((_t(m.header.stamp), list(m.output if hasattr(m, 'output') else m.position)))
             elif kind in ('joint_references', 'joint_states'):
                 self.names.setdefault(kind, list(m.name))
                 (self.refs if kind == 'joint_references' else self.js).append(
@@ -136,7 +146,8 @@ class BagData:
                 p, q = m.pose.pose.position, m.pose.pose.orientation
                 self.odom.append((_t(m.header.stamp), p.x, p.y, p.z, (q.x, q.y, q.z, q.w)))
             elif kind == 'ground_truth/claws':
-                self.claws.append((_t(m.header.stamp), dict(zip(m.name, m.position))))
+                self.claws.append((_t(m.header.stamp), {c.name: float(c.grip) for c in m.claws} if hasattr(m, 'claws')
+                                   else dict(zip(m.name, m.position))))
             elif kind == 'battery':
                 self.battery.append((_t(m.header.stamp), float(m.voltage), float(m.percentage)))
             elif kind == 'mission/status':

@@ -103,6 +103,8 @@ class Monitor:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from std_msgs.msg import String
 
+        from kamanbare_interfaces.msg import ClawStates
+
         from .record import import_type
         self.rclpy = rclpy
         self.node = rclpy.create_node('kamanbare_runner', namespace=plan.namespace)
@@ -135,7 +137,7 @@ class Monitor:
                 msg_type, topic, lambda _m, n=names: self._mark(n), qos_profile_sensor_data)
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import BatteryState, JointState
+        from sensor_msgs.msg import BatteryState
         latched = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(String, 'mission/status', self._on_status, latched)
@@ -144,7 +146,7 @@ class Monitor:
         self.probe = rclpy.create_node('kamanbare_runner_probe', namespace=plan.namespace)
         last1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._odom_sub = self.probe.create_subscription(Odometry, 'ground_truth/odom', lambda m: None, last1)
-        self._claws_sub = self.probe.create_subscription(JointState, 'ground_truth/claws', lambda m: None, last1)
+        self._claws_sub = self.probe.create_subscription(ClawStates, 'ground_truth/claws', lambda m: None, last1)
         self.node.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         from .mission_client import RosMissionClient
@@ -175,7 +177,7 @@ class Monitor:
         self._mark(self._topic_ready.get('ground_truth/odom', []))
 
     def _on_claws(self, msg):
-        self.claws = dict(zip(msg.name, msg.position))
+        self.claws = {c.name: float(c.grip) for c in msg.claws}
 
     def _on_battery(self, msg):
         self.battery_v = float(msg.voltage)

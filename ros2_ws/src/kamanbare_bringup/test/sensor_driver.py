@@ -21,6 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from kamanbare_description import urdf_path
+from kamanbare_interfaces.msg import SwitchStates
 
 CHANNELS = ('j11', 'j12', 'j13', 'claw1', 'j21', 'j22', 'j23', 'claw2', 'j31', 'j32', 'j33', 'claw3',
             'j41', 'j42', 'j43', 'claw4')
@@ -42,7 +43,7 @@ def main():
     desc = node.create_publisher(String, 'robot_description', QoSProfile(depth=1,
                                                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
     refs = node.create_publisher(JointState, 'joint_references', 10)
-    switches = node.create_publisher(JointState, 'hardware/switches', 10)
+    switches = node.create_publisher(SwitchStates, 'hardware/switches', 10)
     pots = node.create_publisher(JointState, 'hardware/potentiometers', 10)
     desc.publish(String(data=URDF.read_text()))
     deadline = time.monotonic() + 30
@@ -59,7 +60,9 @@ def main():
         return m
 
     refs.publish(frame(0, [0.2 if not c.startswith('claw') else 0.0 for c in CHANNELS]))
-    switches.publish(frame(0, [0.0] * 16))
+    sw = SwitchStates(name=list(CHANNELS), state=[SwitchStates.OPEN] * len(CHANNELS))
+    sw.header.stamp.sec, sw.header.stamp.nanosec = divmod(T0, 1_000_000_000)
+    switches.publish(sw)
     time.sleep(0.3)
     print('START', flush=True)
     t_wall = time.perf_counter()

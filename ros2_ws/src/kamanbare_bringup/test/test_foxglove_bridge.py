@@ -3,7 +3,7 @@ Foxglove WebSocket protocol, not with the SDK. The SDK's server names the protoc
 ``foxglove.sdk.v1``, the same messages as ``foxglove.websocket.v1`` under a new name (the SDK
 refuses the old name in the handshake); the client offers both.
 
-The test publishes a JointState and a latched URDF string; the client reads the ``advertise`` op,
+The test publishes a CpgState (a workspace type) and a latched URDF string; the client reads the ``advertise`` op,
 subscribes, takes the binary message frames (opcode 0x01: subscription id, receive time, payload)
 and decodes the CDR payload with the advertised ``ros2msg`` schema by rosbags' own parser, so the
 schema text itself is checked. Then hostile clients: malformed and oversized frames, unknown ops,
@@ -26,13 +26,13 @@ import time
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from conftest import executable
 from kamanbare_bringup import graph as gr
 from kamanbare_description import urdf_text
 from kamanbare_description.names import BASE_LINK, GROUND_TRUTH_FRAME, IMU_LINK, LINKS, ODOM_FRAME
+from kamanbare_interfaces.msg import CpgState
 
 websockets = pytest.importorskip('websockets')
 pytest.importorskip('foxglove')
@@ -123,14 +123,15 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
     bridge = launch(executable('kamanbare_bringup', 'foxglove_bridge') + [
         '--ros-args', '-r', f'__ns:={NS}', '-p', 'port:=0', '-p', f'port_file:={port_file}',
         '-p', 'discovery_interval_s:=0.2', '-p', 'message_backlog_size:=64'], name='foxglove_bridge')
-    pub = ros.node.create_publisher(JointState, f'{NS}/cpg/output', 10)
+    pub = ros.node.create_publisher(CpgState, f'{NS}/cpg/output', 10)
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
     ros.node.create_publisher(String, f'{NS}/robot_description', latched).publish(String(data=URDF))
     count = [0]
 
     def tick():
         count[0] += 1
-        m = JointState(name=['LEG1', 'LEG2', 'LEG3', 'LEG4'], position=[0.25, -0.5, 0.125, float(count[0])])
+        m = CpgState(gait='walk', running=True, leg=['LEG1', 'LEG2', 'LEG3', 'LEG4'],
+                     output=[0.25, -0.5, 0.125, float(count[0])])
         m.header.stamp.sec = count[0]
         m.header.frame_id = 'cpg'
         pub.publish(m)
@@ -146,7 +147,7 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
             assert not {'clientPublish', 'parameters', 'services'} & set(info.get('capabilities', [])), info
             chans = await advertised(ws, [f'{NS}/cpg/output', f'{NS}/robot_description'])
             cpg, urdf = chans[f'{NS}/cpg/output'], chans[f'{NS}/robot_description']
-            assert cpg['schemaName'] == 'sensor_msgs/msg/JointState'
+            assert cpg['schemaName'] == 'kamanbare_interfaces/msg/CpgState'
             assert 'MSG: std_msgs/Header' in cpg['schema']            # the full concatenated definition
             sub = {'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': cpg['id']},
                                                         {'id': 2, 'channelId': urdf['id']}]}
@@ -159,7 +160,7 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
                 assert list(m.position[:3]) == [0.25, -0.5, 0.125]
                 assert m.header.stamp.sec == int(m.position[3])
             assert decoder(urdf)(got[2][0]).data == URDF
-            print(f'\ndecoded {len(decoded)} JointState and the URDF; channels advertised: {len(chans)}')
+            print(f'\ndecoded {len(decoded)} CpgState and the URDF; channels advertised: {len(chans)}')
             return cpg['id'], urdf['id']
 
     async def hostile(cpg_id, urdf_id):
@@ -205,7 +206,7 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
             sub = {'op': 'subscribe', 'subscriptions': [{'id': 9, 'channelId': chans[f'{NS}/cpg/output']['id']}]}
             await ws.send(json.dumps(sub))
             got = await messages(ws, {9: 3}, subscribe=sub)
-            assert decoder(chans[f'{NS}/cpg/output'])(got[9][-1]).position[0] == 0.25
+            assert decoder(chans[f'{NS}/cpg/output'])(got[9][-1]).output[0] == 0.25
         for ws in many:
             await ws.close()
         await sleeper.close()

@@ -40,8 +40,11 @@ def stamp_ns(m):
 
 def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
     from rclpy.qos import QoSProfile
+    from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
+
+    from kamanbare_interfaces.msg import CpgState
 
     # --- run 1, recorded
     bag = tmp_path / 'run'
@@ -62,6 +65,10 @@ def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
     clock_values = []
     with Reader(str(bag)) as r:
         for conn, _t, raw in r.messages():
+            if conn.topic == '/cpg/output':        # kamanbare_interfaces/msg/CpgState
+                m = deserialize_message(raw, CpgState)
+                recorded[conn.topic][stamp_ns(m)] = (list(m.leg), np.array(m.output))
+                continue
             m = TS.deserialize_cdr(raw, conn.msgtype)
             if conn.topic in recorded:
                 recorded[conn.topic][stamp_ns(m)] = (list(m.name), np.array(m.position))
@@ -74,11 +81,13 @@ def test_replay_into_general_control_reproduces_outputs(launch, ros, tmp_path):
 
     # --- run 2, replayed inputs into a fresh node
     got = {'/cpg/output': {}, '/joint_references': {}}
-    for topic in got:
-        ros.node.create_subscription(
-            JointState, topic, lambda m, topic=topic: got[topic].__setitem__(stamp_ns(m), (list(m.name),
-                                                                                           np.array(m.position))),
-            QoSProfile(depth=1000))
+    ros.node.create_subscription(
+        CpgState, '/cpg/output', lambda m: got['/cpg/output'].__setitem__(stamp_ns(m), (list(m.leg),
+                                                                                      np.array(m.output))),
+        QoSProfile(depth=1000))
+    ros.node.create_subscription(
+        JointState, '/joint_references', lambda m: got['/joint_references'].__setitem__(
+            stamp_ns(m), (list(m.name), np.array(m.position))), QoSProfile(depth=1000))
     replayed_clock = []
     ros.node.create_subscription(Clock, '/clock', lambda m: replayed_clock.append(m.clock.sec * 1_000_000_000
                                                                                  + m.clock.nanosec),

@@ -22,10 +22,12 @@ def _range_text(lo, hi) -> str:
     return f'[{lo:g}, {hi:g}]' if isinstance(lo, float) else f'[{lo}, {hi}]'
 
 
-def descriptor(name: str, default, description: str, lo=None, hi=None, step=0, dynamic: bool = False):
+def descriptor(name: str, default, description: str, lo=None, hi=None, step=0, dynamic: bool = False,
+               constraints: str = ''):
     """The ParameterDescriptor of :func:`declare` (a range only for numbers, when ``lo`` is given)."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-    d = ParameterDescriptor(name=name, description=description, read_only=not dynamic)
+    d = ParameterDescriptor(name=name, description=description, read_only=not dynamic,
+                            additional_constraints=constraints)
     if lo is not None and isinstance(default, float):
         d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))]
     elif lo is not None and isinstance(default, int) and not isinstance(default, bool):
@@ -33,16 +35,20 @@ def descriptor(name: str, default, description: str, lo=None, hi=None, step=0, d
     return d
 
 
-def declare(node, name: str, default, description: str, lo=None, hi=None, step=0, dynamic: bool = False):
+def declare(node, name: str, default, description: str, lo=None, hi=None, step=0, dynamic: bool = False,
+            choices=None):
     """Declare ``name`` (typed by ``default``) and return its value.
 
     Read-only unless ``dynamic``: the nodes read most parameters once at start, so a later change
     would be silently ignored; rclpy refuses it instead. ``lo``/``hi`` give floats and integers a
     range rclpy enforces, at start and on every change; NaN is refused for a ranged float.
-    A refused start value raises :class:`ParameterError`.
+    ``choices`` (strings): the start value must be one of them (named in the descriptor's
+    additional_constraints; a later change is the node's to check). A refused start value raises
+    :class:`ParameterError`.
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-    d = descriptor(name, default, description, lo, hi, step, dynamic)
+    constraints = ('one of ' + ', '.join(choices)) if choices else ''
+    d = descriptor(name, default, description, lo, hi, step, dynamic, constraints)
     try:
         value = node.declare_parameter(name, default, d).value
     except InvalidParameterValueException:
@@ -54,6 +60,8 @@ def declare(node, name: str, default, description: str, lo=None, hi=None, step=0
                                    f'({description})') from None
     if lo is not None and isinstance(value, float) and math.isnan(value):
         raise ParameterError(name, f'NaN is out of range {_range_text(lo, hi)} ({description})')
+    if choices and value not in choices:
+        raise ParameterError(name, f'{value!r} is not {constraints}')
     return value
 
 

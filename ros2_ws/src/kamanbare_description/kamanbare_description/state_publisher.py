@@ -31,14 +31,14 @@ from .state import GroundTruthFrame, LegOdometry, OdometryParams, Throttle, join
 def make_node_class():
     from geometry_msgs.msg import TransformStamped
     from nav_msgs.msg import Odometry
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
-    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    from kamanbare_common.params import declare
+    from kamanbare_common.qos import LATCHED as latched
+    from kamanbare_common.qos import SENSOR_DATA, latest
 
     def transform(stamp, parent, child, xyz, xyzw):
         t = TransformStamped()
@@ -54,12 +54,7 @@ def make_node_class():
             super().__init__('state_publisher')
 
             def p(name, default, text, lo=None, hi=None):
-                d = ParameterDescriptor(description=text, read_only=True)
-                if isinstance(default, float) and lo is not None:
-                    d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-                elif isinstance(default, int) and not isinstance(default, bool) and lo is not None:
-                    d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
-                return self.declare_parameter(name, default, d).value
+                return declare(self, name, default, text, lo, hi)
 
             path = p('urdf_path', '', 'URDF file (empty: the installed kamanbare_description URDF)')
             self.prefix = p('frame_prefix', '', 'prefix of every frame name (as robot_state_publisher)')
@@ -103,14 +98,13 @@ def make_node_class():
             self.pub_static.publish(TFMessage(transforms=[
                 transform(stamp, self.f(j.parent), self.f(j.child), *self.tree.joint_transform(j.name))
                 for j in self.tree.joints if j.type == 'fixed']))
-            self.create_subscription(JointState, 'joint_states', self.on_joints, qos_profile_sensor_data)
+            self.create_subscription(JointState, 'joint_states', self.on_joints, SENSOR_DATA)
             # imu (every tick) and the ground truth are read only when /tf goes out: their subscriptions
             # belong to a node that is never spun (no executor wake-up per message), keep only the
             # latest message, and are taken from in on_joints
             self.inputs = Node('state_publisher_inputs', namespace=self.get_namespace(), context=self.context)
-            latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-            self.sub_imu = self.inputs.create_subscription(Imu, 'imu', lambda _m: None, latest)
-            self.sub_truth = (self.inputs.create_subscription(Odometry, truth, lambda _m: None, latest)
+            self.sub_imu = self.inputs.create_subscription(Imu, 'imu', lambda _m: None, latest())
+            self.sub_truth = (self.inputs.create_subscription(Odometry, truth, lambda _m: None, latest())
                               if truth else None)
             self.get_logger().info(
                 f'state publisher ready: URDF {self.urdf_file} ({len(self.tree.links)} links, '
@@ -196,42 +190,16 @@ def __getattr__(name):
 
 
 def main(args=None) -> int:
-    """Run the node until SIGINT or SIGTERM; exit code 0, or 2 with one line on a bad start.
-
-    The first signal stops it; later ones are ignored (Ctrl-C in a terminal reaches the node and
-    ros2 launch sends it SIGINT as well), so the shutdown itself is never interrupted."""
-    import signal
-
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    """Run the node until SIGINT or SIGTERM; exit code 0, or 2 with one line on a bad start (no URDF,
+    no tree, a bad parameter). The first signal stops it; later ones are ignored."""
     try:
         cls = make_node_class()
+        from kamanbare_common.node import run_node
     except ImportError as e:
-        print(f'state_publisher: {e} (build the workspace: scripts/setup)', file=sys.stderr)
+        print(f'state_publisher: error: {e} (build the workspace: scripts/setup)', file=sys.stderr)
         return 2
-    stop = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = cls()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (FileNotFoundError, ValueError, ParameterException) as e:   # no URDF or no tree, a bad parameter
-        print(f'state_publisher: {e}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(cls, args, 'state_publisher', executor='single')
+
 
 if __name__ == '__main__':
     sys.exit(main())

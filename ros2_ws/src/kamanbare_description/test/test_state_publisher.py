@@ -88,7 +88,7 @@ def test_a_missing_urdf_ends_the_start_with_one_line(tmp_path):
         '--ros-args', '-p', f'urdf_path:={tmp_path}/none.urdf'], capture_output=True, text=True, timeout=60,
         env=child_env())
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1] == f'state_publisher: URDF not found: {tmp_path}/none.urdf'
+    assert proc.stderr.strip().splitlines()[-1] == f'state_publisher: error: URDF not found: {tmp_path}/none.urdf'
     bad = tmp_path / 'bad.urdf'
     bad.write_text('<robot><link name="a"/><link name="b"/></robot>')
     proc = subprocess.run(executable('kamanbare_description', 'state_publisher') + [

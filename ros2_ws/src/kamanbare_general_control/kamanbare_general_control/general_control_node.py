@@ -6,8 +6,8 @@ namespace:
 
 * ``joint_references`` (sensor_msgs/JointState): the 16 channels j11..claw4 (see ``legs``), every
   control tick;
-* ``cpg/output`` (sensor_msgs/JointState): names LEG1..LEG4, position = H_k, velocity = dH_k/dt,
-  and ``cpg/state`` (std_msgs/Float64MultiArray): u1..u8 then v1..v8, at ``output_rate``;
+* ``cpg/output`` (kamanbare_interfaces/CpgState): gait, running, per leg LEG1..LEG4 the output H_k
+  and dH_k/dt, the oscillators' u1..u8 and v1..v8, at ``output_rate``;
 * ``/diagnostics``: the CPG's status every ``diagnostics_period`` of ROS time (REP 107).
 
 Two ways to tick. ``lockstep: false`` (default): a timer at ``control_rate`` on ROS time; joint
@@ -35,19 +35,23 @@ from collections import deque
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool, Trigger
 
+from kamanbare_common import diagnostics as diag
+from kamanbare_common.node import StartError, run_node
+from kamanbare_common.params import declare
+from kamanbare_common.qos import SENSOR_DATA
+from kamanbare_common.qos import reliable as reliable_qos
 from kamanbare_description.names import CHANNELS
+from kamanbare_interfaces.msg import CpgState
 
 from . import params, theory
 from .climbing import SEARCH_PATTERN, ClawParams, FootPathParams
@@ -57,7 +61,6 @@ from .legs import LegMappingParams
 from .locomotion import LocomotionParams
 from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
-from .node_main import spin_node
 from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
 
 DEFAULT = PRESETS['paper-tuned']
@@ -163,91 +166,54 @@ INT_PARAMS = {
 MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
 
 
-def _range(lo, hi):
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
 class GeneralControl(Node):
     def __init__(self, **kwargs):
         super().__init__('general_control', **kwargs)
         self.guard = guard_node(self)     # inputs rejected are counted; a callback error never ends the node
-        for name, (default, desc, rng) in FLOAT_PARAMS.items():
-            self.declare_parameter(name, float(default), ParameterDescriptor(
-                description=desc, type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(*rng)))
+        D = self._declare
+        for name, (default, desc, (lo, hi)) in FLOAT_PARAMS.items():
+            D(name, float(default), desc, lo, hi, dynamic=True)
         for name, (default, desc, (lo, hi)) in INT_PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=desc, type=ParameterType.PARAMETER_INTEGER,
-                integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]))
-        self.declare_parameter('leg_mapping', 'paper', ParameterDescriptor(
-            description="'paper': hip = hip_gain * H (ground); 'foot': foot path + inverse kinematics (bark)",
-            type=ParameterType.PARAMETER_STRING, additional_constraints='one of paper, foot'))
-        self.declare_parameter('surface', 'ground', ParameterDescriptor(
-            description="'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
-            type=ParameterType.PARAMETER_STRING, additional_constraints='one of ground, bark'))
-        self.declare_parameter('surface_from', 'filtered', ParameterDescriptor(
-            description="bark: where the gripped feet are for the surface fit: 'filtered' (references plus the "
-                        "measured offset, low-passed), 'measured' (joint sensors) or 'references'",
-            type=ParameterType.PARAMETER_STRING, additional_constraints='one of filtered, measured, references'))
-        self.declare_parameter('upper_hold', True, ParameterDescriptor(
-            description='bark: the body moves only while both front (upper) claws grip (one upper claw alone '
-                        'carries the weight\'s moment)', type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('speed_compensation', True, ParameterDescriptor(
-            description='foot mapping: raise the stance speed by the measured hold fraction so that the '
-                        'measured speed follows cmd_vel', type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('feedback', True, ParameterDescriptor(
-            description='closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i',
-            type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('feed', [0.0] * 8, ParameterDescriptor(
-            description='constant feed_i input per neuron (8 values in [-10, 10], the scale of u0; open-loop '
-                        'CPG: zeros)',
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY))
-        self.declare_parameter('gait', 'walk', ParameterDescriptor(
-            description='phase pattern: ' + ', '.join(f'{g} {GAITS[g]}' for g in GAITS),
-            type=ParameterType.PARAMETER_STRING, additional_constraints='one of ' + ', '.join(GAITS)))
-        self.declare_parameter('control_rate', 200.0, ParameterDescriptor(
-            description='CPG update and publish rate [Hz] (ROS time)', type=ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=_range(1.0, 2000.0), read_only=True))
-        self.declare_parameter('integration_method', 'rk4', ParameterDescriptor(
-            description='rk4 (default) or euler', type=ParameterType.PARAMETER_STRING, read_only=True,
-            additional_constraints='one of rk4, euler'))
-        self.declare_parameter('stand_until_cmd_vel', False, ParameterDescriptor(
-            description='stand (claws closed) until the first cmd_vel; false: walk at the nominal speed',
-            type=ParameterType.PARAMETER_BOOL, read_only=True))
-        self.declare_parameter('autostart', True, ParameterDescriptor(
-            description='start the CPG when the node starts', type=ParameterType.PARAMETER_BOOL, read_only=True))
-        self.declare_parameter('max_catchup', 0.1, ParameterDescriptor(
-            description='longest ROS-time gap integrated in one tick [s]; a longer gap (a paused clock) '
-                        'is skipped and reported', type=ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=_range(0.005, 10.0)))
-        self.declare_parameter('diagnostics_period', 0.25, ParameterDescriptor(
-            description='period of the /diagnostics status [s of ROS time]; Mission Control hears '
-                        'general_control by it', type=ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=_range(0.05, 60.0), read_only=True))
-        self.declare_parameter('output_rate', 0.0, ParameterDescriptor(
-            description='cpg/output and cpg/state rate [Hz of ROS time]; 0 = every control tick',
-            type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(0.0, 2000.0), read_only=True))
-        self.declare_parameter('start_on_ground', False, ParameterDescriptor(
-            description="surface bark: the robot starts on the ground in front of the surface; the gait waits for "
-                        "the 'mount' service", read_only=True, type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('lockstep', False, ParameterDescriptor(
-            description='tick on the sim\'s sensor frames (hardware/frame) instead of a timer', read_only=True,
-            type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('lockstep_timeout', 0.5, ParameterDescriptor(
-            description='lockstep: longest wait for the previous tick\'s joint_states [wall s], then the '
-                        'tick goes on with the last one and the wait is reported',
-            type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_range(0.001, 3600.0), read_only=True))
+            D(name, default, desc, lo, hi, step=1, dynamic=True)
+        D('leg_mapping', 'paper', "'paper': hip = hip_gain * H (ground); 'foot': foot path + inverse kinematics "
+          "(bark)", dynamic=True, choices=('paper', 'foot'))
+        D('surface', 'ground', "'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
+          dynamic=True, choices=('ground', 'bark'))
+        D('surface_from', 'filtered', "bark: where the gripped feet are for the surface fit: 'filtered' (references "
+          "plus the measured offset, low-passed), 'measured' (joint sensors) or 'references'", dynamic=True,
+          choices=('filtered', 'measured', 'references'))
+        D('upper_hold', True, 'bark: the body moves only while both front (upper) claws grip (one upper claw alone '
+          'carries the weight\'s moment)', dynamic=True)
+        D('speed_compensation', True, 'foot mapping: raise the stance speed by the measured hold fraction so that '
+          'the measured speed follows cmd_vel', dynamic=True)
+        D('feedback', True, 'closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i', dynamic=True)
+        D('feed', [0.0] * 8, 'constant feed_i input per neuron (8 values in [-10, 10], the scale of u0; open-loop '
+          'CPG: zeros)', dynamic=True)
+        D('gait', 'walk', 'phase pattern: ' + ', '.join(f'{g} {GAITS[g]}' for g in GAITS), dynamic=True,
+          choices=tuple(GAITS))
+        D('control_rate', 200.0, 'CPG update and publish rate [Hz] (ROS time)', 1.0, 2000.0)
+        D('integration_method', 'rk4', 'rk4 (default) or euler', choices=tuple(METHODS))
+        D('stand_until_cmd_vel', False, 'stand (claws closed) until the first cmd_vel; false: walk at the nominal '
+          'speed')
+        D('autostart', True, 'start the CPG when the node starts')
+        D('max_catchup', 0.1, 'longest ROS-time gap integrated in one tick [s]; a longer gap (a paused clock) is '
+          'skipped and reported', 0.005, 10.0, dynamic=True)
+        D('diagnostics_period', 0.25, 'period of the /diagnostics status [s of ROS time]; Mission Control hears '
+          'general_control by it', 0.05, 60.0)
+        D('output_rate', 0.0, 'cpg/output rate [Hz of ROS time]; 0 = every control tick', 0.0, 2000.0)
+        D('start_on_ground', False, "surface bark: the robot starts on the ground in front of the surface; the gait "
+          "waits for the 'mount' service")
+        D('lockstep', False, 'tick on the sim\'s sensor frames (hardware/frame) instead of a timer')
+        D('lockstep_timeout', 0.5, 'lockstep: longest wait for the previous tick\'s joint_states [wall s], then the '
+          'tick goes on with the last one and the wait is reported', 0.001, 3600.0)
 
         method = self.get_parameter('integration_method').value
-        if method not in METHODS:
-            raise ValueError(f'integration_method must be one of {METHODS}, got {method!r}')
         gait = self.get_parameter('gait').value
-        if gait not in GAITS:
-            raise ValueError(f'gait must be one of {sorted(GAITS)}, got {gait!r}')
         config = self._config_from({})
         config.validate()
         unsafe = self._unsafe({})
         if unsafe:
-            raise ValueError(unsafe)
+            raise StartError(unsafe)
         self.ctl = GeneralController(
             config, gait, self._mapping_from({}), self._loco_from({}), self._controller_params({}), method=method,
             stand=bool(self.get_parameter('stand_until_cmd_vel').value),
@@ -275,21 +241,20 @@ class GeneralControl(Node):
         self._frame_time = None
 
         # depth 100 on the per-tick topics: a slow reader (a recorder) must not be overrun
-        self.pub_output = self.create_publisher(JointState, 'cpg/output', 100)
-        self.pub_state = self.create_publisher(Float64MultiArray, 'cpg/state', 100)
+        self.pub_output = self.create_publisher(CpgState, 'cpg/output', 100)
         self.pub_refs = self.create_publisher(JointState, 'joint_references', 100)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = reliable_qos(10)
         if self.lockstep:
             self.create_subscription(JointState, 'joint_states', self._on_joint_states_lockstep, reliable)
             self.create_subscription(JointState, 'hardware/frame', self._on_frame, reliable)
             self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(min(0.05, self.lock_timeout / 2), self._check_wait, clock=self.steady)
         else:
-            self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos_profile_sensor_data)
-            self.create_subscription(JointState, 'hardware/switches', self._on_switches, qos_profile_sensor_data)
-            self.create_subscription(JointState, 'hardware/frame', self._on_frame_switches, qos_profile_sensor_data)
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states, SENSOR_DATA)
+            self.create_subscription(JointState, 'hardware/switches', self._on_switches, SENSOR_DATA)
+            self.create_subscription(JointState, 'hardware/frame', self._on_frame_switches, SENSOR_DATA)
         self.create_service(Trigger, 'cpg/start', self._on_start)
         self.create_service(Trigger, 'cpg/stop', self._on_stop)
         self.create_service(Trigger, 'cpg/reset', self._on_reset)
@@ -305,6 +270,9 @@ class GeneralControl(Node):
             f'{"running" if self.ctl.running else "stopped (call cpg/start)"}')
 
     # -- parameters ---------------------------------------------------------------------------
+    def _declare(self, name, default, description, lo=None, hi=None, step=0, dynamic=False, choices=None):
+        return declare(self, name, default, description, lo, hi, step, dynamic, choices)
+
     def _value(self, changes, name):
         return changes[name] if name in changes else self.get_parameter(name).value
 
@@ -563,81 +531,65 @@ class GeneralControl(Node):
         if nxt is not None and nxt - self.output_period_ns - TICK_TOLERANCE_NS <= t_ns < nxt - TICK_TOLERANCE_NS:
             return refs      # not yet due (a clock that jumped back publishes at once)
         self.next_output_ns = t_ns + self.output_period_ns
-        msg = JointState()
+        cpg = self.ctl.cpg
+        msg = CpgState(gait=cpg.gait, running=bool(self.ctl.running), leg=list(LEGS), output=out.h.tolist(),
+                       output_rate=out.hdot.tolist(), u=cpg.u.tolist(), v=cpg.v.tolist())
         msg.header.stamp = refs.header.stamp
         msg.header.frame_id = 'base_link'
-        msg.name = list(LEGS)
-        msg.position = out.h.tolist()
-        msg.velocity = out.hdot.tolist()
         self.pub_output.publish(msg)
-        st = Float64MultiArray()
-        st.layout.dim = [MultiArrayDimension(label='u1..u8,v1..v8', size=16, stride=16)]
-        st.data = np.concatenate([self.ctl.cpg.u, self.ctl.cpg.v]).tolist()
-        self.pub_state.publish(st)
         return refs
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus()
-        status.name = f'{self.get_name()}: cpg'
-        status.hardware_id = 'kamanbare'
-        ctl = self.ctl
+        name, ctl = self.get_name(), self.ctl
         if not ctl.running:
-            status.level, status.message = DiagnosticStatus.WARN, 'CPG stopped (outputs held)'
+            level, message = diag.WARN, 'CPG stopped (outputs held)'
         elif ctl.cmd_timed_out:
-            status.level, status.message = DiagnosticStatus.WARN, 'cmd_vel timed out: standing still'
+            level, message = diag.WARN, 'cmd_vel timed out: standing still'
         elif ctl.stall:
-            status.level, status.message = DiagnosticStatus.WARN, f'gait stalled: {ctl.stall}'
+            level, message = diag.WARN, f'gait stalled: {ctl.stall}'
         elif ctl.standing:
-            status.level, status.message = DiagnosticStatus.OK, 'standing, claws closed'
+            level, message = diag.OK, 'standing, claws closed'
         else:
-            status.level, status.message = DiagnosticStatus.OK, f'CPG running, {ctl.cpg.gait}'
+            level, message = diag.OK, f'CPG running, {ctl.cpg.gait}'
         values = dict(ctl.status())
         if self.lockstep:
             values.update(lockstep_frames=str(self.frames), lockstep_timeouts=str(self.lock_timeouts))
             if self.lock_timeouts > self._lock_reported:
-                status.level = DiagnosticStatus.WARN
-                status.message = (f'lockstep: {self.lock_timeouts} ticks went on without the previous '
-                                  "tick's joint_states")
+                level = diag.WARN
+                message = f"lockstep: {self.lock_timeouts} ticks went on without the previous tick's joint_states"
             self._lock_reported = self.lock_timeouts
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        support = DiagnosticStatus(name=f'{self.get_name()}: support', hardware_id='kamanbare')
+        cpg = diag.status(f'{name}: cpg', level, message, values)
         report = ctl.claws.report
         if report:
-            support.level, support.message = DiagnosticStatus.ERROR, report
+            level, message = diag.ERROR, report
         elif any(ctl.claws.tries):
             # searching for a support point (a touchdown found nothing) is the recovery working, as is
             # the wait for a claw to grip at each touchdown: OK with what it does; only giving up
             # (max_tries failed) is an ERROR, which Mission Control acts on
             legs = ', '.join(f'LEG{k + 1} try {n}' for k, n in enumerate(ctl.claws.tries) if n)
-            support.level, support.message = DiagnosticStatus.OK, f'searching for a support point: {legs}'
+            level, message = diag.OK, f'searching for a support point: {legs}'
         else:
-            support.level, support.message = DiagnosticStatus.OK, 'supported'
-        support.values = [KeyValue(key='claw_states', value=' '.join(s.name for s in ctl.claws.state)),
-                          KeyValue(key='gripping', value=' '.join(str(int(g)) for g in ctl.claws.gripping)),
-                          KeyValue(key='no_support_events', value=str(ctl.claws.no_support_events)),
-                          KeyValue(key='slips', value=str(ctl.claws.slips)),
-                          KeyValue(key='last_slip', value=ctl.claws.last_slip),
-                          KeyValue(key='hold_reason', value=ctl.claws.hold_reason),
-                          KeyValue(key='tries', value=' '.join(str(n) for n in ctl.claws.tries))]
-        mount = DiagnosticStatus(name=f'{self.get_name()}: mount', hardware_id='kamanbare')
+            level, message = diag.OK, 'supported'
+        support = diag.status(f'{name}: support', level, message, {
+            'claw_states': ' '.join(s.name for s in ctl.claws.state),
+            'gripping': ' '.join(str(int(g)) for g in ctl.claws.gripping),
+            'no_support_events': ctl.claws.no_support_events, 'slips': ctl.claws.slips,
+            'last_slip': ctl.claws.last_slip, 'hold_reason': ctl.claws.hold_reason,
+            'tries': ' '.join(str(n) for n in ctl.claws.tries)})
         tr = ctl.transition
         if tr is not None and tr.state == 'failed':
-            mount.level, mount.message = DiagnosticStatus.ERROR, tr.status()
+            level, message = diag.ERROR, tr.status()
         else:
-            mount.level = DiagnosticStatus.OK
-            mount.message = tr.status() if tr is not None else (ctl.mount_report or f'mode {ctl.mode}')
-        mount.values = [KeyValue(key='mode', value=ctl.mode)]
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status, support, mount]
-        self.pub_diag.publish(msg)
+            level, message = diag.OK, tr.status() if tr is not None else (ctl.mount_report or f'mode {ctl.mode}')
+        mount = diag.status(f'{name}: mount', level, message, {'mode': ctl.mode})
+        self.pub_diag.publish(diag.array(self, [cpg, support, mount]))
         if report and report != self._reported:
             self._reported = report
             self.get_logger().error(report)
 
 
 def main(args=None):
-    return spin_node(GeneralControl, args, 'general_control')
+    return run_node(GeneralControl, args, 'general_control')
 
 
 if __name__ == '__main__':

@@ -13,6 +13,7 @@ from std_srvs.srv import Trigger
 from conftest import executable
 from kamanbare_general_control.analysis import analyse
 from kamanbare_general_control.network import GAITS
+from kamanbare_interfaces.msg import CpgState
 
 NS = '/kamanbare'
 
@@ -28,7 +29,7 @@ class Recorder:
 
     def on_output(self, msg):
         self.t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-        self.h.append(list(msg.position))
+        self.h.append(list(msg.output))
 
     def window(self, since):
         t = np.array(self.t)
@@ -58,7 +59,7 @@ def node(launch, ros):
         '--ros-args', '-r', f'__ns:={NS}', '-p', 'tr:=0.1', '-p', 'ta:=0.125', '-p', 'integration_step:=0.0005',
         '-p', 'use_sim_time:=true', '-p', 'cmd_vel_timeout:=0.0'], name='general_control')   # no supervisor here
     rec = Recorder()
-    ros.node.create_subscription(JointState, f'{NS}/cpg/output', rec.on_output, 50)
+    ros.node.create_subscription(CpgState, f'{NS}/cpg/output', rec.on_output, 50)
     ros.node.create_subscription(JointState, f'{NS}/joint_references', lambda m: setattr(rec, 'refs', m), 10)
     ros.spin_until(lambda: len(rec.t) > 5, 30, 'the first cpg/output messages')
     return proc, rec

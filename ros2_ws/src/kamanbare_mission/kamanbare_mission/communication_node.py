@@ -33,13 +33,15 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from kamanbare_common.node import ShutdownSignals, report_bad_start, spin, start_errors
+from kamanbare_common.params import declare
+from kamanbare_common.qos import LATCHED
 from kamanbare_general_control.input_guard import guard_node
 from kamanbare_interfaces.msg import InspectionSample
 
 from . import protocol
 from .auth_token import TokenError, default_token_path, load_token, new_token, write_token
 from .mission_bridge import MissionBridge, sample_dict
-from .ros_util import LATCHED, ShutdownSignals, declare, spin
 from .server import CommServer, ServerConfig
 
 REQUEST_POLL_S = 0.005      # how often the executor thread takes the requests queued by the event loop
@@ -212,11 +214,10 @@ def main(args=None):
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Communication()
-    except (OSError, ValueError, TokenError) as e:
+    except start_errors((OSError, TokenError)) as e:
         signals.stopping()
-        print(f'communication: {e}', file=sys.stderr)
         rclpy.try_shutdown()
-        return 2
+        return report_bad_start('communication', e)
     signals.on_first = node.stop
     if stop_requested:
         node.stop()

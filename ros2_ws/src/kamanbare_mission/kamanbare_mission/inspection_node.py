@@ -18,10 +18,13 @@ from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from kamanbare_common.diagnostics import array, status
+from kamanbare_common.node import run_node
+from kamanbare_common.params import declare
+from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_general_control.input_guard import guard_node
 
 from .protocol import sanitize
-from .ros_util import array, declare, run_node, seconds, status
 from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
 
 # name, message type, field, unit, physical range defaults (typical digital sensor ranges)
@@ -170,5 +173,4 @@ class EnvironmentalInspection(Node):
 
 
 def main(args=None):
-    # rclpy.spin with rclpy 7.1.6's shutdown races handled, a second SIGINT ignored (ros_util)
-    return run_node(EnvironmentalInspection, args)
+    return run_node(EnvironmentalInspection, args, 'environmental_inspection', executor='single')

@@ -28,13 +28,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
+from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_interfaces.action import ClimbTo, Descend, Dismount, Inspect, Mount
 from kamanbare_interfaces.msg import ClawState, InspectionSample
 from kamanbare_interfaces.srv import MissionCommand, SetGait
 
 from . import protocol
 from .goals import CANCELED, SUCCEEDED, GoalTracker
-from .ros_util import seconds
 from .state_machine import Outcome
 
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)

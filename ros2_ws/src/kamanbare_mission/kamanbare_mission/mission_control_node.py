@@ -43,6 +43,11 @@ from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from kamanbare_common.diagnostics import array, level_of, status
+from kamanbare_common.node import StartError, run_node
+from kamanbare_common.params import declare
+from kamanbare_common.qos import LATCHED
+from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_interfaces.msg import InspectionSample
 
@@ -51,7 +56,6 @@ from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams
 from .mission_actions import MissionActions, sample_message
 from .odometry import GaitOdometry
-from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
 LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
@@ -66,9 +70,8 @@ class MissionControl(Node):
         self.rate_hz = p('rate_hz', 20.0, 'cmd_vel publication and state machine rate [Hz]', 1.0, 200.0)
         status_hz = p('status_rate_hz', 2.0, 'mission/status publication rate (also on every change) [Hz]',
                       0.1, 50.0)
-        action = p('low_battery_action', 'descend', f'what a low battery does: one of {list(LOW_BATTERY_ACTIONS)}')
-        if action not in LOW_BATTERY_ACTIONS:
-            raise SystemExit(f'low_battery_action must be one of {LOW_BATTERY_ACTIONS}, got {action!r}')
+        action = p('low_battery_action', 'descend', f'what a low battery does: one of {list(LOW_BATTERY_ACTIONS)}',
+                   choices=tuple(LOW_BATTERY_ACTIONS))
         cfg = MissionConfig(
             max_height_m=p('max_height_m', 30.0, 'highest climb_to target accepted [m]', 0.1, protocol.MAX_HEIGHT_M),
             height_tolerance_m=p('height_tolerance_m', 0.02, 'a target is reached within this [m]', 0.001, 1.0),
@@ -517,7 +520,7 @@ class MissionControl(Node):
         try:
             self.fall = FallDetector(FallParams(**values))
         except ValueError as e:
-            raise SystemExit(str(e)) from None
+            raise StartError(f'fall detection parameters: {e}') from None
         self._imu_last = None           # node time of the last imu reading
         self._fall_started = seconds(self)
         # sensor QoS (best effort, so any IMU driver connects) with a deep queue: a busy executor must not
@@ -589,5 +592,4 @@ class MissionControl(Node):
 
 
 def main(args=None):
-    # rclpy.spin with rclpy 7.1.6's shutdown races handled, a second SIGINT ignored (ros_util)
-    return run_node(MissionControl, args)
+    return run_node(MissionControl, args, 'mission_control', executor='single')

@@ -25,7 +25,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from .ros_util import ShutdownSignals, declare, spin
+from kamanbare_common.node import ShutdownSignals, report_bad_start, spin, start_errors
+from kamanbare_common.params import declare
+from kamanbare_interfaces.msg import ClawStates, CpgState
+
 from .web_station import WebConfig, WebStation
 
 
@@ -67,12 +70,12 @@ class WebStationNode(Node):
         last = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         nothing = lambda _m: None  # noqa: E731 - never called: the probe node is not spun
         self.subs = {
-            'cpg': self.probe.create_subscription(JointState, 'cpg/output', nothing, every),
+            'cpg': self.probe.create_subscription(CpgState, 'cpg/output', nothing, every),
             'refs': self.probe.create_subscription(JointState, 'joint_references', nothing,
                                                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)),
             'joints': self.probe.create_subscription(JointState, 'joint_states', nothing, last),
             'odom': self.probe.create_subscription(Odometry, 'ground_truth/odom', nothing, last),
-            'claws': self.probe.create_subscription(JointState, 'ground_truth/claws', nothing, last),
+            'claws': self.probe.create_subscription(ClawStates, 'ground_truth/claws', nothing, last),
             'diag': self.probe.create_subscription(DiagnosticArray, '/diagnostics', nothing, QoSProfile(depth=200)),
         }
 
@@ -97,7 +100,7 @@ class WebStationNode(Node):
         if not any(b.authed for b in self.station.browsers):
             return          # nobody watching: the keep-last queues drop what is not taken
         for m in self._take_all(self.subs['cpg'], 2000):
-            live.add_cpg(_stamp(m), m.name, m.position)
+            live.add_cpg(_stamp(m), m.leg, m.output)
         for m in self._take_all(self.subs['refs'], 5000):
             live.add_refs(_stamp(m), m.name, m.position)
         for key in ('joints', 'claws', 'odom'):
@@ -108,7 +111,7 @@ class WebStationNode(Node):
             if key == 'joints':
                 live.set_claws(m.name, m.position)
             elif key == 'claws':
-                live.set_claw_truth(m.name, m.position)
+                live.set_claw_truth([c.name for c in m.claws], [c.grip for c in m.claws])
             else:
                 q = m.pose.pose.position
                 live.set_truth(_stamp(m), q.x, q.y, q.z)
@@ -145,11 +148,10 @@ def main(args=None):
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = WebStationNode()
-    except (OSError, ValueError) as e:
+    except start_errors((OSError,)) as e:
         signals.stopping()
-        print(f'web_station: {e}', file=sys.stderr)
         rclpy.try_shutdown()
-        return 2
+        return report_bad_start('web_station', e)
     signals.on_first = node.stop
     if stop_requested:
         node.stop()

@@ -16,6 +16,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
+from kamanbare_interfaces.msg import CpgState
+
 CHANNELS = tuple(n for k in (1, 2, 3, 4) for n in (f'j{k}1', f'j{k}2', f'j{k}3', f'claw{k}'))
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -35,7 +37,7 @@ class FakeRobot:
     def __init__(self, node, rate=50.0, reach=0.14, amp=0.3):
         self.node, self.dt, self.reach, self.amp = node, 1.0 / rate, reach, amp
         self.pub_js = node.create_publisher(JointState, 'joint_states', 10)
-        self.pub_cpg = node.create_publisher(JointState, 'cpg/output', 10)
+        self.pub_cpg = node.create_publisher(CpgState, 'cpg/output', 10)
         self.pub_batt = node.create_publisher(BatteryState, 'battery', 10)
         self.pub_diag = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_imu = node.create_publisher(Imu, 'imu', 10)
@@ -81,10 +83,9 @@ class FakeRobot:
         js.name = list(CHANNELS)
         js.position = [float(pos[n]) for n in CHANNELS]
         self.pub_js.publish(js)
-        cpg = JointState()
+        cpg = CpgState(gait='walk', running=True, leg=['LEG1', 'LEG2', 'LEG3', 'LEG4'],
+                       output=[float(t) for t in self.theta])
         cpg.header.stamp = js.header.stamp
-        cpg.name = ['LEG1', 'LEG2', 'LEG3', 'LEG4']
-        cpg.position = [float(t) for t in self.theta]
         self.pub_cpg.publish(cpg)
         imu = Imu()
         imu.header.stamp = js.header.stamp

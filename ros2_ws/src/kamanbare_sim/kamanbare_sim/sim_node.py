@@ -37,34 +37,39 @@ import pathlib
 import sys
 import time
 
-from builtin_interfaces.msg import Time as TimeMsg
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
 from std_msgs.msg import String
 
+from kamanbare_common import diagnostics as diag
+from kamanbare_common.node import run_node
+from kamanbare_common.params import ParameterError, declare
+from kamanbare_common.qos import latched as latched_qos
+from kamanbare_common.qos import reliable as reliable_qos
+from kamanbare_common.stamps import to_msg as _stamp
 from kamanbare_description import urdf_path
+from kamanbare_description.state import OdometryParams
 from kamanbare_general_control.input_guard import guard_node, oversized
-from kamanbare_general_control.node_main import ShutdownSignals
+from kamanbare_interfaces.msg import ClawState, ClawStates, SwitchStates
 
 from . import worlds
 from .battery import BatteryParams
-from .claw import PULL_SHEAR_RATIO, ClawParams
+from .claw import PULL_SHEAR_RATIO, ClawParams, GripState
 from .core import CHANNELS, SimCore, SimParams, parse_command
 from .environment import EnvParams
 
-OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
+assert [int(GripState.FREE), int(GripState.GRIPPING), int(GripState.SLIPPED)] == [
+    ClawState.FREE, ClawState.GRIPPING, ClawState.SLIPPED], 'the claw model and ClawState disagree'
 LOCKSTEP_WAIT = 0.02     # s: executor wait per spin while a lockstep tick waits (not paced)
 RTF_MIN = 0.01           # slowest pace: 1 s of sim time in 100 s of wall time (0 = free running)
 
@@ -72,11 +77,6 @@ RTF_MIN = 0.01           # slowest pace: 1 s of sim time in 100 s of wall time (
 def find_urdf(explicit: str = '') -> pathlib.Path:
     """The URDF to load: the parameter, else kamanbare_description's installed one (ament index)."""
     return pathlib.Path(explicit) if explicit else urdf_path()
-
-
-def _stamp(t: float) -> TimeMsg:
-    ns = int(round(t * 1e9))
-    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class SimNode(Node):
@@ -93,7 +93,7 @@ class SimNode(Node):
         physics_dt = P('physics_dt', 0.001, 'physics step [s]', (1e-4, 0.01))
         control = P('control_period', 0.005, 'control period = /clock and sensor period [s]', (0.001, 0.1))
         iters = P('solver_iterations', 20, 'PyBullet constraint solver iterations', (1, 500))
-        world = P('world', 'flat', 'world: ' + ' | '.join(worlds.WORLDS))
+        world = P('world', 'flat', 'world: ' + ' | '.join(worlds.WORLDS), choices=tuple(worlds.WORLDS))
         slope = P('slope_angle', 0.0, 'slope world: angle [deg], uphill towards +x', (-90.0, 90.0))
         slope_bark = P('slope_bark', False, 'slope world: covered in bark, so the claws can grip it')
         radius = P('tree_radius', 0.25, 'tree world: trunk radius [m]', (0.03, 5.0))
@@ -110,7 +110,7 @@ class SimNode(Node):
         self.rtf = P('real_time_factor', 1.0, f'0 = as fast as possible, 1 = wall clock pace; otherwise at least '
                      f'{RTF_MIN:g} (slower is a frozen sim)', (0.0, 1000.0), dynamic=True)
         if 0.0 < self.rtf < RTF_MIN:
-            raise ValueError(f'real_time_factor {self.rtf:g}: 0 (free running) or at least {RTF_MIN:g}')
+            raise ParameterError('real_time_factor', f'{self.rtf:g}: 0 (free running) or at least {RTF_MIN:g}')
         urdf = P('urdf_path', '', 'URDF file (empty: the installed kamanbare_description URDF)')
         seed = P('seed', 0, 'seed of every noise source', (0, 2 ** 31 - 1))
         pot_noise = P('pot_noise', 0.002, 'potentiometer noise standard deviation [rad]', (0.0, 0.2))
@@ -160,13 +160,14 @@ class SimNode(Node):
                            env=EnvParams(start_hour=hour),
                            pot_noise=pot_noise, adc_bits=adc_bits, start_gripped=gripped)
         self.core = SimCore(path, params)   # raises with a clear message on a bad URDF/world
+        # ground_truth/claws' "closed": at or below the opening at which a leg supports the body
+        self.claw_closed_rad = OdometryParams().claw_support_max_rad
         self.control_dt = control
 
         # depth 100: a reliable writer keeps only its last `depth` messages for a slow reader (a
         # recorder taking messages in batches); at several times real time 10 were overrun
-        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        reliable = reliable_qos(100)
+        latched = latched_qos(1)
         # no QoS-event handlers on the publishers: each would be one more waitable in every
         # executor wait (they cost more than the publishing itself); subscribers report mismatches
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
@@ -177,10 +178,10 @@ class SimNode(Node):
         self.pub_clock = pub(Clock, '/clock')
         self.pub_frame = pub(JointState, 'hardware/frame')
         self.pub_pots = pub(JointState, 'hardware/potentiometers')
-        self.pub_sw = pub(JointState, 'hardware/switches')
+        self.pub_sw = pub(SwitchStates, 'hardware/switches')
         self.pub_imu = pub(Imu, 'imu')
         self.pub_odom = pub(Odometry, 'ground_truth/odom')
-        self.pub_claws = pub(JointState, 'ground_truth/claws')
+        self.pub_claws = pub(ClawStates, 'ground_truth/claws')
         self.pub_batt = pub(BatteryState, 'battery')
         self.pub_temp = pub(Temperature, 'env/temperature')
         self.pub_hum = pub(RelativeHumidity, 'env/humidity')
@@ -213,13 +214,10 @@ class SimNode(Node):
             f'lockstep {self.lockstep} (timeout {self.timeout:g} s), real_time_factor {self.rtf:g}')
 
     # --- parameters ---------------------------------------------------------------------------
-    def _param(self, name, default, description, rng=None, dynamic=False):
-        d = ParameterDescriptor(name=name, description=description, read_only=not dynamic)
-        if rng is not None and isinstance(default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)]
-        elif rng is not None and isinstance(default, int) and not isinstance(default, bool):
-            d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
-        return self.declare_parameter(name, default, d).value
+    def _param(self, name, default, description, rng=None, dynamic=False, choices=None):
+        lo, hi = rng if rng is not None else (None, None)
+        return declare(self, name, default, description, lo, hi, step=1 if isinstance(default, int) else 0,
+                       dynamic=dynamic, choices=choices)
 
     @staticmethod
     def _every(rate: float, control: float) -> int:
@@ -345,7 +343,7 @@ class SimNode(Node):
         self.m_clock = Clock()
         self.m_frame = JointState(name=list(CHANNELS))
         self.m_pots = JointState(name=list(CHANNELS))
-        self.m_sw = JointState(name=list(CHANNELS))
+        self.m_sw = SwitchStates(name=list(CHANNELS))
         self.m_imu = Imu()
         self.m_imu.header.frame_id = 'imu_link'
         g2, a2 = self.core.p.imu_gyro_noise ** 2, self.core.p.imu_accel_noise ** 2
@@ -373,7 +371,7 @@ class SimNode(Node):
         if first or c.ticks % self.sensor_every == 0:
             sw = self.m_sw
             sw.header.stamp = st
-            sw.position = switches
+            sw.state = [int(v) for v in switches]
             self.pub_sw.publish(sw)
             js = self.m_pots
             js.header.stamp = st
@@ -431,11 +429,12 @@ class SimNode(Node):
             m.cell_temperature = [math.nan] * b.p.cells
             m.location = 'body'
             self.pub_batt.publish(m)
-            cl = JointState()
+            cl = ClawStates()
             cl.header.stamp = st
-            cl.name = [CHANNELS[i] for i in c.claw_idx]
-            cl.position = [float(g.state) for g in c.claws]   # 0 free, 1 gripping, 2 slipped
-            cl.effort = [float(c.q[i]) for i in c.claw_idx]    # true claw angle [rad]
+            # grip: GripState FREE 0, GRIPPING 1, SLIPPED 2 = ClawState's; angle: the true claw angle [rad]
+            cl.claws = [ClawState(name=CHANNELS[i], grip=int(g.state), angle=float(c.q[i]),
+                                  closed=bool(c.q[i] <= self.claw_closed_rad))
+                        for i, g in zip(c.claw_idx, c.claws)]
             self.pub_claws.publish(cl)
             c.grip_events.clear()
         if force or c.ticks % self.env_every == 0:
@@ -470,84 +469,53 @@ class SimNode(Node):
         events = self.events_since_diag
         self.events_since_diag = False
 
-        def kv(**items):
-            return [KeyValue(key=k, value=str(v)) for k, v in items.items()]
-
-        arr = DiagnosticArray()
-        arr.header.stamp = _stamp(self.core.t)         # sim time, like every other message of the graph
         timed_out = events and self.timeouts > getattr(self, '_reported_timeouts', 0)
         self._reported_timeouts = self.timeouts
-        lock = DiagnosticStatus(name=f'{name}: lockstep', hardware_id=hw,
-                                level=WARN if timed_out else OK,
-                                message=(f'lockstep timeout: no motor_commands within {self.timeout:g} s '
-                                         f'({self.timeouts} timeouts)') if timed_out
-                                else 'waiting for the first motor_commands' if self.lockstep and self._holding_start()
-                                else 'running',
-                                values=kv(sim_time=f'{self.core.t:.3f}', ticks=self.core.ticks, timeouts=self.timeouts,
-                                          lockstep=self.lockstep, real_time_factor=f'{self.measured_rtf:.2f}'))
+        lock = diag.status(f'{name}: lockstep', diag.WARN if timed_out else diag.OK,
+                           (f'lockstep timeout: no motor_commands within {self.timeout:g} s '
+                            f'({self.timeouts} timeouts)') if timed_out
+                           else 'waiting for the first motor_commands' if self.lockstep and self._holding_start()
+                           else 'running',
+                           dict(sim_time=f'{self.core.t:.3f}', ticks=self.core.ticks, timeouts=self.timeouts,
+                                lockstep=self.lockstep, real_time_factor=f'{self.measured_rtf:.2f}'), hw)
         rej = self.rejected > getattr(self, '_reported_rejected', 0)
         self._reported_rejected = self.rejected
-        cmd = DiagnosticStatus(name=f'{name}: motor_commands', hardware_id=hw, level=WARN if rej else OK,
-                               message=f'rejected: {self.last_reject}' if rej else 'ok',
-                               values=kv(accepted=self.accepted, rejected=self.rejected, stale=self.stale,
-                                         last_reject=self.last_reject))
+        cmd = diag.status(f'{name}: motor_commands', diag.WARN if rej else diag.OK,
+                          f'rejected: {self.last_reject}' if rej else 'ok',
+                          dict(accepted=self.accepted, rejected=self.rejected, stale=self.stale,
+                               last_reject=self.last_reject), hw)
         b = self.core.battery
-        batt = DiagnosticStatus(name=f'{name}: battery', hardware_id=hw,
-                                level=ERROR if b.empty else WARN if b.low else OK,
-                                message='empty' if b.empty else 'low' if b.low else 'ok',
-                                values=kv(voltage=f'{b.voltage:.3f}', current=f'{b.current:.3f}',
-                                          charge=f'{b.soc:.4f}'))
+        batt = diag.status(f'{name}: battery', diag.ERROR if b.empty else diag.WARN if b.low else diag.OK,
+                           'empty' if b.empty else 'low' if b.low else 'ok',
+                           dict(voltage=f'{b.voltage:.3f}', current=f'{b.current:.3f}', charge=f'{b.soc:.4f}'), hw)
         slips = sum(g.slips for g in self.core.claws)
         slipped = slips > getattr(self, '_reported_slips', 0)
         self._reported_slips = slips
-        claws = DiagnosticStatus(name=f'{name}: claws', hardware_id=hw, level=WARN if slipped else OK,
-                                 message=f'a grip slipped ({slips} slips)' if slipped else 'ok',
-                                 values=[KeyValue(key=CHANNELS[i], value=g.state.name)
-                                         for i, g in zip(self.core.claw_idx, self.core.claws)]
-                                 + kv(slips=slips))
-        arr.status = [lock, cmd, batt, claws]
-        self.pub_diag.publish(arr)
+        claws = diag.status(f'{name}: claws', diag.WARN if slipped else diag.OK,
+                            f'a grip slipped ({slips} slips)' if slipped else 'ok',
+                            [(CHANNELS[i], g.state.name) for i, g in zip(self.core.claw_idx, self.core.claws)]
+                            + [('slips', slips)], hw)
+        # sim time, like every other message of the graph
+        self.pub_diag.publish(diag.array(_stamp(self.core.t), [lock, cmd, batt, claws]))
 
     def destroy_node(self):
         self.core.close()
         return super().destroy_node()
 
 
+def _loop(node, executor, signals):
+    """The sim's own loop: the executor only as often as the lockstep needs it, a tick per poll."""
+    while rclpy.ok():
+        if node.needs_spin():
+            executor.spin_once(timeout_sec=node.wait_time())
+        if not rclpy.ok():
+            break
+        node.poll()
+
+
 def main(args=None):
-    signals = ShutdownSignals().install()     # a second SIGINT during shutdown is ignored
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = SimNode()
-        except (FileNotFoundError, ValueError, RuntimeError) as exc:
-            print(f'[sim] cannot start: {exc}', file=sys.stderr, flush=True)
-            return 2
-        from kamanbare_general_control.node_main import make_executor
-        executor = make_executor()
-        executor.add_node(node)
-        signals.spinning = True
-        while rclpy.ok():
-            if node.needs_spin():
-                executor.spin_once(timeout_sec=node.wait_time())
-            if not rclpy.ok():
-                break
-            try:
-                node.poll()
-            except Exception:  # noqa: BLE001 - a SIGINT/SIGTERM shutdown racing with a publish
-                if rclpy.ok() and not signals.signalled:
-                    raise
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:       # the signal's KeyboardInterrupt inside pybind11 (spin_once) surfaces so
-        if rclpy.ok() and not signals.signalled:
-            raise
-    finally:
-        signals.stopping()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # a bad URDF or world (FileNotFoundError, ValueError), no X display for the GUI (RuntimeError): exit 2
+    return run_node(SimNode, args, 'sim', loop=_loop, errors=(RuntimeError,))
 
 
 if __name__ == '__main__':

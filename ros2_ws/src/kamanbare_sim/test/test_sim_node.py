@@ -15,6 +15,7 @@ from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, Relative
 from std_msgs.msg import String
 
 from kamanbare_description.names import CHANNELS
+from kamanbare_interfaces.msg import ClawState, ClawStates
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[4]))
 from conftest import child_env, executable  # noqa: E402
@@ -179,7 +180,7 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     n.create_subscription(Clock, '/clock',
                           lambda m: clock.append((time.monotonic(), m.clock.sec + m.clock.nanosec * 1e-9)), 10)
     types = {'battery': BatteryState, 'imu': Imu, 'ground_truth/odom': Odometry, 'env/temperature': Temperature,
-             'env/humidity': RelativeHumidity, 'env/illuminance': Illuminance, 'ground_truth/claws': JointState}
+             'env/humidity': RelativeHumidity, 'env/illuminance': Illuminance, 'ground_truth/claws': ClawStates}
     for topic, t in types.items():
         n.create_subscription(t, f'{NS}/{topic}', lambda m, k=topic: got.setdefault(k, m), 10)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -198,7 +199,9 @@ def test_all_topics_paced_to_the_wall_clock_and_clean_exit(launch, ros):
     assert 15.0 < got['env/temperature'].temperature < 35.0
     assert 0.0 <= got['env/humidity'].relative_humidity <= 1.0
     assert got['env/illuminance'].illuminance > 0.0
-    assert list(got['ground_truth/claws'].position) == [1.0] * 4, 'the claws start gripping the trunk'
+    claws = got['ground_truth/claws'].claws
+    assert [c.grip for c in claws] == [ClawState.GRIPPING] * 4, 'the claws start gripping the trunk'
+    assert [c.name for c in claws] == ['claw1', 'claw2', 'claw3', 'claw4'] and all(c.closed for c in claws)
     # real_time_factor 1: sim time never runs ahead of the wall clock (a loaded machine may make
     # it lag, so only the upper bound is a pacing check; with real_time_factor 0 it runs 2-5x)
     start = len(clock)
@@ -212,10 +215,10 @@ def test_start_on_the_ground_and_grip_limits_reach_the_sim(launch, ros):
     sim = launch(sim_cmd('lockstep:=false', 'world:=wall', 'start_on_ground:=true', 'start_distance:=0.2',
                          'claw_shear_force:=50.0', 'claw_pull_force:=30.0', 'battery_rate:=20.0'), name='sim')
     got = {}
-    ros.node.create_subscription(JointState, f'{NS}/ground_truth/claws', lambda m: got.setdefault('claws', m), 10)
+    ros.node.create_subscription(ClawStates, f'{NS}/ground_truth/claws', lambda m: got.setdefault('claws', m), 10)
     ros.node.create_subscription(Odometry, f'{NS}/ground_truth/odom', lambda m: got.setdefault('odom', m), 10)
     ros.spin_until(lambda: len(got) == 2, 30.0, 'claw states and odometry')
-    assert list(got['claws'].position) == [0.0] * 4, 'on the ground: no claw grips'
+    assert [c.grip for c in got['claws'].claws] == [ClawState.FREE] * 4, 'on the ground: no claw grips'
     # no controller holds the legs here (they fold): only where the robot stands is checked
     pose = got['odom'].pose.pose.position
     assert abs(pose.x - (0.2 + 0.14)) < 0.01 and abs(pose.y) < 0.01, 'on the ground 0.2 m in front of the wall'
@@ -234,14 +237,19 @@ def test_start_on_the_ground_and_grip_limits_reach_the_sim(launch, ros):
 
 
 def test_bad_start_parameters_stop_with_a_clear_message(tmp_path):
-    cases = ((['world:=moon'], 'unknown world'), ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found'),
+    cases = ((['world:=moon'], "parameter world: 'moon' is not one of flat, slope, wall, tree"),
+             ([f'urdf_path:={tmp_path}/none.urdf'], 'URDF not found'),
+             (['physics_dt:=0.5'], 'parameter physics_dt: 0.5 is out of range [0.0001, 0.01]'),
              (['gui:=true'], 'X display'),
              (['world:=slope', 'slope_angle:=-10.0', 'start_on_ground:=true'], 'rise'),
-             (['real_time_factor:=0.001'], 'at least'))
+             (['real_time_factor:=0.001'], 'parameter real_time_factor: 0.001: 0 (free running) or at least'))
     for params, text in cases:
         cmd = executable('kamanbare_sim', 'sim') + ['--ros-args', '-r', f'__ns:={NS}']
         for x in params:
             cmd += ['-p', x]
         r = subprocess.run(cmd, capture_output=True, text=True, env=child_env(DISPLAY=''), timeout=60)
-        assert r.returncode != 0
-        assert text in r.stdout + r.stderr
+        # exit 2 and one line naming the cause, never a traceback
+        assert r.returncode == 2, (params, r.returncode, r.stderr[-2000:])
+        last = r.stderr.strip().splitlines()[-1]
+        assert last.startswith('sim: error: ') and text in last, (params, r.stderr[-2000:])
+        assert 'Traceback' not in r.stderr, r.stderr[-2000:]

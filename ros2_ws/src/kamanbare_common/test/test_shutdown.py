@@ -1,4 +1,4 @@
-"""ros_util.spin: a shutdown racing a busy executor ends cleanly; a real error still surfaces."""
+"""kamanbare_common.node.spin: a shutdown racing a busy executor ends cleanly; a real error still surfaces."""
 
 import threading
 
@@ -7,7 +7,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
-from kamanbare_mission.ros_util import spin
+from kamanbare_common.node import spin
 
 
 def busy(callback=None):
