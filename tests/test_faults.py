@@ -40,6 +40,8 @@ from std_msgs.msg import String
 
 from conftest import child_env, executable
 from kamanbare_description.names import CHANNELS
+from kamanbare_interfaces.msg import MissionStatus
+from kamanbare_mission.status_msg import to_dict as status_to_dict
 
 pytestmark = pytest.mark.faults
 NS = '/kamanbare'
@@ -115,7 +117,7 @@ def test_bad_inputs_at_every_edge_are_refused_without_a_crash_or_motion(launch, 
     n = ros.node
     odom, status, inputs, sim_cmd = [], [], {}, {}
     n.create_subscription(Odometry, f'{NS}/ground_truth/odom', odom.append, 100)
-    n.create_subscription(String, f'{NS}/mission/status', lambda m: status.append(json.loads(m.data)), 10)
+    n.create_subscription(MissionStatus, f'{NS}/mission/status', lambda m: status.append(status_to_dict(m)), 10)
 
     def on_diag(msg):
         for s in msg.status:

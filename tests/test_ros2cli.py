@@ -279,13 +279,15 @@ class StatusWatch:
 
     def __init__(self, ros, namespace='/kamanbare'):
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from std_msgs.msg import String
-        self.ros, self.last = ros, None
+
+        from kamanbare_interfaces.msg import MissionStatus
+        from kamanbare_mission.status_msg import to_dict
+        self.ros, self.last, self.to_dict = ros, None, to_dict
         qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
-        ros.node.create_subscription(String, f'{namespace}/mission/status', self._on, qos)
+        ros.node.create_subscription(MissionStatus, f'{namespace}/mission/status', self._on, qos)
 
     def _on(self, msg):
-        self.last = json.loads(msg.data)
+        self.last = self.to_dict(msg)
 
     def wait(self, predicate, timeout: float, what: str):
         try:

@@ -15,6 +15,7 @@ set(msg_files
   "msg/SwitchStates.msg"
   "msg/SensorFrame.msg"
   "msg/CpgState.msg"
+  "msg/MissionTransition.msg"
   "msg/MissionStatus.msg"
   "msg/InspectionSample.msg"
 )

@@ -107,7 +107,7 @@ nodes:
       checkpoint_file: '{run}/mission_control.json'   # a restarted Mission Control resumes from it
     restart: on-failure
     max_restarts: 3
-    ready: {topic: mission/status, type: std_msgs/msg/String}
+    ready: {topic: mission/status, type: kamanbare_interfaces/msg/MissionStatus}
 
   - name: communication
     package: kamanbare_mission

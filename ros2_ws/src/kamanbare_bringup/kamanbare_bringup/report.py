@@ -105,6 +105,8 @@ class BagData:
     def __init__(self, bag_dir, namespace: str | None = None):
         from rclpy.serialization import deserialize_message
 
+        from kamanbare_mission.status_msg import to_dict as status_to_dict
+
         from .bagformat import BagReader
         from .record import import_type
         self.reader = BagReader(str(bag_dir), partial=True)      # a recording cut off by a crash: what it has
@@ -151,7 +153,10 @@ class BagData:
             elif kind == 'battery':
                 self.battery.append((_t(m.header.stamp), float(m.voltage), float(m.percentage)))
             elif kind == 'mission/status':
-                try:
+                if hasattr(m, 'state'):         # kamanbare_interfaces/MissionStatus
+                    self.status.append(status_to_dict(m))
+                    continue
+                try:                            # std_msgs/String JSON: bags recorded before MissionStatus
                     self.status.append(json.loads(m.data))
                 except ValueError:
                     pass

@@ -101,12 +101,13 @@ class Monitor:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-        from std_msgs.msg import String
 
-        from kamanbare_interfaces.msg import ClawStates
+        from kamanbare_interfaces.msg import ClawStates, MissionStatus
+        from kamanbare_mission.status_msg import to_dict
 
         from .record import import_type
         self.rclpy = rclpy
+        self._status_dict = to_dict
         self.node = rclpy.create_node('kamanbare_runner', namespace=plan.namespace)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -140,7 +141,7 @@ class Monitor:
         from sensor_msgs.msg import BatteryState
         latched = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(String, 'mission/status', self._on_status, latched)
+        self.node.create_subscription(MissionStatus, 'mission/status', self._on_status, latched)
         # the 200 Hz odometry (and the claws) are only sampled: a second node that no executor spins
         # holds keep-last-1 subscriptions that poll() takes from, so no callback runs per message
         self.probe = rclpy.create_node('kamanbare_runner_probe', namespace=plan.namespace)
@@ -158,14 +159,10 @@ class Monitor:
             self.ready.setdefault(n, time.monotonic())
 
     def _on_status(self, msg):
-        try:
-            s = json.loads(msg.data)
-        except ValueError:
-            return
-        if isinstance(s, dict):
-            self.status = s
-            self.new_statuses.append(s)
-            self._mark(self._topic_ready.get('mission/status', []))
+        s = self._status_dict(msg)
+        self.status = s
+        self.new_statuses.append(s)
+        self._mark(self._topic_ready.get('mission/status', []))
 
     def _on_odom(self, msg):
         st = msg.header.stamp

@@ -16,10 +16,13 @@ import signal
 import sys
 import time
 
+from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from conftest import child_env
+from kamanbare_interfaces.msg import MissionStatus
+from kamanbare_mission.status_msg import to_dict as status_to_dict
 
 NS = '/kamanbare'
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -137,7 +140,8 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     with Reader(str(out / 'bag')) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         for conn, _t, raw in r.messages(connections=[c for c in r.connections if c.topic == f'{NS}/mission/status']):
-            last_status = json.loads(TS.deserialize_cdr(raw, conn.msgtype).data)
+            assert conn.msgtype == 'kamanbare_interfaces/msg/MissionStatus'
+            last_status = status_to_dict(deserialize_message(raw, MissionStatus))
     for topic in EXPECTED_TOPICS:
         assert counts.get(topic, 0) > 0, (topic, sorted(counts))
     assert last_status['state'] == 'idle'

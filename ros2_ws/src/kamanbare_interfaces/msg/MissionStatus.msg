@@ -34,4 +34,19 @@ string[] silent               # monitored sources that went silent
 ClawState[] claws             # from joint_states: claw angle and closed (grip UNKNOWN)
 uint32 inspections            # inspection samples taken so far
 string fall                   # the fall verdict's reason once a fall was detected ('' none)
+string fall_cause             # free fall, tumbling or dropping ('' none)
+float64 fall_time             # when the fall was detected [s]; NaN none
+bool fall_detection           # the fall detector is on
+bool fallen                   # the fall detector has seen a fall (until a reset)
 string last_report            # General Control's last WARN/ERROR report ('' none)
+uint8 last_report_level       # its diagnostic level: 1 WARN, 2 ERROR (0 none)
+float64 last_report_time      # when it came [s]; NaN none
+MissionTransition[] history   # the last state changes, oldest first
+string[] monitored            # sources Mission Control listens for (general_control, actuators_control)
+float64[] heard_age           # per monitored source: seconds since it was last heard; NaN never
+string[] joint_names          # the joint angles last read from joint_states
+float64[] joint_positions     # [rad], per joint_names
+string odometry_method        # how the gait odometry estimates the height
+float64 odometry_height       # the gait odometry's height [m]
+float64 odometry_distance     # distance along the surface [m]
+uint32[] odometry_strides     # strides per leg LEG1..LEG4

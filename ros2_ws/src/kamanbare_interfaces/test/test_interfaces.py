@@ -19,6 +19,7 @@ from kamanbare_interfaces.msg import (  # noqa: E402
     CpgState,
     InspectionSample,
     MissionStatus,
+    MissionTransition,
     SensorFrame,
     SwitchStates,
 )
@@ -79,7 +80,11 @@ def test_messages_round_trip():
                              height_valid=True, gait='walk', speed=0.02, on_surface=True,
                              battery_status=MissionStatus.BATTERY_OK, battery_voltage=12.0, battery_fraction=0.875,
                              faults=[KeyValue(key='battery', value='battery critical: 10.1 V')],
-                             silent=['general_control'], claws=claws(), inspections=3))
+                             silent=['general_control'], claws=claws(), inspections=3,
+                             history=[MissionTransition(t=1.5, from_state='idle', to_state='climbing',
+                                                        reason='climb_to 0.3 m')],
+                             monitored=['general_control'], heard_age=[0.25], joint_names=['j11'],
+                             joint_positions=[0.1], odometry_strides=[1, 2, 3, 4]))
     round_trip(InspectionSample(seq=4, trigger='height', height=0.2, height_valid=True,
                                 height_method='gait odometry (mission_control)', temperature=21.5,
                                 relative_humidity=0.61, illuminance=12000.0, valid=True, mission_state='holding'))

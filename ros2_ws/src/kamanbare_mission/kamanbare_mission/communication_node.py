@@ -31,15 +31,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import String
 
 from kamanbare_common.node import ShutdownSignals, report_bad_start, spin, start_errors
 from kamanbare_common.params import declare
 from kamanbare_common.qos import LATCHED
 from kamanbare_general_control.input_guard import guard_node
-from kamanbare_interfaces.msg import InspectionSample
+from kamanbare_interfaces.msg import InspectionSample, MissionStatus
 
-from . import protocol
+from . import protocol, status_msg
 from .auth_token import TokenError, default_token_path, load_token, new_token, write_token
 from .mission_bridge import MissionBridge, sample_dict
 from .server import CommServer, ServerConfig
@@ -98,19 +97,15 @@ class Communication(Node):
         self.bridge = MissionBridge(self, self._answer, self._push)
         self._requests = collections.deque()       # from the event loop to the executor thread
         self.create_timer(REQUEST_POLL_S, self._take_requests, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(String, 'mission/status', lambda m: self._to_loop('on_status', m.data), LATCHED)
+        self.create_subscription(MissionStatus, 'mission/status', self._on_status, LATCHED)
         self.create_subscription(InspectionSample, 'mission/inspection', self._on_sample, 50)
 
-    MAX_FORWARD = 1 << 20     # bytes: Mission Control's messages are a few kB; larger is not one of them
-
-    def _to_loop(self, method: str, data: str):
-        if len(data) > self.MAX_FORWARD:
-            self.guard.reject(f'topic for {method}', f'{len(data)} characters (at most {self.MAX_FORWARD})')
-            return
+    def _on_status(self, msg):
+        """Mission Control's typed status, as the protocol's telemetry object, to the event loop."""
         loop, server = self.loop, self.server
         if loop is not None and server is not None and not loop.is_closed():
             try:
-                loop.call_soon_threadsafe(getattr(server, method), data)
+                loop.call_soon_threadsafe(server.on_status_record, status_msg.to_dict(msg))
             except RuntimeError:       # the loop closed meanwhile (shutdown)
                 pass
 

@@ -6,7 +6,8 @@ The long-running commands are actions (``mission/climb_to``, ``mission/descend``
 also arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
 validated again here by :func:`kamanbare_mission.protocol.parse_request`), answered on
 ``mission/reply``; the no-argument commands are also std_srvs/Trigger services. The status is
-kept on the latched ``mission/status`` topic, on /diagnostics and behind ``mission/get_status``.
+kept on the latched ``mission/status`` topic (kamanbare_interfaces/MissionStatus), on /diagnostics and
+behind ``mission/get_status`` (JSON, with the fall detector's figures).
 README.md of this package lists every topic and parameter.
 
 Edge checks (counted and reported as ``mission_control: inputs``, kamanbare_general_control's
@@ -49,9 +50,9 @@ from kamanbare_common.params import declare
 from kamanbare_common.qos import LATCHED
 from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_general_control.input_guard import guard_node, oversized
-from kamanbare_interfaces.msg import InspectionSample
+from kamanbare_interfaces.msg import InspectionSample, MissionStatus
 
-from . import protocol
+from . import protocol, status_msg
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams
 from .mission_actions import MissionActions, sample_message
@@ -120,7 +121,7 @@ class MissionControl(Node):
         self.inspections = 0
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
         self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
-        self.pub_status = self.create_publisher(String, 'mission/status', LATCHED)
+        self.pub_status = self.create_publisher(MissionStatus, 'mission/status', LATCHED)
         self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
         self.pub_inspection = self.create_publisher(InspectionSample, 'mission/inspection', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -490,7 +491,8 @@ class MissionControl(Node):
         return s
 
     def _publish_status(self):
-        self.pub_status.publish(String(data=json.dumps(protocol.sanitize(self.status_dict()), allow_nan=False)))
+        self.pub_status.publish(status_msg.to_msg(self.status_dict(), self.actions.claws(),
+                                                  self.get_clock().now().to_msg()))
 
     def _publish_diagnostics(self):
         if self._time_started():

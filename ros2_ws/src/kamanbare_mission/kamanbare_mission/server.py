@@ -311,8 +311,15 @@ class CommServer:
     def on_status(self, text: str):
         obj = self._parse_record(text)
         if obj is not None:
-            self.status = obj
-            self._push('telemetry', obj)
+            self.on_status_record(obj)
+
+    def on_status_record(self, obj: dict):
+        """Mission Control's status as the telemetry object (status_msg.to_dict); ``last_inspection``
+        is the newest sample of the inspection stream when the status has none."""
+        if obj.get('last_inspection') is None and self.inspections:
+            obj = dict(obj, last_inspection=self.inspections[-1])
+        self.status = obj
+        self._push('telemetry', obj)
 
     def on_inspection(self, text: str):
         obj = self._parse_record(text)

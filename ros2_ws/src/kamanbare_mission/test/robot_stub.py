@@ -152,6 +152,20 @@ class JsonTopic:
         return self.items[-1] if self.items else None
 
 
+class StatusTopic:
+    """Collects Mission Control's typed mission/status as the protocol's telemetry dicts."""
+
+    def __init__(self, node, topic='mission/status', qos=None):
+        from kamanbare_interfaces.msg import MissionStatus
+        from kamanbare_mission.status_msg import to_dict
+        self.items: list = []
+        node.create_subscription(MissionStatus, topic, lambda m: self.items.append(to_dict(m)), qos or LATCHED)
+
+    @property
+    def last(self):
+        return self.items[-1] if self.items else None
+
+
 class Spinner:
     """Spins the harness executor in a thread while the test does blocking I/O."""
 

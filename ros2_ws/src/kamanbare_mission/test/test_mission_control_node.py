@@ -26,7 +26,7 @@ PARAMS = ['--ros-args', '-p', 'speed_mps:=0.1', '-p', 'startup_grace_s:=5.0', '-
 def start(launch, ros, extra=()):
     proc = launch(executable('kamanbare_mission', 'mission_control') + PARAMS + list(extra))
     robot = stub.FakeRobot(ros.node)
-    status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    status = stub.StatusTopic(ros.node, 'mission/status')
     replies = stub.JsonTopic(ros.node, 'mission/reply', 1000)
     pub = ros.node.create_publisher(String, 'mission/command', 1000)
     ros.spin_until(lambda: status.last is not None and pub.get_subscription_count() > 0, 20, 'mission_control')
@@ -77,7 +77,7 @@ def test_climb_to_height_from_gait_odometry_then_descend(launch, ros):
     full = json.loads(res.message)
     assert res.success and full['state'] == 'holding' and full['battery']['voltage'] > 12
     assert full['legs']['LEG1']['gripping'] in (True, False) and 'j11' in full['joints']
-    late = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    late = stub.StatusTopic(ros.node, 'mission/status')
     ros.spin_until(lambda: late.items, 5, 'latched status for a late subscriber')
     # descend to the ground
     assert command('descend')['result']['state'] == 'descending'
@@ -169,7 +169,7 @@ def test_a_fall_seen_by_the_imu_faults_with_the_reason_and_invalidates_the_heigh
 def test_never_heard_is_a_fault_after_the_grace(launch, ros):
     proc = launch(executable('kamanbare_mission', 'mission_control') +
                   ['--ros-args', '-p', 'startup_grace_s:=1.0', '-p', 'silence_timeout_s:=0.5'])
-    status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    status = stub.StatusTopic(ros.node, 'mission/status')
     diags = {}
     ros.node.create_subscription(DiagnosticArray, '/diagnostics',
                                  lambda m: diags.update({x.name: (x.level[0], x.message) for x in m.status}), 10)
@@ -191,7 +191,7 @@ def test_out_of_range_parameter_refused_at_start(launch):
 def test_second_robot_namespace(launch, ros):
     """Relative names follow the namespace; /diagnostics stays absolute."""
     proc = launch(executable('kamanbare_mission', 'mission_control') + ['--ros-args', '-r', '__ns:=/kamanbare2'])
-    status = stub.JsonTopic(ros.node, '/kamanbare2/mission/status', stub.LATCHED)
+    status = stub.StatusTopic(ros.node, '/kamanbare2/mission/status')
     names = set()
     ros.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: names.update(s.name for s in m.status), 10)
     ros.spin_until(lambda: status.items and 'mission_control: mission' in names, 15, 'namespaced status, diagnostics')
@@ -241,7 +241,7 @@ def test_sim_time_starting_late_is_not_silence(launch, ros):
     """Under use_sim_time the clock may start anywhere: the startup grace counts from the first tick."""
     proc = launch(executable('kamanbare_mission', 'mission_control') + [
         '--ros-args', '-p', 'use_sim_time:=true', '-p', 'startup_grace_s:=2.0', '-p', 'silence_timeout_s:=0.5'])
-    status = stub.JsonTopic(ros.node, 'mission/status', stub.LATCHED)
+    status = stub.StatusTopic(ros.node, 'mission/status')
     clock_pub = ros.node.create_publisher(Clock, '/clock', 10)
     sim = {'ns': 1000 * 10 ** 9}
 
