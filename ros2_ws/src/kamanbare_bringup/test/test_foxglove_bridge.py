@@ -156,9 +156,9 @@ def test_foxglove_clients_see_topics_with_schemas_and_cdr_and_survive_bad_client
             js = decoder(cpg)
             decoded = [js(b) for b in got[1]]
             for m in decoded:
-                assert list(m.name) == ['LEG1', 'LEG2', 'LEG3', 'LEG4'] and m.header.frame_id == 'cpg'
-                assert list(m.position[:3]) == [0.25, -0.5, 0.125]
-                assert m.header.stamp.sec == int(m.position[3])
+                assert list(m.leg) == ['LEG1', 'LEG2', 'LEG3', 'LEG4'] and m.header.frame_id == 'cpg'
+                assert list(m.output[:3]) == [0.25, -0.5, 0.125] and m.gait == 'walk' and m.running
+                assert m.header.stamp.sec == int(m.output[3])
             assert decoder(urdf)(got[2][0]).data == URDF
             print(f'\ndecoded {len(decoded)} CpgState and the URDF; channels advertised: {len(chans)}')
             return cpg['id'], urdf['id']
