@@ -13,7 +13,6 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -21,6 +20,7 @@ from std_srvs.srv import Trigger
 from kamanbare_common.diagnostics import array, status
 from kamanbare_common.node import run_node
 from kamanbare_common.params import declare
+from kamanbare_common.qos import SENSOR_DATA
 from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_general_control.input_guard import guard_node
 
@@ -67,7 +67,7 @@ class EnvironmentalInspection(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for name, mtype, *_ in SENSORS:
             self.create_subscription(mtype, f'env/{name}', lambda m, n=name: self._on_sensor(n, m),
-                                     qos_profile_sensor_data)
+                                     SENSOR_DATA)
         self.create_subscription(PointStamped, 'mission/height', self._on_height, 10)
         self.create_service(Trigger, 'inspection/sample_now', self._on_sample_now)
         self._levels = {}

@@ -25,9 +25,9 @@ import math
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
+from kamanbare_common.qos import reliable
 from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_interfaces.action import ClimbTo, Descend, Dismount, Inspect, Mount
 from kamanbare_interfaces.msg import ClawState, InspectionSample
@@ -37,7 +37,7 @@ from . import protocol
 from .goals import CANCELED, SUCCEEDED, GoalTracker
 from .state_machine import Outcome
 
-SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+SERVICE_QOS = reliable(1000)
 ACTIONS = {'climb_to': ClimbTo, 'descend': Descend, 'inspect': Inspect, 'mount': Mount, 'dismount': Dismount}
 CONTROL_COMMANDS = ('stop', 'hold', 'reset')
 

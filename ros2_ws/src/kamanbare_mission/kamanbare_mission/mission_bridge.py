@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+from kamanbare_common.qos import reliable
+
 from . import protocol
 
 GOAL_COMMANDS = ('climb_to', 'descend', 'inspect', 'mount', 'dismount')
@@ -94,8 +96,7 @@ class MissionBridge:
                       'dismount': Dismount}
         self.actions = {n: ActionClient(node, t, f'mission/{n}') for n, t in self.types.items()}
         self.MissionCommand, self.SetGait = MissionCommand, SetGait
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)     # bursts of requests
+        deep = reliable(1000)     # bursts of requests
         self.control = node.create_client(MissionCommand, 'mission/control', qos_profile=deep)
         self.gait = node.create_client(SetGait, 'mission/set_gait', qos_profile=deep)
 

@@ -39,7 +39,6 @@ from geometry_msgs.msg import PointStamped, Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -47,7 +46,7 @@ from std_srvs.srv import SetBool, Trigger
 from kamanbare_common.diagnostics import array, level_of, status
 from kamanbare_common.node import StartError, run_node
 from kamanbare_common.params import declare
-from kamanbare_common.qos import LATCHED
+from kamanbare_common.qos import LATCHED, SENSOR_DATA, reliable, sensor_data
 from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_interfaces.msg import InspectionSample, MissionStatus
@@ -122,14 +121,14 @@ class MissionControl(Node):
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
         self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
         self.pub_status = self.create_publisher(MissionStatus, 'mission/status', LATCHED)
-        self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
+        self.pub_reply = self.create_publisher(String, 'mission/reply', reliable(1000))
         self.pub_inspection = self.create_publisher(InspectionSample, 'mission/inspection', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
-        self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
+        self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, reliable(1000))
+        self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR_DATA)
         # general_control is heard by its /diagnostics (a few per second), actuators_control by its
         # joint_states (taken for the odometry anyway) and /diagnostics
-        self.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
+        self.create_subscription(BatteryState, 'battery', self._on_battery, SENSOR_DATA)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
         self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
@@ -527,8 +526,7 @@ class MissionControl(Node):
         self._fall_started = seconds(self)
         # sensor QoS (best effort, so any IMU driver connects) with a deep queue: a busy executor must not
         # lose readings, since a window missing some makes no verdict (fall_detect.py)
-        imu_qos = QoSProfile(depth=200, reliability=qos_profile_sensor_data.reliability,
-                             durability=qos_profile_sensor_data.durability, history=qos_profile_sensor_data.history)
+        imu_qos = sensor_data(200)
         self.create_subscription(Imu, 'imu', self._on_imu, imu_qos)
 
     @staticmethod

@@ -21,12 +21,12 @@ from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from kamanbare_common.node import ShutdownSignals, report_bad_start, spin, start_errors
 from kamanbare_common.params import declare
+from kamanbare_common.qos import latest, reliable, sensor_data
 from kamanbare_interfaces.msg import ClawStates, CpgState
 
 from .web_station import WebConfig, WebStation
@@ -66,17 +66,17 @@ class WebStationNode(Node):
         # sampled topics: a node no executor spins; drain() takes from them in the event loop
         self.probe = rclpy.create_node('web_station_probe', namespace=self.get_namespace(), context=self.context,
                                        start_parameter_services=False)
-        every = QoSProfile(depth=400, reliability=ReliabilityPolicy.BEST_EFFORT)
-        last = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        every = sensor_data(400)
+        last = latest()
         nothing = lambda _m: None  # noqa: E731 - never called: the probe node is not spun
         self.subs = {
             'cpg': self.probe.create_subscription(CpgState, 'cpg/output', nothing, every),
             'refs': self.probe.create_subscription(JointState, 'joint_references', nothing,
-                                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)),
+                                                   sensor_data(1000)),
             'joints': self.probe.create_subscription(JointState, 'joint_states', nothing, last),
             'odom': self.probe.create_subscription(Odometry, 'ground_truth/odom', nothing, last),
             'claws': self.probe.create_subscription(ClawStates, 'ground_truth/claws', nothing, last),
-            'diag': self.probe.create_subscription(DiagnosticArray, '/diagnostics', nothing, QoSProfile(depth=200)),
+            'diag': self.probe.create_subscription(DiagnosticArray, '/diagnostics', nothing, reliable(200)),
         }
 
     @staticmethod
