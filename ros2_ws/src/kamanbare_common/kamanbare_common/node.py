@@ -16,7 +16,7 @@ START_ERRORS = (ValueError, FileNotFoundError)   # with rclpy's ParameterExcepti
 EXECUTORS = ('events', 'single')
 
 
-class StartError(Exception):
+class StartError(ValueError):
     """The node cannot start with this configuration (the message says why, in one line)."""
 
 
