@@ -53,7 +53,7 @@ def parse_args(argv=None):
                     help='override a graph argument (world, comm_port, ...) or a scenario value (height, ...)')
     ap.add_argument('--no-record', action='store_true', help='no bag (and so no report)')
     ap.add_argument('--record-exclude', metavar='REGEX',
-                    help='topics the recorder leaves out (e.g. "hardware/|imu|motor_commands|cpg/state|/clock" '
+                    help='topics the recorder leaves out (e.g. "hardware/|imu|motor_commands|/clock" '
                          'for a lighter bag that still makes every plot)')
     ap.add_argument('--graph', type=pathlib.Path, help='graph file (default: the installed config/graph.yaml)')
     ap.add_argument('--ready-timeout', type=float, default=90.0, help='wall seconds for every node to be ready')
