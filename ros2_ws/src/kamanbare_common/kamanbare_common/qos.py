@@ -22,9 +22,11 @@ def sensor_data(depth: int = 5) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def reliable(depth: int = 10) -> QoSProfile:
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+def reliable(depth: int = 10, keep_all: bool = False) -> QoSProfile:
+    """Reliable, volatile; ``keep_all``: a reader that must not lose a message to a flood from another
+    publisher (the lockstep chain's inputs; ``depth`` then only sizes the initial allocation)."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 def latched(depth: int = 1) -> QoSProfile:
