@@ -12,6 +12,8 @@ from __future__ import annotations
 import signal
 import time
 
+import pytest
+
 from kamanbare_testing import child_env, executable
 
 NS = '/sigtest'
@@ -79,6 +81,7 @@ BAD_PARAMETERS = {
 }
 
 
+@pytest.mark.node
 def test_every_node_refuses_a_bad_parameter_with_exit_code_2_and_one_line(tmp_path):
     import subprocess
     for name, (package, exe, param, text) in BAD_PARAMETERS.items():

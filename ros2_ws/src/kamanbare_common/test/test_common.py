@@ -114,9 +114,10 @@ NODE = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.node
 @pytest.mark.parametrize('executor', ['events', 'single'])
 def test_main_exit_codes(tmp_path, executor):
-    from conftest import child_env
+    from kamanbare_testing import child_env
     script = tmp_path / 'probe.py'
     script.write_text(NODE)
     r = subprocess.run([sys.executable, str(script), executor, '--ros-args', '-p', 'rate:=500.0'],
