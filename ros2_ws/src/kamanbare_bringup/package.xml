@@ -11,6 +11,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- node main, parameters, diagnostics, QoS, stamps -->
+  <exec_depend>kamanbare_common</exec_depend>
   <!-- the recorder of the graph, and the schemas and QoS of the Foxglove bridge -->
   <exec_depend>kamanbare_bag</exec_depend>
   <exec_depend>kamanbare_description</exec_depend>

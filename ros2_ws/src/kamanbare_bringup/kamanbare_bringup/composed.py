@@ -98,7 +98,7 @@ def composed_command(plan: gr.Plan, overrides: dict, graph_path, run_dir, execut
 
 
 def make_executor(kind: str, context=None):
-    from kamanbare_general_control.node_main import make_executor as make
+    from kamanbare_common.node import make_executor as make
     return make(kind, context)
 
 

@@ -54,7 +54,7 @@ def parse_args(argv=None):
                     help='override a graph argument (world, comm_port, ...) or a scenario value (height, ...)')
     ap.add_argument('--no-record', action='store_true', help='no bag (and so no report)')
     ap.add_argument('--record-exclude', metavar='REGEX',
-                    help='topics the recorder leaves out (e.g. "hardware/|imu|motor_commands|cpg/state|/clock" '
+                    help='topics the recorder leaves out (e.g. "hardware/|imu|motor_commands|/clock" '
                          'for a lighter bag that still makes every plot)')
     ap.add_argument('--graph', type=pathlib.Path, help='graph file (default: the installed config/graph.yaml)')
     ap.add_argument('--ready-timeout', type=float, default=90.0, help='wall seconds for every node to be ready')
@@ -102,10 +102,12 @@ class Monitor:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-        from std_msgs.msg import String
 
         from kamanbare_bag.record import import_type
+        from kamanbare_interfaces.msg import ClawStates, MissionStatus
+        from kamanbare_mission.status_msg import to_dict
         self.rclpy = rclpy
+        self._status_dict = to_dict
         self.node = rclpy.create_node('kamanbare_runner', namespace=plan.namespace)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -136,16 +138,16 @@ class Monitor:
                 msg_type, topic, lambda _m, n=names: self._mark(n), qos_profile_sensor_data)
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import BatteryState, JointState
+        from sensor_msgs.msg import BatteryState
         latched = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(String, 'mission/status', self._on_status, latched)
+        self.node.create_subscription(MissionStatus, 'mission/status', self._on_status, latched)
         # the 200 Hz odometry (and the claws) are only sampled: a second node that no executor spins
         # holds keep-last-1 subscriptions that poll() takes from, so no callback runs per message
         self.probe = rclpy.create_node('kamanbare_runner_probe', namespace=plan.namespace)
         last1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._odom_sub = self.probe.create_subscription(Odometry, 'ground_truth/odom', lambda m: None, last1)
-        self._claws_sub = self.probe.create_subscription(JointState, 'ground_truth/claws', lambda m: None, last1)
+        self._claws_sub = self.probe.create_subscription(ClawStates, 'ground_truth/claws', lambda m: None, last1)
         self.node.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         from .mission_client import RosMissionClient
@@ -157,14 +159,10 @@ class Monitor:
             self.ready.setdefault(n, time.monotonic())
 
     def _on_status(self, msg):
-        try:
-            s = json.loads(msg.data)
-        except ValueError:
-            return
-        if isinstance(s, dict):
-            self.status = s
-            self.new_statuses.append(s)
-            self._mark(self._topic_ready.get('mission/status', []))
+        s = self._status_dict(msg)
+        self.status = s
+        self.new_statuses.append(s)
+        self._mark(self._topic_ready.get('mission/status', []))
 
     def _on_odom(self, msg):
         st = msg.header.stamp
@@ -176,7 +174,7 @@ class Monitor:
         self._mark(self._topic_ready.get('ground_truth/odom', []))
 
     def _on_claws(self, msg):
-        self.claws = dict(zip(msg.name, msg.position))
+        self.claws = {c.name: float(c.grip) for c in msg.claws}
 
     def _on_battery(self, msg):
         self.battery_v = float(msg.voltage)

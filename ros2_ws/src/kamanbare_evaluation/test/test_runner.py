@@ -17,9 +17,12 @@ import sys
 import time
 
 import pytest
+from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from kamanbare_interfaces.msg import MissionStatus
+from kamanbare_mission.status_msg import to_dict as status_to_dict
 from kamanbare_testing import child_env, wait_for
 
 NS = '/kamanbare'
@@ -137,7 +140,8 @@ def test_walk_scenario_end_to_end(launch, tmp_path):
     with Reader(str(out / 'bag')) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         for conn, _t, raw in r.messages(connections=[c for c in r.connections if c.topic == f'{NS}/mission/status']):
-            last_status = json.loads(TS.deserialize_cdr(raw, conn.msgtype).data)
+            assert conn.msgtype == 'kamanbare_interfaces/msg/MissionStatus'
+            last_status = status_to_dict(deserialize_message(raw, MissionStatus))
     for topic in EXPECTED_TOPICS:
         assert counts.get(topic, 0) > 0, (topic, sorted(counts))
     assert last_status['state'] == 'idle'

@@ -6,7 +6,8 @@ The long-running commands are actions (``mission/climb_to``, ``mission/descend``
 also arrive as JSON on ``mission/command`` (std_msgs/String, the protocol's request format,
 validated again here by :func:`kamanbare_mission.protocol.parse_request`), answered on
 ``mission/reply``; the no-argument commands are also std_srvs/Trigger services. The status is
-kept on the latched ``mission/status`` topic, on /diagnostics and behind ``mission/get_status``.
+kept on the latched ``mission/status`` topic (kamanbare_interfaces/MissionStatus), on /diagnostics and
+behind ``mission/get_status`` (JSON, with the fall detector's figures).
 README.md of this package lists every topic and parameter.
 
 Edge checks (counted and reported as ``mission_control: inputs``, kamanbare_general_control's
@@ -38,20 +39,23 @@ from geometry_msgs.msg import PointStamped, Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from kamanbare_common.diagnostics import array, level_of, status
+from kamanbare_common.node import StartError, run_node
+from kamanbare_common.params import declare
+from kamanbare_common.qos import LATCHED, SENSOR_DATA, reliable, sensor_data
+from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_general_control.input_guard import guard_node, oversized
-from kamanbare_interfaces.msg import InspectionSample
+from kamanbare_interfaces.msg import InspectionSample, MissionStatus
 
-from . import protocol
+from . import protocol, status_msg
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams, tilt_deg
 from .mission_actions import MissionActions, sample_message
 from .odometry import GaitOdometry
-from .ros_util import LATCHED, array, declare, level_of, run_node, seconds, status
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
 LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
@@ -66,9 +70,8 @@ class MissionControl(Node):
         self.rate_hz = p('rate_hz', 20.0, 'cmd_vel publication and state machine rate [Hz]', 1.0, 200.0)
         status_hz = p('status_rate_hz', 2.0, 'mission/status publication rate (also on every change) [Hz]',
                       0.1, 50.0)
-        action = p('low_battery_action', 'descend', f'what a low battery does: one of {list(LOW_BATTERY_ACTIONS)}')
-        if action not in LOW_BATTERY_ACTIONS:
-            raise SystemExit(f'low_battery_action must be one of {LOW_BATTERY_ACTIONS}, got {action!r}')
+        action = p('low_battery_action', 'descend', f'what a low battery does: one of {list(LOW_BATTERY_ACTIONS)}',
+                   choices=tuple(LOW_BATTERY_ACTIONS))
         cfg = MissionConfig(
             max_height_m=p('max_height_m', 30.0, 'highest climb_to target accepted [m]', 0.1, protocol.MAX_HEIGHT_M),
             height_tolerance_m=p('height_tolerance_m', 0.02, 'a target is reached within this [m]', 0.001, 1.0),
@@ -123,15 +126,15 @@ class MissionControl(Node):
         self.inspections = 0
         self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
         self.pub_height = self.create_publisher(PointStamped, 'mission/height', 10)
-        self.pub_status = self.create_publisher(String, 'mission/status', LATCHED)
-        self.pub_reply = self.create_publisher(String, 'mission/reply', QoSProfile(depth=1000))
+        self.pub_status = self.create_publisher(MissionStatus, 'mission/status', LATCHED)
+        self.pub_reply = self.create_publisher(String, 'mission/reply', reliable(1000))
         self.pub_inspection = self.create_publisher(InspectionSample, 'mission/inspection', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, QoSProfile(depth=1000))
-        self.create_subscription(JointState, 'joint_states', self._on_joints, qos_profile_sensor_data)
+        self.cmd_sub = self.create_subscription(String, 'mission/command', self._on_command, reliable(1000))
+        self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR_DATA)
         # general_control is heard by its /diagnostics (a few per second), actuators_control by its
         # joint_states (taken for the odometry anyway) and /diagnostics
-        self.create_subscription(BatteryState, 'battery', self._on_battery, qos_profile_sensor_data)
+        self.create_subscription(BatteryState, 'battery', self._on_battery, SENSOR_DATA)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
         self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
@@ -515,7 +518,8 @@ class MissionControl(Node):
         return s
 
     def _publish_status(self):
-        self.pub_status.publish(String(data=json.dumps(protocol.sanitize(self.status_dict()), allow_nan=False)))
+        self.pub_status.publish(status_msg.to_msg(self.status_dict(), self.actions.claws(),
+                                                  self.get_clock().now().to_msg()))
 
     def _publish_diagnostics(self):
         if self._time_started():
@@ -545,13 +549,12 @@ class MissionControl(Node):
         try:
             self.fall = FallDetector(FallParams(**values))
         except ValueError as e:
-            raise SystemExit(str(e)) from None
+            raise StartError(f'fall detection parameters: {e}') from None
         self._imu_last = None           # node time of the last imu reading
         self._fall_started = seconds(self)
         # sensor QoS (best effort, so any IMU driver connects) with a deep queue: a busy executor must not
         # lose readings, since a window missing some makes no verdict (fall_detect.py)
-        imu_qos = QoSProfile(depth=200, reliability=qos_profile_sensor_data.reliability,
-                             durability=qos_profile_sensor_data.durability, history=qos_profile_sensor_data.history)
+        imu_qos = sensor_data(200)
         self.create_subscription(Imu, 'imu', self._on_imu, imu_qos)
 
     @staticmethod
@@ -624,5 +627,4 @@ class MissionControl(Node):
 
 
 def main(args=None):
-    # rclpy.spin with rclpy 7.1.6's shutdown races handled, a second SIGINT ignored (ros_util)
-    return run_node(MissionControl, args)
+    return run_node(MissionControl, args, 'mission_control', executor='single')
