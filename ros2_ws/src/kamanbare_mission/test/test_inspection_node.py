@@ -55,7 +55,8 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     ros.spin_until(lambda: samples.last['height_m'] > 0.2, 15, 'height samples')
     heights = [s['height_m'] for s in samples.items if s['trigger'] == 'height']
     assert len(heights) >= 3 and all(b - a >= 0.045 for a, b in zip(heights, heights[1:]))
-    ros.spin_for(0.2)
+    ros.spin_until(lambda: (temps[-1].header.stamp.sec, temps[-1].header.stamp.nanosec) in tags, 10,
+                   'the height tag of the last sample on inspection/height')
     stamp = (temps[-1].header.stamp.sec, temps[-1].header.stamp.nanosec)      # the height tag shares the stamp
     assert abs(tags[stamp] - samples.last['height_m']) < 1e-9 and tags[stamp] > 0.2
     # sample now (the service)
@@ -79,7 +80,7 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     assert not res.success and not rec['valid']
     assert rec['temperature_c'] is None and rec['relative_humidity'] is None and rec['illuminance_lux'] is None
     assert set(rec['faults']) == {'temperature', 'humidity', 'illuminance'}
-    ros.spin_for(0.5)
+    ros.spin_for(0.5)                                     # a while of faulty readings: none may be forwarded
     assert all(abs(t.temperature - 21.0) < 1.0 for t in temps) and len(temps) >= n_temps  # no bad value forwarded
     # recovery
     sensors.temperature = 22.0
@@ -94,6 +95,6 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     n_tags = len(tags)
     rec = json.loads(ros.call(client, Trigger.Request()).message)
     assert rec['height_m'] is None and rec['height_valid'] is False and rec['temperature_c'] is not None
-    ros.spin_for(0.3)
+    ros.spin_for(0.3)                                     # a while: no height tag may follow
     assert len(tags) == n_tags
     assert proc.stop() == 0
