@@ -7,6 +7,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Illuminance, Imu, JointState, RelativeHumidity, Temperature
@@ -39,6 +40,8 @@ class Probe:
         self.clock = None
         self.clocks = 0
         self.answered = 0
+        self.frames = 0               # frames received
+        self.answered_frame = 0       # the count of frames at the last answer
         self.diags = []
         self.duty = None
         self.override = None          # a raw JointState to send instead of the duty (bad input)
@@ -53,6 +56,7 @@ class Probe:
     def _on_pots(self, m):
         """The tick's sensor frame: position = potentiometers, switches = end switches."""
         self.pots = self.switches = m
+        self.frames += 1
         if self.override is not None:
             msg = self.override
             msg.header.stamp = m.header.stamp
@@ -65,6 +69,13 @@ class Probe:
             c.effort = [float(self.duty.get(n, 0.0)) for n in CHANNELS]
             self.pub.publish(c)
             self.answered += 1
+            self.answered_frame = self.frames
+
+    def settled(self):
+        """The tick after the last answer has arrived (its frame and its /clock): lockstep now waits."""
+        if self.frames <= self.answered_frame or self.pots is None:
+            return False
+        return self.clock == self.pots.header.stamp.sec + self.pots.header.stamp.nanosec * 1e-9
 
     def pot(self, name):
         return self.pots.position[list(self.pots.name).index(name)]
@@ -92,10 +103,15 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     p.drive(5)                                               # lockstep engaged
     frames, pots = {}, {}
     key = lambda m: m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec  # noqa: E731
-    ros.node.create_subscription(FrameMsg, f'{NS}/hardware/frame', lambda m: frames.setdefault(key(m), m), 100)
+    matched = set()
+
+    def on_matched(topic):
+        return SubscriptionEventCallbacks(matched=lambda info: info.current_count > 0 and matched.add(topic))
+    ros.node.create_subscription(FrameMsg, f'{NS}/hardware/frame', lambda m: frames.setdefault(key(m), m), 100,
+                                 event_callbacks=on_matched('frame'))
     ros.node.create_subscription(JointState, f'{NS}/hardware/potentiometers', lambda m: pots.setdefault(key(m), m),
-                                 100)
-    ros.spin_for(0.5)
+                                 100, event_callbacks=on_matched('potentiometers'))
+    ros.spin_until(lambda: matched == {'frame', 'potentiometers'}, 10.0, f'the new subscriptions matched ({matched})')
     q0, t0, c0 = p.pot('j21'), p.clock, p.clocks
     wall = time.monotonic()
     p.drive(120, j21=0.5)
@@ -118,9 +134,9 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     p.drive(120, j21=-0.5)
     ros.spin_until(lambda: p.pot('j21') < q1 - 0.2, 5.0, 'j21 moving back')
     # no command: the clock stays put until the timeout ...
-    ros.spin_for(0.3)
+    ros.spin_until(p.settled, 5.0, 'the unanswered tick (its frame and /clock)')
     frozen, n = p.clock, p.clocks
-    ros.spin_for(1.2)
+    ros.spin_for(1.2)                                        # a while without a command: no tick may come
     assert p.clock == frozen and p.clocks == n, 'lockstep: no command, no tick'
     # ... then the sim advances and says so
     ros.spin_until(lambda: p.clock > frozen, 5.0, 'the tick after the timeout')
@@ -137,7 +153,7 @@ def test_bad_pwm_is_rejected_and_reported_and_claw_trips_its_switch(launch, ros)
     # no controller yet: t = 0 is held (no timeout although lockstep_timeout is 0.3 s), its frame offered again
     frames = []
     ros.node.create_subscription(JointState, f'{NS}/hardware/potentiometers', frames.append, 10)
-    ros.spin_for(1.6)
+    ros.spin_for(1.6)                        # a while longer than lockstep_timeout: no timeout may come
     assert p.clock == 0.0 and len(frames) >= 2, (p.clock, len(frames))
     assert all(f.header.stamp.sec == 0 and f.header.stamp.nanosec == 0 for f in frames)
     assert not p.diag('lockstep', WARN)
