@@ -53,7 +53,7 @@ def test_climb_to_height_from_gait_odometry_then_descend(launch, ros):
     s = wait_state('holding', 20, 'reached 0.3')
     assert abs(s['height_m'] - 0.3) < 0.05
     assert s['odometry']['strides'] and sum(s['odometry']['strides']) > 4
-    ros.spin_for(0.3)
+    ros.spin_until(lambda: robot.v == 0.0, 5, f'a zero cmd_vel while holding (last {robot.v})')
     assert robot.v == 0.0                                  # holding: stand still
     # refused and invalid commands: a reason, nothing changes
     rep = command('hold')
@@ -100,7 +100,7 @@ def test_reports_battery_silence_and_services(launch, ros):
     wait_state('climbing')
     robot.report(2, 'obstacle: leg 1 blocked after 3 tries')
     wait_state('fault', 5, 'obstacle')
-    ros.spin_for(0.3)
+    ros.spin_until(lambda: robot.v == 0.0, 5, f'a zero cmd_vel in fault (last {robot.v})')
     assert robot.v == 0.0
     stop = ros.node.create_client(Trigger, 'mission/stop')
     res = ros.call(stop, Trigger.Request())
@@ -147,7 +147,7 @@ def test_a_fall_seen_by_the_imu_faults_with_the_reason_and_invalidates_the_heigh
     assert s['height_valid'] is False and s['height_m'] is None and s['height_last_valid_m'] > 0.1
     assert s['height_invalid_reason'] == s['reason'] and s['fall']['cause'] == 'free fall'
     assert s['fall_detection']['fallen'] and 'fall' in s['faults']
-    ros.spin_for(0.3)
+    ros.spin_until(lambda: robot.v == 0.0, 5, f'a zero cmd_vel after the fall (last {robot.v})')
     assert robot.v == 0.0                                  # motion stops
     ros.spin_until(lambda: heights and math.isnan(heights[-1]), 5, 'the invalid marker (NaN) on mission/height')
     ros.spin_until(lambda: diags.get('mission_control: fall detection', (0,))[0] == 2
@@ -212,7 +212,7 @@ def test_set_gait_sets_general_controls_gait_parameter(launch, ros):
     deadline = 30
     while 'did not answer' not in (rep := command('set_gait', gait='pace'))['error']['message']:
         assert 'not available' in rep['error']['message'], rep
-        ros.spin_for(0.3)
+        ros.spin_for(0.3)                                               # polling: ask again a little later
         deadline -= 1
         assert deadline > 0, rep
     assert status.last['gait'] == 'walk'
@@ -269,9 +269,10 @@ def test_killed_and_restarted_it_resumes_and_a_spoofed_battery_is_rejected(launc
     ros.spin_until(lambda: (status.last['height_m'] or 0) > 0.15, 15, 'some height')
     from sensor_msgs.msg import BatteryState
     spoof = ros.node.create_publisher(BatteryState, 'battery', 10)
+    ros.spin_until(lambda: spoof.get_subscription_count() > 0, 10, 'mission_control subscribed to the spoofed battery')
     for _ in range(5):
         spoof.publish(BatteryState(voltage=-5.0, percentage=0.5))
-        ros.spin_for(0.1)
+        ros.spin_for(0.1)                                 # spaced readings, not a wait
     ros.spin_until(lambda: any('battery' in s.message for s in inputs), 10, 'the rejection reported')
     assert status.last['state'] == 'climbing', status.last['reason']
     ros.node.destroy_publisher(spoof)
