@@ -8,6 +8,7 @@ import pathlib
 import time
 
 from action_msgs.msg import GoalStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.action import ActionClient
 from std_srvs.srv import Trigger
 
@@ -129,8 +130,18 @@ def test_inspect_goal_returns_the_sample(launch, ros):
         '--ros-args', '-p', 'sample_period_s:=0.0', '-p', 'sample_every_m:=0.0'])
     stub.Sensors(ros.node)
     sample_now = ros.node.create_client(Trigger, 'inspection/sample_now')
+    sensors = {}
+
+    def on_diag(msg):
+        for d in msg.status:
+            if d.name.startswith('environmental_inspection: '):
+                sensors[d.name.split(': ', 1)[1]] = (d.level[0], {kv.key: kv.value for kv in d.values})
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     ros.spin_until(lambda: sample_now.service_is_ready(), 20, 'environmental_inspection')
-    ros.spin_for(1.5)                       # a few readings of each sensor, so the checks can pass
+    # a reading of each sensor, so the checks can pass
+    ros.spin_until(lambda: all(sensors.get(n, (1, {}))[0] == 0 and sensors[n][1].get('readings', '0') != '0'
+                               for n in ('temperature', 'humidity', 'illuminance')), 20,
+                   f'an OK reading of each sensor on /diagnostics (last {sensors})')
     # Mission Control discovers the inspection service on its own: until it has, the goal is refused
     # with that reason; then it must succeed
     deadline = time.monotonic() + 30.0
@@ -139,7 +150,7 @@ def test_inspect_goal_returns_the_sample(launch, ros):
         status, result = g.wait(20)
         if 'environmental_inspection is not available' not in result.message or time.monotonic() > deadline:
             break
-        ros.spin_for(0.5)
+        ros.spin_for(0.5)                   # polling: ask again a little later
     assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result
     assert result.state == 'idle' and 'sample taken' in result.message
     s = result.sample
