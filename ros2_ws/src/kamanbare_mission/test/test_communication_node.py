@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 
-from kamanbare_testing import child_env, executable
+from kamanbare_testing import child_env, executable, wait_for
 
 ROOT = pathlib.Path(__file__).resolve().parents[4]          # the repository: scripts/base_station
 
@@ -140,7 +140,7 @@ def test_mission_over_tcp_wrong_token_and_flood(launch, ros, tmp_path):
         assert r.returncode == 0 and 'holding' in r.stdout
         # the flood: 1000 pipelined requests, half through Mission Control; cmd_vel keeps its rate
         t0 = ros.node.get_clock().now().nanoseconds
-        time.sleep(2.0)
+        time.sleep(2.0)                                   # the rate before the flood, over 2 s
         before = len(robot.speeds_since(t0)) / 2.0
         t1 = ros.node.get_clock().now().nanoseconds
         start = time.monotonic()
@@ -159,9 +159,10 @@ def test_mission_over_tcp_wrong_token_and_flood(launch, ros, tmp_path):
         errors = [a for a in answers.values() if 'error' in a]
         assert not errors, errors[:3]
         # cmd_vel messages received in the flood window (+0.2 s for the receipt lag of this busy process),
-        # counted once the test's spin thread has caught up
-        time.sleep(1.0)
+        # counted once the test's spin thread has caught up (a cmd_vel received after the window)
         window = elapsed + 0.2
+        wait_for(lambda: robot.cmd and robot.cmd[-1][0] > t1 + window * 1e9, 20,
+                 'a cmd_vel received after the flood window')
         during = len([1 for t, _ in robot.cmd if t1 <= t <= t1 + window * 1e9]) / window
         assert before > 15 and during > 0.75 * before, (before, during, elapsed)
         print(f'flood: 1000 requests in {elapsed:.3f} s; cmd_vel {before:.1f} Hz before, {during:.1f} Hz during')
