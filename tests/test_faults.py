@@ -42,7 +42,7 @@ from kamanbare_description.names import CHANNELS
 from kamanbare_general_control.sensor_frame import FrameMsg
 from kamanbare_interfaces.msg import MissionStatus
 from kamanbare_mission.status_msg import to_dict as status_to_dict
-from kamanbare_testing import child_env, executable
+from kamanbare_testing import child_env, executable, wait_for
 
 pytestmark = pytest.mark.faults
 NS = '/kamanbare'
@@ -140,9 +140,10 @@ def test_bad_inputs_at_every_edge_are_refused_without_a_crash_or_motion(launch, 
                 sim_cmd.update({kv.key: kv.value for kv in s.values})
     n.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
     ros.spin_until(lambda: len(odom) > 20 and status, 120, 'the chain running (ground truth, mission status)')
-    ros.spin_for(2.0)                                     # standing still, settled
-    p0 = odom[-1].pose.pose.position
     stamp = lambda m: m.header.stamp.sec + m.header.stamp.nanosec * 1e-9  # noqa: E731
+    t_running = stamp(odom[-1])
+    ros.spin_until(lambda: stamp(odom[-1]) >= t_running + 2.0, 120, '2 s of sim time standing still (settled)')
+    p0 = odom[-1].pose.pose.position
     t_start = stamp(odom[-1])
 
     pubs = {}
@@ -160,7 +161,7 @@ def test_bad_inputs_at_every_edge_are_refused_without_a_crash_or_motion(launch, 
             for m in messages:
                 p.publish(m)
                 sent[surface] = sent.get(surface, 0) + 1
-            ros.spin_for(0.02)
+            ros.spin_for(0.02)                            # the repeats spread out a little, not a wait
 
     junk = [m for _, m in joint_junk()]
     send('hardware/frame (general_control, actuators_control)', 'hardware/frame', FrameMsg, frame_junk(), 5)
@@ -205,7 +206,8 @@ def test_bad_inputs_at_every_edge_are_refused_without_a_crash_or_motion(launch, 
     # the chain goes on after the flood (lockstep: the sim steps only when its commands come): 3 s of sim
     # time, in which any reference or command that got through would have moved the robot
     ros.spin_until(lambda: stamp(odom[-1]) > t_flood + 3.0, 180, '3 s of sim time after the bad inputs')
-    ros.spin_for(1.5)                                     # the reports (once a second)
+    # the reports (once a second while there are new rejections, then only once more: no event marks the last)
+    ros.spin_for(1.5)
 
     crashes = {name: p.proc.poll() for name, p in procs.items() if p.proc.poll() is not None}
     p1 = odom[-1].pose.pose.position
@@ -223,7 +225,8 @@ def test_bad_inputs_at_every_edge_are_refused_without_a_crash_or_motion(launch, 
     assert status[-1]['battery']['status'] != 'critical'
     for node in ('general_control', 'actuators_control', 'mission_control'):
         assert int(inputs.get(node, {}).get('rejected_total', 0)) > 0, f'{node} reported no rejection: {inputs}'
-    # (not every message sent arrives: a reliable reader keeps the last 10 when a flood outruns it)
+    # (not every message sent is counted: the readers of the tick's messages keep all (docs/interfaces.md),
+    # but this test's publishers keep the last 100, and the other readers keep-last, when a flood outruns them)
     assert int(inputs['actuators_control'].get('rejected.topic joint_references', 0)) > 0
     assert int(sim_cmd.get('rejected', 0)) > 0
 
@@ -234,16 +237,25 @@ KILL_ORDER = ('recorder', 'communication', 'environmental_inspection', 'actuator
               'mission_control')
 
 
+# the line each node logs once it has set itself up (the runner prefixes it with the node's name)
+STARTED_LINE = {'recorder': r'Recording to', 'communication': r'listening on',
+                'environmental_inspection': r'environmental inspection: every', 'actuators_control': r'channels ready',
+                'general_control': r'CPG .* gait ', 'mission_control': r'mission control ready'}
+
+
 def wait_output(proc, pattern, timeout, start=0):
-    deadline = time.monotonic() + timeout
     rx = re.compile(pattern, re.M)
-    while time.monotonic() < deadline:
+
+    def seen():
         m = rx.search(proc.output(), start)
-        if m:
-            return m
-        assert proc.proc.poll() is None, f'the runner ended (code {proc.proc.returncode}) before {pattern!r}'
-        time.sleep(0.2)
-    raise AssertionError(f'no {pattern!r} in the runner output within {timeout:g} s')
+        assert m or proc.proc.poll() is None, f'the runner ended (code {proc.proc.returncode}) before {pattern!r}'
+        return m
+    return wait_for(seen, timeout, f'{pattern!r} in the runner output', poll=0.2)
+
+
+def wait_restarted(proc, name, start):
+    """Position after the restarted node's start-up line, printed after ``start``."""
+    return wait_output(proc, rf'^{name} *\| .*{STARTED_LINE[name]}', 120, start).end()
 
 
 def child_pid(parent: int, name: str):
@@ -281,7 +293,7 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
         os.kill(pids[name], signal.SIGKILL)
         killed.append(name)
         pos = wait_output(runner, rf'^\[run\] restarting {name} \(1/3\)', 60, pos).end()
-        time.sleep(4.0)                                  # back at work before the next kill
+        pos = wait_restarted(runner, name, pos)          # back at work before the next kill
     # and during the descent, if the run gets there: general_control and mission_control once more
     descent = []
     m = re.compile(r'^\[run\] mission step \d+/\d+ descend [0-9.]+: sent', re.M)
@@ -294,7 +306,7 @@ def test_kill_each_node_during_a_wall_climb(launch, tmp_path):
                 os.kill(pid, signal.SIGKILL)
                 descent.append(name)
                 pos = wait_output(runner, rf'^\[run\] restarting {name} \(2/3\)', 60, pos).end()
-                time.sleep(4.0)
+                pos = wait_restarted(runner, name, pos)
             break
         time.sleep(0.5)
     code = runner.proc.wait(900)
