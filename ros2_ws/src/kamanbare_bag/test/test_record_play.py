@@ -276,8 +276,9 @@ def test_recorder_on_a_full_disk_names_the_file_and_keeps_the_bag_readable(launc
                                                            'flush_interval:=0.2'],
                  name='rec', preexec_fn=_file_size_limit(150_000))
     wait_for(lambda: 'flush every 0.2 s' in rec.output(), 30, 'the recorder to start')
-    talker = launch(TALKER + ['--count', '3000', '--rate', '500'], name='talker')
-    wait_for(lambda: rec.proc.poll() is not None, 60, 'the recorder to stop on the write error')
+    # the talker goes on until the recorder has filled its limit, however slowly a loaded machine delivers
+    talker = launch(TALKER + ['--count', '1000000', '--rate', '500'], name='talker')
+    wait_for(lambda: rec.proc.poll() is not None, 180, 'the recorder to stop on the write error')
     out = rec.output()
     assert rec.proc.returncode == 2, out
     assert f'{bag}/full_0.mcap' in out and 'cannot write' in out and 'Traceback' not in out, out
