@@ -107,6 +107,7 @@ class BagData:
 
         from kamanbare_bag.bagformat import BagReader
         from kamanbare_bag.record import import_type
+        from kamanbare_mission.mission_bridge import sample_dict
         from kamanbare_mission.status_msg import to_dict as status_to_dict
         self.reader = BagReader(str(bag_dir), partial=True)      # a recording cut off by a crash: what it has
         topics = self.reader.topics
@@ -160,7 +161,10 @@ class BagData:
                 except ValueError:
                     pass
             elif kind == 'inspection/sample':
-                try:
+                if hasattr(m, 'seq'):           # kamanbare_interfaces/InspectionSample
+                    self.samples.append(sample_dict(m))
+                    continue
+                try:                            # std_msgs/String JSON: bags recorded before InspectionSample
                     self.samples.append(json.loads(m.data))
                 except ValueError:
                     pass

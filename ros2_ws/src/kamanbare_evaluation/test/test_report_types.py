@@ -1,6 +1,6 @@
-"""The report reads Mission Control's status, the CPG outputs and the sim's claw states from a bag
-whatever the bag's age: the typed messages (MissionStatus, CpgState, ClawStates) and, from bags
-recorded before them, std_msgs/String JSON and sensor_msgs/JointState."""
+"""The report reads Mission Control's status, the CPG outputs, the sim's claw states and the inspection
+samples from a bag whatever the bag's age: the typed messages (MissionStatus, CpgState, ClawStates,
+InspectionSample) and, from bags recorded before them, std_msgs/String JSON and sensor_msgs/JointState."""
 
 import json
 import math
@@ -14,6 +14,7 @@ from kamanbare_bag import bagformat as bf
 from kamanbare_evaluation.report import BagData
 from kamanbare_interfaces.msg import ClawState, ClawStates, CpgState
 from kamanbare_mission import status_msg
+from kamanbare_mission.mission_actions import sample_message
 
 NS = '/kamanbare'
 
@@ -27,9 +28,10 @@ def write(path, typed: bool):
     w = bf.BagWriter(str(path))
     kinds = ({'cpg/output': 'kamanbare_interfaces/msg/CpgState',
               'ground_truth/claws': 'kamanbare_interfaces/msg/ClawStates',
-              'mission/status': 'kamanbare_interfaces/msg/MissionStatus'} if typed else
+              'mission/status': 'kamanbare_interfaces/msg/MissionStatus',
+              'inspection/sample': 'kamanbare_interfaces/msg/InspectionSample'} if typed else
              {'cpg/output': 'sensor_msgs/msg/JointState', 'ground_truth/claws': 'sensor_msgs/msg/JointState',
-              'mission/status': 'std_msgs/msg/String'})
+              'mission/status': 'std_msgs/msg/String', 'inspection/sample': 'std_msgs/msg/String'})
     ids = {k: w.add_topic(f'{NS}/{k}', t, defs.full_text(t), [bf.qos_profile(depth=10)]) for k, t in kinds.items()}
     for i in range(10):
         t = 1.0 + 0.1 * i
@@ -53,6 +55,14 @@ def write(path, typed: bool):
         w.write(ids['cpg/output'], serialize_message(cpg), ns)
         w.write(ids['ground_truth/claws'], serialize_message(claws), ns)
         w.write(ids['mission/status'], serialize_message(st), ns)
+        if i % 3 == 0:              # environmental_inspection's record (the old bags' JSON)
+            faults = {} if i else {'illuminance': 'no reading for 6.0 s'}
+            sample = {'seq': i // 3 + 1, 'stamp': t, 'trigger': 'height', 'height_m': 0.01 * i,
+                      'height_method': 'gait odometry (mission_control)', 'height_valid': True,
+                      'temperature_c': 21.0 + 0.5 * i, 'relative_humidity': 0.6,
+                      'illuminance_lux': None if faults else 12000.0, 'faults': faults, 'valid': not faults}
+            smp = sample_message(sample) if typed else String(data=json.dumps(sample))
+            w.write(ids['inspection/sample'], serialize_message(smp), ns)
     w.close()
 
 
@@ -70,3 +80,10 @@ def test_typed_and_old_bags_read_alike(tmp_path):
     assert new.claws == old.claws and new.claws[-1][1] == {'claw1': 1.0, 'claw2': 1.0, 'claw3': 2.0, 'claw4': 1.0}
     assert [s['state'] for s in new.status] == [s['state'] for s in old.status] == ['climbing'] * 10
     assert [s['height_m'] for s in new.status] == [s['height_m'] for s in old.status]
+    assert len(new.samples) == len(old.samples) == 4
+    keys = ('seq', 'trigger', 'height_m', 'temperature_c', 'relative_humidity', 'illuminance_lux',
+            'faults', 'valid')
+    assert [{k: s[k] for k in keys} for s in new.samples] == [{k: s[k] for k in keys} for s in old.samples]
+    assert all(math.isclose(a['stamp'], b['stamp'], abs_tol=1e-9) for a, b in zip(new.samples, old.samples))
+    assert new.samples[0]['illuminance_lux'] is None and new.samples[0]['faults'] == {
+        'illuminance': 'no reading for 6.0 s'}

@@ -14,7 +14,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from kamanbare_common.diagnostics import array, status
@@ -22,8 +21,11 @@ from kamanbare_common.node import run_node
 from kamanbare_common.params import declare
 from kamanbare_common.qos import SENSOR_DATA
 from kamanbare_common.stamps import now_sec as seconds
+from kamanbare_common.stamps import to_msg
 from kamanbare_general_control.input_guard import guard_node
+from kamanbare_interfaces.msg import InspectionSample
 
+from .mission_actions import sample_message
 from .protocol import sanitize
 from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
 
@@ -63,7 +65,7 @@ class EnvironmentalInspection(Node):
         self.last_sample = None
         self.pubs = {name: self.create_publisher(mtype, f'inspection/{name}', 10) for name, mtype, *_ in SENSORS}
         self.pub_height = self.create_publisher(PointStamped, 'inspection/height', 10)
-        self.pub_sample = self.create_publisher(String, 'inspection/sample', 50)
+        self.pub_sample = self.create_publisher(InspectionSample, 'inspection/sample', 50)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for name, mtype, *_ in SENSORS:
             self.create_subscription(mtype, f'env/{name}', lambda m, n=name: self._on_sensor(n, m),
@@ -116,7 +118,7 @@ class EnvironmentalInspection(Node):
         height, height_valid = self.current_height(now)
         self.schedule.taken(now, height)
         self.count += 1
-        stamp = self.get_clock().now().to_msg()
+        stamp = to_msg(now)                 # one instant for the sample, its sensor messages and its height tag
         if not height_valid:
             height = None                   # a stale or invalid estimate never tags a sample
         record = {'seq': self.count, 'stamp': now, 'trigger': trigger, 'height_m': height,
@@ -144,7 +146,7 @@ class EnvironmentalInspection(Node):
             self.pub_height.publish(hp)
         record['valid'] = not record['faults']
         self.last_sample = record
-        self.pub_sample.publish(String(data=json.dumps(sanitize(record), allow_nan=False)))
+        self.pub_sample.publish(sample_message(record))
         return record
 
     def _on_sample_now(self, request, response):

@@ -14,9 +14,10 @@ Edge checks (counted and reported as ``mission_control: inputs``, kamanbare_gene
 input_guard): a battery reading that is not physically possible (voltage <= 0 or above
 ``battery_max_voltage``, percentage outside [0, 1]) is rejected, so a stray -5 V message cannot fault
 the mission, and more than one publisher on ``battery`` is reported (a plausible spoofed reading is
-still taken: the DDS domain is trusted); IMU readings that are not finite, oversized joint_states and
-/diagnostics arrays are rejected. ``stop`` and ``hold`` jump the queue of mission/command: every
-message queued when one is handled is taken at once (up to 200), stop/hold run first and the work
+still taken: the DDS domain is trusted); IMU readings that are not finite, oversized joint_states,
+/diagnostics arrays and inspection samples (more than 64 faults) are rejected. ``stop`` and ``hold``
+jump the queue of mission/command: every message queued when one is handled is taken at once (up to
+200), stop/hold run first and the work
 queued before them is superseded (protocol.queue_plan).
 
 Restarts: with ``checkpoint_file`` set (the graph file puts it in the run folder) the state, target,
@@ -54,7 +55,8 @@ from kamanbare_interfaces.msg import InspectionSample, MissionStatus
 from . import protocol, status_msg
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
 from .fall_detect import FallDetector, FallParams, tilt_deg
-from .mission_actions import MissionActions, sample_message
+from .mission_actions import MissionActions
+from .mission_bridge import sample_dict
 from .odometry import GaitOdometry
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
@@ -136,7 +138,7 @@ class MissionControl(Node):
         # joint_states (taken for the odometry anyway) and /diagnostics
         self.create_subscription(BatteryState, 'battery', self._on_battery, SENSOR_DATA)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
-        self.create_subscription(String, 'inspection/sample', self._on_sample, 50)
+        self.create_subscription(InspectionSample, 'inspection/sample', self._on_sample, 50)
         self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
         self.gait_client = self.create_client(SetParameters, 'general_control/set_parameters')
         self.mount_client = self.create_client(SetBool, 'general_control/mount')
@@ -261,16 +263,13 @@ class MissionControl(Node):
                     self._after(lambda t, lv=level, m=text: self.sm.on_report(lv, m, t))
 
     def _on_sample(self, msg):
-        try:
-            record = json.loads(msg.data)
-        except (ValueError, RecursionError):
-            self.get_logger().warning('inspection/sample: not JSON, ignored')
+        if len(msg.faults) > 64:
+            self.guard.reject('topic inspection/sample', f'{len(msg.faults)} faults in one sample (at most 64)')
             return
-        if not isinstance(record, dict):
-            return
-        self.last_inspection = record
+        msg.mission_state = self.sm.state
+        self.last_inspection = sample_dict(msg)
         self.inspections += 1
-        self.pub_inspection.publish(sample_message(dict(record, mission_state=self.sm.state)))
+        self.pub_inspection.publish(msg)
 
     MAX_DRAIN = 200       # messages taken from the queue at once (each at most 64 requests)
 

@@ -152,6 +152,20 @@ class JsonTopic:
         return self.items[-1] if self.items else None
 
 
+class SampleTopic:
+    """Collects typed inspection samples (kamanbare_interfaces/InspectionSample) as the protocol's records."""
+
+    def __init__(self, node, topic='inspection/sample', qos=50):
+        from kamanbare_interfaces.msg import InspectionSample
+        from kamanbare_mission.mission_bridge import sample_dict
+        self.items: list = []
+        node.create_subscription(InspectionSample, topic, lambda m: self.items.append(sample_dict(m)), qos)
+
+    @property
+    def last(self):
+        return self.items[-1] if self.items else None
+
+
 class StatusTopic:
     """Collects Mission Control's typed mission/status as the protocol's telemetry dicts."""
 

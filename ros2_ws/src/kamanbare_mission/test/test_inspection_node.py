@@ -31,7 +31,7 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
         msg.point.z = climb['z']
         height_pub.publish(msg)
     ros.node.create_timer(0.05, publish_height)
-    samples = stub.JsonTopic(ros.node, 'inspection/sample')
+    samples = stub.SampleTopic(ros.node)
     temps, diags = [], {}
     ros.node.create_subscription(Temperature, 'inspection/temperature', temps.append, 10)
     tags = {}
