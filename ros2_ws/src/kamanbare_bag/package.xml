@@ -11,6 +11,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- the node main (signals, clean stop, exit codes): a generic helper package, nothing robot-specific -->
+  <exec_depend>kamanbare_common</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 from array import array
 import re
-import signal
 import sys
 import threading
 import time
@@ -109,38 +108,32 @@ def main(args) -> int:
 
     import rclpy
     from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool, Trigger
 
+    from kamanbare_common.node import run_node
+
     stop = threading.Event()
-
-    def on_signal(signum, _frame):
-        stop.set()
-
-    rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = executor = spinner = keyboard = None
+    pubs = {}
+    clock_pubs = []
+    tb = Timebase(start_ns, args.rate)
+    tb.set_paused(args.start_paused)
     played = 0
     elapsed = 0.0
     errors = array('d')
-    try:
+
+    def announce(paused):
+        print('Paused' if paused else 'Resumed', flush=True)
+
+    def make_node():
         node = rclpy.create_node(args.node_name)
-        pubs = {}
         for name in names:
             qos = bf.adapt_offer_to_recorded(reader.topics[name]['qos'], args.qos_depth)
             pubs[name] = node.create_publisher(types[name], remaps.get(name, name), rclpy_qos(qos))
-        clock_pub = None
         if args.clock:
-            clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10,
-                                                                          reliability=ReliabilityPolicy.RELIABLE))
-        tb = Timebase(start_ns, args.rate)
-        tb.set_paused(args.start_paused)
-
-        def announce(paused):
-            print('Paused' if paused else 'Resumed', flush=True)
+            clock_pubs.append(node.create_publisher(Clock, '/clock',
+                                                    QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)))
 
         def srv_set_paused(req, resp):
             changed = tb.set_paused(bool(req.data))
@@ -158,94 +151,98 @@ def main(args) -> int:
 
         node.create_service(SetBool, '~/set_paused', srv_set_paused)
         node.create_service(Trigger, '~/toggle_paused', srv_toggle)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        return node
 
-        def spin():
+    def play(_node, executor, _signals):
+        nonlocal played, elapsed
+        clock_pub = clock_pubs[0] if clock_pubs else None
+        spinner = keyboard = None
+        try:
+            def spin():
+                while not stop.is_set():
+                    executor.spin_once(timeout_sec=0.05)
+
+            spinner = threading.Thread(target=spin, name='spin', daemon=True)
+            spinner.start()
+            keyboard = (_Keyboard(lambda: (tb.set_paused(not tb.paused), announce(tb.paused))) if args.keyboard
+                        else None)
+
+            def publish_clock():
+                if clock_pub is not None:
+                    c = Clock()
+                    t = tb.bag_now()
+                    c.clock.sec, c.clock.nanosec = divmod(t, 1_000_000_000)
+                    clock_pub.publish(c)
+
+            # --- wait for subscribers / delay (with the clock at the start time)
+            deadline = time.monotonic() + max(args.wait_for_subscribers, 0.0)
+            while args.wait_for_subscribers > 0 and not stop.is_set() and time.monotonic() < deadline:
+                if all(p.get_subscription_count() > 0 for p in pubs.values()):
+                    break
+                time.sleep(0.02)
+            deadline = time.monotonic() + args.delay
+            while not stop.is_set() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            period = 1.0 / args.clock if args.clock else None
+            spin_window = args.spin_window * 1e-3
+            print(f'Playing {args.bag}: {len(names)} topics, rate {args.rate:g}'
+                  + (f', /clock at {args.clock:g} Hz' if args.clock else ''), flush=True)
+            t_play = time.perf_counter()
             while not stop.is_set():
-                executor.spin_once(timeout_sec=0.05)
-
-        spinner = threading.Thread(target=spin, name='spin', daemon=True)
-        spinner.start()
-        keyboard = _Keyboard(lambda: (tb.set_paused(not tb.paused), announce(tb.paused))) if args.keyboard else None
-
-        def publish_clock():
-            if clock_pub is not None:
-                c = Clock()
-                t = tb.bag_now()
-                c.clock.sec, c.clock.nanosec = divmod(t, 1_000_000_000)
-                clock_pub.publish(c)
-
-        # --- wait for subscribers / delay (with the clock at the start time)
-        deadline = time.monotonic() + max(args.wait_for_subscribers, 0.0)
-        while args.wait_for_subscribers > 0 and not stop.is_set() and time.monotonic() < deadline:
-            if all(p.get_subscription_count() > 0 for p in pubs.values()):
-                break
-            time.sleep(0.02)
-        deadline = time.monotonic() + args.delay
-        while not stop.is_set() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        period = 1.0 / args.clock if args.clock else None
-        spin_window = args.spin_window * 1e-3
-        print(f'Playing {args.bag}: {len(names)} topics, rate {args.rate:g}'
-              + (f', /clock at {args.clock:g} Hz' if args.clock else ''), flush=True)
-        t_play = time.perf_counter()
-        while not stop.is_set():
-            tb.reset(start_ns)
-            if tb.paused:
-                tb.set_paused(False)
-                tb.set_paused(True)
-            publish_clock()
-            next_clock = time.perf_counter() + period if period else float('inf')
-            for name, data, t, _pub_t in reader.messages(topics=set(names), start_ns=start_ns):
-                while True:
+                tb.reset(start_ns)
+                if tb.paused:
+                    tb.set_paused(False)
+                    tb.set_paused(True)
+                publish_clock()
+                next_clock = time.perf_counter() + period if period else float('inf')
+                for name, data, t, _pub_t in reader.messages(topics=set(names), start_ns=start_ns):
+                    while True:
+                        if stop.is_set():
+                            break
+                        now = time.perf_counter()
+                        if now >= next_clock:
+                            publish_clock()
+                            next_clock = max(next_clock + period, now)
+                        if tb.paused:
+                            time.sleep(min(0.01, period or 0.01))
+                            continue
+                        target = tb.wall_for(t)
+                        d = min(target, next_clock) - now
+                        if target <= now:
+                            break
+                        if d > spin_window:
+                            time.sleep(min(d - spin_window, 0.05))
                     if stop.is_set():
                         break
-                    now = time.perf_counter()
-                    if now >= next_clock:
-                        publish_clock()
-                        next_clock = max(next_clock + period, now)
-                    if tb.paused:
-                        time.sleep(min(0.01, period or 0.01))
-                        continue
-                    target = tb.wall_for(t)
-                    d = min(target, next_clock) - now
-                    if target <= now:
-                        break
-                    if d > spin_window:
-                        time.sleep(min(d - spin_window, 0.05))
-                if stop.is_set():
+                    pubs[name].publish(data)
+                    errors.append(time.perf_counter() - target)
+                    played += 1
+                if not args.loop:
                     break
-                pubs[name].publish(data)
-                errors.append(time.perf_counter() - target)
-                played += 1
-            if not args.loop:
-                break
-        publish_clock()
-        elapsed = time.perf_counter() - t_play
-        for p in pubs.values():
-            if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-                p.wait_for_all_acked(Duration(seconds=2))
+            publish_clock()
+            elapsed = time.perf_counter() - t_play
+            for p in pubs.values():
+                if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                    p.wait_for_all_acked(Duration(seconds=2))
+        finally:
+            stop.set()
+            if spinner is not None:
+                spinner.join(2)
+            if keyboard is not None:
+                keyboard.close()
+            executor.shutdown()
+
+    # a signal only sets the stop flag (rclpy without its handlers); later ones are ignored
+    try:
+        return run_node(make_node, args.ros_args, 'kamanbare-bag', executor='single', loop=play,
+                        on_signal=stop.set)
     finally:
-        stop.set()
-        if spinner is not None:
-            spinner.join(2)
-        if keyboard is not None:
-            keyboard.close()
         if played:
             e = [x * 1e3 for x in errors]
             print(f'Played {played} messages in {elapsed:.3f} s; publish timing error '
                   f'p50 {percentile(e, 50):.3f} ms, p99 {percentile(e, 99):.3f} ms, max {max(e):.3f} ms', flush=True)
         else:
             print('Played 0 messages', flush=True)
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    return 0
 
 
 class _Keyboard:

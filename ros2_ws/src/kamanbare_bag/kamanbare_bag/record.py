@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import re
-import signal
 import time
 
 from . import bagformat as bf
@@ -145,8 +144,8 @@ class Recorder:
 
 def main(args) -> int:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+
+    from kamanbare_common.node import run_node
 
     if not (args.all or args.topics or args.regex):
         raise bf.BagError('nothing to record: give topics, -a/--all or -e/--regex')
@@ -159,49 +158,44 @@ def main(args) -> int:
         print(f'Continuing {out} after {len(writer._prior_files)} file(s) with {writer.message_count} messages '
               f'in a new file {writer.files[-1]["path"]}', flush=True)
     stop = []
-    rec = None
+    recorders = []
     t_start = time.thread_time()
 
-    def on_signal(signum, _frame):
-        stop.append(signum)
-
-    # our own handlers: a signal only sets a flag, so it never interrupts a half-written chunk
-    rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
+    def make_node():
         node = rclpy.create_node(args.node_name)
         node.declare_parameter('flush_interval', float(args.flush_interval))
         flush_interval = node.get_parameter('flush_interval').value
-        rec = Recorder(node, writer, selection, depth=args.qos_depth,
-                       log=lambda m: print(m, flush=True))
+        rec = Recorder(node, writer, selection, depth=args.qos_depth, log=lambda m: print(m, flush=True))
+        recorders.append(rec)
         print(f'Recording to {out} (flush every {flush_interval:g} s, compression {args.compression})', flush=True)
         rec.discover()
         node.create_timer(args.discovery_interval, rec.discover)
         node.create_timer(flush_interval, writer.flush)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        return node
+
+    def record(_node, executor, _signals):
+        rec = recorders[0]
         while not stop and rclpy.ok():
             rec.last_batch = 0
             executor.spin_once(timeout_sec=0.1)
             if 0 < rec.last_batch < 200:  # light traffic: let a batch queue up in DDS, fewer wake-ups
                 time.sleep(args.batch_sleep)
+
+    # a signal only sets the flag (rclpy without its handlers), so it never interrupts a half-written
+    # chunk; the bag is closed once run_node has ended, with further signals ignored (a terminal's
+    # Ctrl-C and launch's forwarded SIGINT both arrive)
+    try:
+        return run_node(make_node, args.ros_args, 'kamanbare-bag', executor='single', loop=record,
+                        on_signal=lambda: stop.append(True))
     finally:
         writer.close()
         print(f'Recorded {writer.message_count} messages on {sum(1 for t in writer.topics if t["count"])} topics '
               f'into {out}', flush=True)
+        rec = recorders[0] if recorders else None
         if rec is not None and rec.count:
             print(f'Main thread CPU {time.thread_time() - t_start:.2f} s, of which taking+writing '
                   f'{rec.drain_cpu:.2f} s ({1e6 * rec.drain_cpu / rec.count:.1f} us/message) in {rec.batches} batches',
                   flush=True)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        # the bag is closed: further signals (a terminal's Ctrl-C and launch's forwarded SIGINT both
-        # arrive) are ignored; the old handlers back would let a late one kill the exiting process
-        for s in old:
-            signal.signal(s, signal.SIG_IGN)
-    return 0
 
 
 def add_arguments(p):

@@ -183,13 +183,16 @@ def test_play_timing_contents_remap_and_clock(launch, ros, tmp_path):
     times = [i * 20 for i in range(30)] + [900 + i * 20 for i in range(30)]  # a 320 ms gap in the middle
     sent = make_play_bag(tmp_path / 'p', times)
     got = _subscribe(ros, '/replayed')
-    clocks = []
-    ros.node.create_subscription(Clock, '/clock', lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
-                                 QoSProfile(depth=100))
     reports = []
+    clock_sub = None
     for attempt in range(3):
         got.clear()
-        clocks.clear()
+        # a subscription of its own for each play: the last /clock of the play before may still be queued
+        if clock_sub is not None:
+            ros.node.destroy_subscription(clock_sub)
+        clocks = []
+        clock_sub = ros.node.create_subscription(
+            Clock, '/clock', lambda m, c=clocks: c.append(m.clock.sec * 10**9 + m.clock.nanosec), QoSProfile(depth=100))
         player = launch(BAG + ['play', str(tmp_path / 'p'), '--rate', '2',
                                                                   '--topics', '/js', '--remap', '/js:=/replayed',
                                                                   '--clock', '50', '--wait-for-subscribers', '20'],
@@ -198,7 +201,7 @@ def test_play_timing_contents_remap_and_clock(launch, ros, tmp_path):
         assert player.proc.wait(20) == 0
         assert [g[0] for g in got] == sent  # byte for byte, in order
         assert 'Played 60 messages' in player.output()
-        ros.spin_until(lambda: len(clocks) >= 20, 10, '20 /clock messages')
+        ros.spin_until(lambda c=clocks: len(c) >= 20, 10, '20 /clock messages')
         assert len(clocks) >= 20 and clocks == sorted(clocks)
         assert T0 <= clocks[0] and clocks[-1] <= T0 + times[-1] * 10**6 + 50 * 10**6
         ok, report = _timing_ok(times, [g[1] for g in got])

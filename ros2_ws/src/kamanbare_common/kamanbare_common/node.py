@@ -140,7 +140,7 @@ def spin(node, executor=None, signals: ShutdownSignals | None = None):
 
 
 def run_node(factory, args=None, name: str = 'node', *, executor: str | None = None, loop=None,
-             errors=()) -> int:
+             errors=(), on_signal=None) -> int:
     """Create the node with ``factory()``, spin it until shutdown; returns the exit code.
 
     ``executor``: 'events', 'single' or None ($KAMANBARE_EXECUTOR, else events). ``loop``, if given,
@@ -148,11 +148,21 @@ def run_node(factory, args=None, name: str = 'node', *, executor: str | None = N
     must return once ``rclpy.ok()`` is false. A start error (:func:`start_errors`, plus ``errors``)
     from ``factory`` is reported on one line, exit 2. Signals after the first are ignored
     (:class:`ShutdownSignals`).
+
+    ``on_signal``, if given, is all the first SIGINT/SIGTERM does: rclpy is initialised without its
+    signal handlers, so the context stays up and nothing is interrupted (a writer in the middle of a
+    chunk, say); ``loop`` must then return once ``on_signal`` was called.
     """
+    if on_signal is not None and loop is None:
+        raise TypeError('run_node: on_signal needs a loop that returns once it was called')
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    signals = ShutdownSignals().install()
-    rclpy.init(args=args)
+    from rclpy.signals import SignalHandlerOptions
+    signals = ShutdownSignals(on_first=on_signal).install()
+    if on_signal is None:
+        rclpy.init(args=args)
+    else:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         try:
