@@ -137,3 +137,44 @@ def test_main_exit_codes(tmp_path, executor):
         time.sleep(0.1)
     rest, _ = p.communicate(timeout=30)
     assert p.returncode == 0 and 'Traceback' not in rest, out + rest
+
+
+FLAG_NODE = textwrap.dedent('''
+    import sys
+    import time
+    import rclpy
+    from kamanbare_common.node import run_node
+
+    stop = []
+
+    def loop(node, executor, signals):
+        print('loop ready', flush=True)
+        while not stop:
+            executor.spin_once(timeout_sec=0.05)
+        # a signal only set the flag: the context is still up, the loop ends by itself
+        print(f'flag set, context ok: {rclpy.ok()}', flush=True)
+        time.sleep(0.5)                  # later signals arrive here and are ignored
+
+    sys.exit(run_node(lambda: rclpy.create_node('flag_probe'), sys.argv, 'flag_probe', executor='single',
+                      loop=loop, on_signal=lambda: stop.append(1)))
+''')
+
+
+@pytest.mark.node
+def test_on_signal_only_sets_a_flag_and_later_signals_are_ignored(tmp_path):
+    from kamanbare_testing import child_env
+    script = tmp_path / 'flag_probe.py'
+    script.write_text(FLAG_NODE)
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, env=child_env())
+    out = ''
+    while 'loop ready' not in out:
+        line = p.stdout.readline()
+        assert line, out
+        out += line
+    for _ in range(3):
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.1)
+    rest, _ = p.communicate(timeout=30)
+    assert p.returncode == 0 and 'Traceback' not in rest, out + rest
+    assert 'flag set, context ok: True' in rest, out + rest
