@@ -568,13 +568,11 @@ class LocalMissionControl:
             self.publish_status(self.now)
 
     def publish_status(self, now: float):
+        from kamanbare_mission.status_msg import legs_object
         self._status_due = now + 1.0 / self.node['status_rate_hz']
         s = self.sm.snapshot()
         support = self.odometry.claw_support_max_rad
-        legs = {f'LEG{k}': {'hip': self.joints.get(f'j{k}1'), 'elevation': self.joints.get(f'j{k}2'),
-                            'knee': self.joints.get(f'j{k}3'), 'claw': self.joints.get(f'claw{k}'),
-                            'gripping': None if f'claw{k}' not in self.joints else self.joints[f'claw{k}'] <= support}
-                for k in range(1, 5)}
+        legs = legs_object(self.joints, lambda _claw, angle: angle <= support)
         s.update(stamp=now, joints=dict(self.joints), legs=legs, odometry=self.odometry.snapshot(),
                  last_inspection=self.last_inspection, inspections=len(self.samples))
         self.statuses.append(s)

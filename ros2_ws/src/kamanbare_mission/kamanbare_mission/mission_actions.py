@@ -29,6 +29,7 @@ from rclpy.task import Future
 
 from kamanbare_common.qos import reliable
 from kamanbare_common.stamps import now_sec as seconds
+from kamanbare_description.names import CLAWS
 from kamanbare_interfaces.action import ClimbTo, Descend, Dismount, Inspect, Mount
 from kamanbare_interfaces.msg import ClawState, InspectionSample
 from kamanbare_interfaces.srv import MissionCommand, SetGait
@@ -193,9 +194,9 @@ class MissionActions:
     def claws(self) -> list:
         joints, closed_max = self.node.joints, self.node.odometry.claw_support_max_rad
         out = []
-        for k in (1, 2, 3, 4):
-            angle = joints.get(f'claw{k}')
-            out.append(ClawState(name=f'claw{k}', grip=ClawState.UNKNOWN,
+        for name in CLAWS:
+            angle = joints.get(name)
+            out.append(ClawState(name=name, grip=ClawState.UNKNOWN,
                                  angle=math.nan if angle is None else float(angle),
                                  closed=angle is not None and angle <= closed_max))
         return out

@@ -49,6 +49,7 @@ from kamanbare_common.node import StartError, run_node
 from kamanbare_common.params import declare
 from kamanbare_common.qos import LATCHED, SENSOR_DATA, reliable, sensor_data
 from kamanbare_common.stamps import now_sec as seconds
+from kamanbare_description.names import CLAWS
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_interfaces.msg import InspectionSample, MissionStatus
 
@@ -60,7 +61,6 @@ from .mission_bridge import sample_dict
 from .odometry import GaitOdometry
 from .state_machine import FAULT, HOLDING, LOW_BATTERY_ACTIONS, MissionConfig, MissionStateMachine, Outcome
 
-LEGS = {'LEG1': 1, 'LEG2': 2, 'LEG3': 3, 'LEG4': 4}
 MONITORED = ('general_control', 'actuators_control')
 
 
@@ -505,12 +505,8 @@ class MissionControl(Node):
 
     def status_dict(self) -> dict:
         s = self.sm.snapshot()
-        legs = {}
-        for leg, k in LEGS.items():
-            claw = self.joints.get(f'claw{k}')
-            legs[leg] = {'hip': self.joints.get(f'j{k}1'), 'elevation': self.joints.get(f'j{k}2'),
-                         'knee': self.joints.get(f'j{k}3'), 'claw': claw,
-                         'gripping': None if claw is None else claw <= self.odometry.claw_support_max_rad}
+        support = self.odometry.claw_support_max_rad
+        legs = status_msg.legs_object(self.joints, lambda _claw, angle: angle <= support)
         s.update(stamp=seconds(self), joints=self.joints, legs=legs, odometry=self.odometry.snapshot(),
                  last_inspection=self.last_inspection, inspections=self.inspections,
                  fall_detection=self._fall_snapshot())
@@ -566,7 +562,7 @@ class MissionControl(Node):
             return
         index = {n: i for i, n in enumerate(msg.name)}
         try:
-            claws = [msg.position[index[f'claw{k}']] for k in (1, 2, 3, 4)]
+            claws = [msg.position[index[c]] for c in CLAWS]
         except (KeyError, IndexError):
             return
         self.fall.update_claws(self._stamp(msg, seconds(self)), claws)

@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import math
 
-from kamanbare_description.names import LEGS as LEG_NAMES
+from kamanbare_description.names import LEGS, claw_name, joint_name
 
-LEGS = {name: k for k, name in enumerate(LEG_NAMES, start=1)}      # LEG1 -> 1
 REPORT_LEVELS = {'WARN': 1, 'ERROR': 2}
 
 
@@ -76,15 +75,25 @@ def to_msg(s: dict, claws: list, stamp):
     return m
 
 
+def legs_object(joints: dict, gripping) -> dict:
+    """The telemetry's ``legs`` object from joint positions by name (kamanbare_description.names): per
+    leg its hip, elevation, knee and claw angles (None when missing) and ``gripping(claw, angle)``
+    (None without a claw angle)."""
+    out = {}
+    for k, leg in enumerate(LEGS, start=1):
+        claw = claw_name(k)
+        angle = joints.get(claw)
+        out[leg] = {'hip': joints.get(joint_name(k, 1)), 'elevation': joints.get(joint_name(k, 2)),
+                    'knee': joints.get(joint_name(k, 3)), 'claw': angle,
+                    'gripping': None if angle is None else gripping(claw, angle)}
+    return out
+
+
 def to_dict(m) -> dict:
     """The protocol's telemetry object from a MissionStatus (see the module docstring)."""
     joints = {n: _opt(v) for n, v in zip(m.joint_names, m.joint_positions)}
     closed = {c.name: bool(c.closed) for c in m.claws}
-    legs = {}
-    for leg, k in LEGS.items():
-        claw = joints.get(f'claw{k}')
-        legs[leg] = {'hip': joints.get(f'j{k}1'), 'elevation': joints.get(f'j{k}2'), 'knee': joints.get(f'j{k}3'),
-                     'claw': claw, 'gripping': closed.get(f'claw{k}') if claw is not None else None}
+    legs = legs_object(joints, lambda claw, _angle: closed.get(claw))
     fall = None
     if m.fall or m.fall_cause:
         fall = {'t': _opt(m.fall_time), 'cause': m.fall_cause or None, 'reason': m.fall}

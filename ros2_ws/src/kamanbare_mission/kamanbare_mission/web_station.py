@@ -39,7 +39,7 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Response
 
-from kamanbare_description.names import LEGS
+from kamanbare_description.names import CLAWS, LEGS
 
 from . import protocol as p
 
@@ -108,8 +108,8 @@ class LiveData:
     def add_refs(self, t: float, names, positions):
         by = dict(zip(names, positions))
         bits = 0
-        for k in range(4):
-            v = by.get(f'claw{k + 1}')
+        for k, claw in enumerate(CLAWS):
+            v = by.get(claw)
             if v is not None and v <= STANCE_CLAW_MAX:
                 bits |= 1 << k
         if bits != self._stance:
@@ -119,7 +119,7 @@ class LiveData:
 
     def set_claws(self, names, positions):
         for n, v in zip(names, positions):
-            if n.startswith('claw'):
+            if n in CLAWS:
                 self.claw_pos[n] = _num(v)
 
     def set_claw_truth(self, names, states):
@@ -151,10 +151,9 @@ class LiveData:
         if not self.cpg and not self.gait and self.t is None and self.truth is None and not self.claw_pos:
             return None
         claws = {}
-        for k in range(1, 5):
-            name = f'claw{k}'
+        for k, name in enumerate(CLAWS):
             claws[name] = {'angle': self.claw_pos.get(name), 'truth': self.claw_truth.get(name),
-                           'stance': None if self._stance is None else bool(self._stance & (1 << (k - 1)))}
+                           'stance': None if self._stance is None else bool(self._stance & (1 << k))}
         out = {'t': None if self.t is None else round(self.t, 4), 'cpg': list(self.cpg), 'gait': list(self.gait),
                'claws': claws, 'truth': self.truth}
         self.cpg.clear()
