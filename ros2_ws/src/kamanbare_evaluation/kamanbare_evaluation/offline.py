@@ -335,14 +335,11 @@ def controller_from(params: dict) -> GeneralController:
     """General Control's controller from its node parameters (names and defaults of
     ``general_control_node``); OfflineError for a parameter the controller does not take."""
     from kamanbare_general_control import params as gc_params
-    from kamanbare_general_control.general_control_node import FLOAT_PARAMS, INT_PARAMS, MAPPING_KEYS
+    from kamanbare_general_control.general_control_node import FLOAT_PARAMS, INT_PARAMS, MAPPING_KEYS, OTHER_PARAMS
     from kamanbare_general_control.locomotion import LocomotionParams
     from kamanbare_general_control.network import CpgConfig
-    v = {k: d[0] for k, d in {**FLOAT_PARAMS, **INT_PARAMS}.items()}
-    v.update(leg_mapping='paper', surface='ground', feedback=True, feed=[0.0] * 8, gait='walk',
-             integration_method='rk4', stand_until_cmd_vel=False, autostart=True, max_catchup=0.1,
-             start_on_ground=False, control_rate=200.0, diagnostics_period=1.0, lockstep=False, lockstep_timeout=0.5,
-             output_rate=0.0, speed_compensation=True, upper_hold=True, surface_from='filtered')
+    # every parameter the node declares, with the node's default (its declaration tables)
+    v = {k: d[0] for k, d in {**FLOAT_PARAMS, **INT_PARAMS, **OTHER_PARAMS}.items()}
     unknown = sorted(set(params) - set(v))
     if unknown:
         raise OfflineError(f'general_control parameter(s) {", ".join(unknown)}: not known to the controller')

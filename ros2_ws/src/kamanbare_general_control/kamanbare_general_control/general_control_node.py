@@ -151,6 +151,40 @@ INT_PARAMS = {
     'min_grips': (3, 'other claws that must grip before a claw opens (on bark it must be 3)', (0, 3)),
     'max_tries': (6, 'bark: support search tries before the robot stops and reports', (1, len(SEARCH_PATTERN))),
 }
+# the other parameters, in declaration order: name: (default, description, declare() keyword arguments)
+OTHER_PARAMS = {
+    'leg_mapping': ('paper', "'paper': hip = hip_gain * H (ground); 'foot': foot path + inverse kinematics (bark)",
+                    dict(dynamic=True, choices=('paper', 'foot'))),
+    'surface': ('ground', "'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
+                dict(dynamic=True, choices=('ground', 'bark'))),
+    'surface_from': ('filtered', "bark: where the gripped feet are for the surface fit: 'filtered' (references plus "
+                     "the measured offset, low-passed), 'measured' (joint sensors) or 'references'",
+                     dict(dynamic=True, choices=('filtered', 'measured', 'references'))),
+    'upper_hold': (True, 'bark: the body moves only while both front (upper) claws grip (one upper claw alone '
+                   'carries the weight\'s moment)', dict(dynamic=True)),
+    'speed_compensation': (True, 'foot mapping: raise the stance speed by the measured hold fraction so that the '
+                           'measured speed follows cmd_vel', dict(dynamic=True)),
+    'feedback': (True, 'closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i', dict(dynamic=True)),
+    'feed': ([0.0] * 8, 'constant feed_i input per neuron (8 values in [-10, 10], the scale of u0; open-loop CPG: '
+             'zeros)', dict(dynamic=True)),
+    'gait': ('walk', 'phase pattern: ' + ', '.join(f'{g} {GAITS[g]}' for g in GAITS),
+             dict(dynamic=True, choices=tuple(GAITS))),
+    'control_rate': (200.0, 'CPG update and publish rate [Hz] (ROS time)', dict(lo=1.0, hi=2000.0)),
+    'integration_method': ('rk4', 'rk4 (default) or euler', dict(choices=tuple(METHODS))),
+    'stand_until_cmd_vel': (False, 'stand (claws closed) until the first cmd_vel; false: walk at the nominal speed',
+                            {}),
+    'autostart': (True, 'start the CPG when the node starts', {}),
+    'max_catchup': (0.1, 'longest ROS-time gap integrated in one tick [s]; a longer gap (a paused clock) is skipped '
+                    'and reported', dict(lo=0.005, hi=10.0, dynamic=True)),
+    'diagnostics_period': (0.25, 'period of the /diagnostics status [s of ROS time]; Mission Control hears '
+                           'general_control by it', dict(lo=0.05, hi=60.0)),
+    'output_rate': (0.0, 'cpg/output rate [Hz of ROS time]; 0 = every control tick', dict(lo=0.0, hi=2000.0)),
+    'start_on_ground': (False, "surface bark: the robot starts on the ground in front of the surface; the gait "
+                        "waits for the 'mount' service", {}),
+    'lockstep': (False, 'tick on the sim\'s sensor frames (hardware/frame) instead of a timer', {}),
+    'lockstep_timeout': (0.5, 'lockstep: longest wait for the previous tick\'s joint_states [wall s], then the tick '
+                         'goes on with the last one and the wait is reported', dict(lo=0.001, hi=3600.0)),
+}
 MAPPING_KEYS = ('hip_gain', 'duty_factor', 'j2_stance', 'j2_lift', 'j3_stance', 'j3_lift', 'claw_open')
 
 
@@ -163,37 +197,8 @@ class GeneralControl(Node):
             D(name, float(default), desc, lo, hi, dynamic=True)
         for name, (default, desc, (lo, hi)) in INT_PARAMS.items():
             D(name, default, desc, lo, hi, step=1, dynamic=True)
-        D('leg_mapping', 'paper', "'paper': hip = hip_gain * H (ground); 'foot': foot path + inverse kinematics "
-          "(bark)", dynamic=True, choices=('paper', 'foot'))
-        D('surface', 'ground', "'ground': claws follow the phase; 'bark': claws grip, coordinated from their sensors",
-          dynamic=True, choices=('ground', 'bark'))
-        D('surface_from', 'filtered', "bark: where the gripped feet are for the surface fit: 'filtered' (references "
-          "plus the measured offset, low-passed), 'measured' (joint sensors) or 'references'", dynamic=True,
-          choices=('filtered', 'measured', 'references'))
-        D('upper_hold', True, 'bark: the body moves only while both front (upper) claws grip (one upper claw alone '
-          'carries the weight\'s moment)', dynamic=True)
-        D('speed_compensation', True, 'foot mapping: raise the stance speed by the measured hold fraction so that '
-          'the measured speed follows cmd_vel', dynamic=True)
-        D('feedback', True, 'closed-loop CPG: claw sensors gate the rhythm, stretch reflex on feed_i', dynamic=True)
-        D('feed', [0.0] * 8, 'constant feed_i input per neuron (8 values in [-10, 10], the scale of u0; open-loop '
-          'CPG: zeros)', dynamic=True)
-        D('gait', 'walk', 'phase pattern: ' + ', '.join(f'{g} {GAITS[g]}' for g in GAITS), dynamic=True,
-          choices=tuple(GAITS))
-        D('control_rate', 200.0, 'CPG update and publish rate [Hz] (ROS time)', 1.0, 2000.0)
-        D('integration_method', 'rk4', 'rk4 (default) or euler', choices=tuple(METHODS))
-        D('stand_until_cmd_vel', False, 'stand (claws closed) until the first cmd_vel; false: walk at the nominal '
-          'speed')
-        D('autostart', True, 'start the CPG when the node starts')
-        D('max_catchup', 0.1, 'longest ROS-time gap integrated in one tick [s]; a longer gap (a paused clock) is '
-          'skipped and reported', 0.005, 10.0, dynamic=True)
-        D('diagnostics_period', 0.25, 'period of the /diagnostics status [s of ROS time]; Mission Control hears '
-          'general_control by it', 0.05, 60.0)
-        D('output_rate', 0.0, 'cpg/output rate [Hz of ROS time]; 0 = every control tick', 0.0, 2000.0)
-        D('start_on_ground', False, "surface bark: the robot starts on the ground in front of the surface; the gait "
-          "waits for the 'mount' service")
-        D('lockstep', False, 'tick on the sim\'s sensor frames (hardware/frame) instead of a timer')
-        D('lockstep_timeout', 0.5, 'lockstep: longest wait for the previous tick\'s joint_states [wall s], then the '
-          'tick goes on with the last one and the wait is reported', 0.001, 3600.0)
+        for name, (default, desc, options) in OTHER_PARAMS.items():
+            D(name, default, desc, **options)
 
         method = self.get_parameter('integration_method').value
         gait = self.get_parameter('gait').value
