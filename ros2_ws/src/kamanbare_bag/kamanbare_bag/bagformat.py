@@ -465,6 +465,7 @@ class BagWriter:
         self._good_pos = 0                    # bytes of the current file known to be with the OS
         self._open_file()
         self._flushed_meta = self.metadata()
+        self._good_history[0] = (self._good_pos, self._good_crc, self._flushed_meta)
         write_metadata(self.dir, self._flushed_meta)
 
     def _load_prior(self, meta: dict):
@@ -492,6 +493,9 @@ class BagWriter:
         self._writer.start(profile=PROFILE, library='kamanbare-bag 0.1')
         self._stream.flush()
         self._good_pos, self._good_crc = self._writer.pos, self._writer.data_crc
+        # the last flushed positions of this file (newest last): a failed write cuts back to the newest one
+        # that leaves room for the closing records
+        self._good_history = [(self._good_pos, self._good_crc, getattr(self, '_flushed_meta', None))]
         self._cids = [0] * len(self.topics)
         self._schemas.clear()
         self.files.append({'path': path, 'start': 0, 'end': 0, 'count': 0})
@@ -524,7 +528,8 @@ class BagWriter:
 
         The current file is cut back to the end of its last flushed chunk and closed with a Data End
         record and a footer without summary (a valid MCAP file, a few dozen bytes, fitting in the space
-        the cut freed); metadata.yaml is rewritten for what was flushed when that is possible (else
+        the cut freed; when the limit falls right after that flush and they do not fit, to the flush
+        before it, and so on); metadata.yaml is rewritten for what was flushed when that is possible (else
         the previous one, written at the last flush, stays). Raises BagError naming the file.
         """
         path = self.current_file if self.files else self.dir
@@ -535,28 +540,43 @@ class BagWriter:
         stream, self._stream, self._writer = self._stream, None, None
         if stream is not None:
             try:
-                fd = os.open(path, os.O_WRONLY)
-                try:
-                    os.ftruncate(fd, good)
-                    if good >= len(MAGIC):
-                        tail = (bytes([OP_DATA_END]) + _U64.pack(4) + _U32.pack(self._good_crc) + bytes([OP_FOOTER]) +
-                                _U64.pack(20) + _U64.pack(0) + _U64.pack(0) + _U32.pack(0) + MAGIC)
-                        os.pwrite(fd, tail, good)
-                        closed_ok = True
-                    os.fsync(fd)
-                except OSError:
-                    closed_ok = False
-                finally:
-                    os.close(fd)
-            except OSError:
-                pass
-            try:
                 stream.raw.close()             # drop the unwritten buffer: it must not land after the footer
             except (OSError, ValueError):
                 pass
             try:
                 stream.close()
             except (OSError, ValueError):
+                pass
+            # newest flush first; where the closing records do not fit (the limit is right after a flush),
+            # cut back to the flush before, and so on
+            history = list(getattr(self, '_good_history', [(good, self._good_crc, None)]))
+            try:
+                fd = os.open(path, os.O_WRONLY)
+                try:
+                    for pos, crc, meta in reversed(history):
+                        if pos < len(MAGIC):
+                            break
+                        tail = (bytes([OP_DATA_END]) + _U64.pack(4) + _U32.pack(crc) + bytes([OP_FOOTER]) +
+                                _U64.pack(20) + _U64.pack(0) + _U64.pack(0) + _U32.pack(0) + MAGIC)
+                        try:
+                            os.ftruncate(fd, pos)
+                            # a write that reaches the limit is cut short without an error: check its length
+                            if os.pwrite(fd, tail, pos) != len(tail):
+                                continue
+                        except OSError:
+                            continue
+                        good, closed_ok = pos, True
+                        if meta is not None and meta is not getattr(self, '_flushed_meta', None):
+                            self._flushed_meta = meta
+                            kept = meta['rosbag2_bagfile_information']['message_count']
+                        break
+                    try:
+                        os.fsync(fd)
+                    except OSError:
+                        pass
+                finally:
+                    os.close(fd)
+            except OSError:
                 pass
         meta_ok = True
         if getattr(self, '_flushed_meta', None):
@@ -635,6 +655,7 @@ class BagWriter:
             self._good_pos, self._good_crc = self._writer.pos, self._writer.data_crc
             meta = self.metadata()
             self._flushed_meta = meta
+            self._good_history = (self._good_history + [(self._good_pos, self._good_crc, meta)])[-16:]
             if metadata:
                 write_metadata(self.dir, meta)
         except OSError as e:

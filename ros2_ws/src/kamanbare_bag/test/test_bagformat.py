@@ -804,3 +804,50 @@ def test_a_recorder_killed_and_restarted_continues_the_bag_in_a_new_file(tmp_pat
     assert meta['message_count'] == 80 and meta['topics_with_message_count'][0]['message_count'] == 80
     with pytest.raises(bf.BagError, match='exists'):
         bf.BagWriter(str(bag))                             # without append an existing bag is never touched
+
+
+LIMITED_WRITER = r'''
+import resource, signal, sys
+from kamanbare_bag import bagformat as bf
+sys.path.insert(0, sys.argv[3])
+from test_bagformat import DEFS, JS, js_bytes
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)          # a write past the limit fails with EFBIG instead
+limit = int(sys.argv[2])
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+w = bf.BagWriter(sys.argv[1])
+a = w.add_topic('/js', JS, DEFS.full_text(JS), [])
+try:
+    for i in range(60):
+        w.write(a, js_bytes(i), 1_000_000_000 + i * 10_000_000)
+        if i % 20 == 19:
+            w.flush()
+except bf.BagError as e:
+    print(e)
+'''
+
+
+def test_a_write_limit_right_after_a_flush_cuts_back_to_the_flush_before(tmp_path):
+    """The closing records need a few dozen bytes after the last flushed chunk; when the limit (a full
+    disk, a file size limit) falls right after that flush, the file is cut back to the flush before
+    and stays readable with what that flush had."""
+    free = tmp_path / 'free'
+    w = bf.BagWriter(str(free))
+    a = w.add_topic('/js', JS, DEFS.full_text(JS), [])
+    flushed = []
+    for i in range(40):
+        w.write(a, js_bytes(i), 1_000_000_000 + i * 10_000_000)
+        if i % 20 == 19:
+            w.flush()
+            flushed.append(w._good_pos)
+    w.close()
+    # the same writes with the file limit 5 bytes past the second flush: it fits, the closing records do not
+    bag = tmp_path / 'limited'
+    out = subprocess.run([sys.executable, '-c', LIMITED_WRITER, str(bag), str(flushed[1] + 5),
+                          str(pathlib.Path(__file__).parent)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert 'cannot write' in out.stdout and 'kept the 20 messages' in out.stdout and 'readable' in out.stdout, \
+        out.stdout
+    reader = bf.BagReader(str(bag))                    # readable as left, without reindex
+    assert reader.message_count == 20
+    assert bf.read_metadata(str(bag))['message_count'] == 20
+    assert os.path.getsize(bag / 'limited_0.mcap') <= flushed[1] + 5
