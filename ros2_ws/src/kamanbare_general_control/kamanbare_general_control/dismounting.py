@@ -22,7 +22,9 @@ The mount sequence (``mounting``) run backwards, with the ground found by touch 
    pitches down.
 7. ``release LEG2``, ``release LEG1``: the front claws open one at a time, each leg reaching down to the
    ground in the reared posture (``REAR_UP_FRONT``).
-8. ``sit``: every joint to the standing pose (all zero, claws closed): the robot stands on the ground.
+8. ``sit``: every joint to the standing pose (all zero), then the claws close (they stay open from
+   their release on: shut near the bark they would hook it again); a claw judged gripping then means
+   the body did not come away from the surface, and the sequence stops and says so.
    The joint sensors cannot tell a body standing level from one left leaning on its rear edge; Mission
    Control counts the dismount done only when the imu shows the body level.
 
@@ -314,7 +316,7 @@ class Dismounting(Mounting):
                 to[k] = self.release_to
                 self._start_move(t, to, self.p.swing_time, 'swing')
         elif not self._moving(t):
-            self.claw_cmd[k] = 0.0      # shut once clear of the bark (open on the way: it would hook it again)
+            # the claw stays open: shut near the bark it would hook it again; it closes once the robot sits
             after(t)
 
     def _step(self, t: float, gripping, tripped):
@@ -337,7 +339,16 @@ class Dismounting(Mounting):
         elif st == 'release LEG1':
             self._releasing(t, self._begin_sit)
         elif st == 'sit':
-            if not self._moving(t):
+            if self.sub == 'move' and not self._moving(t):
+                self.claw_cmd[:] = 0.0          # sitting, the feet are off the bark: the claws close
+                self._sub('close', t)
+            elif self.sub == 'close' and t - self.t_sub >= self.p.close_timeout:
+                held = [f'LEG{j + 1}' for j in range(4) if gripping[j]]
+                if held:
+                    # a claw that closes on bark again: the body did not come away from the surface
+                    self._fail(t, f'{" ".join(held)} still on the bark when the claws closed (the body did not '
+                                  f'come away from the surface)', gripping)
+                    return
                 self.state = 'done'
                 self.stage = 'done'
                 self.log.append((t, DONE))
@@ -370,7 +381,6 @@ class Dismounting(Mounting):
 
     def _begin_sit(self, t: float):
         self._enter('sit', t)
-        self.claw_cmd[:] = 0.0
         self._start_move(t, feet_of(STAND, self.g), self.p.rear_up_time)
 
     def status(self) -> str:
