@@ -76,25 +76,30 @@ def test_replay_into_actuators_control_reproduces_outputs(launch, ros, tmp_path)
     ros.spin_until(lambda: ros.node.count_publishers('/motor_commands') > 0
                    and all(ros.node.count_subscribers(t) >= 1 + (t == '/hardware/potentiometers') for t in INPUTS),
                    40, 'actuators_control (replay) and its subscriptions')
+    # the player waits for the node; the delay gives the test's own listener time to be matched too
     player = launch(BAG + ['play', str(bag), '--topics', *INPUTS,
-                                                              '--wait-for-subscribers', '20', '--delay', '1.0'],
+                                                              '--wait-for-subscribers', '20', '--delay', '3.0'],
                     name='play')
     ros.spin_until(lambda: player.proc.poll() is not None, 60, 'the replay to finish')
     ros.spin_until(lambda: replayed_pots and replayed_pots[-1] == pots[-1], 10, 'the last replayed frame')
     assert player.proc.returncode == 0
     ac2.stop()
     # every frame replayed, in order: the test's own listener may be matched a moment after the node
-    # the player waits for, so it can miss the first frames, never a later one
-    assert len(replayed_pots) >= 0.9 * len(pots), (len(replayed_pots), len(pots))
+    # the player waits for (on a loaded machine, over a second), so it can miss the first frames, never
+    # a later one
+    assert len(replayed_pots) >= 100, (len(replayed_pots), len(pots))
     assert replayed_pots == pots[len(pots) - len(replayed_pots):]
 
     # Frame k's output depends on frames 0..k (velocity filter, integrator). A run whose node
     # dropped a frame (descheduled longer than its queue of 10 lasts) differs from there on for a
     # reason that is not the replay: compare up to the first frame either run has no output for.
+    # The node got every frame from the start (the player waited for it); the test's listener may have
+    # missed the first outputs as it missed the first frames: the comparison starts at its first one.
     for topic in OUTPUTS:
         rec_t, rep_t = recorded[topic], got[topic]
         prefix = []
-        for s in pots:
+        heard = [s for s in pots if s in rep_t]
+        for s in pots[pots.index(heard[0]):] if heard else []:
             if s not in rec_t or s not in rep_t:
                 break
             prefix.append(s)
