@@ -42,7 +42,6 @@ from kamanbare_description.kinematics import LegGeometry
 from .climbing import body_to_hip, hip_to_body
 from .mounting import (
     JOINT_LIMITS,
-    KNEE_HALF,
     PULL,
     REAR_EDGE,
     REAR_REACH,
@@ -228,33 +227,11 @@ class Dismounting(Mounting):
         m = self.p.limit_margin
         return all(np.all((q[:, j] >= lo + m) & (q[:, j] <= hi - m)) for j, (lo, hi) in enumerate(JOINT_LIMITS))
 
-    def _low_points(self, s: float, q) -> np.ndarray:
-        """Heights above the probed ground of the rear edge and the rear knees at path fraction s."""
-        R, o = self._path_pose(s)
-        g = self.g
-        r = g.a1 + g.a2 * np.cos(q[2:, 1])
-        knees = hip_to_body(np.vstack([np.zeros((2, 3)), np.column_stack([r * np.sin(q[2:, 0]), r * np.cos(q[2:, 0]),
-                                                                          g.a2 * np.sin(q[2:, 1])])]), g)[2:]
-        pts = np.vstack([REAR_EDGE, knees]) @ R.T + o
-        return (pts - self.ground) @ self.ground_up - np.array([0.0, KNEE_HALF, KNEE_HALF])
+    def _ground_point(self) -> np.ndarray:
+        return self.ground                    # probed: the rear edge starts above it
 
-    def _path_within_limits(self) -> bool:
-        """Every joint within its limits on the path (or no further out than where it starts), the rear
-        edge and knees never below the ground."""
-        m = self.p.limit_margin
-        q0 = None
-        for s in np.linspace(0.0, 1.0, 21):
-            try:
-                q = self._ik(self._path_feet(float(s)))
-            except ValueError:
-                return False
-            q0 = q if q0 is None else q0
-            for j, (lo, hi) in enumerate(JOINT_LIMITS):
-                if np.any(q[:, j] < np.minimum(lo + m, q0[:, j])) or np.any(q[:, j] > np.maximum(hi - m, q0[:, j])):
-                    return False
-            if np.any(self._low_points(float(s), q) < -0.002):
-                return False
-        return True
+    def _lowest(self, start) -> np.ndarray:
+        return np.full_like(start, -0.002)    # down onto the ground, never into it
 
     # -- the steps -----------------------------------------------------------------------------
     def _next_step(self, i: int, t: float, gripping):
@@ -354,18 +331,9 @@ class Dismounting(Mounting):
                 self.log.append((t, DONE))
 
     def _tilt(self, t: float, gripping):
-        self._straighten_motion(t)
+        self._path_motion(t)
         if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
             self._release(2, t, REAR_UP_REAR)
-
-    def _straighten_motion(self, t: float):
-        from .climbing import strain
-        s = min(1.0, max(0.0, (t - self.t_sub) / max(self.p.straighten_time, 1e-6)))
-        s = s * s * (3.0 - 2.0 * s)
-        if self.p.strain_relief > 0.0 and self.dt > 0.0:
-            e = strain(hip_to_body(self.feet, self.g), hip_to_body(self.measured, self.g), [True] * 4)
-            self.relief += min(1.0, self.dt / self.p.strain_relief) * e
-        self.feet = body_to_hip(hip_to_body(self._path_feet(s), self.g) + self.relief, self.g)
 
     def _begin_push_off(self, t: float):
         """The front feet push the body back: ``pull_up``, or less where that would take a joint past its

@@ -537,11 +537,19 @@ class Mounting:
         knees = hip_to_body(np.vstack([np.zeros((2, 3)), np.column_stack([r * np.sin(q[2:, 0]), r * np.cos(q[2:, 0]),
                                                                           g.a2 * np.sin(q[2:, 1])])]), g)[2:]
         pts = np.vstack([REAR_EDGE, knees]) @ R.T + o
-        return (pts - REAR_EDGE) @ self.ground_up - np.array([0.0, KNEE_HALF, KNEE_HALF])
+        return (pts - self._ground_point()) @ self.ground_up - np.array([0.0, KNEE_HALF, KNEE_HALF])
+
+    def _ground_point(self) -> np.ndarray:
+        """A point on the ground (start frame): the mount's rear edge rests on it when the path begins."""
+        return REAR_EDGE
+
+    def _lowest(self, start) -> np.ndarray:
+        """How low the rear edge and knees may go on the path: ``clearance``, or where they start when lower."""
+        return np.minimum(start, self.p.clearance) - 0.002
 
     def _path_within_limits(self) -> bool:
         """Every joint within its limits (less ``limit_margin``) on the whole path, and the rear edge and rear
-        knees never lower than ``clearance`` above the ground (or than they start, when lower)."""
+        knees never lower than ``_lowest`` (``clearance`` above the ground, or where they start when lower)."""
         m = self.p.limit_margin
         start = q0 = None
         for s in np.linspace(0.0, 1.0, 21):
@@ -556,11 +564,17 @@ class Mounting:
                     return False
             h = self._low_points(float(s), q)
             start = h if start is None else start
-            if np.any(h < np.minimum(start, self.p.clearance) - 0.002):
+            if np.any(h < self._lowest(start)):
                 return False
         return True
 
     def _straighten(self, t: float, gripping):
+        self._path_motion(t)
+        if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
+            self._settle(0, t, gripping)
+
+    def _path_motion(self, t: float):
+        """The feet along the planned path of the body (``straighten_time``), giving way to strain."""
         # the body's rear lower edge, which rests on the ground, moves on a straight line to where it ends,
         # so it never digs into the ground on the way (a rotation about the body centre would press it in)
         s = _smooth((t - self.t_sub) / max(self.p.straighten_time, 1e-6))
@@ -570,8 +584,6 @@ class Mounting:
             e = strain(hip_to_body(self.feet, self.g), hip_to_body(self.measured, self.g), [True] * 4)
             self.relief += min(1.0, self.dt / self.p.strain_relief) * e
         self.feet = body_to_hip(hip_to_body(self._path_feet(s), self.g) + self.relief, self.g)
-        if t - self.t_sub >= self.p.straighten_time + self.p.settle_time:
-            self._settle(0, t, gripping)
 
     def abort(self, t: float, why: str):
         """Stop here: the posture held, every claw closed."""
