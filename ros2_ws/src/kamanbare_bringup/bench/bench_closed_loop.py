@@ -25,7 +25,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[4]
 sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'kamanbare_bringup'))
 WALL_SECONDS = 15.0
 CORE = ('sim', 'actuators_control', 'general_control')
-EXECUTORS = ('single', 'multi', 'events')
+EXECUTORS = ('single', 'events')
 
 
 def cpu_seconds(pid):

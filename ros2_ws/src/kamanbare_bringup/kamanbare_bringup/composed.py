@@ -9,9 +9,9 @@ due); the communication node's TCP server runs its asyncio loop in the main thre
 takes SIGINT/SIGTERM.
 
 Executors (``--executor``): ``events`` (rclpy.experimental's EventsExecutor, the default: the
-fastest measured, and it ran the whole graph and its tests without hanging), ``single`` (rclpy's
-SingleThreadedExecutor) or ``multi`` (rclpy's MultiThreadedExecutor, two threads; each node's
-callbacks stay one at a time, and one Python process gains nothing from more threads). Parameters:
+fastest measured, and it ran the whole graph and its tests without hanging) or ``single`` (rclpy's
+SingleThreadedExecutor); why not the MultiThreadedExecutor: ``kamanbare_common.node.make_executor``.
+Parameters:
 each node gets the ``ros__parameters`` of its parameter files (sections ``/**``, ``<name>`` or
 ``<namespace>/<name>``) and the graph's parameters, written to one parameter file keyed by each
 node's full name.
@@ -27,6 +27,8 @@ import sys
 import tempfile
 import threading
 
+from kamanbare_common.node import EXECUTORS
+
 from . import graph as gr
 
 # (package, executable) -> (module, class) of the node the executable runs
@@ -41,7 +43,6 @@ NODE_CLASSES = {
     ('kamanbare_mission', 'communication'): ('kamanbare_mission.communication_node', 'Communication'),
     ('kamanbare_description', 'state_publisher'): ('kamanbare_description.state_publisher', 'StatePublisher'),
 }
-EXECUTORS = ('single', 'multi', 'events')
 DEFAULT_EXECUTOR = 'events'     # measured: see the README's benchmarks (bench_closed_loop)
 READY_LINE = 'nodes in one process'
 

@@ -79,7 +79,7 @@ def trajectory(launch, ros, cmds, tag, until_ns=None):
 @pytest.mark.graph
 def test_composed_nodes_give_the_same_trajectory_as_processes(launch, ros):
     ref = trajectory(launch, ros, process_commands(), 'processes')
-    for executor in ('events', 'single', 'multi'):
+    for executor in ('events', 'single'):
         got = trajectory(launch, ros, [('composed', composed_command(executor))], executor, until_ns=max(ref))
         common = sorted(t for t in set(ref) & set(got) if t <= max(ref))
         # each listener may be matched a while after the start; from then on it misses no pose

@@ -13,7 +13,7 @@ import signal
 import sys
 
 START_ERRORS = (ValueError, FileNotFoundError)   # with rclpy's ParameterException (see start_errors)
-EXECUTORS = ('events', 'single', 'multi')
+EXECUTORS = ('events', 'single')
 
 
 class StartError(ValueError):
@@ -69,10 +69,14 @@ class ShutdownSignals:
 
 def make_executor(kind: str | None = None, context=None):
     """The experimental EventsExecutor ('events', the default: about 40 % less CPU per tick than
-    the SingleThreadedExecutor in the lockstep loop, measured), rclpy's SingleThreadedExecutor
-    ('single') or MultiThreadedExecutor ('multi', two threads: each node's callbacks still one at a
-    time, in its default callback group); default: $KAMANBARE_EXECUTOR, else 'events'. ValueError
-    for another name.
+    the SingleThreadedExecutor in the lockstep loop, measured) or rclpy's SingleThreadedExecutor
+    ('single'); default: $KAMANBARE_EXECUTOR, else 'events'. ValueError for another name.
+
+    No MultiThreadedExecutor: its ``spin_once`` hands the callback to a pool thread and returns, so
+    the sim's tick (run by the loop between ``spin_once`` calls) races the callbacks it must follow;
+    composed that way the lockstep loop once stopped (3 s of sim time not reached in 300 s in CI),
+    and where it ran it was about 12x slower than the EventsExecutor (one Python process gains
+    nothing from a second thread).
 
     Spin it with ``spin_once`` in a loop: rclpy 7.1.6's ``EventsExecutor.spin()`` was seen to hang
     (a node spun that way never took its first message)."""
@@ -83,9 +87,6 @@ def make_executor(kind: str | None = None, context=None):
     if kind == 'single':
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor(context=context)
-    if kind == 'multi':
-        from rclpy.executors import MultiThreadedExecutor
-        return MultiThreadedExecutor(num_threads=2, context=context)
     raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r} (KAMANBARE_EXECUTOR)')
 
 

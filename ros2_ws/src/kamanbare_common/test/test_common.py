@@ -97,6 +97,14 @@ def test_error_line_is_one_line():
     assert error_line('sim', ValueError('bad\n  world')) == 'sim: error: bad world'
 
 
+def test_only_the_executors_the_spin_once_loops_can_use():
+    from kamanbare_common.node import EXECUTORS, make_executor
+    assert EXECUTORS == ('events', 'single')
+    for bad in ('multi', 'threads'):
+        with pytest.raises(ValueError, match="executor must be one of"):
+            make_executor(bad)
+
+
 NODE = textwrap.dedent('''
     import sys
     from rclpy.node import Node
