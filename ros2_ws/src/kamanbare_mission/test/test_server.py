@@ -165,7 +165,7 @@ def test_too_many_clients():
         assert rep['error']['code'] == p.TOO_MANY_CLIENTS
         assert await extra.closed()
         conns[0].w.close()
-        await asyncio.sleep(0.2)
+        assert await eventually(lambda: len(server.clients) < 3), len(server.clients)
         again = await Conn.open(server)
         assert (await again.call(1, 'ping'))['result']['pong']
     run(body, max_clients=3)
@@ -333,9 +333,11 @@ def test_unauthenticated_limits_per_source_and_in_total():
         assert await dropped(a[0])                          # 3 per source: the two oldest dropped
         assert await dropped(a[1])
         b = [await open_from(server, f'127.0.0.{3 + i}', auth=False) for i in range(3)]
-        await asyncio.sleep(0.05)
-        pending = [c for c in server.clients if not c.authed and not c.closed]
-        assert len(pending) == 5                            # 5 in total: 3 from .2 would make 6, the oldest went
+
+        def pending():
+            return [c for c in server.clients if not c.authed and not c.closed]
+        # 5 in total: 3 from .2 would make 6, the oldest went
+        assert await eventually(lambda: len(pending()) == 5), len(pending())
         assert await dropped(a[2])
         assert all(not c.r.at_eof() for c in b)
         good = await open_from(server, '127.0.0.2')         # the source with squatters still gets a client in

@@ -316,7 +316,11 @@ def test_too_many_browsers_and_squatters():
         assert r['error']['code'] == p.TOO_MANY_CLIENTS
         # squatters waiting for auth: the oldest gives way, so a browser with the token gets in
         await a.close()
-        await asyncio.sleep(0.2)
+        for _ in range(400):                     # the station has let the closed browser go
+            if sum(1 for br in station.browsers if br.authed) == 1:
+                break
+            await asyncio.sleep(0.01)
+        assert sum(1 for br in station.browsers if br.authed) == 1
         squatters = [await Raw.open(station) for _ in range(3)]
         first = await squatters[0].texts(timeout=3)
         assert first and first[0]['error']['code'] == p.TOO_MANY_CLIENTS
