@@ -410,12 +410,9 @@ class LocalInspection:
     samples on request and on its schedule, tagged with Mission Control's height estimate."""
 
     def __init__(self, params: dict):
-        from kamanbare_mission.inspection_node import JSON_KEYS, SENSORS
+        from kamanbare_mission.inspection_node import JSON_KEYS, SENSORS, parameters
         from kamanbare_mission.sensor_check import SamplingSchedule, SensorChecker
-        v = {'sample_every_m': 0.1, 'sample_period_s': 10.0, 'silence_timeout_s': 5.0, 'stuck_timeout_s': 30.0,
-             'stuck_min_readings': 5, 'height_timeout_s': 2.0}
-        for name, _t, _f, _unit, lo, hi in SENSORS:
-            v.update({f'{name}_min': lo, f'{name}_max': hi, f'{name}_stuck_tolerance': 0.0})
+        v = {name: spec[0] for name, spec in parameters().items()}     # the node's defaults
         unknown = sorted(set(params) - set(v))
         if unknown:
             raise OfflineError(f'environmental_inspection parameter(s) {", ".join(unknown)}: no such setting')

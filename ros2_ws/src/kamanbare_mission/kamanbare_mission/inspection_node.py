@@ -38,26 +38,35 @@ SENSORS = (
 JSON_KEYS = {'temperature': 'temperature_c', 'humidity': 'relative_humidity', 'illuminance': 'illuminance_lux'}
 
 
+def parameters() -> dict:
+    """Every parameter of the node: name -> (default, description, lowest, highest); the node declares
+    these, and the in-process inspection of ``scripts/run --offline`` takes the same defaults."""
+    table = {
+        'sample_every_m': (0.1, 'take a sample every this much height change [m] (0 = off)', 0.0, 100.0),
+        'sample_period_s': (10.0, 'take a sample every this many seconds (0 = off)', 0.0, 86400.0),
+        'silence_timeout_s': (5.0, 'a sensor without a reading this long is silent (ERROR) [s]', 0.1, 3600.0),
+        'stuck_timeout_s': (30.0, 'a value unchanged this long is stuck (WARN) [s]', 0.1, 86400.0),
+        'stuck_min_readings': (5, 'and over at least this many readings', 2, 100000),
+    }
+    for name, _, _, unit, lo, hi in SENSORS:
+        table[f'{name}_min'] = (lo, f'lowest physically valid {name} [{unit}]', -1e9, 1e9)
+        table[f'{name}_max'] = (hi, f'highest physically valid {name} [{unit}]', -1e9, 1e9)
+        table[f'{name}_stuck_tolerance'] = (0.0, f'{name} changes up to this count as unchanged [{unit}]', 0.0, 1e6)
+    table['height_timeout_s'] = (2.0, 'a height estimate older than this is not valid [s]', 0.1, 3600.0)
+    return table
+
+
 class EnvironmentalInspection(Node):
     def __init__(self):
         super().__init__('environmental_inspection')
         self.guard = guard_node(self)     # a callback error never ends the node; rejections reported
-        p = lambda *a, **k: declare(self, *a, **k)
-        self.every_m = p('sample_every_m', 0.1, 'take a sample every this much height change [m] (0 = off)', 0.0, 100.0)
-        self.every_s = p('sample_period_s', 10.0, 'take a sample every this many seconds (0 = off)', 0.0, 86400.0)
-        silence = p('silence_timeout_s', 5.0, 'a sensor without a reading this long is silent (ERROR) [s]',
-                    0.1, 3600.0)
-        stuck_s = p('stuck_timeout_s', 30.0, 'a value unchanged this long is stuck (WARN) [s]', 0.1, 86400.0)
-        stuck_n = p('stuck_min_readings', 5, 'and over at least this many readings', 2, 100000)
-        self.checkers = {}
-        for name, _, _, unit, lo, hi in SENSORS:
-            lo = p(f'{name}_min', lo, f'lowest physically valid {name} [{unit}]', -1e9, 1e9)
-            hi = p(f'{name}_max', hi, f'highest physically valid {name} [{unit}]', -1e9, 1e9)
-            tol = p(f'{name}_stuck_tolerance', 0.0, f'{name} changes up to this count as unchanged [{unit}]',
-                    0.0, 1e6)
-            self.checkers[name] = SensorChecker(name, unit, lo, hi, silence, stuck_s, stuck_n, tol)
-        self.height_timeout_s = p('height_timeout_s', 2.0, 'a height estimate older than this is not valid [s]',
-                                  0.1, 3600.0)
+        v = {name: declare(self, name, *spec) for name, spec in parameters().items()}
+        self.every_m, self.every_s = v['sample_every_m'], v['sample_period_s']
+        self.checkers = {name: SensorChecker(name, unit, v[f'{name}_min'], v[f'{name}_max'], v['silence_timeout_s'],
+                                             v['stuck_timeout_s'], v['stuck_min_readings'],
+                                             v[f'{name}_stuck_tolerance'])
+                         for name, _, _, unit, _lo, _hi in SENSORS}
+        self.height_timeout_s = v['height_timeout_s']
         self.height = None                   # (value [m], node time [s]) of the last mission/height
         self.schedule = SamplingSchedule(self.every_m, self.every_s)
         self.raw = {}
