@@ -370,7 +370,7 @@ class SimNode(Node):
         pots = c.potentiometers()
         switches = c.switch_states()
         st = _stamp(c.t)
-        imu = self.m_imu = self._imu_msg(st)     # the last reading (offered again while holding t = 0)
+        imu = self._imu_msg(st)     # the last reading stays in m_imu (offered again while holding t = 0)
         self.pub_frame.publish(fill_frame(self.m_frame, t_ns, pots, switches, c.ticks, self.control_dt, imu,
                                           self.m_batt))
         if first or c.ticks % self.clock_every == 0:
@@ -390,13 +390,11 @@ class SimNode(Node):
         self._publish_odom(st)
 
     def _imu_msg(self, st) -> Imu:
-        """The tick's IMU reading (a new message: the frame keeps it)."""
+        """The tick's IMU reading, written into the one Imu message (published, and carried by the
+        frame, at once: a subscriber gets its own copy)."""
         orn, gyro, acc = self.core.imu()
-        imu = Imu()
-        imu.header.stamp, imu.header.frame_id = st, 'imu_link'
-        imu.orientation_covariance = self.m_imu.orientation_covariance
-        imu.angular_velocity_covariance = self.m_imu.angular_velocity_covariance
-        imu.linear_acceleration_covariance = self.m_imu.linear_acceleration_covariance
+        imu = self.m_imu
+        imu.header.stamp = st
         q = imu.orientation
         q.x, q.y, q.z, q.w = (float(v) for v in orn)
         av, la = imu.angular_velocity, imu.linear_acceleration
