@@ -62,7 +62,16 @@ def parse_command(names, efforts, channels=CHANNELS):
     Every channel must appear exactly once, with one finite duty in [-1, 1] each; otherwise the
     whole command is rejected (never partly applied).
     """
-    names, efforts = list(names), list(efforts)
+    names = list(names)
+    if names == list(channels) and len(efforts) == len(channels):
+        # the usual command (every channel in order): checked at once; any bad value goes the long way
+        try:
+            d = np.array(efforts, dtype=float)
+        except (TypeError, ValueError):
+            d = None
+        if d is not None and d.shape == (len(channels),) and np.all(np.abs(d) <= 1.0):   # False for NaN too
+            return d, None
+    efforts = list(efforts)
     if len(names) != len(efforts):
         return None, f'length mismatch: {len(names)} names, {len(efforts)} efforts'
     index = {n: i for i, n in enumerate(channels)}
