@@ -22,6 +22,7 @@ set(msg_files
 set(srv_files
   "srv/SetGait.srv"
   "srv/MissionCommand.srv"
+  "srv/TakeSample.srv"
 )
 set(action_files
   "action/ClimbTo.action"

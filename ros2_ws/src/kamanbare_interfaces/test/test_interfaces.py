@@ -23,7 +23,7 @@ from kamanbare_interfaces.msg import (  # noqa: E402
     SensorFrame,
     SwitchStates,
 )
-from kamanbare_interfaces.srv import MissionCommand, SetGait  # noqa: E402
+from kamanbare_interfaces.srv import MissionCommand, SetGait, TakeSample  # noqa: E402
 
 CHANNELS = [f'{j}' for leg in (1, 2, 3, 4) for j in (f'j{leg}1', f'j{leg}2', f'j{leg}3', f'claw{leg}')]
 
@@ -96,6 +96,9 @@ def test_services_and_actions_round_trip():
                                 speed=0.02))
     round_trip(MissionCommand.Request(command=MissionCommand.Request.RESET, set_height=True, height=0.0))
     round_trip(MissionCommand.Response(accepted=True, state='idle', message='fault cleared'))
+    round_trip(TakeSample.Request())
+    round_trip(TakeSample.Response(success=True, message='sample 3 taken',
+                                   sample=InspectionSample(seq=3, trigger='request', temperature=20.5)))
     for action in (ClimbTo, Descend):
         round_trip(action.Goal(height=0.5))
         round_trip(action.Result(success=True, message='reached 0.5 m', state='holding', height=0.49, elapsed=20.0))

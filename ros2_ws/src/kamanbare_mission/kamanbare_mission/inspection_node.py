@@ -7,14 +7,12 @@ missions never disagree on it; topics and parameters are listed in this package'
 
 from __future__ import annotations
 
-import json
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance, RelativeHumidity, Temperature
-from std_srvs.srv import Trigger
 
 from kamanbare_common.diagnostics import array, status
 from kamanbare_common.node import run_node
@@ -24,9 +22,9 @@ from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_common.stamps import to_msg
 from kamanbare_general_control.input_guard import guard_node
 from kamanbare_interfaces.msg import InspectionSample
+from kamanbare_interfaces.srv import TakeSample
 
 from .mission_actions import sample_message
-from .protocol import sanitize
 from .sensor_check import OK, WARN, SamplingSchedule, SensorChecker
 
 # name, message type, field, unit, physical range defaults (typical digital sensor ranges)
@@ -80,7 +78,7 @@ class EnvironmentalInspection(Node):
             self.create_subscription(mtype, f'env/{name}', lambda m, n=name: self._on_sensor(n, m),
                                      SENSOR_DATA)
         self.create_subscription(PointStamped, 'mission/height', self._on_height, 10)
-        self.create_service(Trigger, 'inspection/sample_now', self._on_sample_now)
+        self.create_service(TakeSample, 'inspection/sample_now', self._on_sample_now)
         self._levels = {}
         self.create_timer(0.1, self._on_tick)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -161,7 +159,13 @@ class EnvironmentalInspection(Node):
     def _on_sample_now(self, request, response):
         record = self.take_sample('request')
         response.success = any(record[k] is not None for k in JSON_KEYS.values())
-        response.message = json.dumps(sanitize(record), allow_nan=False)
+        response.sample = sample_message(record)
+        if response.success:
+            response.message = f'sample {record["seq"]} taken' + ('' if record['valid'] else
+                                                                 f' (missing: {", ".join(sorted(record["faults"]))})')
+        else:
+            response.message = 'no sensor gave a valid value: ' + '; '.join(
+                f'{k}: {v}' for k, v in sorted(record['faults'].items()))
         return response
 
     def _publish_diagnostics(self):

@@ -52,6 +52,7 @@ from kamanbare_common.stamps import now_sec as seconds
 from kamanbare_description.names import CLAWS
 from kamanbare_general_control.input_guard import guard_node, oversized
 from kamanbare_interfaces.msg import InspectionSample, MissionStatus
+from kamanbare_interfaces.srv import TakeSample
 
 from . import protocol, status_msg
 from .fall_detect import PARAM_DOC as FALL_PARAM_DOC
@@ -139,7 +140,7 @@ class MissionControl(Node):
         self.create_subscription(BatteryState, 'battery', self._on_battery, SENSOR_DATA)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.create_subscription(InspectionSample, 'inspection/sample', self._on_sample, 50)
-        self.sample_client = self.create_client(Trigger, 'inspection/sample_now')
+        self.sample_client = self.create_client(TakeSample, 'inspection/sample_now')
         self.gait_client = self.create_client(SetParameters, 'general_control/set_parameters')
         self.mount_client = self.create_client(SetBool, 'general_control/mount')
         self.dismount_client = self.create_client(SetBool, 'general_control/dismount')
@@ -486,20 +487,17 @@ class MissionControl(Node):
         if not self.sample_client.service_is_ready():
             self._after(lambda now: self.sm.inspection_done(False, 'environmental_inspection not available', now))
             return
-        future = self.sample_client.call_async(Trigger.Request())
+        future = self.sample_client.call_async(TakeSample.Request())
 
         def done(f):
             try:
                 res = f.result()
                 ok, message = bool(res.success), res.message
+                # the answer carries the sample (the Inspect action's result)
+                self.requested_sample = dict(sample_dict(res.sample), mission_state='inspecting') if ok else None
             except Exception as e:  # noqa: BLE001 - any failure of the call ends the inspection
                 ok, message = False, str(e)
-            if ok:                 # the answer carries the sample (the Inspect action's result)
-                try:
-                    record = json.loads(message)
-                    self.requested_sample = dict(record, mission_state='inspecting')
-                except (ValueError, TypeError, RecursionError):
-                    self.requested_sample = None
+                self.requested_sample = None
             self._after(lambda now: self.sm.inspection_done(ok, 'sample taken' if ok else message, now))
         future.add_done_callback(done)
 

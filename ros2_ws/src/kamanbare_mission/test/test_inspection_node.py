@@ -1,14 +1,14 @@
 """environmental_inspection as a real process; the test publishes the raw sensors and joint_states."""
 
 import importlib.util
-import json
 import pathlib
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import Temperature
-from std_srvs.srv import Trigger
 
+from kamanbare_interfaces.srv import TakeSample
+from kamanbare_mission.mission_bridge import sample_dict
 from kamanbare_testing import executable
 
 _spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
@@ -60,10 +60,11 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     stamp = (temps[-1].header.stamp.sec, temps[-1].header.stamp.nanosec)      # the height tag shares the stamp
     assert abs(tags[stamp] - samples.last['height_m']) < 1e-9 and tags[stamp] > 0.2
     # sample now (the service)
-    client = ros.node.create_client(Trigger, 'inspection/sample_now')
-    res = ros.call(client, Trigger.Request())
-    rec = json.loads(res.message)
+    client = ros.node.create_client(TakeSample, 'inspection/sample_now')
+    res = ros.call(client, TakeSample.Request())
+    rec = sample_dict(res.sample)
     assert res.success and rec['trigger'] == 'request' and rec['height_m'] > 0.2
+    assert res.message == f'sample {rec["seq"]} taken' and rec['seq'] > first['seq']
     # faults: out of range temperature, stuck humidity, silent illuminance
     n_temps = len(temps)
     sensors.temperature = 150.0
@@ -75,9 +76,9 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     assert 'out of range' in diags['environmental_inspection: temperature'][1]
     assert 'stuck' in diags['environmental_inspection: humidity'][1]
     assert 'no reading' in diags['environmental_inspection: illuminance'][1]
-    res = ros.call(client, Trigger.Request())
-    rec = json.loads(res.message)
-    assert not res.success and not rec['valid']
+    res = ros.call(client, TakeSample.Request())
+    rec = sample_dict(res.sample)
+    assert not res.success and not rec['valid'] and res.message.startswith('no sensor gave a valid value: ')
     assert rec['temperature_c'] is None and rec['relative_humidity'] is None and rec['illuminance_lux'] is None
     assert set(rec['faults']) == {'temperature', 'humidity', 'illuminance'}
     ros.spin_for(0.5)                                     # a while of faulty readings: none may be forwarded
@@ -85,15 +86,15 @@ def test_samples_tagged_with_height_and_faults_reported(launch, ros):
     # recovery
     sensors.temperature = 22.0
     ros.spin_until(lambda: diags.get('environmental_inspection: temperature', (2,))[0] == 0, 10, 'recovery')
-    res = ros.call(client, Trigger.Request())
-    rec = json.loads(res.message)
+    res = ros.call(client, TakeSample.Request())
+    rec = sample_dict(res.sample)
     assert res.success and abs(rec['temperature_c'] - 22.0) < 0.5 and 'temperature' not in rec['faults']
     # an estimate marked invalid (NaN on mission/height, mission_control after a fall) never tags a sample
     climb['v'], climb['z'] = 0.0, float('nan')
     ros.spin_until(lambda: 'marked invalid' in diags.get('environmental_inspection: height', (0, ''))[1], 10,
                    'invalid height in diagnostics')
     n_tags = len(tags)
-    rec = json.loads(ros.call(client, Trigger.Request()).message)
+    rec = sample_dict(ros.call(client, TakeSample.Request()).sample)
     assert rec['height_m'] is None and rec['height_valid'] is False and rec['temperature_c'] is not None
     ros.spin_for(0.3)                                     # a while: no height tag may follow
     assert len(tags) == n_tags

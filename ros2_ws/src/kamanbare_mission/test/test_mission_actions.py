@@ -10,10 +10,9 @@ import time
 from action_msgs.msg import GoalStatus
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.action import ActionClient
-from std_srvs.srv import Trigger
 
 from kamanbare_interfaces.action import ClimbTo, Descend, Inspect, Mount
-from kamanbare_interfaces.srv import MissionCommand, SetGait
+from kamanbare_interfaces.srv import MissionCommand, SetGait, TakeSample
 from kamanbare_testing import executable
 
 _spec = importlib.util.spec_from_file_location('robot_stub', pathlib.Path(__file__).with_name('robot_stub.py'))
@@ -129,7 +128,7 @@ def test_inspect_goal_returns_the_sample(launch, ros):
     inspection = launch(executable('kamanbare_mission', 'environmental_inspection') + [
         '--ros-args', '-p', 'sample_period_s:=0.0', '-p', 'sample_every_m:=0.0'])
     stub.Sensors(ros.node)
-    sample_now = ros.node.create_client(Trigger, 'inspection/sample_now')
+    sample_now = ros.node.create_client(TakeSample, 'inspection/sample_now')
     sensors = {}
 
     def on_diag(msg):
