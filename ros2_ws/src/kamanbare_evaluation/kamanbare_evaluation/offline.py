@@ -171,6 +171,10 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
         for k in range(int(round(duration / dt))):
             pots, sw = core.potentiometers(), core.switch_states()
             ctl.observe(t, pots, boards.vel, sw, boards.duty)
+            if ctl.wants_imu:
+                # the node gets the imu with every sensor frame; here it is read (its noise drawn from the
+                # sim's generator) only while the controller has a use for it, the dismount
+                ctl.observe_imu(t, core.imu()[2])
             if k == int(round(start_delay / dt)):
                 ok, why = ctl.start_transition('mount', t)
                 if not ok:
@@ -663,6 +667,8 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
             pots = core.potentiometers()
             sw = core.switch_states()
             ctl.observe(t, pots, boards.vel, sw, boards.duty)
+            if ctl.wants_imu:
+                ctl.observe_imu(t, core.imu()[2])       # as in mount(): read while the dismount uses it
             mc.now = t
             mc.joint_states(pots)
             if k % env_every == 0:

@@ -148,6 +148,7 @@ class GeneralController:
         self.held = False                 # held by the claw coordination this tick
         self.hold_time = 0.0
         self.sensors = None               # (t, positions(16), velocities(16), switches(16))
+        self.accel = None                 # (t, specific force (3,) in base_link): the body imu, when fed
         self.base_config = config
         self.time_scale = 1.0
         self.hip_target = np.full(4, self.mapping.hip_gain)
@@ -273,6 +274,24 @@ class GeneralController:
                 self.efforts = eff
         self.sensors = (t, pos, vel, sw)
         self.claws.observe(t, pos[3::4], vel[3::4], sw[3::4])
+
+    def observe_imu(self, t: float, accel) -> bool:
+        """The body imu's specific force [m/s^2] in base_link (imu_link is fixed on it, unrotated; at rest
+        gravity's reaction: +z when the body is level). Only the dismount uses it (how far the body is from
+        level before the front claws let go); a reading that is not finite or not of the order of gravity
+        (free fall, a broken sensor) is ignored. Returns whether it was taken."""
+        a = np.asarray(accel, float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or not 2.0 <= float(np.linalg.norm(a)) <= 40.0:
+            return False
+        self.accel = (float(t), a.copy())
+        return True
+
+    @property
+    def wants_imu(self) -> bool:
+        """Whether the imu is of use now (a dismount waiting or running): a host that reads it on
+        demand (the offline loop) feeds it only then."""
+        return self.dismount_pending is not None or (self.transition is not None
+                                                     and self.transition.kind == 'dismount')
 
     # -- commands --------------------------------------------------------------------------------
     def set_cmd_vel(self, v: float, w: float, t: float | None = None) -> None:
@@ -422,6 +441,8 @@ class GeneralController:
         tr = self.transition
         self.standing = True                       # the gait waits (cmd_vel is ignored) until mounted
         before = (tr.state, tr.stage)
+        if self.accel is not None and hasattr(tr, 'observe_imu'):
+            tr.observe_imu(*self.accel)
         pos = tr.update(t, self.sensors[1], self.claws.gripping, self.sensors[3][3::4] < -0.5)
         self.claws.claw_cmd[:] = tr.claw_cmd       # the claw judgement (observe) knows what was commanded
         if (tr.state, tr.stage) != before:

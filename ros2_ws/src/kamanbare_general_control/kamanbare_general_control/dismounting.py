@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from kamanbare_description.kinematics import LegGeometry
+from kamanbare_description.model import BODY
 
 from .climbing import body_to_hip, hip_to_body
 from .mounting import (
@@ -51,6 +52,7 @@ from .mounting import (
     MountParams,
     _exp,
     _log,
+    _smooth,
     feet_of,
 )
 
@@ -59,6 +61,17 @@ STAND = np.zeros((4, 3))                     # the standing pose on the ground: 
 # what the sequence can tell from its joint sensors: that it ran to its end; whether the body then stands
 # level is the imu's to say (Mission Control checks it before it counts the dismount done)
 DONE = 'dismounted: sequence complete (standing pose, claws closed)'
+# the push-off with the imu (the body's pitch against the horizontal, and the wall's direction from it):
+RELEASE_PITCH = 35.0     # deg: the front claws open only with the body pitched at most this. Above it the front
+#                          feet, reaching down into the reared posture (REAR_UP_FRONT), press the wall rather than
+#                          the ground and lever the nose up (seed 1 in the sim: from 60 to 90 degrees, the body
+#                          then stood on its rear edge); the mount's own reared posture is about 43 degrees
+PUSH_TARGET = 30.0       # deg: the push-off aims at this pitch (some margin below RELEASE_PITCH)
+WALL_CLEARANCE = 0.02    # m: ... and the rear edge BODY.x plus this from the wall, so the body can come down level
+#                          without its nose meeting the wall
+PUSH_ROUNDS = 3          # push-offs tried (each from the measured posture and imu) before the sequence stops
+PUSH_SPEED = 0.03        # m/s: the rear edge's speed along the ground while the front feet push the body back
+IMU_TAU = 0.2            # s: time constant of the imu's low-pass (the body's own shaking averaged out)
 
 
 def _hip_dir(k: int, d_body) -> np.ndarray:
@@ -79,6 +92,31 @@ class Dismounting(Mounting):
         super().__init__(params, geometry)
         self.ground = None          # base_link point on the ground (probed)
         self.ground_up = None       # the ground's normal (up the surface)
+        self.accel = None           # the imu's specific force (base_link), low-passed; None: no imu fed
+        self.t_accel = None
+        self.pushes = 0
+
+    # -- the imu -----------------------------------------------------------------------------------
+    def observe_imu(self, t: float, accel) -> None:
+        """The body imu's specific force in base_link (at rest gravity's reaction: it points up), low-passed
+        with ``IMU_TAU``."""
+        a = np.asarray(accel, float)
+        if self.accel is None or self.t_accel is None:
+            self.accel = a.copy()
+        else:
+            self.accel = self.accel + min(1.0, max(0.0, t - self.t_accel) / IMU_TAU) * (a - self.accel)
+        self.t_accel = t
+
+    def up(self):
+        """The upward vertical in base_link (the imu), or None without an imu."""
+        if self.accel is None:
+            return None
+        return self.accel / max(float(np.linalg.norm(self.accel)), 1e-9)
+
+    def pitch(self):
+        """The body's x axis against the horizontal [deg] (the imu; nose up positive), or None."""
+        u = self.up()
+        return None if u is None else float(np.degrees(np.arcsin(np.clip(u[0], -1.0, 1.0))))
 
     def _fail(self, t: float, why: str, gripping):
         super()._fail(t, why, gripping)
@@ -280,8 +318,10 @@ class Dismounting(Mounting):
         self.claw_cmd[k] = self.p.claw_open
         self._enter(f'{name} LEG{k + 1}', t, 'lift')
         to = self.feet.copy()
-        # off the surface first (along its normal), then into the posture
-        to[k] = self.feet[k] + _hip_dir(k, self.plane_after) * 0.03
+        # off the surface first (along its normal: from the imu, the heading made horizontal, when there is
+        # one; else as planned), then into the posture
+        away = self._wall_frame()[1] if self.up() is not None else self.plane_after
+        to[k] = self.feet[k] + _hip_dir(k, away) * 0.03
         self.release_to = feet_of([posture], self.g)[0]
         self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
 
@@ -309,8 +349,7 @@ class Dismounting(Mounting):
         elif st == 'release LEG4':
             self._releasing(t, self._begin_push_off)
         elif st == 'push_off':
-            if not self._moving(t):
-                self._release(1, t, REAR_UP_FRONT)
+            self._pushing(t, gripping)
         elif st == 'release LEG2':
             self._releasing(t, lambda t: self._release(0, t, REAR_UP_FRONT))
         elif st == 'release LEG1':
@@ -336,16 +375,108 @@ class Dismounting(Mounting):
             self._release(2, t, REAR_UP_REAR)
 
     def _begin_push_off(self, t: float):
-        """The front feet push the body back: ``pull_up``, or less where that would take a joint past its
-        limits."""
+        """The front feet push the body back. With the imu: a rigid move of the body about its rear edge (nose
+        down, towards ``PUSH_TARGET``) and back along the ground, away from the wall (its direction: the body's
+        heading made horizontal), until the rear edge is ``BODY.x + WALL_CLEARANCE`` from the wall (measured
+        from the gripping front feet) where the front legs reach. Without an imu: ``pull_up`` along the body,
+        or less where that would take a joint past its limits."""
         self._enter('push_off', t)
-        for amount in np.linspace(self.p.pull_up, 0.0, 7):
-            to = self.feet.copy()
-            to[:2, 0] += amount
-            if self._targets_within_limits(hip_to_body(to, self.g)):
-                break
-        self.log.append((t, f'push_off {amount:.3f} m'))
-        self._start_move(t, to, self.p.pull_up_time)
+        self.pushes = 0
+        if self.up() is None:
+            for amount in np.linspace(self.p.pull_up, 0.0, 7):
+                to = self.feet.copy()
+                to[:2, 0] += amount
+                if self._targets_within_limits(hip_to_body(to, self.g)):
+                    break
+            self.log.append((t, f'push_off {amount:.3f} m (no imu)'))
+            self._start_move(t, to, self.p.pull_up_time)
+            return
+        self._push(t)
+
+    def _wall_frame(self):
+        """(up, away, pitch [rad], distance of the rear edge from the wall [m]) from the imu and the gripping
+        front feet (their centres a foot radius off the wall)."""
+        up = self.up()
+        x = np.array([1.0, 0.0, 0.0])
+        away = -(x - float(x @ up) * up)
+        away /= max(float(np.linalg.norm(away)), 1e-9)
+        front = hip_to_body(self.measured, self.g)[:2]
+        dist = float(np.mean((REAR_EDGE - front) @ away)) + self.g.foot_radius
+        return up, away, float(np.arcsin(np.clip(up[0], -1.0, 1.0))), dist
+
+    def _push_feet(self, s: float) -> np.ndarray:
+        """Hip-frame feet at fraction s of the push: the front feet stay where they grip, the rear legs keep
+        their reared posture."""
+        feet = self._path_feet(s)
+        feet[2:] = self.rear_hold
+        return feet
+
+    def _push_ok(self) -> bool:
+        m = self.p.limit_margin
+        for s in np.linspace(0.0, 1.0, 11):
+            try:
+                q = self._ik(self._push_feet(float(s)))[:2]
+            except ValueError:
+                return False
+            if not all(np.all((q[:, j] >= lo + m) & (q[:, j] <= hi - m)) for j, (lo, hi) in enumerate(JOINT_LIMITS)):
+                return False
+        return True
+
+    def _push(self, t: float):
+        """Plan and start one push from the measured posture and the imu: the widest nose-down turn (towards
+        ``PUSH_TARGET``) with the rear edge moved back as far as the wall clearance needs, or the furthest
+        back the front legs reach when they cannot reach that far."""
+        up, away, theta, dist = self._wall_frame()
+        need = max(0.0, BODY.x + WALL_CLEARANCE - dist)
+        axis = np.cross(up, np.array([1.0, 0.0, 0.0]))
+        axis /= max(float(np.linalg.norm(axis)), 1e-9)
+        self.body_feet = hip_to_body(self.measured, self.g)
+        self.rear_hold = self.feet[2:].copy()
+        turn_max = max(0.0, theta - np.radians(PUSH_TARGET))
+        turns = [a for a in np.linspace(turn_max, 0.0, 9)]
+        backs = [b for b in np.arange(need, need + 0.041, 0.01)] + [b for b in np.arange(need - 0.01, -1e-9, -0.01)]
+        self.pushes += 1
+        for back in backs:
+            for turn in turns:
+                R = _exp(axis * turn)
+                self.target_rot = axis * turn
+                self.target_origin = REAR_EDGE + away * back - R @ REAR_EDGE
+                if (turn > 1e-6 or back > 1e-6) and self._push_ok():
+                    self.log.append((t, f'push_off {self.pushes}: pitch {np.degrees(theta):.0f} deg, rear edge '
+                                        f'{dist * 1000:.0f} mm from the wall: turn {np.degrees(turn):.0f} deg, back '
+                                        f'{back * 1000:.0f} mm'))
+                    self._sub('push', t)
+                    self.move_time = max(self.p.pull_up_time, back / PUSH_SPEED)
+                    return
+        self.target_rot, self.target_origin = np.zeros(3), np.zeros(3)
+        self.log.append((t, f'push_off {self.pushes}: pitch {np.degrees(theta):.0f} deg, rear edge {dist * 1000:.0f} '
+                            'mm from the wall: no push within the front legs\' reach'))
+        self._sub('push', t)
+        self.move_time = 0.0
+
+    def _pushing(self, t: float, gripping):
+        if self.sub == 'move':                    # without an imu: the fixed push
+            if not self._moving(t):
+                self._release(1, t, REAR_UP_FRONT)
+            return
+        u = (t - self.t_sub) / max(self.move_time, 1e-6)
+        self.feet = self._push_feet(_smooth(u))
+        if t - self.t_sub < self.move_time + self.p.settle_time:
+            return
+        _up, _away, theta, dist = self._wall_frame()
+        clear = dist >= BODY.x + WALL_CLEARANCE - 0.01
+        if np.degrees(theta) <= RELEASE_PITCH and clear:
+            self.log.append((t, f'push_off: pitch {np.degrees(theta):.0f} deg, rear edge {dist * 1000:.0f} mm from '
+                                'the wall: the front claws open'))
+            self._release(1, t, REAR_UP_FRONT)
+        elif self.pushes < PUSH_ROUNDS and self.move_time > 0.0:
+            self.t_stage = t                      # the stage timeout is per push
+            self._push(t)
+        else:
+            self._fail(t, f'the body is still {np.degrees(theta):.0f} deg from level (at most {RELEASE_PITCH:g}) '
+                          f'or its rear edge {dist * 1000:.0f} mm from the wall (at least '
+                          f'{(BODY.x + WALL_CLEARANCE) * 1000:.0f}) after {self.pushes} push-offs: the front claws '
+                          'keep holding', gripping)
 
     def _begin_sit(self, t: float):
         self._enter('sit', t)

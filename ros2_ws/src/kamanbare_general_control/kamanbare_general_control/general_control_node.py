@@ -64,7 +64,7 @@ from .matsuoka import METHODS
 from .network import GAITS, LEGS, PRESETS, CpgConfig
 from .param_safety import SURFACE_KEYS, check_feed, unsafe_change
 from .sensor_frame import TOPIC as FRAME_TOPIC
-from .sensor_frame import FrameMsg, channel_order, doubles, read_frame
+from .sensor_frame import FrameMsg, channel_order, doubles, frame_accel, read_frame
 
 DEFAULT = PRESETS['paper-tuned']
 TICK_TOLERANCE_NS = 100_000   # a tick is due this close to its period (sim stamps are whole microseconds)
@@ -373,6 +373,9 @@ class GeneralControl(Node):
         t_ns, _, sw, _ = read_frame(msg)
         if t_ns is not None:
             self._switches = sw
+            accel = frame_accel(msg)
+            if accel is not None:
+                self.ctl.observe_imu(t_ns * 1e-9, accel)
 
     # -- lockstep: one tick per sensor frame ----------------------------------------------------
     def _on_joint_states_lockstep(self, msg: JointState):
@@ -424,7 +427,7 @@ class GeneralControl(Node):
         if not self.pending:
             self.pending_since = time.monotonic()
         # frames are taken in order; below the sim's rate (control_rate lower) more than one can wait
-        self.pending.append((t_ns, pos, sw))
+        self.pending.append((t_ns, pos, sw, frame_accel(msg)))
         self._try_frame()
 
     def _try_frame(self):
@@ -440,7 +443,7 @@ class GeneralControl(Node):
             self._try_frame()
 
     def _take_frame(self, timed_out: bool):
-        t_ns, pos, sw = self.pending.popleft()
+        t_ns, pos, sw, accel = self.pending.popleft()
         self.pending_since = time.monotonic()
         if timed_out:
             self.lock_timeouts += 1
@@ -454,6 +457,8 @@ class GeneralControl(Node):
         self.last_frame_ns = t_ns
         self._frame_time = t
         self.ctl.observe(t, pos, self._vel, sw, getattr(self, '_effort', None))
+        if accel is not None:
+            self.ctl.observe_imu(t, accel)      # the dismount's check of the body's pitch
         if self.next_tick_ns is None or t_ns >= self.next_tick_ns - TICK_TOLERANCE_NS:
             self.next_tick_ns = t_ns + self.period_ns
             self.last_refs = self._publish_tick(t_ns)

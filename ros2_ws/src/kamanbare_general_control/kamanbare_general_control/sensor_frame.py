@@ -31,7 +31,8 @@ TOPIC = 'hardware/frame'
 N = len(CHANNELS)
 _ORDER_CACHE: dict = {}
 
-__all__ = ['FrameMsg', 'TOPIC', 'channel_order', 'fill_frame', 'new_frame', 'read_frame', 'stamp_ns', 'doubles']
+__all__ = ['FrameMsg', 'TOPIC', 'channel_order', 'fill_frame', 'frame_accel', 'new_frame', 'read_frame', 'stamp_ns',
+           'doubles']
 
 
 def doubles(values) -> array.array:
@@ -102,3 +103,14 @@ def read_frame(msg):
         else np.asarray(msg.position, dtype=np.float64)
     sw = np.asarray(msg.switches, dtype=np.float64)
     return stamp_ns(msg), pos[idx], sw[idx], None
+
+
+def frame_accel(msg):
+    """The frame's imu specific force (``imu.linear_acceleration``, imu_link = base_link axes) [m/s^2] as a
+    numpy array, or None when the frame carries no imu reading (all zero, the message default) or one
+    that is not finite."""
+    la = msg.imu.linear_acceleration
+    a = np.array([la.x, la.y, la.z], dtype=np.float64)
+    if not np.all(np.isfinite(a)) or not np.any(a):
+        return None
+    return a
