@@ -13,24 +13,37 @@ The mount sequence (``mounting``) run backwards, with the ground found by touch 
    probed ground. A rigid path of the body from where it is to that posture (rotation interpolated, the
    rear edge on a straight line down to the ground) keeps every joint within its limits and the rear
    edge and knees above the ground, or the sequence stops and says so.
-3. ``step LEGk``: each foot in turn (the probing foot first, three claws gripping) steps to its place.
+3. ``step LEGk``: each foot in turn (the probing foot first, three claws gripping) steps to its place; a
+   claw that shuts on nothing tries again ``STEP_SEARCH`` up and down the surface from its place, then at
+   its place reaching further in (``max_tries`` in all, as a mount's reach).
 4. ``tilt``: four claws gripping, the body moves along the path (the feet give way to strain as in the
    mount's straighten): it pitches back from the surface until its rear edge rests on the ground.
 5. ``release LEG3``, ``release LEG4``: the rear claws open one at a time and the rear legs lift into the
    mount's reared posture (``REAR_UP_REAR``); the body rests on its rear edge and hangs from the front claws.
-6. ``push_off``: the front feet push the body back ``pull_up`` (the mount's pull-up reversed); the body
-   pitches down.
-7. ``release LEG2``, ``release LEG1``: the front claws open one at a time, each leg reaching down to the
-   ground in the reared posture (``REAR_UP_FRONT``).
+6. ``push_off``: the front feet push the body off the wall. With the imu (the controller's
+   ``observe_imu``: the body's pitch, and the wall's direction as the heading made horizontal) the body
+   turns nose down about its rear edge towards ``PUSH_TARGET`` and moves back along the ground until the
+   rear edge is ``BODY.x + WALL_CLEARANCE`` from the wall (measured from the gripping front feet), as far
+   as the front legs reach; the push is planned again from the measured posture until the imu shows the
+   body at most ``RELEASE_PITCH`` from level with the rear edge clear of the wall, or the sequence stops
+   after ``PUSH_ROUNDS`` (the front claws holding, claws closed); a front claw that lets go once the body
+   is that low and clear is released early (it opens and leaves first). Without an imu: ``pull_up`` along the
+   body (the mount's pull-up reversed), released whatever the pitch. Released higher, the front feet
+   reaching down press the wall instead of the ground and lever the body up onto its rear edge.
+7. ``release LEG2``, ``release LEG1``: the front claws open one at a time, each foot leaving the wall
+   along its normal and reaching down to the ground in the reared posture (``REAR_UP_FRONT``).
 8. ``sit``: every joint to the standing pose (all zero), then the claws close (they stay open from
-   their release on: shut near the bark they would hook it again); a claw judged gripping then means
-   the body did not come away from the surface, and the sequence stops and says so.
-   The joint sensors cannot tell a body standing level from one left leaning on its rear edge; Mission
-   Control counts the dismount done only when the imu shows the body level.
+   their release on: shut near the bark they would hook it again); with the imu only when the body is
+   within ``LEVEL_PITCH`` of level, else the sequence stops there with the claws left open. A claw
+   judged gripping after they close means the body did not come away from the surface, and the
+   sequence stops and says so. Without an imu the joint sensors cannot tell a body standing level from
+   one left leaning on its rear edge; Mission Control counts the dismount done only when the imu shows
+   the body level.
 
 At least three claws grip until step 5; from there on the ground carries the body (as in a mount
 before its third grip). A claw judged lost while it should hold stops the sequence, claws closed.
-The ground is taken perpendicular to the surface (a wall, a trunk), as in the mount.
+The ground is taken perpendicular to the surface (a wall, a trunk), as in the mount; the push-off takes
+the ground level and the surface upright (its normal the body's heading made horizontal, by the imu).
 """
 
 from __future__ import annotations
@@ -71,6 +84,9 @@ WALL_CLEARANCE = 0.02    # m: ... and the rear edge BODY.x plus this from the wa
 #                          without its nose meeting the wall
 PUSH_ROUNDS = 3          # push-offs tried (each from the measured posture and imu) before the sequence stops
 PUSH_SPEED = 0.03        # m/s: the rear edge's speed along the ground while the front feet push the body back
+LEVEL_PITCH = 20.0       # deg: sat down, the claws close only with the body this near level (imu; Mission
+#                          Control's dismount_max_tilt_deg is 20 too)
+STEP_SEARCH = 0.015      # m: a step's retries aim this far up and down the surface from its place
 IMU_TAU = 0.2            # s: time constant of the imu's low-pass (the body's own shaking averaged out)
 
 
@@ -95,6 +111,8 @@ class Dismounting(Mounting):
         self.accel = None           # the imu's specific force (base_link), low-passed; None: no imu fed
         self.t_accel = None
         self.pushes = 0
+        self.early = None           # a front claw that let go in the push-off, its release come early
+        self.front_queue = []       # the front legs still to release, in order
 
     # -- the imu -----------------------------------------------------------------------------------
     def observe_imu(self, t: float, accel) -> None:
@@ -133,6 +151,18 @@ class Dismounting(Mounting):
                 self.held.discard(j)
                 self.log.append((t, f'LEG{j + 1} let go early while LEG3 was released (front claws holding)'))
             return [j for j in lost if j != 3]
+        if self.stage == 'push_off' and self.up() is not None and self.early is None:
+            # a front claw letting go once the body is low enough and clear of the wall is that claw's
+            # release come early: it opens and leaves the wall first, then the other one
+            _up, _away, theta, dist = self._wall_frame()
+            if np.degrees(theta) <= RELEASE_PITCH and dist >= BODY.x + WALL_CLEARANCE - 0.01:
+                front = [j for j in lost if j in (0, 1)]
+                if front:
+                    self.early = front[0]
+                    self.held.discard(self.early)
+                    self.log.append((t, f'LEG{self.early + 1} let go early in the push-off (pitch '
+                                        f'{np.degrees(theta):.0f} deg, rear edge {dist * 1000:.0f} mm from the wall)'))
+                    return [j for j in lost if j != self.early]
         return lost
 
     # -- start: the ground probe ---------------------------------------------------------------
@@ -288,12 +318,20 @@ class Dismounting(Mounting):
         if sum(1 for j in range(4) if j != k and gripping[j]) < 3:
             self._fail(t, f'LEG{k + 1} cannot step: fewer than three other claws grip', gripping)
             return
-        n = self.plane[0]
+        n, x = self.plane
         target = self.places[k]
         here = hip_to_body(self.measured, self.g)[k]
-        point = body_to_hip(np.tile(target + n * 0.01, (4, 1)), self.g)[k]
+        # a claw that shuts on nothing tries again beside its place (up and down the surface by STEP_SEARCH,
+        # where the joints allow), then at its place reaching retry_step further in (the mount's reach retries)
+        aims = [target]
+        for d in (STEP_SEARCH, -STEP_SEARCH):
+            cand = self.places.copy()
+            cand[k] = target + x * d
+            if self._targets_within_limits(cand):
+                aims.append(cand[k])
+        pts = [body_to_hip(np.tile(a + n * 0.01, (4, 1)), self.g)[k] for a in aims]
         lift = body_to_hip(np.tile((here + target) / 2.0 + n * 0.03, (4, 1)), self.g)[k]
-        self._begin_reach(k, t, point, lift=lift, direction=_hip_dir(k, -n), name='step')
+        self._begin_reach(k, t, pts[0], lift=lift, direction=_hip_dir(k, -n), name='step', also=pts[1:])
 
     def _gripped(self, t: float, gripping):
         k = self.leg
@@ -350,12 +388,19 @@ class Dismounting(Mounting):
             self._releasing(t, self._begin_push_off)
         elif st == 'push_off':
             self._pushing(t, gripping)
-        elif st == 'release LEG2':
-            self._releasing(t, lambda t: self._release(0, t, REAR_UP_FRONT))
-        elif st == 'release LEG1':
-            self._releasing(t, self._begin_sit)
+        elif st in ('release LEG2', 'release LEG1'):
+            self._releasing(t, self._next_front)
         elif st == 'sit':
             if self.sub == 'move' and not self._moving(t):
+                pitch = self.pitch()
+                if pitch is not None and abs(pitch) > LEVEL_PITCH:
+                    # the body leans (on its rear edge, against the wall): the feet may be at the bark, where
+                    # closing claws would hook it again; they stay open
+                    self.state = 'failed'
+                    self.report = (f'dismount stopped at sit: the body is {abs(pitch):.0f} deg from level (imu, at '
+                                   f'most {LEVEL_PITCH:g}); claws left open (near the bark they would hook it again)')
+                    self.log.append((t, self.report))
+                    return
                 self.claw_cmd[:] = 0.0          # sitting, the feet are off the bark: the claws close
                 self._sub('close', t)
             elif self.sub == 'close' and t - self.t_sub >= self.p.close_timeout:
@@ -457,7 +502,10 @@ class Dismounting(Mounting):
     def _pushing(self, t: float, gripping):
         if self.sub == 'move':                    # without an imu: the fixed push
             if not self._moving(t):
-                self._release(1, t, REAR_UP_FRONT)
+                self._release_front(t)
+            return
+        if self.early is not None:
+            self._release_front(t, first=self.early)
             return
         u = (t - self.t_sub) / max(self.move_time, 1e-6)
         self.feet = self._push_feet(_smooth(u))
@@ -468,7 +516,7 @@ class Dismounting(Mounting):
         if np.degrees(theta) <= RELEASE_PITCH and clear:
             self.log.append((t, f'push_off: pitch {np.degrees(theta):.0f} deg, rear edge {dist * 1000:.0f} mm from '
                                 'the wall: the front claws open'))
-            self._release(1, t, REAR_UP_FRONT)
+            self._release_front(t)
         elif self.pushes < PUSH_ROUNDS and self.move_time > 0.0:
             self.t_stage = t                      # the stage timeout is per push
             self._push(t)
@@ -477,6 +525,17 @@ class Dismounting(Mounting):
                           f'or its rear edge {dist * 1000:.0f} mm from the wall (at least '
                           f'{(BODY.x + WALL_CLEARANCE) * 1000:.0f}) after {self.pushes} push-offs: the front claws '
                           'keep holding', gripping)
+
+    def _release_front(self, t: float, first: int = 1):
+        """The front claws open one at a time, ``first`` (default LEG2) first."""
+        self.front_queue = [first, 1 - first]
+        self._next_front(t)
+
+    def _next_front(self, t: float):
+        if self.front_queue:
+            self._release(self.front_queue.pop(0), t, REAR_UP_FRONT)
+        else:
+            self._begin_sit(t)
 
     def _begin_sit(self, t: float):
         self._enter('sit', t)

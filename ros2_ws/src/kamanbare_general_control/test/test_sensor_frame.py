@@ -55,3 +55,15 @@ def test_doubles_keeps_every_bit():
     d = sf.doubles(x)
     assert d.typecode == 'd' and d.tobytes() == x.tobytes()
     assert sf.doubles([1.0, 2.0]).tolist() == [1.0, 2.0]
+
+
+def test_the_frame_imu_reaches_the_reader_or_none_without_one():
+    from sensor_msgs.msg import Imu
+    msg = sf.fill_frame(sf.new_frame(), 1_000_000_000, np.zeros(16), np.zeros(16))
+    assert sf.frame_accel(msg) is None                      # the message default: no reading
+    imu = Imu()
+    imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = 4.9, 0.0, 8.5
+    msg = sf.fill_frame(sf.new_frame(), 1_000_000_000, np.zeros(16), np.zeros(16), imu=imu)
+    assert sf.frame_accel(msg).tolist() == [4.9, 0.0, 8.5]
+    imu.linear_acceleration.x = float('nan')
+    assert sf.frame_accel(sf.fill_frame(sf.new_frame(), 1, np.zeros(16), np.zeros(16), imu=imu)) is None
