@@ -39,6 +39,7 @@ from kamanbare_sim.claw import ClawParams as SimClawParams
 from kamanbare_sim.core import SimCore, SimParams
 
 URDF = urdf_path()     # kamanbare_description's installed URDF
+GRAVITY_LOWPASS = 0.05  # Mission Control's node low-passes the imu acceleration by this much per reading
 
 # name: (sim world, controller settings, claw hold force [N])
 SCENARIOS = {
@@ -150,7 +151,8 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
     to zero after a first grip while the robot was not dismounting, or the body dropping 5 cm),
     ``mounted_at`` / ``dismounted_at`` [s], ``pitch_deg`` at the end (body x against the horizontal),
     ``climbed_m`` after the mount, ``stages`` (every stage change of the sequences, with its time),
-    ``imu_tilt_deg`` at the end (what Mission Control judges a dismount's end by)."""
+    ``imu_tilt_deg`` (what Mission Control judges a dismount's end by: the imu low-passed as its node does, over
+    the readings of the dismount; one reading at the end when there was none)."""
     name = 'tree' if world in ('tree', 'trunk') else world
     w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
     core = SimCore(str(URDF), SimParams(world=w, seed=seed))
@@ -167,14 +169,18 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
         mounted_at = z_mounted = dismounted_at = None
         fell = dismounting = False
         stages, last = [], None
+        gravity = None
         t = 0.0
         for k in range(int(round(duration / dt))):
             pots, sw = core.potentiometers(), core.switch_states()
             ctl.observe(t, pots, boards.vel, sw, boards.duty)
             if ctl.wants_imu:
                 # the node gets the imu with every sensor frame; here it is read (its noise drawn from the
-                # sim's generator) only while the controller has a use for it, the dismount
-                ctl.observe_imu(t, core.imu()[2])
+                # sim's generator) only while the controller has a use for it, the dismount; low-passed as
+                # Mission Control's node does for its check of the dismount's end
+                acc = core.imu()[2]
+                ctl.observe_imu(t, acc)
+                gravity = acc if gravity is None else gravity + GRAVITY_LOWPASS * (acc - gravity)
             if k == int(round(start_delay / dt)):
                 ok, why = ctl.start_transition('mount', t)
                 if not ok:
@@ -210,7 +216,8 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
         r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
         from kamanbare_mission.fall_detect import tilt_deg
         return {'grips': np.array(grips), 'mode': ctl.mode,
-                'imu_tilt_deg': tilt_deg(core.imu()[2]), 'report': ctl.mount_report, 'fell': fell,
+                'imu_tilt_deg': tilt_deg(core.imu()[2] if gravity is None else gravity),
+                'report': ctl.mount_report, 'fell': fell,
                 'mounted_at': mounted_at, 'dismounted_at': dismounted_at, 'stages': stages,
                 'pitch_deg': math.degrees(math.asin(max(-1.0, min(1.0, r[2, 0])))),
                 'climbed_m': None if z_mounted is None else core.base_pos[2] - z_mounted,
@@ -459,6 +466,7 @@ class LocalMissionControl:
         self.sm, self.odometry, self.node = mission_from(params)
         self.ctl, self.inspection = ctl, inspection
         self.accel = accel                # () -> the imu's specific force (body frame), read when a dismount ends
+        self.gravity = None               # ... or low-passed as the node does, over the readings fed (imu())
         self.replies: dict = {}
         self.statuses: list = []          # every status published, in order
         self.new_statuses: list = []      # since the driver last took them
@@ -526,9 +534,10 @@ class LocalMissionControl:
         if outcome:
             kind, ok, message = outcome
             if kind == 'dismount' and ok and self.accel is not None:
-                # as the node: done only with the body standing level (the imu, one reading at rest)
+                # as the node: done only with the body standing level (the low-passed imu; one reading when
+                # none was fed)
                 from kamanbare_mission.fall_detect import tilt_deg
-                tilt = tilt_deg(self.accel())
+                tilt = tilt_deg(self.accel() if self.gravity is None else self.gravity)
                 limit = float(self.node['dismount_max_tilt_deg'])
                 if tilt is not None and tilt > limit:
                     ok, message = False, (f'the sequence ended with the body {tilt:.0f} deg from level (imu): '
@@ -537,6 +546,11 @@ class LocalMissionControl:
         if sm.height_restart is not None:
             self.odometry.restart(sm.height_restart)
             sm.height_restart = None
+
+    def imu(self, accel) -> None:
+        """An imu reading (specific force, body frame), low-passed as Mission Control's node does."""
+        a = np.asarray(accel, float)
+        self.gravity = a if self.gravity is None else self.gravity + GRAVITY_LOWPASS * (a - self.gravity)
 
     def tick(self, now: float):
         self.now = now
@@ -668,7 +682,9 @@ def run_plan(plan, duration: float | None = None, after_mission: float = 1.0, lo
             sw = core.switch_states()
             ctl.observe(t, pots, boards.vel, sw, boards.duty)
             if ctl.wants_imu:
-                ctl.observe_imu(t, core.imu()[2])       # as in mount(): read while the dismount uses it
+                acc = core.imu()[2]                     # as in mount(): read while the dismount uses it
+                ctl.observe_imu(t, acc)
+                mc.imu(acc)
             mc.now = t
             mc.joint_states(pots)
             if k % env_every == 0:

@@ -22,10 +22,10 @@ def test_mount_a_wall_from_the_ground_and_dismount():
     """On the wall the mount succeeds on about half of the seeds (README, Mounting): every run either
     mounts (four claws, the body up the wall; from the third grip on never fewer than three) or stops
     with a report, claws closed, and none falls (a slip can leave two claws holding). A mounted robot
-    is then told to dismount: it either runs its sequence to the end, no claw on the bark (standing level,
-    or left leaning on its rear edge, which the imu tells apart as Mission Control does), or stops with a
-    report, claws closed; and never falls while three claws should hold it. (How often it ends level is
-    measured in the README, Dismounting: about a third of the mounted runs.)"""
+    is then told to dismount: it either runs its sequence to the end, standing level on the ground with no
+    claw on the bark (the sequence reads the imu: the front claws open only with the body low and clear of
+    the wall, and the claws close only with it level), or stops with a report; and never falls while three
+    claws should hold it. (How often it ends level is measured in the README, Dismounting.)"""
     mounted = 0
     for seed in range(4):
         r = offline.mount('wall', distance=0.0, duration=140.0, seed=seed, dismount_after=1.0)
@@ -47,11 +47,13 @@ def test_mount_a_wall_from_the_ground_and_dismount():
             assert r['report'].startswith('dismounted'), r['report']
             assert not any(r['final_gripping'])
             assert stages[-1] == 'done' and 'sit' in stages
-            # the imu (Mission Control's check) tells a level stand from a body left leaning, as the truth does
-            level = r['imu_tilt_deg'] <= 20.0
-            assert level == (abs(r['pitch_deg']) < 20.0), (seed, r['imu_tilt_deg'], r['pitch_deg'])
+            # done only standing level: the truth and the imu (Mission Control's check) agree
+            assert abs(r['pitch_deg']) < 20.0 and r['imu_tilt_deg'] <= 20.0, (seed, r['imu_tilt_deg'], r['pitch_deg'])
         else:
             assert r['report'].startswith('dismount stopped at '), r['report']
+            if stages[-1] in ('release LEG2', 'release LEG1', 'sit'):
+                # stopped after the front claws opened: none of them closed on the bark again
+                assert not any(r['final_gripping']), (seed, r['report'])
     assert mounted >= 2
 
 
