@@ -46,7 +46,8 @@ def test_mount_a_wall_from_the_ground_and_dismount():
         if r['mode'] == 'ground':
             assert r['report'].startswith('dismounted'), r['report']
             assert not any(r['final_gripping'])
-            assert stages[-1] == 'done' and 'sit' in stages
+            # the last stage seen: the tick the sequence ends done the controller hands over to the ground
+            assert stages[-1] == 'sit', stages
             # done only standing level: the truth and the imu (Mission Control's check) agree
             assert abs(r['pitch_deg']) < 20.0 and r['imu_tilt_deg'] <= 20.0, (seed, r['imu_tilt_deg'], r['pitch_deg'])
         else:
