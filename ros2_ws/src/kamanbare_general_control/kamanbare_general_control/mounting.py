@@ -68,6 +68,7 @@ JOINT_LIMITS = ((-_G.q1_limit, _G.q1_limit), tuple(_G.q2_limits), tuple(_G.q3_li
 KNEE_HALF = 0.012                      # m: the thigh (coxa2) box's half height at the knee, and a little
 REAR_EDGE = np.array([-BODY.x / 2.0, 0.0, -BODY.z / 2.0])   # the body box's rear lower edge (base_link)
 REAR_REACH = (0.10, 0.14, -0.14)       # the rear legs' reach point: a foot point (hip frame) below the hip
+REACH_FRACTION = 0.97                  # a reaching foot's target stays within this fraction of the leg's length from jk2
 
 
 @dataclass
@@ -97,6 +98,10 @@ class MountParams:
     clearance: float = 0.01        # m: ... and up along it until its rear edge is this far off the ground
     max_raise: float = 0.12        # m: the furthest it is raised beyond that to keep the joints within limits
     limit_margin: float = 0.05     # rad: planned joint angles stay this far inside the joint limits
+    reach_margin: float = 0.03     # rad: a reaching foot's references stay this far inside the joint limits
+    rear_radius: float = 0.13      # m: a rear foot reaches down the body normal this far from its hip (canela ~ normal)
+    rear_hover: float = 0.04       # m: ... from this far above the depth of the gripped front feet
+    rear_depth: float = 0.065      # m: ... at most this far down (within the stage timeout at reach_speed)
     standoff_speed: float = 0.01   # m/s: then the body closes in to ``hug`` above the foot centres
     lateral: float = 0.14          # m: the climbing posture: feet this far outward from their hips
     settle_tolerance: float = 0.02  # m: a foot this near its place in the climbing posture does not step
@@ -109,7 +114,8 @@ class MountParams:
     def validate(self):
         for name in ('rear_up_time', 'settle_time', 'swing_time', 'pull_time', 'reach_speed', 'reach_depth',
                      'contact_depth', 'close_timeout', 'retry_step', 'stage_timeout', 'claw_open', 'block_window',
-                     'block_rate', 'strain_limit', 'swing_strain', 'probe_standoff', 'probe_depth'):
+                     'block_rate', 'strain_limit', 'swing_strain', 'probe_standoff', 'probe_depth', 'reach_margin',
+                     'rear_radius', 'rear_hover', 'rear_depth'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f'mount: {name} must be a finite value >= 0, got {v}')
@@ -272,7 +278,7 @@ class Mounting:
             return
         if st == 'pull_up':
             if not self._moving(t):
-                self._begin_reach(2, t, np.array(REAR_REACH, float))
+                self._begin_rear_reach(2, t, np.array(REAR_REACH, float))
             return
         if st == 'pull':
             if not self._moving(t):
@@ -282,15 +288,19 @@ class Mounting:
         if st.startswith(('reach', 'restep', 'settle')):
             self._reach(t, gripping, tripped)
 
-    def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach', also=()):
+    def _begin_reach(self, k: int, t: float, point, lift=None, direction=None, name: str = 'reach', also=(),
+                     depth: float | None = None, also_directions=None):
         """Leg k: claw open, foot to ``lift`` (default the LIFT posture), then to ``point``, then on along
-        ``direction`` (default: from the lift point to ``point``) until the surface blocks it. Retries go
-        ``retry_step`` further each, alternating between ``point`` and the points in ``also``."""
+        ``direction`` (default: from the lift point to ``point``) until the surface blocks it, at most ``depth``
+        (default ``reach_depth``). Retries go ``retry_step`` further each, alternating between ``point`` and the
+        points in ``also`` (approached along ``also_directions``, default from the lift point)."""
         self.leg = k
         self.tries = 0
         self.points = [np.asarray(x, float) for x in (point, *also)]
+        self.directions = [direction] + list(also_directions if also_directions is not None else [None] * len(also))
+        self.depth = self.p.reach_depth if depth is None else float(depth)
         self.lift_point = feet_of([LIFT], self.g)[0] if lift is None else np.asarray(lift, float)
-        self._aim(0, direction)
+        self._aim(0)
         self._enter(f'{name} LEG{k + 1}', t, 'lift')
         self.held.discard(k)
         self.claw_cmd[k] = self.p.claw_open
@@ -298,19 +308,38 @@ class Mounting:
         to[k] = self.lift_point
         self._start_move(t, to, self.p.swing_time / 2.0, 'lift')
 
-    def _aim(self, i: int, direction=None):
+    def _begin_rear_reach(self, k: int, t: float, aim):
+        """Rear leg k reaches for the surface with its canela along the body normal: the claw finger sweeps in
+        the leg's plane on the outer side of the canela, and with the canela tilted outward (as a reach out and
+        down ends) the finger closes beside the bark instead of into it. The foot goes to ``rear_radius`` from
+        the hip towards ``aim`` (hip frame), ``rear_hover`` above the depth of the gripped front feet (the body
+        is nearly parallel to the surface by now), then straight down the body normal (there the canela stays
+        within a few degrees of it) until blocked, at most ``rear_depth``. A second try reaches as the mount
+        always did (from the lift point towards ``aim``, no closer to the hip); later tries go further."""
+        p = self.p
+        aim = np.asarray(aim, float)
+        heading = math.atan2(float(aim[0]), float(aim[1]))
+        front = [float(self.measured[j][2]) for j in (0, 1) if j in self.held]
+        depth = min(front) if front else float(aim[2])
+        z = min(-0.03, depth + p.rear_hover)
+        hover = np.array([p.rear_radius * math.sin(heading), p.rear_radius * math.cos(heading), z])
+        down = np.array([0.0, 0.0, -1.0])
+        self._begin_reach(k, t, hover, direction=down, also=[aim], depth=p.rear_depth, also_directions=[None])
+        self.log.append((t, f'LEG{k + 1} reach: hover {np.round(hover, 3).tolist()}, down at most {p.rear_depth:g} m'))
+
+    def _aim(self, i: int):
         self.point = self.points[i % len(self.points)]
+        direction = self.directions[i % len(self.directions)]
         d = self.point - self.lift_point if direction is None else np.asarray(direction, float)
         self.direction = d / max(float(np.linalg.norm(d)), 1e-9)
-        self.fixed_direction = direction
 
     def _reach(self, t: float, gripping, tripped):
         p, k = self.p, self.leg
         if self.sub == 'lift':
             if not self._moving(t):
                 to = self.feet.copy()
-                self._aim(self.tries, self.fixed_direction)
-                to[k] = self.point + self.direction * ((self.tries // len(self.points)) * p.retry_step)
+                self._aim(self.tries)
+                to[k] = self._inside_limits(self.point + self.direction * ((self.tries // len(self.points)) * p.retry_step))
                 self._start_move(t, to, p.swing_time / 2.0, 'swing')
                 self.err0 = {j: (self.feet[j] - self.measured[j]).copy() for j in self.held}
         elif self.sub == 'swing':
@@ -335,12 +364,12 @@ class Mounting:
             while self.lags and self.lags[0][0] < t - p.block_window:
                 self.lags.pop(0)
             self.blocked = self.blocked + 1 if (self._blocked(lag) or self._pushed(k)) else 0
-            if self.blocked >= p.contact_frames or self.reached >= p.reach_depth:
+            if self.blocked >= p.contact_frames or self.reached >= self._depth():
                 self.claw_cmd[k] = 0.0
                 self._sub('close', t)
                 return
             self.reached += p.reach_speed * self.dt
-            self.feet[k] = self.reach_start + self.direction * self.reached
+            self.feet[k] = self._inside_limits(self.reach_start + self.direction * self.reached)
         elif self.sub == 'close':
             if gripping[k]:
                 self._gripped(t, gripping)
@@ -355,6 +384,33 @@ class Mounting:
                 to = self.feet.copy()
                 to[k] = self.lift_point
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
+
+    def _depth(self) -> float:
+        """How far the current try's press goes on at most (the first point's depth; the old ``reach_depth`` for the others)."""
+        return getattr(self, 'depth', self.p.reach_depth) if self.tries % len(self.points) == 0 else self.p.reach_depth
+
+    def _inside_limits(self, foot) -> np.ndarray:
+        """A reaching foot's target (hip frame) with every joint angle kept ``reach_margin`` inside its limits:
+        a joint driven against its end stop holds the foot back as the surface would, and the lag judgement
+        would take the stop for the surface. A target beyond the leg's reach is drawn in along the line to jk2 to
+        ``REACH_FRACTION`` of its length (the leg stretched, not out of reach)."""
+        foot = np.asarray(foot, float)
+        g = self.g
+        heading = math.atan2(float(foot[0]), float(foot[1]))
+        jk2 = np.array([g.a1 * math.sin(heading), g.a1 * math.cos(heading), 0.0])
+        span = float(np.linalg.norm(foot - jk2))
+        longest = REACH_FRACTION * (g.a2 + g.a3)
+        if span > longest:
+            foot = jk2 + (foot - jk2) * (longest / span)
+        try:
+            q = np.array([float(v) for v in inverse(foot[0], foot[1], foot[2], self.g)])
+        except ValueError:
+            return foot
+        m = self.p.reach_margin
+        qc = np.array([min(max(q[j], lo + m), hi - m) for j, (lo, hi) in enumerate(JOINT_LIMITS)])
+        if np.allclose(qc, q):
+            return foot
+        return feet_of([qc], self.g)[0]
 
     def _tolerated(self, lost, t: float, gripping):
         """The lost claws that stop the sequence (all of them here; the dismount lets some go)."""
@@ -399,7 +455,7 @@ class Mounting:
             self._enter('pull_up', t)
             self._start_move(t, to, self.p.pull_up_time)
         elif st == 'reach LEG3':
-            self._begin_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
+            self._begin_rear_reach(3, t, self.measured[2].copy())   # the mirror image of the gripped rear foot
         elif st == 'restep LEG1':
             self._restep(1, t, gripping)
         elif st.startswith('settle'):

@@ -104,3 +104,71 @@ def test_straighten_plan_turns_the_body_parallel_to_the_gripped_feet():
     R, o = seq._path_pose(1.0)
     ends = (feet - o) @ R                                    # the feet in the final body frame
     assert ends[:, 2] == pytest.approx(np.full(4, -seq.p.hug), abs=1e-6)
+
+
+def _joint_angles(ref):
+    q = np.asarray(ref).reshape(4, 4)[:, :3]
+    return q
+
+
+def test_a_reaching_foot_is_never_driven_against_a_joint_stop():
+    """The first front leg's reach goes on past FRONT_REACH (q1 0.75 rad) until blocked: nothing blocks it here,
+    so it goes ``reach_depth`` further, and its hip would pass its 0.8 rad stop (where the stop, not the bark,
+    would hold the foot back and the lag judgement would take it for the surface). Its references stay
+    ``reach_margin`` inside every joint's limits all the way along the press."""
+    seq = M.Mounting(geometry=G)
+    seq.start(0.0, stand_positions())
+    pos, t, worst = stand_positions(), 0.0, 0.0
+    pressed = False
+    while t < 12.0 and seq.state == 'running' and seq.stage in ('rear_up', 'reach LEG1'):
+        ref = seq.update(t, pos, [False] * 4, [False] * 4)
+        pressed |= seq.sub == 'press'
+        if seq.stage == 'reach LEG1' and seq.sub == 'press':
+            for j, (lo, hi) in enumerate(M.JOINT_LIMITS):
+                worst = max(worst, float(ref[j]) - (hi - seq.p.reach_margin), (lo + seq.p.reach_margin) - float(ref[j]))
+        pos = ref.copy()
+        t += DT
+    assert pressed and any(text == 'reach LEG1: close' for _t, text in seq.log)
+    assert worst <= 1e-9
+    # the unclamped path would have passed the stop: the clamp is what kept it inside
+    d = M.feet_of([M.FRONT_REACH], G)[0] - M.feet_of([M.LIFT], G)[0]
+    far = M.feet_of([M.FRONT_REACH], G)[0] + d / np.linalg.norm(d) * seq.p.reach_depth
+    assert math.atan2(far[0], far[1]) > M.JOINT_LIMITS[0][1]
+    assert seq._inside_limits(far) == pytest.approx(M.feet_of([[M.JOINT_LIMITS[0][1] - seq.p.reach_margin,
+                                                                *M.inverse(*far, G)[1:]]], G)[0], abs=1e-9)
+
+
+def test_rear_legs_reach_down_the_body_normal_with_the_canela_along_it():
+    """Both front claws grip: the rear left leg hovers ``rear_hover`` above the depth of the front feet,
+    ``rear_radius`` from its hip towards REAR_REACH, and goes straight down the body normal, its canela
+    (q2 - q3 from the normal) within 0.1 rad of it; shut on nothing, its next try reaches as before (from the
+    lift point towards REAR_REACH)."""
+    seq = M.Mounting(geometry=G)
+    seq.start(0.0, stand_positions())
+    pos, t = stand_positions(), 0.0
+    press = []
+    swings = []
+
+    def gripping(s):
+        return [j in s.held or (s.stage == f'reach LEG{j + 1}' and s.sub == 'close') for j in (0, 1)] + [False, False]
+
+    while t < 60.0 and seq.state == 'running':
+        tripped = [False, False, seq.stage == 'reach LEG3' and seq.sub == 'close' and t - seq.t_sub > 0.05, False]
+        ref = seq.update(t, pos, gripping(seq), tripped)
+        if seq.stage == 'reach LEG3':
+            if seq.sub == 'press':
+                press.append((seq.tries, _joint_angles(ref)[2].copy(), seq.direction.copy()))
+            if seq.sub == 'swing':
+                swings.append((seq.tries, seq.move_to[2].copy()))
+        pos = ref.copy()
+        t += DT
+    assert seq.state == 'failed' and 'reach LEG3' in seq.report and 'shut on nothing' in seq.report
+    first = [q for n, q, _d in press if n == 0]
+    assert first and all(d == pytest.approx([0.0, 0.0, -1.0]) for n, _q, d in press if n == 0)
+    assert max(abs(q[1] - q[2]) for q in first) < 0.1
+    hover = next(f for n, f in swings if n == 0)
+    assert math.hypot(hover[0], hover[1]) == pytest.approx(seq.p.rear_radius, abs=1e-6)
+    front_depth = min(seq.measured[0][2], seq.measured[1][2])
+    assert hover[2] == pytest.approx(min(-0.03, front_depth + seq.p.rear_hover), abs=0.01)
+    second = next(f for n, f in swings if n == 1)
+    assert second == pytest.approx(np.array(M.REAR_REACH), abs=1e-6)
