@@ -19,9 +19,10 @@ def grip_trace_ok(grips) -> bool:
 
 @pytest.mark.graph
 def test_mount_a_wall_from_the_ground_and_dismount():
-    """On the wall the mount succeeds on about half of the seeds (README, Mounting): every run either
-    mounts (four claws, the body up the wall; from the third grip on never fewer than three) or stops
-    with a report, claws closed, and none falls (a slip can leave two claws holding). A mounted robot
+    """On the wall the mount succeeds on most seeds (README, Mounting): every run either mounts (four
+    claws, the body up the wall; from the third grip on never fewer than three) or stops with a report,
+    claws closed, and none falls (a front claw that slips while the other front foot steps to its climbing
+    place can leave two claws holding: the open point). A mounted robot
     is then told to dismount: it either runs its sequence to the end, no claw on the bark (standing level,
     or left leaning on its rear edge, which the imu tells apart as Mission Control does), or stops with a
     report, claws closed; and never falls while three claws should hold it. (How often it ends level is
@@ -53,6 +54,25 @@ def test_mount_a_wall_from_the_ground_and_dismount():
         else:
             assert r['report'].startswith('dismount stopped at '), r['report']
     assert mounted >= 2
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize('seed', [12, 13])
+def test_wall_mount_on_other_seeds_mounts_or_stops_with_a_report(seed):
+    """Seeds the mount was not looked at on: it either mounts (four claws gripping, the body up the wall,
+    the gripping count growing until three grip and never below three from then until the hand-over) or
+    stops with a report naming the stage, its claws closed; it never falls."""
+    r = offline.mount('wall', distance=0.0, duration=65.0, seed=seed)
+    assert not r['fell'], (seed, r['report'])
+    if r['mounted_at'] is None:
+        assert r['mode'] == 'mounting'
+        if r['report']:                      # '' : still under way at the end of the run
+            assert r['report'].startswith('mount stopped at ') and 'claws closed' in r['report'], r['report']
+        return
+    assert r['mode'] == 'climbing' and r['report'] == 'mounted'
+    up = int(round(r['mounted_at'] / 0.005))
+    assert grip_trace_ok(np.asarray(r['grips'])[:up + 1]), seed
+    assert 80.0 < r['pitch_deg'] < 100.0
 
 
 @pytest.mark.graph

@@ -60,6 +60,7 @@ from .climbing import body_to_hip, hip_to_body, strain
 # Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
 REAR_UP_FRONT = (-0.6, -0.9, -0.8)     # front feet pressed down and drawn back: the nose rises
 REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the body on the ground
+BRACE = (-0.6, -1.1, -0.75)            # the second front leg pressed down further, for the first one's later reach tries
 LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
 FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
 PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
@@ -383,6 +384,11 @@ class Mounting:
                 self.t_stage = t                   # the stage timeout is per try
                 to = self.feet.copy()
                 to[k] = self.lift_point
+                if self.stage == 'reach LEG1':
+                    # the nose rests on the two front feet: with the first one lifted the other alone holds it up,
+                    # and the body may pitch down below what a claw can hook (40 to 32 degrees in the sim): for
+                    # the next tries that one presses further down (eased again once the first claw grips)
+                    to[1] = feet_of([BRACE], self.g)[0]
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
 
     def _depth(self) -> float:
@@ -447,6 +453,7 @@ class Mounting:
         if st == 'reach LEG1':
             to = self.feet.copy()
             to[0] = self.feet[0] + (feet_of([PULL], self.g)[0] - feet_of([FRONT_REACH], self.g)[0])
+            to[1] = feet_of([REAR_UP_FRONT], self.g)[0]   # the gripped claw holds the nose now: the brace eases
             self._enter('pull', t)
             self._start_move(t, to, self.p.pull_time)
         elif st == 'reach LEG2':

@@ -172,3 +172,30 @@ def test_rear_legs_reach_down_the_body_normal_with_the_canela_along_it():
     assert hover[2] == pytest.approx(min(-0.03, front_depth + seq.p.rear_hover), abs=0.01)
     second = next(f for n, f in swings if n == 1)
     assert second == pytest.approx(np.array(M.REAR_REACH), abs=1e-6)
+
+
+def test_the_second_front_leg_braces_for_the_first_ones_later_tries():
+    """With the first front foot lifted, the nose rests on the second one alone: after a first try that shut
+    on nothing, the second presses further down (BRACE) for the next tries; once the first claw grips and
+    pulls the nose up, it goes back to the reared posture."""
+    seq = M.Mounting(geometry=G)
+    seq.start(0.0, stand_positions())
+    t = drive(seq, 0.0, seq.p.rear_up_time + seq.p.settle_time + 0.01)
+    assert seq.stage == 'reach LEG1'
+    t = drive(seq, t, t + seq.p.swing_time)
+    assert _joint_angles(seq.references())[1] == pytest.approx(M.REAR_UP_FRONT, abs=1e-6)   # first try: no brace
+    ref = None
+    while seq.tries == 0 and seq.state == 'running':
+        shut = seq.sub == 'close' and t - seq.t_sub > 0.05
+        ref = seq.update(t, seq.references(), [False] * 4, [shut, False, False, False])
+        t += DT
+    t = drive(seq, t, t + seq.p.swing_time)
+    q = _joint_angles(seq.references())
+    assert seq.stage == 'reach LEG1' and seq.tries == 1
+    assert q[1] == pytest.approx(M.BRACE, abs=1e-6) and q[1][1] < M.REAR_UP_FRONT[1]
+    assert q[2] == pytest.approx(M.REAR_UP_REAR, abs=1e-6)
+    grip = lambda t, s: [s.stage != 'reach LEG1' or s.sub == 'close', False, False, False]  # noqa: E731
+    while seq.stage != 'pull' or seq._moving(t):
+        ref = seq.update(t, seq.references(), grip(t, seq), [False] * 4)
+        t += DT
+    assert _joint_angles(ref)[1] == pytest.approx(M.REAR_UP_FRONT, abs=1e-6)
