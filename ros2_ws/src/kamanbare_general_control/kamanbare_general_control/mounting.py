@@ -23,12 +23,18 @@ angles found none below about 40 degrees of body pitch). So the robot first rear
    push levers the other claws off the bark; a swing that pushes the body by ``swing_strain``, two
    claws or more gripping, stops where it is and closes there), or it has gone ``reach_depth``
    further; the claw closes and must be judged gripping within ``close_timeout``; a claw that
-   shuts on nothing (end switch) reopens and tries again ``retry_step`` further, up to ``max_tries``.
+   shuts on nothing (end switch) reopens and tries again ``retry_step`` further, up to ``max_tries``
+   (LEG2 meanwhile presses further down, ``BRACE``: alone it holds the nose up). Every reach keeps
+   its references ``reach_margin`` inside the joint limits (a joint on its stop lags as a blocked
+   foot does, and the front reach runs along the hip's stop).
 3. ``pull``: the gripped front leg draws the nose up.
 4. ``reach LEG2``: aimed at the mirror image of the gripped front foot (measured), as in 2.
-5. ``pull_up``: both front feet draw the body ``pull_up`` forward: it pitches to about 60 degrees.
-6. ``reach LEG3``, ``reach LEG4``: the rear legs reach toward the surface (LEG4 at the mirror image
-   of LEG3's gripped foot). Until here no gripping claw opens: the count of gripping claws only grows.
+5. ``pull_up``: both front feet draw the body ``pull_up`` forward: it pitches to 60-85 degrees.
+6. ``reach LEG3``, ``reach LEG4``: the rear legs reach toward the surface straight down the body
+   normal, ``rear_radius`` from the hip, from ``rear_hover`` above the gripped front feet's depth
+   (the canela along the normal, so the claw finger closes into the bark; LEG4 towards the mirror
+   image of LEG3's gripped foot); a second try reaches out and down from the lift point as before.
+   Until here no gripping claw opens: the count of gripping claws only grows.
 7. ``straighten``: the plane through the four gripped feet (body frame) is the surface. The body is
    moved, as one rigid motion, to lie parallel to it ``hug`` (up to ``hug_max``) above the foot
    centres, its rear edge (which rests on the ground) on a straight line to ``clearance`` above the
@@ -60,7 +66,7 @@ from .climbing import body_to_hip, hip_to_body, strain
 # Key postures (joint angles q1, q2, q3 per leg), found in the sim on a wall started on the ground
 REAR_UP_FRONT = (-0.6, -0.9, -0.8)     # front feet pressed down and drawn back: the nose rises
 REAR_UP_REAR = (0.0, 1.1, 0.3)         # rear legs lifted: the rear edge of the body on the ground
-BRACE = (-0.6, -1.1, -0.75)            # the second front leg pressed down further, for the first one's later reach tries
+BRACE = (-0.6, -1.1, -0.75)            # the second front leg pressed down further for the first one's later reach tries
 LIFT = (0.0, 0.9, 0.3)                 # a leg lifted clear before it swings to its reach point
 FRONT_REACH = (0.75, 0.45, 0.3)        # the front reach point: the claw hooks a surface ahead when pitched
 PULL = (0.75, 0.05, 0.3)               # a gripped front leg drawing the nose up
@@ -69,7 +75,7 @@ JOINT_LIMITS = ((-_G.q1_limit, _G.q1_limit), tuple(_G.q2_limits), tuple(_G.q3_li
 KNEE_HALF = 0.012                      # m: the thigh (coxa2) box's half height at the knee, and a little
 REAR_EDGE = np.array([-BODY.x / 2.0, 0.0, -BODY.z / 2.0])   # the body box's rear lower edge (base_link)
 REAR_REACH = (0.10, 0.14, -0.14)       # the rear legs' reach point: a foot point (hip frame) below the hip
-REACH_FRACTION = 0.97                  # a reaching foot's target stays within this fraction of the leg's length from jk2
+REACH_FRACTION = 0.97                  # a reaching foot's target stays within this share of the leg's length from jk2
 
 
 @dataclass
@@ -340,7 +346,8 @@ class Mounting:
             if not self._moving(t):
                 to = self.feet.copy()
                 self._aim(self.tries)
-                to[k] = self._inside_limits(self.point + self.direction * ((self.tries // len(self.points)) * p.retry_step))
+                further = (self.tries // len(self.points)) * p.retry_step
+                to[k] = self._inside_limits(self.point + self.direction * further)
                 self._start_move(t, to, p.swing_time / 2.0, 'swing')
                 self.err0 = {j: (self.feet[j] - self.measured[j]).copy() for j in self.held}
         elif self.sub == 'swing':
@@ -392,7 +399,7 @@ class Mounting:
                 self._start_move(t, to, p.swing_time / 2.0, 'lift')
 
     def _depth(self) -> float:
-        """How far the current try's press goes on at most (the first point's depth; the old ``reach_depth`` for the others)."""
+        """How far the current try's press goes on at most: the first point's depth, ``reach_depth`` for the others."""
         return getattr(self, 'depth', self.p.reach_depth) if self.tries % len(self.points) == 0 else self.p.reach_depth
 
     def _inside_limits(self, foot) -> np.ndarray:
