@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from kamanbare_evaluation import offline
+from kamanbare_general_control.dismounting import DONE
 
 
 def grip_trace_ok(grips) -> bool:
@@ -47,7 +48,9 @@ def test_mount_a_wall_from_the_ground_and_dismount():
         if r['mode'] == 'ground':
             assert r['report'].startswith('dismounted'), r['report']
             assert not any(r['final_gripping'])
-            assert stages[-1] == 'done' and 'sit' in stages
+            # the sequence's last stage is 'sit' here: the controller drops a finished dismount in the very
+            # update that ends it, so the recorder (which reads the stage before each update) never sees 'done'
+            assert stages[-1] == 'sit' and r['report'] == DONE
             # the imu (Mission Control's check) tells a level stand from a body left leaning, as the truth does
             level = r['imu_tilt_deg'] <= 20.0
             assert level == (abs(r['pitch_deg']) < 20.0), (seed, r['imu_tilt_deg'], r['pitch_deg'])
