@@ -143,7 +143,7 @@ def run(scenario: str = 'wall', duration: float = 20.0, speed: float = 0.05, tur
 
 def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, duration: float = 60.0,
           seed: int = 0, climb: float = 0.0, start_delay: float = 0.5, controller: dict | None = None,
-          dismount_after: float | None = None) -> dict:
+          dismount_after: float | None = None, settle: float | None = None) -> dict:
     """Start on the ground ``distance`` in front of the wall or a trunk of ``radius``, mount, and (``climb``
     > 0) climb at that speed once mounted, or (``dismount_after``) dismount that many seconds after the
     mount, for ``duration`` s. Returns the outcome with the sim's ground truth: ``grips`` (claws gripping
@@ -152,7 +152,9 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
     ``mounted_at`` / ``dismounted_at`` [s], ``pitch_deg`` at the end (body x against the horizontal),
     ``climbed_m`` after the mount, ``stages`` (every stage change of the sequences, with its time),
     ``imu_tilt_deg`` (what Mission Control judges a dismount's end by: the imu low-passed as its node does, over
-    the readings of the dismount; one reading at the end when there was none)."""
+    the readings of the dismount; one reading at the end when there was none). With ``settle`` the run
+    ends that many seconds after the last sequence is over (a mount or dismount that stopped with its
+    report, or the dismount's end on the ground) instead of at ``duration``."""
     name = 'tree' if world in ('tree', 'trunk') else world
     w = worlds.WorldParams(name=name, tree_radius=radius, start_on_ground=True, start_distance=distance)
     core = SimCore(str(URDF), SimParams(world=w, seed=seed))
@@ -170,8 +172,11 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
         fell = dismounting = False
         stages, last = [], None
         gravity = None
+        over_at = None
         t = 0.0
         for k in range(int(round(duration / dt))):
+            if over_at is not None and t >= over_at + settle:
+                break
             pots, sw = core.potentiometers(), core.switch_states()
             ctl.observe(t, pots, boards.vel, sw, boards.duty)
             if ctl.wants_imu:
@@ -213,6 +218,10 @@ def mount(world: str = 'wall', radius: float = 0.25, distance: float = 0.0, dura
             z.append(core.base_pos[2])
             back = int(round(0.5 / dt))
             fell |= len(z) > back and z[-back - 1] - z[-1] > 0.05
+            rep = ctl.mount_report or ''
+            if settle is not None and over_at is None and (
+                    rep.startswith(('mount stopped', 'dismount stopped')) or (dismounting and ctl.mode == 'ground')):
+                over_at = t
         r = np.array(pb.getMatrixFromQuaternion(core.base_orn)).reshape(3, 3)
         from kamanbare_mission.fall_detect import tilt_deg
         return {'grips': np.array(grips), 'mode': ctl.mode,
