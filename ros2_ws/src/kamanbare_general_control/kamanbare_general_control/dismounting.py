@@ -14,8 +14,8 @@ The mount sequence (``mounting``) run backwards, with the ground found by touch 
    rear edge on a straight line down to the ground) keeps every joint within its limits and the rear
    edge and knees above the ground, or the sequence stops and says so.
 3. ``step LEGk``: each foot in turn (the probing foot first, three claws gripping) steps to its place; a
-   claw that shuts on nothing tries again ``STEP_SEARCH`` up and down the surface from its place, then at
-   its place reaching further in (``max_tries`` in all, as a mount's reach).
+   claw that shuts on nothing tries again at its place reaching further in (the mount's reach retries,
+   ``max_tries`` in all; a search beside the place, 1.5 cm up and down the surface, was measured worse).
 4. ``tilt``: four claws gripping, the body moves along the path (the feet give way to strain as in the
    mount's straighten): it pitches back from the surface until its rear edge rests on the ground.
 5. ``release LEG3``, ``release LEG4``: the rear claws open one at a time and the rear legs lift into the
@@ -86,7 +86,6 @@ PUSH_ROUNDS = 3          # push-offs tried (each from the measured posture and i
 PUSH_SPEED = 0.03        # m/s: the rear edge's speed along the ground while the front feet push the body back
 LEVEL_PITCH = 20.0       # deg: sat down, the claws close only with the body this near level (imu; Mission
 #                          Control's dismount_max_tilt_deg is 20 too)
-STEP_SEARCH = 0.015      # m: a step's retries aim this far up and down the surface from its place
 IMU_TAU = 0.2            # s: time constant of the imu's low-pass (the body's own shaking averaged out)
 
 
@@ -318,20 +317,12 @@ class Dismounting(Mounting):
         if sum(1 for j in range(4) if j != k and gripping[j]) < 3:
             self._fail(t, f'LEG{k + 1} cannot step: fewer than three other claws grip', gripping)
             return
-        n, x = self.plane
+        n = self.plane[0]
         target = self.places[k]
         here = hip_to_body(self.measured, self.g)[k]
-        # a claw that shuts on nothing tries again beside its place (up and down the surface by STEP_SEARCH,
-        # where the joints allow), then at its place reaching retry_step further in (the mount's reach retries)
-        aims = [target]
-        for d in (STEP_SEARCH, -STEP_SEARCH):
-            cand = self.places.copy()
-            cand[k] = target + x * d
-            if self._targets_within_limits(cand):
-                aims.append(cand[k])
-        pts = [body_to_hip(np.tile(a + n * 0.01, (4, 1)), self.g)[k] for a in aims]
+        point = body_to_hip(np.tile(target + n * 0.01, (4, 1)), self.g)[k]
         lift = body_to_hip(np.tile((here + target) / 2.0 + n * 0.03, (4, 1)), self.g)[k]
-        self._begin_reach(k, t, pts[0], lift=lift, direction=_hip_dir(k, -n), name='step', also=pts[1:])
+        self._begin_reach(k, t, point, lift=lift, direction=_hip_dir(k, -n), name='step')
 
     def _gripped(self, t: float, gripping):
         k = self.leg

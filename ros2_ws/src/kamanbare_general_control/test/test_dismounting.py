@@ -209,9 +209,9 @@ def test_sat_down_leaning_the_claws_stay_open_level_they_close():
             assert np.all(seq.claw_cmd > 0)
 
 
-def test_a_step_whose_claw_shuts_on_nothing_tries_beside_its_place():
-    """LEG4's claw shuts on nothing at its place (the end switch trips): the next try aims STEP_SEARCH up or
-    down the surface from it, and the sequence goes on once it grips there, three claws gripping all along."""
+def test_a_step_whose_claw_shuts_on_nothing_tries_again_at_its_place():
+    """LEG4's claw shuts on nothing at its place (the end switch trips): the next try reaches for the same
+    place again, and the sequence goes on once it grips there, three claws gripping all along."""
     seq = D.Dismounting(geometry=G)
     seq.start(0.0, climbing_positions(), [True] * 4)
     t, pos, claws = run_to(seq, 'step LEG4')
@@ -233,7 +233,7 @@ def test_a_step_whose_claw_shuts_on_nothing_tries_beside_its_place():
     assert tripped and seq.state == 'running' and seq.stage != 'step LEG4', (seq.stage, seq.report)
     assert 3 in seq.held
     moved = [float(np.linalg.norm(a - first)) for a in aims]
-    assert max(moved) == pytest.approx(D.STEP_SEARCH, abs=1e-6)    # the retry aimed beside the first place
+    assert max(moved) < 1e-9                 # the retry aimed at the same place (reaching further in)
 
 
 def test_the_controller_takes_the_imu_and_hands_it_to_a_running_dismount():
