@@ -122,6 +122,8 @@ def test_lockstep_drives_the_joint_and_reports_a_timeout(launch, ros):
     assert p.clocks - c0 >= 119
     # one frame per tick; the separate potentiometer topic at sensor_topics_rate (20 Hz: every 10th
     # tick), the same readings as that tick's frame
+    # this test's own frame listener may take the last frames a moment after the probe has answered them
+    ros.spin_until(lambda: sum(1 for k in frames if k > int(t0 * 1e9)) >= 119, 10.0, 'the driven ticks\' frames')
     ticks = sorted(k for k in frames if k > int(t0 * 1e9))
     assert len(ticks) >= 119 and all(b - a == 5_000_000 for a, b in zip(ticks, ticks[1:]))
     shared = [k for k in ticks if k in pots]
