@@ -373,7 +373,7 @@ class GeneralControl(Node):
         t_ns, _, sw, _ = read_frame(msg)
         if t_ns is not None:
             self._switches = sw
-            accel = frame_accel(msg)
+            accel = frame_accel(msg) if self.ctl.wants_imu else None     # only a dismount uses it
             if accel is not None:
                 self.ctl.observe_imu(t_ns * 1e-9, accel)
 
@@ -427,7 +427,7 @@ class GeneralControl(Node):
         if not self.pending:
             self.pending_since = time.monotonic()
         # frames are taken in order; below the sim's rate (control_rate lower) more than one can wait
-        self.pending.append((t_ns, pos, sw, frame_accel(msg)))
+        self.pending.append((t_ns, pos, sw, frame_accel(msg) if self.ctl.wants_imu else None))
         self._try_frame()
 
     def _try_frame(self):
